@@ -1,0 +1,212 @@
+"""The ``ssph`` command: list, run, mc, compare.
+
+Errors the user can cause are printed as one line, ``ssph: error: ...``,
+without a traceback, and the exit code is 2 (1 for an unstable run).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from .errors import SSPHError, StabilityError
+
+
+def _overrides(pairs) -> dict:
+    from .scene import parse_value
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise SSPHError(f"--set {item!r}: expected KEY=VALUE, e.g. --set stochastic.order=3")
+        key, value = item.split("=", 1)
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _load(args):
+    from .scene import load_scene
+    return load_scene(args.scene, _overrides(args.set))
+
+
+def _try_exact(scene):
+    from .reference import exact
+    try:
+        return exact(scene)
+    except SSPHError:
+        return None
+
+
+def _kl_lines(sol) -> list[str]:
+    return [f"KL field {name}: {info['modes']} modes capture {100 * info['captured_energy']:.2f} % of the variance"
+            for name, info in sol.meta.get("problem", {}).get("kl", {}).items()]
+
+
+def cmd_list(args) -> int:
+    from .plugins import registry
+    reg = registry()
+    for kind in reg.KINDS:
+        print(f"{kind}:")
+        for name, entry in sorted(reg.entries[kind].items()):
+            desc = getattr(entry.obj, "description", "") if kind == "operators" else ""
+            print(f"  {name:<28} {entry.origin}" + (f"  — {desc}" if desc else ""))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .reference import errors
+    from .solvers import solve
+    scene = _load(args)
+    sol = solve(scene, progress=not args.quiet)
+    t = sol.timings
+    print(f"{scene.name}: S-SPH, order {sol.meta['order']}, P = {sol.meta['basis_size']} basis functions, "
+          f"{sol.x.shape[0]} particles, t_end = {sol.t[-1]:g}")
+    print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
+          f"total {t['total_s']:.3f} s")
+    for line in _kl_lines(sol):
+        print(line)
+    ref = _try_exact(scene)
+    if ref is not None:
+        e = errors(sol, ref)
+        print(f"relative L2 error vs exact at t = {sol.t[-1]:g}: mean {e['mean']:.3e}, std {e['std']:.3e}")
+    if args.out:
+        sol.save(args.out)
+        print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+    return 0
+
+
+def cmd_mc(args) -> int:
+    from .solvers import monte_carlo
+    scene = _load(args)
+    sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch, progress=not args.quiet)
+    t = sol.timings
+    print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s, "
+          f"total {t['total_s']:.3f} s")
+    for line in _kl_lines(sol):
+        print(line)
+    print(f"max standard error at t = {sol.t[-1]:g}: mean {sol.mean_se[-1].max():.3e}, std {sol.std_se[-1].max():.3e}")
+    if args.out:
+        sol.save(args.out)
+        print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+    return 0
+
+
+def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
+    """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
+
+    The reference is the exact solution where the operator has one, else the
+    Monte Carlo run itself (then S-SPH's difference is set against the MC
+    standard-error band).  ``matched`` is the lowest order whose mean and std
+    errors are both no worse than Monte Carlo's.
+    """
+    from .reference import errors, mc_band
+    from .solvers import collocation, monte_carlo, solve
+    q = scene.data["stochastic"]["order"]
+    ref = _try_exact(scene)
+    mc = monte_carlo(scene, samples=samples, seed=seed)
+    sweep = {}
+    for order in (orders or range(1, q + 1)):
+        sol = solve(scene, order=order)
+        sweep[order] = sol
+    main = sweep.get(q) or solve(scene)
+    col = collocation(scene)
+    out = {"scene": scene.name, "reference": "exact" if ref is not None else f"monte-carlo ({samples} samples)",
+           "samples": samples, "seed": seed, "kl": main.meta["problem"]["kl"]}
+    base = ref if ref is not None else mc
+    band = mc_band(mc, base)
+
+    def entry(sol, method):
+        e = errors(sol, base) if sol is not mc or ref is not None else None
+        d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
+        if e is not None:
+            d["error_mean"], d["error_std"] = e["mean"], e["std"]
+        return d
+
+    out["ssph"] = dict(entry(main, "s-sph"), order=q, basis_size=main.meta["basis_size"])
+    out["monte_carlo"] = dict(entry(mc, "monte-carlo"), band_mean=band["mean"], band_std=band["std"])
+    out["collocation"] = dict(entry(col, "collocation"), nodes=col.meta["nodes"])
+    out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
+    out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
+    if ref is not None:
+        emc = errors(mc, ref)
+        ok = [o for o, s in sweep.items()
+              if errors(s, ref)["mean"] <= emc["mean"] and errors(s, ref)["std"] <= emc["std"]]
+        if ok:
+            o = min(ok)
+            out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,
+                                  ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
+        else:
+            out["matched"] = None
+    else:
+        e = errors(main, mc)
+        out["ssph"]["within_band"] = {"mean": e["mean"] <= band["mean"], "std": e["std"] <= band["std"]}
+    return out
+
+
+def cmd_compare(args) -> int:
+    scene = _load(args)
+    out = compare(scene, args.samples, args.seed)
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+        return 0
+    print(f"{out['scene']}: reference = {out['reference']}")
+    for key in ("ssph", "monte_carlo", "collocation"):
+        d = out[key]
+        errs = f"mean {d['error_mean']:.3e}, std {d['error_std']:.3e}" if "error_mean" in d else "(reference)"
+        print(f"  {key:<12} solve {d['solve_s']:9.4f} s   error {errs}")
+    print(f"  MC standard-error band: mean {out['monte_carlo']['band_mean']:.3e}, std {out['monte_carlo']['band_std']:.3e}")
+    print(f"  solve-time ratio MC / S-SPH (order {out['ssph']['order']}): {out['ratio_mc_over_ssph']:.1f}x")
+    if out.get("matched"):
+        m = out["matched"]
+        print(f"  matched accuracy: order {m['order']} (mean {m['error_mean']:.3e}, std {m['error_std']:.3e}), "
+              f"ratio {m['ratio_mc_over_ssph']:.1f}x")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ssph", description="Stochastic SPH: intrusive polynomial chaos on SPH operators")
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
+
+    def scene_cmd(name, help):
+        c = sub.add_parser(name, help=help)
+        c.add_argument("scene", help="a built-in scene name or a path to a TOML scene file")
+        c.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a dotted scene key, e.g. --set stochastic.order=3 (repeatable)")
+        return c
+
+    r = scene_cmd("run", "intrusive S-SPH run")
+    r.add_argument("--out", metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    m = scene_cmd("mc", "Monte Carlo run through the same engine")
+    m.add_argument("--samples", type=int, required=True)
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--batch", type=int, default=1000, help="samples per batch")
+    m.add_argument("--out", metavar="DIR")
+    m.add_argument("--quiet", action="store_true")
+    c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
+    c.add_argument("--samples", type=int, required=True)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--json", action="store_true", help="print the figures as JSON")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare}[args.command]
+    try:
+        return handler(args)
+    except StabilityError as exc:
+        print(f"ssph: error: {exc}", file=sys.stderr)
+        return 1
+    except SSPHError as exc:
+        print(f"ssph: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ssph: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""The package's own exception types.
+
+Every error a user can cause (a bad scene file, an unknown plugin, an unstable
+time step, a non-finite state) is raised as one of these, with a message that
+names the key, step or value and says what to do.  The CLI prints the message
+without a traceback and exits non-zero.
+"""
+
+
+class SSPHError(Exception):
+    """Base class of every error ssph raises on purpose."""
+
+
+class SceneError(SSPHError):
+    """A scene file or override is invalid (names the key and what is allowed)."""
+
+
+class PluginError(SSPHError):
+    """A plugin is unknown, broken, or conflicts with another one."""
+
+
+class StabilityError(SSPHError):
+    """The time integration became non-finite or grew without bound."""
+
+    def __init__(self, message: str, step: int | None = None, time: float | None = None):
+        super().__init__(message)
+        self.step = step
+        self.time = time

@@ -1,0 +1,120 @@
+"""Time integrators for the coupled coefficient ODEs (paper Eq. 23, Alg. 3).
+
+An integrator is a function ``step(rhs, t, u, dt) -> u_new``; ``rhs(t, u)``
+returns ``du/dt`` for the whole state (fields × particles × columns, where the
+columns are PC coefficients, Monte Carlo samples or collocation nodes).
+
+* ``heun`` — the predictor–corrector of Alg. 3 (lines 7–22, particles fixed):
+  ``ũ = u + Δt R(u)``, ``u⁺ = u + Δt/2 (R(u) + R(ũ))``.  Second order.  Not
+  stable on the imaginary axis (``|1 + z + z²/2| > 1`` for ``z = iy``), so
+  central SPH advection grows slowly under it.
+* ``ssprk3`` — Shu–Osher strong-stability-preserving RK3.
+* ``rk4`` — classical fourth-order Runge–Kutta.
+"""
+from __future__ import annotations
+
+import sys
+import time as _time
+from typing import Callable
+
+import numpy as np
+
+from .errors import StabilityError
+
+
+def heun(rhs, t, u, dt):
+    """Alg. 3: Euler predictor, trapezoidal corrector."""
+    r0 = rhs(t, u)
+    r1 = rhs(t + dt, u + dt * r0)
+    return u + 0.5 * dt * (r0 + r1)
+
+
+def ssprk3(rhs, t, u, dt):
+    """Shu–Osher SSP-RK3."""
+    u1 = u + dt * rhs(t, u)
+    u2 = 0.75 * u + 0.25 * (u1 + dt * rhs(t + dt, u1))
+    return u / 3.0 + 2.0 / 3.0 * (u2 + dt * rhs(t + 0.5 * dt, u2))
+
+
+def rk4(rhs, t, u, dt):
+    """Classical RK4."""
+    k1 = rhs(t, u)
+    k2 = rhs(t + 0.5 * dt, u + 0.5 * dt * k1)
+    k3 = rhs(t + 0.5 * dt, u + 0.5 * dt * k2)
+    k4 = rhs(t + dt, u + dt * k3)
+    return u + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+BUILTIN_INTEGRATORS = {"heun": heun, "ssprk3": ssprk3, "rk4": rk4}
+ORDER = {"heun": 2, "ssprk3": 3, "rk4": 4}
+
+
+def time_grid(dt: float, t_end: float, snapshots: int) -> tuple[int, float, np.ndarray]:
+    """Number of steps, the step actually used (t_end / n_steps) and the snapshot steps."""
+    n_steps = max(1, int(np.ceil(t_end / dt - 1e-9)))
+    snap = np.unique(np.round(np.linspace(0, n_steps, max(2, int(snapshots)))).astype(int))
+    return n_steps, t_end / n_steps, snap
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown once a run has lasted ``delay`` seconds."""
+
+    def __init__(self, label: str, total: int, enabled: bool = True, delay: float = 2.0):
+        self.label, self.total, self.enabled, self.delay = label, total, enabled, delay
+        self.start = _time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def __call__(self, done: int):
+        if not self.enabled:
+            return
+        now = _time.perf_counter()
+        elapsed = now - self.start
+        if elapsed < self.delay or (now - self.last < 0.25 and done < self.total):
+            return
+        self.last = now
+        frac = done / self.total
+        left = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {elapsed:6.1f}s elapsed, {left:6.1f}s left")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self):
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps: int,
+              snapshot_steps: np.ndarray, fields: tuple, integrator: str = "",
+              progress: Callable[[int], None] | None = None, growth_limit: float = 1e6) -> list[np.ndarray]:
+    """March ``u0`` for ``n_steps`` steps; return copies of the state at ``snapshot_steps``.
+
+    The state is checked after every step: a non-finite value, or growth past
+    ``growth_limit × max(1, max|u0|)``, stops the run with a StabilityError that
+    names the step, the time, the field and a smaller step to try.
+    """
+    u = np.array(u0, dtype=float)
+    limit = growth_limit * max(1.0, float(np.abs(u).max()) if u.size else 1.0)
+    out = [u.copy()] if 0 in snapshot_steps else []
+    wanted = set(int(s) for s in snapshot_steps)
+    t = 0.0
+    for n in range(1, n_steps + 1):
+        u = step(rhs, t, u, dt)
+        t = n * dt
+        peak = float(np.abs(u).max())
+        if not peak <= limit:
+            per_field = [np.abs(u[f]).max() for f in range(u.shape[0])]
+            bad = int(np.argmax(np.nan_to_num(per_field, nan=np.inf)))
+            what = "non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"
+            raise StabilityError(
+                f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
+                f"{fields[bad]!r} {what}. time.dt = {dt:g} is probably above the stability limit of the "
+                f"{integrator or 'chosen'} integrator for this scene; try time.dt = {dt / 2:g} "
+                f"(or a lower stochastic.order, or time.integrator = 'rk4')", step=n, time=t)
+        if n in wanted:
+            out.append(u.copy())
+        if progress is not None:
+            progress(n)
+    return out

@@ -1,0 +1,230 @@
+"""A scene turned into what the solvers need, built lazily: only what is used.
+
+:class:`Problem` reads a validated :class:`~ssph_core.scene.Scene`, instantiates
+the operator plugin, lays out the particles and collects the random germs that
+the declared terms and initial conditions actually reference.  Everything
+expensive — SPH derivative matrices, KL eigenproblems, Galerkin couplings, the
+triple tensor — is built on first request and recorded in :attr:`built`, so a
+test can check that a pure advection scene builds no Laplacian, no triple
+tensor and no KL solve.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import sph
+from .basis import PolynomialBasis, make_distribution, multi_indices, standard_normal_germ
+from .errors import SceneError
+from .expressions import Expression, parse
+from .kl import KLExpansion, karhunen_loeve
+from .plugins import registry
+from .scene import COORDS, Scene
+from .terms import Derivative, FieldFactor, Laplacian
+
+
+UNCAPPED = 10**6
+
+
+@dataclass(frozen=True)
+class Coefficient:
+    """How a bound parameter enters a term.
+
+    kind : "constant" (``value`` a float), "random" (``expr`` of inputs, over
+    germs ``dims``), "spatial" (``value`` an (N,) array), or "field" (a KL
+    random field ``name``: ``mean + modes @ ξ[dims]``).
+    """
+    kind: str
+    name: str
+    value: object = None
+    expr: Expression | None = None
+    dims: tuple = ()
+
+
+class Problem:
+    """Operator, particles, germs and lazily built discrete operators of a scene."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.built: list[str] = []
+        self._cache: dict = {}
+        reg = registry()
+        data = scene.data
+        self.operator = reg.get("operators", data["operator"], "operator")()
+        self.fields = tuple(self.operator.fields)
+        self.terms = self.operator.terms()
+        for f, terms in self.terms.items():
+            for term in terms:
+                for factor in term.factors:
+                    if factor.field not in self.fields:
+                        raise SceneError(f"operator {data['operator']!r}: term {term} of field {f!r} uses "
+                                         f"unknown field {factor.field!r}")
+                    if isinstance(factor, Derivative) and factor.axis >= scene.dim:
+                        raise SceneError(f"operator {data['operator']!r}: term {term} differentiates along axis "
+                                         f"{factor.axis} in a {scene.dim}-D scene")
+        dom, part = data["domain"], data["particles"]
+        self.kernel = reg.get("kernels", part["kernel"], "particles.kernel")
+        self.particles = sph.lattice(part["n"], dom["lower"], dom["upper"], dom["periodic"], part["h_factor"])
+        self.integrator = reg.get("integrators", data["time"]["integrator"], "time.integrator")
+        sto = data["stochastic"]
+        self.coords = COORDS[: scene.dim]
+        self.input_names = list(sto["inputs"])
+        self.field_names = list(sto["fields"])
+        names = self.coords + tuple(self.input_names) + tuple(self.field_names)
+        # parameters: scene binding, else an input/field of the same name, else the default
+        self.param_exprs: dict[str, Expression] = {}
+        for pname, default in self.operator.parameters.items():
+            if pname in data["parameters"]:
+                value = data["parameters"][pname]
+            elif pname in sto["inputs"] or pname in sto["fields"]:
+                value = pname
+            else:
+                value = default
+            self.param_exprs[pname] = parse(value, f"parameters.{pname}", names)
+        self.initial_exprs = {f: parse(data["initial"][f], f"initial.{f}", names) for f in self.fields}
+        used_params = {p for terms in self.terms.values() for t in terms for p in t.params}
+        used = set()
+        for p in used_params:
+            used |= self.param_exprs[p].names
+        for e in self.initial_exprs.values():
+            used |= e.names
+        # germs: one per used input, M per used KL field, in scene order
+        basis_builder = reg.get("bases", sto["basis"], "stochastic.basis")
+        self.germs, self.germ_dims = [], {}
+        for name, table in sto["inputs"].items():
+            if name in used:
+                params = {k: v for k, v in table.items() if k != "dist"}
+                dist = make_distribution(f"stochastic.inputs.{name}", table)
+                self.germ_dims[name] = (len(self.germs),)
+                self.germs.append(basis_builder(name, dist, params))
+        self.unused_inputs = [n for n in self.input_names + self.field_names if n not in used]
+        self.kl: dict[str, KLExpansion] = {}
+        for name in self.field_names:
+            if name in used:
+                kl = self.kl_expansion(name)
+                start = len(self.germs)
+                self.germs += [standard_normal_germ(f"{name}[{k + 1}]") for k in range(kl.modes.shape[1])]
+                self.germ_dims[name] = tuple(range(start, len(self.germs)))
+        self.caps = [UNCAPPED] * len(self.germs)   # per-germ degree caps (stochastic.max_degree)
+        for name, cap in sto["max_degree"].items():
+            for d in self.germ_dims.get(name, ()):
+                self.caps[d] = min(self.caps[d], int(cap))
+        self.coefficients = {p: self._coefficient(p) for p in sorted(used_params)}
+
+    # ------------------------------------------------------------------ random data
+    def dims_of(self, names) -> tuple:
+        """Germ indices that a set of names (inputs, fields) depends on."""
+        return tuple(sorted({d for n in names for d in self.germ_dims.get(n, ())}))
+
+    def kl_expansion(self, name: str) -> KLExpansion:
+        """The KL expansion of random field ``name`` (Eq. 29–30), solved once."""
+        if name not in self.kl:
+            f = self.scene.data["stochastic"]["fields"][name]
+            p = self.particles
+            self.kl[name] = karhunen_loeve(p.x, p.volume, f["variance"], f["length"], f["covariance"],
+                                           modes=f["modes"], energy=f["energy"], key=f"stochastic.fields.{name}")
+            self.built.append(f"kl:{name}")
+        return self.kl[name]
+
+    def field_mean(self, name: str) -> np.ndarray:
+        f = self.scene.data["stochastic"]["fields"][name]
+        expr = parse(f["mean"], f"stochastic.fields.{name}.mean", self.coords)
+        return np.broadcast_to(np.asarray(expr(**self.coordinates()), float), (self.particles.n, 1))[:, 0]
+
+    def coordinates(self) -> dict:
+        return {c: self.particles.x[:, a][:, None] for a, c in enumerate(self.coords)}
+
+    def evaluate(self, expr: Expression, xi: np.ndarray, dims) -> np.ndarray:
+        """Evaluate an expression at germ samples ``xi`` (Q, len(dims)) → (N, Q)."""
+        col = {d: c for c, d in enumerate(dims)}
+        values = self.coordinates() if any(n in self.coords for n in expr.names) else {}
+        for name in expr.names:
+            if name in self.input_names:
+                d = self.germ_dims[name][0]
+                values[name] = self.germs[d].to_value(xi[:, col[d]])[None, :]
+            elif name in self.field_names:
+                kl = self.kl_expansion(name)
+                cols = [col[d] for d in self.germ_dims[name]]
+                values[name] = self.field_mean(name)[:, None] + kl.modes @ xi[:, cols].T
+        out = np.asarray(expr(**values), float)
+        return np.broadcast_to(out, (self.particles.n, xi.shape[0])).copy()
+
+    def _coefficient(self, pname: str) -> Coefficient:
+        expr = self.param_exprs[pname]
+        names = expr.names
+        fields = names & set(self.field_names)
+        space = names & set(self.coords)
+        if fields:
+            if expr.text.strip() not in self.field_names:
+                raise SceneError(f"parameters.{pname} = {expr.text!r}: a random field can be used as a "
+                                 f"coefficient only on its own (name just the field)")
+            return Coefficient("field", expr.text.strip(), dims=self.germ_dims[expr.text.strip()])
+        if not names - set(self.coords):
+            value = np.asarray(expr(**self.coordinates()), float)
+            if space:
+                return Coefficient("spatial", pname, value=np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy())
+            return Coefficient("constant", pname, value=float(value))
+        if space:
+            raise SceneError(f"parameters.{pname} = {expr.text!r}: a coefficient may depend on x or on random "
+                             f"inputs, not on both (declare a random field instead)")
+        return Coefficient("random", pname, expr=expr, dims=self.dims_of(names))
+
+    # ----------------------------------------------------------------- operators
+    def pairs(self):
+        if "pairs" not in self._cache:
+            self._cache["pairs"] = sph.pairs_for(self.particles, self.kernel)
+            self.built.append("neighbours")
+        return self._cache["pairs"]
+
+    def gradient(self) -> list[sp.csr_matrix]:
+        if "grad" not in self._cache:
+            corr = self.scene.data["particles"]["correction"]
+            self._cache["grad"] = sph.gradient(self.particles, self.kernel, corr, self.pairs())
+            self.built.append("gradient")
+        return self._cache["grad"]
+
+    def derivative_matrix(self, factor) -> sp.csr_matrix:
+        """The sparse matrix of a derivative factor (built on first use)."""
+        if isinstance(factor, Derivative):
+            return self.gradient()[factor.axis]
+        if isinstance(factor, Laplacian):
+            if "laplacian" not in self._cache:
+                g = self.gradient()
+                self._cache["laplacian"] = sum((ga @ ga for ga in g[1:]), g[0] @ g[0]).tocsr()
+                self.built.append("laplacian")
+            return self._cache["laplacian"]
+        raise TypeError(factor)
+
+    def needs_product(self) -> bool:
+        """Whether any term multiplies two field factors (needs the triple tensor)."""
+        return any(len(t.factors) >= 2 for terms in self.terms.values() for t in terms)
+
+    # --------------------------------------------------------------------- basis
+    def basis(self, order: int | None = None) -> PolynomialBasis:
+        """The PC basis at ``order`` (default: the scene's), capped per germ."""
+        order = self.scene.data["stochastic"]["order"] if order is None else int(order)
+        key = ("basis", order)
+        if key not in self._cache:
+            caps = [min(c, order) for c in self.caps]
+            idx = multi_indices(len(self.germs), order, caps)
+            self._cache[key] = PolynomialBasis(self.germs, idx)
+        return self._cache[key]
+
+    def memory_estimate(self, columns: int, snapshots: int) -> int:
+        """Bytes for the state and stored snapshots (fields × particles × columns)."""
+        return 8 * len(self.fields) * self.particles.n * columns * (snapshots + 6)
+
+    def describe(self) -> dict:
+        """What the scene resolved to, for metadata."""
+        return {
+            "particles": self.particles.n,
+            "h": self.particles.h,
+            "germs": [{"name": g.name, "family": g.family} for g in self.germs],
+            "unused_inputs": self.unused_inputs,
+            "kl": {n: {"modes": int(k.modes.shape[1]), "captured_energy": k.captured}
+                   for n, k in self.kl.items()},
+            "built": list(self.built),
+        }
+

@@ -1,0 +1,183 @@
+"""The three stochastic methods, through one engine.
+
+* :func:`solve` — intrusive S-SPH: Galerkin-coupled coefficient ODEs (Eq. 23)
+  integrated by the scene's integrator (Heun = Alg. 3 by default); mean and
+  variance analytically from the coefficients.
+* :func:`monte_carlo` — seeded samples of the germs in batches, each batch a
+  state of shape (fields, particles, samples) run through the same
+  right-hand side with pointwise products; standard errors of mean and std.
+* :func:`collocation` — the same pointwise run on Gauss nodes (tensor, or
+  Smolyak via chaospy), then pseudo-spectral projection onto the basis.
+"""
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+from .algebra import GalerkinAlgebra, SampleAlgebra
+from .assemble import build_rhs
+from .integrate import Progress, integrate, time_grid
+from .problem import Problem
+from .scene import Scene, load_scene
+from .solution import Solution
+
+
+def _scene(scene) -> Scene:
+    return scene if isinstance(scene, Scene) else load_scene(scene)
+
+
+def _versions() -> dict:
+    import chaospy
+    import numba
+    import scipy
+    from . import __version__
+    return {"ssph": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "chaospy": chaospy.__version__, "numba": numba.__version__,
+            "python": platform.python_version(), "platform": platform.platform()}
+
+
+def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str):
+    """Integrate one state; returns (snapshot states, times, dt used, solve seconds)."""
+    tim = problem.scene.data["time"]
+    n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+    rhs = build_rhs(problem, algebra)
+    bar = Progress(label, n_steps, enabled=progress)
+    t0 = time.perf_counter()
+    try:
+        states = integrate(rhs, u0, problem.integrator, dt, n_steps, snaps, problem.fields,
+                           tim["integrator"], progress=bar)
+    finally:
+        bar.close()
+    return states, snaps * dt, dt, time.perf_counter() - t0
+
+
+def _meta(problem: Problem, method: str, **extra) -> dict:
+    return {"method": method, "scene": problem.scene.data, "scene_source": problem.scene.source,
+            "problem": problem.describe(), "versions": _versions(), **extra}
+
+
+def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
+    """Intrusive S-SPH of a scene (name, path or :class:`Scene`) at ``order``."""
+    t_start = time.perf_counter()
+    scene = _scene(scene)
+    problem = Problem(scene)
+    basis = problem.basis(order)
+    algebra = GalerkinAlgebra(problem, basis)
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    t_setup = time.perf_counter()
+    algebra.compile()
+    t_compile = time.perf_counter()
+    states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH")
+    coeffs = np.stack(states).transpose(0, 2, 1, 3)            # (n_t, N, F, P)
+    timings = {"setup_s": t_setup - t_start, "compile_s": t_compile - t_setup, "solve_s": solve_s,
+               "total_s": time.perf_counter() - t_start}
+    meta = _meta(problem, "s-sph", order=int(basis.indices.sum(axis=1).max()) if basis.size else 0,
+                 basis_size=basis.size, multi_indices=basis.indices, dt=dt)
+    return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
+                    problem.fields, coeffs=coeffs, timings=timings, meta=meta)
+
+
+def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
+                progress: bool = False) -> Solution:
+    """Monte Carlo through the same engine: ``samples`` seeded draws in batches.
+
+    The germ samples are drawn at once from ``numpy.random.default_rng(seed)``
+    (inverse CDF of each germ's law), so results do not depend on ``batch``.
+    Returns mean, std (unbiased) and their standard errors
+    ``se(mean) = s/√n`` and ``se(std) ≈ √((m4 − s⁴)/n) / (2s)``.
+    """
+    t_start = time.perf_counter()
+    scene = _scene(scene)
+    problem = Problem(scene)
+    if samples < 2:
+        from .errors import SSPHError
+        raise SSPHError(f"monte_carlo: samples = {samples}; need at least 2 samples for a standard deviation")
+    rng = np.random.default_rng(seed)
+    u = rng.random((samples, len(problem.germs)))
+    xi = np.empty_like(u)
+    for d, g in enumerate(problem.germs):
+        xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
+    t_setup = time.perf_counter()
+    sums, shift, solve_s, times, dt = None, None, 0.0, None, None
+    for start in range(0, samples, batch):
+        algebra = SampleAlgebra(problem, xi[start:start + batch])
+        u0 = np.stack([algebra.initial(f) for f in problem.fields])
+        label = f"{scene.name} MC {start + algebra.columns}/{samples}"
+        states, times, dt, s = _run(problem, algebra, u0, progress, label)
+        solve_s += s
+        arr = np.stack(states).transpose(0, 2, 1, 3)              # (n_t, N, F, S_batch)
+        if shift is None:
+            shift = arr.mean(axis=-1, keepdims=True)
+            sums = [np.zeros(arr.shape[:-1]) for _ in range(4)]
+        d = arr - shift
+        for k in range(4):
+            sums[k] += np.sum(d ** (k + 1), axis=-1)
+    n = float(samples)
+    m1, m2r, m3r, m4r = (s / n for s in sums)
+    mean = shift[..., 0] + m1
+    m2 = np.clip(m2r - m1 ** 2, 0.0, None)
+    m4 = m4r - 4 * m3r * m1 + 6 * m2r * m1 ** 2 - 3 * m1 ** 4
+    var = m2 * n / (n - 1)
+    std = np.sqrt(var)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        std_se = np.where(m2 > 0, np.sqrt(np.clip(m4 - m2 ** 2, 0, None) / n) / (2 * np.sqrt(m2)), 0.0)
+    timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
+               "total_s": time.perf_counter() - t_start}
+    meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt)
+    return Solution(problem.particles.x, times, mean, std, problem.fields,
+                    mean_se=np.sqrt(var / n), std_se=std_se, timings=timings, meta=meta)
+
+
+def collocation_nodes(problem: Problem, level: int, sparse: bool = False):
+    """Gauss nodes (Q, p) and weights for collocation at ``level``.
+
+    Tensor grid with ``min(level, cap_d) + 1`` points per germ, or a Smolyak
+    sparse grid of the same Gauss rules (chaospy) when ``sparse``.
+    """
+    if not problem.germs:
+        return np.zeros((1, 0)), np.ones(1)
+    if sparse:
+        import chaospy
+        joint = chaospy.J(*[g.dist for g in problem.germs])
+        nodes, weights = chaospy.generate_quadrature(level, joint, rule="gaussian", sparse=True)
+        return np.asarray(nodes).T.reshape(-1, len(problem.germs)), np.asarray(weights)
+    import itertools
+    rules = [g.gauss(min(level, cap) + 1) for g, cap in zip(problem.germs, problem.caps)]
+    nodes = np.array(list(itertools.product(*[r[0] for r in rules])))
+    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1)
+    return nodes.reshape(-1, len(problem.germs)), weights
+
+
+def collocation(scene, level: int | None = None, order: int | None = None, sparse: bool = False,
+                batch: int = 2000, progress: bool = False) -> Solution:
+    """Non-intrusive stochastic collocation with pseudo-spectral projection.
+
+    Runs the deterministic discretisation at Gauss nodes of the germs (level
+    defaults to the basis order) and projects onto the same PC basis as
+    :func:`solve`: ``û_l = Σ_q w_q u(ξ_q) Φ_l(ξ_q)``.
+    """
+    t_start = time.perf_counter()
+    scene = _scene(scene)
+    problem = Problem(scene)
+    basis = problem.basis(order)
+    level = int(scene.data["stochastic"]["order"] if order is None else order) if level is None else int(level)
+    nodes, weights = collocation_nodes(problem, level, sparse)
+    t_setup = time.perf_counter()
+    coeffs, solve_s, times, dt = None, 0.0, None, None
+    for start in range(0, nodes.shape[0], batch):
+        part = slice(start, start + batch)
+        algebra = SampleAlgebra(problem, nodes[part])
+        u0 = np.stack([algebra.initial(f) for f in problem.fields])
+        states, times, dt, s = _run(problem, algebra, u0, progress, f"{scene.name} collocation")
+        solve_s += s
+        proj = weights[part][:, None] * basis.evaluate(nodes[part])          # (Q_b, P)
+        c = np.stack(states).transpose(0, 2, 1, 3) @ proj                      # (n_t, N, F, P)
+        coeffs = c if coeffs is None else coeffs + c
+    timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
+               "total_s": time.perf_counter() - t_start}
+    meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,
+                 basis_size=basis.size, dt=dt)
+    return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
+                    problem.fields, coeffs=coeffs, timings=timings, meta=meta)

@@ -1,0 +1,216 @@
+"""The operator interface: PDE plugins declare fields and terms, the core computes.
+
+A PDE ``∂u/∂t = Σ terms`` (paper Eq. 1, 13) is declared as a sum of terms, each
+a constant times named coefficients times a product of factors; a factor is a
+field, a first spatial derivative of one, or its Laplacian.  Declarations read
+like the equation::
+
+    u = Field("u")
+    c = Param("c")
+    rhs = {"u": c * dx(u)}                       # u_t = c u_x      (Eq. 31)
+    rhs = {"u": -u * dx(u)}                      # u_t = −u u_x     (Eq. 35)
+    rhs = {"u": -u * dx(u) - v * dx(u, 1) + nu * laplacian(u)}   # Eq. 41
+
+A :class:`Param` is bound by the scene to a constant, a random input, an
+expression of inputs, a deterministic function of x, or a KL random field; the
+core turns it into the right Galerkin coupling (``E[a Φ_i Φ_l]``, or
+``E[ξ_m Φ_i Φ_l]`` per KL mode).  A product of two fields becomes the triple
+tensor ``E[Φ_i Φ_j Φ_l]``.  Plugins write no loops and no Galerkin algebra.
+"""
+from __future__ import annotations
+
+import numbers
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+
+# ----------------------------------------------------------------------- factors
+@dataclass(frozen=True)
+class FieldFactor:
+    """The field itself."""
+    field: str
+
+    def __str__(self):
+        return self.field
+
+
+@dataclass(frozen=True)
+class Derivative:
+    """``∂ field / ∂ x_axis`` by the SPH gradient (Eq. 14, 47; corrected by Eq. 27–28)."""
+    field: str
+    axis: int = 0
+
+    def __str__(self):
+        return f"d{'xyz'[self.axis]}({self.field})"
+
+
+@dataclass(frozen=True)
+class Laplacian:
+    """``Δ field`` (the gradient applied twice, paper App. B)."""
+    field: str
+
+    def __str__(self):
+        return f"laplacian({self.field})"
+
+
+Factor = FieldFactor | Derivative | Laplacian
+
+
+# ------------------------------------------------------------------------- terms
+class _Expr:
+    """Something that expands into a list of :class:`Term` (supports + − ×)."""
+
+    def terms(self) -> list["Term"]:
+        raise NotImplementedError
+
+    def __add__(self, other):
+        return Sum(self.terms() + _as_expr(other).terms())
+
+    def __radd__(self, other):
+        return _as_expr(other) + self
+
+    def __sub__(self, other):
+        return self + (-_as_expr(other))
+
+    def __rsub__(self, other):
+        return _as_expr(other) + (-self)
+
+    def __neg__(self):
+        return Sum([t.scaled(-1.0) for t in self.terms()])
+
+    def __mul__(self, other):
+        other = _as_expr(other)
+        return Sum([a.times(b) for a in self.terms() for b in other.terms()])
+
+    def __rmul__(self, other):
+        return _as_expr(other) * self
+
+
+@dataclass(frozen=True)
+class Term(_Expr):
+    """``constant × Π params × Π factors``: one additive term of a right-hand side."""
+
+    constant: float = 1.0
+    params: tuple = ()
+    factors: tuple = ()
+
+    def terms(self):
+        return [self]
+
+    def scaled(self, s: float) -> "Term":
+        return Term(self.constant * s, self.params, self.factors)
+
+    def times(self, other: "Term") -> "Term":
+        return Term(self.constant * other.constant, self.params + other.params,
+                    self.factors + other.factors)
+
+    def __str__(self):
+        parts = [f"{self.constant:g}"] if self.constant != 1 or not (self.params or self.factors) else []
+        return " * ".join(parts + list(self.params) + [str(f) for f in self.factors])
+
+
+@dataclass(frozen=True)
+class Sum(_Expr):
+    items: list
+
+    def terms(self):
+        return list(self.items)
+
+
+def _as_expr(obj) -> _Expr:
+    if isinstance(obj, _Expr):
+        return obj
+    if isinstance(obj, numbers.Real):
+        return Term(float(obj))
+    raise TypeError(f"cannot use {obj!r} in a term")
+
+
+class Field(_Expr):
+    """A field of the PDE (each particle carries its PC coefficients, Eq. 9)."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def terms(self):
+        return [Term(1.0, (), (FieldFactor(self.name),))]
+
+
+class Param(_Expr):
+    """A named coefficient, bound by the scene's ``[parameters]`` table."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def terms(self):
+        return [Term(1.0, (self.name,), ())]
+
+
+def _factor_expr(factor) -> _Expr:
+    return Term(1.0, (), (factor,))
+
+
+def dx(field: Field, axis: int = 0) -> _Expr:
+    """``∂field/∂x_axis`` (axis 0 = x, 1 = y, 2 = z)."""
+    return _factor_expr(Derivative(field.name, int(axis)))
+
+
+def dy(field: Field) -> _Expr:
+    return dx(field, 1)
+
+
+def dz(field: Field) -> _Expr:
+    return dx(field, 2)
+
+
+def laplacian(field: Field) -> _Expr:
+    return _factor_expr(Laplacian(field.name))
+
+
+# ---------------------------------------------------------------------- operator
+class Operator(ABC):
+    """Base class of a PDE plugin.
+
+    Class attributes
+    ----------------
+    name : str
+        Registry name used by scene files (``operator = "advection"``).
+    fields : tuple of str
+        The PDE's unknowns, in storage order.
+    parameters : dict
+        Parameter names and their defaults (``None`` = the scene must bind it).
+    dims : tuple of int
+        Spatial dimensions the PDE is defined in.
+    description : str
+        One line for ``ssph list``.
+    """
+
+    name: ClassVar[str]
+    fields: ClassVar[tuple] = ("u",)
+    parameters: ClassVar[dict] = {}
+    dims: ClassVar[tuple] = (1, 2, 3)
+    description: ClassVar[str] = ""
+
+    @abstractmethod
+    def rhs(self) -> dict:
+        """``{field: expression}`` with ``∂field/∂t = expression``."""
+
+    def exact(self, x, t, values: dict, initial: dict):
+        """Optional exact solution per sample, for validation.
+
+        ``x`` is (N, d); ``values`` maps parameter and input names to sample
+        arrays of shape (1, Q); ``initial`` maps each field to a callable
+        ``u0(x=..., y=...)`` taking coordinate arrays broadcastable to (N, Q)
+        (bound to the same samples, wrapped into periodic axes).  Return
+        ``{field: array (N, Q)}``, or ``None`` when no exact solution is known.
+        """
+        return None
+
+    def terms(self) -> dict[str, list[Term]]:
+        """The declared terms, expanded, per field (validated against ``fields``)."""
+        out = {}
+        declared = self.rhs()
+        for f in self.fields:
+            expr = declared.get(f, 0.0)
+            out[f] = [t for t in _as_expr(expr).terms() if t.constant != 0.0]
+        return out
