@@ -174,7 +174,7 @@ def multi_indices(n_germs: int, order: int, caps: Sequence[int] | None = None) -
 
     rec([], 0, order)
     rows.sort(key=lambda a: (sum(a), tuple(-v for v in a)))
-    return np.array(rows, dtype=np.int64).reshape(len(rows), n_germs)
+    return np.array(rows, dtype=np.int64).reshape(len(rows), n_germs)  # no germs: one row, the constant
 
 
 # -------------------------------------------------------------------------- basis
@@ -189,7 +189,8 @@ class PolynomialBasis:
 
     def __init__(self, germs: Sequence[Germ], indices: np.ndarray):
         self.germs = list(germs)
-        self.indices = np.asarray(indices, dtype=np.int64).reshape(-1, len(self.germs))
+        indices = np.asarray(indices, dtype=np.int64)
+        self.indices = indices.reshape(max(1, indices.shape[0]) if indices.ndim else 1, len(self.germs))
         if self.indices.shape[0] == 0 or self.indices[0].any():
             raise ValueError("the first multi-index must be the zero index")
         self.degree = self.indices.max(axis=0) if self.indices.size else np.zeros(0, int)
@@ -266,16 +267,19 @@ class PolynomialBasis:
         return self.coupling_matrix(lambda values: 1.0, list(range(self.dim)), extra=0)
 
     def coupling_matrix(self, func: Callable[[dict], np.ndarray], dims: Sequence[int],
-                        extra: int = 32) -> np.ndarray:
+                        extra: int = 32, physical: bool = True) -> np.ndarray:
         """``C_ij = E[a(ξ) Φ_i Φ_j]`` for a coefficient ``a`` of the germs ``dims`` (Alg. 4).
 
         ``func`` receives the physical values of the germs in ``dims`` at the
-        quadrature nodes (a dict keyed by germ name) and returns ``a`` there.
-        Germs outside ``dims`` contribute ``δ_{α_i,d α_j,d}``.
+        quadrature nodes (a dict keyed by germ name; the germ values themselves
+        when ``physical`` is false) and returns ``a`` there.  Germs outside
+        ``dims`` contribute ``δ_{α_i,d α_j,d}``.
         """
         dims = list(dims)
         nodes, weights = self.tensor_rule(dims, extra=extra)
-        a = np.broadcast_to(np.asarray(func(self.germ_values(dims, nodes)), float), weights.shape)
+        values = self.germ_values(dims, nodes) if physical else \
+            {self.germs[d].name: nodes[:, c] for c, d in enumerate(dims)}
+        a = np.broadcast_to(np.asarray(func(values), float), weights.shape)
         phi = np.ones((weights.size, self.size))
         for col, d in enumerate(dims):
             table = self.germs[d].evaluate(nodes[:, col], int(self.degree[d]))
@@ -289,7 +293,7 @@ class PolynomialBasis:
 
     def linear_coupling(self, germ: int) -> sp.csr_matrix:
         """``E[ξ_m Φ_i Φ_j]`` for germ ``m`` as a sparse matrix (KL coefficients, Eq. 29)."""
-        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=1)
+        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=1, physical=False)
         mat[np.abs(mat) < 1e-13] = 0.0
         return sp.csr_matrix(mat)
 

@@ -95,7 +95,7 @@ CUBIC_SPLINE = Kernel(
 
 QUINTIC = Kernel(
     "quintic", 3.0, _quintic, _dquintic,
-    {1: 1.0 / 120.0, 2: 7.0 / (478.0 * math.pi), 3: 3.0 / (359.0 * math.pi)},
+    {1: 1.0 / 120.0, 2: 7.0 / (478.0 * math.pi), 3: 1.0 / (120.0 * math.pi)},
 )
 
 

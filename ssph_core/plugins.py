@@ -14,6 +14,7 @@ import importlib
 import os
 import warnings
 from dataclasses import dataclass
+from contextlib import contextmanager
 from functools import lru_cache
 
 import pluggy
@@ -136,7 +137,29 @@ def _load_entry_points(pm: pluggy.PluginManager, strict: bool) -> None:
         ORIGINS[ep.name] = f"{dist} (entry point {ep.name} = {ep.value})"
 
 
+_ACTIVE: list[Registry] = []
+
+
 @lru_cache(maxsize=1)
-def registry() -> Registry:
-    """The process-wide registry (built on first use)."""
+def _default_registry() -> Registry:
     return Registry(make_plugin_manager())
+
+
+def registry() -> Registry:
+    """The registry in use: the innermost :func:`activate`d one, else the process-wide default."""
+    return _ACTIVE[-1] if _ACTIVE else _default_registry()
+
+
+@contextmanager
+def activate(*extra_plugins, load_entry_points: bool = False):
+    """Run with a registry that also holds ``extra_plugins`` (for plugin authors' tests)::
+
+        with ssph_core.plugins.activate(my_plugin_module):
+            sol = ssph_core.solve(ssph_core.load_scene("my-scene.toml"))
+    """
+    reg = Registry(make_plugin_manager(extra_plugins, load_entry_points=load_entry_points))
+    _ACTIVE.append(reg)
+    try:
+        yield reg
+    finally:
+        _ACTIVE.remove(reg)

@@ -1,0 +1,106 @@
+import numpy as np
+import pytest
+
+import ssph_core
+from ssph_core.reference import errors, mc_band
+
+
+def closed_form(x, t, mu=0.06, sigma=0.1, k=2 * np.pi):
+    a = k * sigma * t
+    th = x + mu * t
+    mean = np.exp(-a * a / 2) * np.sin(k * th)
+    var = 0.5 * (1 - np.exp(-2 * a * a) * np.cos(2 * k * th)) - np.exp(-a * a) * np.sin(k * th) ** 2
+    return mean, np.sqrt(var)
+
+
+def test_gaussian_speed_matches_closed_form(small):
+    scene = small("advection-gaussian", stochastic__order=4, particles__n=[256], time__dt=1e-3)
+    sol = ssph_core.solve(scene)
+    mean, std = closed_form(sol.x[:, 0], sol.t[-1])
+    assert ssph_core.relative_l2(sol.mean[-1, :, 0], mean) < 2e-4
+    assert ssph_core.relative_l2(sol.std[-1, :, 0], std) < 2e-3
+    # the quadrature reference agrees with the closed form to round-off
+    ref = ssph_core.exact(scene)
+    assert ssph_core.relative_l2(ref.mean[-1, :, 0], mean) < 1e-12
+    assert ssph_core.relative_l2(ref.std[-1, :, 0], std) < 1e-10
+    assert sol.t[0] == 0 and sol.t[-1] == pytest.approx(0.5)
+
+
+def test_error_falls_with_order(small):
+    scene = small("advection-gaussian")
+    ref = ssph_core.exact(scene)
+    errs = [errors(ssph_core.solve(scene, order=q), ref)["std"] for q in (1, 2, 3)]
+    assert errs[0] > errs[1] > errs[2]
+
+
+def test_gradient_correction_matters(small):
+    scene = small("advection-gaussian", particles__n=[256], time__dt=1e-3)
+    ref = ssph_core.exact(scene)
+    with_c = errors(ssph_core.solve(scene), ref)["mean"]
+    without = errors(ssph_core.solve(scene.with_overrides({"particles.correction": False})), ref)["mean"]
+    assert without > 20 * with_c
+
+
+def test_lognormal_speed_against_gauss_hermite(small):
+    scene = small("advection-lognormal", stochastic__order=3)
+    sol = ssph_core.solve(scene)
+    ref = ssph_core.exact(scene)
+    e = errors(sol, ref)
+    assert e["mean"] < 1e-2 and e["std"] < 0.25     # order 3: the Hermite tail truncation dominates std
+    assert errors(ssph_core.solve(scene, order=6), ref)["std"] < e["std"]
+
+
+def test_random_initial_data_s_sph_mc_and_collocation_agree(small):
+    scene = small("advection-random-ic", stochastic__order=3)
+    ref = ssph_core.exact(scene)
+    sol = ssph_core.solve(scene)
+    col = ssph_core.collocation(scene)
+    mc = ssph_core.monte_carlo(scene, samples=400, seed=1, batch=150)
+    assert errors(sol, ref)["mean"] < 1e-3 and errors(sol, ref)["std"] < 2e-2
+    assert errors(col, ref)["mean"] < 1e-3
+    band = mc_band(mc, ref)
+    e = errors(mc, ref)
+    assert e["mean"] < 3 * band["mean"] and e["std"] < 3 * band["std"]
+
+
+def test_monte_carlo_reproducible_and_independent_of_batch(small):
+    scene = small("advection-gaussian", stochastic__order=1)
+    a = ssph_core.monte_carlo(scene, samples=60, seed=5, batch=60)
+    b = ssph_core.monte_carlo(scene, samples=60, seed=5, batch=25)
+    assert np.allclose(a.mean, b.mean, atol=1e-13) and np.allclose(a.std, b.std, atol=1e-13)
+    c = ssph_core.monte_carlo(scene, samples=60, seed=6)
+    assert not np.allclose(a.mean, c.mean)
+
+
+def test_random_field_initial_condition(small):
+    scene = small("advection-random-field", stochastic__order=2, stochastic__fields__u0__length=0.05)
+    sol = ssph_core.solve(scene)
+    kl = sol.meta["problem"]["kl"]["u0"]
+    assert kl["modes"] == 5 and 0 < kl["captured_energy"] < 1
+    mc = ssph_core.monte_carlo(scene, samples=400, seed=0)
+    band = mc_band(mc, sol)
+    e = errors(sol, mc)
+    assert e["mean"] < 3 * band["mean"] and e["std"] < 3 * band["std"]
+    # at t = 0 the S-SPH std is the truncated field's std exactly
+    p_std = np.sqrt(np.sum(np.asarray(sol.coeffs[0, :, 0, 1:]) ** 2, axis=1))
+    assert np.allclose(sol.std[0, :, 0], p_std)
+
+
+def test_solution_save_load_roundtrip(small, tmp_path):
+    sol = ssph_core.solve(small("advection-gaussian", stochastic__order=1))
+    sol.save(tmp_path / "out")
+    back = ssph_core.Solution.load(tmp_path / "out")
+    for key in ("x", "t", "mean", "std", "coeffs"):
+        assert np.array_equal(getattr(sol, key), getattr(back, key))
+    assert back.fields == ("u",) and back.timings == pytest.approx(sol.timings)
+    assert back.meta["scene"]["name"] == "advection-gaussian"
+    assert not list((tmp_path / "out").glob(".*tmp"))
+
+
+def test_unstable_run_stops_with_error_not_nans(small, tmp_path):
+    from ssph_core.cli import main
+    scene = "advection-lognormal"
+    code = main(["run", scene, "--quiet", "--set", "time.integrator='heun'", "--set", "particles.n=[128]",
+                 "--set", "time.dt=0.01", "--out", str(tmp_path / "o")])
+    assert code == 1
+    assert not (tmp_path / "o" / "solution.npz").exists()

@@ -1,0 +1,131 @@
+import itertools
+import math
+
+import chaospy
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from ssph_core.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
+from ssph_core.errors import SceneError
+
+DISTS = {
+    "Normal": {"mu": 0.3, "sigma": 0.2},
+    "LogNormal": {"mu": -1.0, "sigma": 0.4},
+    "Uniform": {"lower": -2.0, "upper": 3.0},
+    "Gamma": {"shape": 2.0},
+    "Beta": {"alpha": 2.0, "beta": 3.0},
+}
+
+
+def germ(name, kind):
+    params = DISTS[kind]
+    return askey_germ(name, make_distribution(name, {"dist": kind, **params}), params)
+
+
+def brute(germs, indices, func, n=24):
+    """Brute-force tensor Gauss quadrature of func(phi_rows) over all germs."""
+    rules = [g.gauss(n) for g in germs]
+    nodes = np.array(list(itertools.product(*[r[0] for r in rules])))
+    w = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1)
+    b = PolynomialBasis(germs, indices)
+    return func(b.evaluate(nodes), nodes, w)
+
+
+@pytest.mark.parametrize("kind", sorted(DISTS))
+def test_families_are_orthonormal(kind):
+    g = germ("a", kind)
+    nodes, w = g.gauss(20)
+    phi = g.evaluate(nodes, 6)
+    assert np.allclose(phi.T @ (w[:, None] * phi), np.eye(7), atol=1e-8)
+
+
+def test_germ_families_follow_the_askey_scheme():
+    assert germ("a", "Normal").family == "Hermite"
+    assert germ("a", "LogNormal").family.startswith("Hermite")
+    assert germ("a", "Uniform").family == "Legendre"
+    assert "Stieltjes" in germ("a", "Gamma").family
+    # the lognormal germ maps the underlying normal to the variable itself
+    g = germ("a", "LogNormal")
+    assert g.to_value(np.array([0.0]))[0] == pytest.approx(math.exp(-1.0))
+
+
+@given(p=st.integers(1, 4), q=st.integers(0, 5))
+def test_total_degree_set_size(p, q):
+    idx = multi_indices(p, q)
+    assert len(idx) == math.comb(p + q, q)
+    assert not idx[0].any() and idx.sum(axis=1).max(initial=0) <= q
+
+
+def test_anisotropic_caps():
+    idx = multi_indices(3, 4, caps=[4, 1, 1])
+    assert idx[:, 1].max() == 1 and idx[:, 2].max() == 1 and idx[:, 0].max() == 4
+
+
+index_sets = st.tuples(st.lists(st.sampled_from(sorted(DISTS)), min_size=1, max_size=3),
+                       st.integers(0, 3), st.lists(st.integers(0, 3), min_size=3, max_size=3))
+
+
+@settings(max_examples=25, deadline=None)
+@given(case=index_sets)
+def test_triple_tensor_matches_brute_force(case):
+    kinds, q, caps = case
+    germs = [germ(f"g{i}", k) for i, k in enumerate(kinds)]
+    idx = multi_indices(len(germs), q, caps[: len(germs)])
+    b = PolynomialBasis(germs, idx)
+    i, j, k, v = b.triple_tensor()
+    dense = np.zeros((b.size,) * 3)
+    dense[i, j, k] = v
+    ref = brute(germs, idx, lambda phi, nodes, w: np.einsum("q,qi,qj,qk->ijk", w, phi, phi, phi), n=10)
+    assert np.allclose(dense, ref, atol=1e-8)
+    assert np.allclose(b.mass_matrix(), np.eye(b.size), atol=1e-8)
+
+
+@settings(max_examples=20, deadline=None)
+@given(case=index_sets, m=st.integers(0, 2))
+def test_linear_and_coefficient_couplings_match_brute_force(case, m):
+    kinds, q, caps = case
+    germs = [germ(f"g{i}", k) for i, k in enumerate(kinds)]
+    m = m % len(germs)
+    idx = multi_indices(len(germs), q, caps[: len(germs)])
+    b = PolynomialBasis(germs, idx)
+    lin = b.linear_coupling(m).toarray()
+    ref = brute(germs, idx, lambda phi, nodes, w: np.einsum("q,q,qi,qj->ij", w, nodes[:, m], phi, phi))
+    assert np.allclose(lin, ref, atol=1e-8)
+    name = germs[m].name
+    coef = b.coupling_matrix(lambda values: np.exp(0.3 * values[name]) + values[name] ** 2, [m])
+    vals = germs[m].to_value
+    ref = brute(germs, idx, lambda phi, nodes, w: np.einsum(
+        "q,q,qi,qj->ij", w, np.exp(0.3 * vals(nodes[:, m])) + vals(nodes[:, m]) ** 2, phi, phi), n=40)
+    assert np.allclose(coef, ref, rtol=1e-7, atol=1e-8)
+
+
+def test_gaussian_coefficient_matrix_is_tridiagonal_with_gauss_node_eigenvalues():
+    g = germ("c", "Normal")
+    b = PolynomialBasis([g], multi_indices(1, 5))
+    c = b.coupling_matrix(lambda v: v["c"], [0])
+    assert np.allclose(np.triu(c, 2), 0) and np.allclose(np.tril(c, -2), 0)
+    nodes, _ = g.gauss(6)
+    assert np.allclose(np.sort(np.linalg.eigvalsh(c)), np.sort(g.to_value(nodes)))
+
+
+def test_projection_mean_variance_and_evaluation_roundtrip():
+    germs = [germ("a", "Normal"), germ("b", "Uniform")]
+    b = PolynomialBasis(germs, multi_indices(2, 4))
+    nodes, w = b.tensor_rule([0, 1])
+    vals = b.germ_values([0, 1], nodes)
+    f = (vals["a"] ** 2 * vals["b"] + 3.0)[None, :]          # a polynomial of degree 3
+    coeffs = b.project(f, [0, 1], nodes, w)
+    xi = np.array([[0.3, -0.2], [1.5, 0.7]])
+    v = b.germ_values([0, 1], xi)
+    assert np.allclose(b.evaluate(xi) @ coeffs[0], v["a"] ** 2 * v["b"] + 3.0)
+    mean_ref = f[0] @ w
+    assert b.mean(coeffs)[0] == pytest.approx(mean_ref)
+    assert b.variance(coeffs)[0] == pytest.approx(((f[0] - mean_ref) ** 2) @ w)
+
+
+def test_unknown_distribution_and_bad_parameters():
+    with pytest.raises(SceneError, match="Normal"):
+        make_distribution("stochastic.inputs.c", {"dist": "Normall"})
+    with pytest.raises(SceneError, match="sigmaa"):
+        make_distribution("stochastic.inputs.c", {"dist": "Normal", "sigmaa": 1})

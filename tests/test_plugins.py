@@ -1,0 +1,96 @@
+import types
+
+import numpy as np
+import pytest
+
+import ssph_core
+from ssph_core import plugins
+from ssph_core.errors import PluginError
+from ssph_core.hookspecs import hookimpl
+from ssph_core.terms import Field, Operator, Param
+
+
+class Decay(Operator):
+    """u_t = -k u: no derivative at all; exact u0 exp(-k t)."""
+    name = "decay"
+    fields = ("u",)
+    parameters = {"k": None}
+    description = "u_t = -k u"
+
+    def rhs(self):
+        return {"u": -Param("k") * Field("u")}
+
+    def exact(self, x, t, values, initial):
+        return {"u": initial["u"](x=x[:, :1]) * np.exp(-values["k"] * t)}
+
+
+def third_party(**hooks):
+    mod = types.ModuleType("ssph_third_party")
+    for name, fn in hooks.items():
+        setattr(mod, name, hookimpl(fn))
+    return mod
+
+
+def test_third_party_operator_registers_and_runs(tmp_path):
+    mod = third_party(ssph_operators=lambda: [Decay])
+    with plugins.activate(mod) as reg:
+        assert reg.entries["operators"]["decay"].obj is Decay
+        run_decay(tmp_path)
+    with pytest.raises(ssph_core.SceneError, match="unknown operator"):
+        run_decay(tmp_path)
+
+
+def run_decay(tmp_path):
+    scene = tmp_path / "decay.toml"
+    scene.write_text('name = "decay"\noperator = "decay"\n[domain]\nlower = [0.0]\nupper = [1.0]\n'
+                     'periodic = [true]\n[particles]\nn = [16]\n[time]\ndt = 0.01\nt_end = 1.0\n'
+                     '[stochastic]\norder = 4\n[stochastic.inputs.k]\ndist = "Uniform"\nlower = 0.5\nupper = 1.5\n'
+                     '[initial]\nu = "1 + x"\n')
+    s = ssph_core.load_scene(str(scene))
+    sol = ssph_core.solve(s)
+    ref = ssph_core.exact(s)
+    e = ssph_core.errors(sol, ref)
+    assert e["mean"] < 1e-4 and e["std"] < 1e-3     # Heun at dt = 0.01: O(dt²) in time
+    p = ssph_core.problem.Problem(s)
+    assert p.germs[0].family == "Legendre"
+
+
+def test_misspelt_hook_fails_loudly():
+    mod = third_party(ssph_operater=lambda: [Decay])
+    with pytest.raises(PluginError, match="ssph_operater"):
+        plugins.make_plugin_manager([mod], load_entry_points=False)
+
+
+def test_duplicate_operator_names_are_an_error_naming_both():
+    class Fake(Decay):
+        name = "advection"
+    mod = third_party(ssph_operators=lambda: [Fake])
+    with pytest.raises(PluginError, match="advection.*twice"):
+        plugins.Registry(plugins.make_plugin_manager([mod], load_entry_points=False))
+
+
+def test_a_third_party_basis_is_used_by_name():
+    from ssph_core.basis import Germ
+    import chaospy
+    calls = []
+
+    def legendre_everything(name, dist, params):   # an isoprobabilistic map to a uniform germ
+        calls.append(name)
+        return Germ(name, chaospy.Uniform(-1, 1), lambda xi: np.asarray(dist.inv((xi + 1) / 2)).ravel(),
+                    "Legendre (isoprobabilistic)")
+    mod = third_party(ssph_bases=lambda: {"uniform-map": legendre_everything})
+    with plugins.activate(mod):
+        s = ssph_core.load_scene("advection-gaussian", {"stochastic.basis": "uniform-map", "particles.n": [64],
+                                                       "stochastic.order": 6, "time.dt": 4e-3})
+        sol = ssph_core.solve(s)
+    assert calls == ["c"]
+    e = ssph_core.errors(sol, ssph_core.exact(ssph_core.load_scene("advection-gaussian", {"particles.n": [64],
+                                                                                       "time.dt": 4e-3})))
+    assert e["mean"] < 5e-3
+
+
+def test_list_shows_origins(capsys):
+    from ssph_core.cli import main
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "advection" in out and "built-in ssph_plugins.advection" in out and "advection-random-field" in out
