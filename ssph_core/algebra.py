@@ -27,32 +27,41 @@ class GalerkinAlgebra:
     def __init__(self, problem: Problem, basis: PolynomialBasis):
         self.problem, self.basis = problem, basis
         self.columns = basis.size
-        self._apply = {name: self._prepare(c) for name, c in problem.coefficients.items()}
+        self._apply = {}
         self.triple = None
         if problem.needs_product():
             i, j, k, v = basis.triple_tensor()
             self.triple = TripleProduct(i, j, k, v, basis.size)
             problem.built.append("triple_tensor")
 
-    def _prepare(self, c: Coefficient):
+    def _matrix(self, c: Coefficient) -> np.ndarray:
+        key = ("matrix", c.name)
+        if key not in self._apply:
+            self._apply[key] = self.basis.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims)
+            self.problem.built.append(f"coupling:{c.name}")
+        return self._apply[key]
+
+    def _prepare(self, c: Coefficient, scale: float):
         b = self.basis
         if c.kind == "constant":
-            return lambda X, a=c.value: a * X
+            return lambda X, a=scale * c.value: a * X
         if c.kind == "spatial":
-            return lambda X, a=c.value[:, None]: a * X
+            return lambda X, a=scale * c.value[:, None]: a * X
         if c.kind == "random":
-            mat = b.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims)
-            self.problem.built.append(f"coupling:{c.name}")
-            if np.count_nonzero(np.abs(mat) > 1e-14 * np.abs(mat).max()) < 0.25 * mat.size:
-                mat = sp.csr_matrix(np.where(np.abs(mat) > 1e-14 * np.abs(mat).max(), mat, 0.0))
-                return lambda X, m=mat.T.tocsr(): (m @ X.T).T
+            mat = scale * self._matrix(c)
+            big = np.abs(mat) > 1e-14 * max(np.abs(mat).max(), 1e-300)
+            if np.count_nonzero(big) < 0.25 * mat.size:
+                mat = sp.csr_matrix(np.where(big, mat, 0.0)).T.tocsr()
+                return lambda X, m=mat: (m @ X.T).T
             return lambda X, m=mat: X @ m
         if c.kind == "field":
-            kl = self.problem.kl_expansion(c.name)
-            mean = self.problem.field_mean(c.name)[:, None]
-            mats = [b.linear_coupling(d) for d in c.dims]
-            self.problem.built.append(f"coupling:{c.name}")
-            modes = kl.modes
+            mean = scale * self.problem.field_mean(c.name)[:, None]
+            modes = scale * self.problem.kl_expansion(c.name).modes
+            key = ("linear", c.name)
+            if key not in self._apply:
+                self._apply[key] = [b.linear_coupling(d).T.tocsr() for d in c.dims]
+                self.problem.built.append(f"coupling:{c.name}")
+            mats = self._apply[key]
 
             def apply(X):
                 out = mean * X
@@ -62,8 +71,12 @@ class GalerkinAlgebra:
             return apply
         raise ValueError(c.kind)
 
-    def coefficient(self, name: str, X: np.ndarray) -> np.ndarray:
-        return self._apply[name](X)
+    def coefficient_fn(self, name: str, scale: float = 1.0):
+        """``X ↦ scale · (a X)`` for coefficient ``name``, the scale folded into its coupling."""
+        key = (name, float(scale))
+        if key not in self._apply:
+            self._apply[key] = self._prepare(self.problem.coefficients[name], float(scale))
+        return self._apply[key]
 
     def product(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self.triple(X, Y)
@@ -106,6 +119,7 @@ class SampleAlgebra:
         self.xi = np.asarray(xi, float).reshape(-1, len(problem.germs))
         self.columns = self.xi.shape[0]
         self._values = {name: self._prepare(c) for name, c in problem.coefficients.items()}
+        self._fns = {}
 
     def _prepare(self, c: Coefficient):
         p = self.problem
@@ -121,8 +135,13 @@ class SampleAlgebra:
             return p.field_mean(c.name)[:, None] + kl.modes @ self.xi[:, list(c.dims)].T
         raise ValueError(c.kind)
 
-    def coefficient(self, name: str, X: np.ndarray) -> np.ndarray:
-        return self._values[name] * X
+    def coefficient_fn(self, name: str, scale: float = 1.0):
+        """``X ↦ scale · a X`` pointwise."""
+        key = (name, float(scale))
+        if key not in self._fns:
+            a = scale * self._values[name]
+            self._fns[key] = lambda X, a=a: a * X
+        return self._fns[key]
 
     @staticmethod
     def product(X, Y):

@@ -15,9 +15,16 @@ from .terms import FieldFactor
 
 
 def build_rhs(problem: Problem, algebra):
-    """Return ``rhs(t, U)`` for a state ``U`` of shape (fields, particles, columns)."""
+    """Return ``rhs(t, U)`` for a state ``U`` of shape (fields, particles, columns).
+
+    A term's constant is folded into its first coefficient's coupling (so
+    ``−c ∂u/∂x`` costs one matrix product, not two); each distinct derivative
+    used by several terms is applied once per call; the result is always a
+    new array (integrators update it in place).
+    """
     index = {f: k for k, f in enumerate(problem.fields)}
     plan = []
+    uses = {}
     for f in problem.fields:
         terms = []
         for term in problem.terms[f]:
@@ -25,25 +32,47 @@ def build_rhs(problem: Problem, algebra):
             for factor in term.factors:
                 mat = None if isinstance(factor, FieldFactor) else problem.derivative_matrix(factor)
                 mats.append((factor, index[factor.field], mat))
-            terms.append((term.constant, term.params, mats))
+                uses[factor] = uses.get(factor, 0) + 1
+            fns = [algebra.coefficient_fn(p, term.constant if n == 0 else 1.0) for n, p in enumerate(term.params)]
+            leftover = 1.0 if term.params else term.constant
+            terms.append((leftover, fns, mats))
         plan.append(terms)
     one = algebra.one() if any(not mats for terms in plan for _, _, mats in terms) else None
+    shared = {factor for factor, n in uses.items() if n > 1}
 
     def rhs(t, U):
-        out = np.zeros_like(U)
         cache = {}
-        for k, terms in enumerate(plan):
-            for constant, params, mats in terms:
-                value = None
+        results = []
+        for terms in plan:
+            acc, fresh = None, False      # fresh: acc is a new array that rhs may hand out
+            for constant, fns, mats in terms:
+                value, new = None, False
                 for factor, fi, mat in mats:
-                    if factor not in cache:
-                        cache[factor] = U[fi] if mat is None else mat @ U[fi]
-                    value = cache[factor] if value is None else algebra.product(value, cache[factor])
+                    if factor in cache:
+                        arr, made = cache[factor], False
+                    else:
+                        arr, made = (U[fi], False) if mat is None else (mat @ U[fi], True)
+                        if factor in shared:
+                            cache[factor], made = arr, False
+                    if value is None:
+                        value, new = arr, made
+                    else:
+                        value, new = algebra.product(value, arr), True
                 if value is None:
                     value = one
-                for p in params:
-                    value = algebra.coefficient(p, value)
-                out[k] += constant * value
-        return out
+                for fn in fns:
+                    value, new = fn(value), True
+                if constant != 1.0:
+                    value, new = constant * value, True
+                if acc is None:
+                    acc, fresh = value, new
+                elif fresh:
+                    acc += value
+                else:
+                    acc, fresh = acc + value, True
+            if acc is None:
+                acc, fresh = np.zeros_like(U[0]), True
+            results.append(acc if fresh else acc.copy())
+        return results[0][None] if len(results) == 1 else np.stack(results)
 
     return rhs

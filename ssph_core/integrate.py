@@ -25,8 +25,12 @@ from .errors import StabilityError
 def heun(rhs, t, u, dt):
     """Alg. 3: Euler predictor, trapezoidal corrector."""
     r0 = rhs(t, u)
-    r1 = rhs(t + dt, u + dt * r0)
-    return u + 0.5 * dt * (r0 + r1)
+    predictor = r0 * dt
+    predictor += u
+    r0 += rhs(t + dt, predictor)
+    r0 *= 0.5 * dt
+    r0 += u
+    return r0
 
 
 def ssprk3(rhs, t, u, dt):
@@ -91,23 +95,26 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
               progress: Callable[[int], None] | None = None, growth_limit: float = 1e6) -> list[np.ndarray]:
     """March ``u0`` for ``n_steps`` steps; return copies of the state at ``snapshot_steps``.
 
-    The state is checked after every step: a non-finite value, or growth past
+    The state is checked after every step: a non-finite value, or an RMS past
     ``growth_limit × max(1, max|u0|)``, stops the run with a StabilityError that
     names the step, the time, the field and a smaller step to try.
     """
     u = np.array(u0, dtype=float)
-    limit = growth_limit * max(1.0, float(np.abs(u).max()) if u.size else 1.0)
+    flat = u.size
+    # one BLAS pass per step: ‖u‖² is non-finite iff some entry is, and bounds every |u_i|
+    limit2 = (growth_limit * max(1.0, float(np.abs(u).max()) if flat else 1.0)) ** 2 * max(flat, 1)
     out = [u.copy()] if 0 in snapshot_steps else []
     wanted = set(int(s) for s in snapshot_steps)
     t = 0.0
     for n in range(1, n_steps + 1):
         u = step(rhs, t, u, dt)
         t = n * dt
-        peak = float(np.abs(u).max())
-        if not peak <= limit:
+        v = u.reshape(-1)
+        if not float(v @ v) <= limit2:
             per_field = [np.abs(u[f]).max() for f in range(u.shape[0])]
             bad = int(np.argmax(np.nan_to_num(per_field, nan=np.inf)))
-            what = "non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"
+            peak = per_field[bad]
+            what = "became non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"
             raise StabilityError(
                 f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
                 f"{fields[bad]!r} {what}. time.dt = {dt:g} is probably above the stability limit of the "

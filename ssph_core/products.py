@@ -43,3 +43,4 @@ class TripleProduct:
     def compile(self) -> None:
         """Trigger (or load from cache) the compilation on a tiny input."""
         self(np.zeros((1, self.size)), np.zeros((1, self.size)))
+

@@ -20,11 +20,13 @@ from .algebra import GalerkinAlgebra, SampleAlgebra
 from .assemble import build_rhs
 from .integrate import Progress, integrate, time_grid
 from .problem import Problem
+from .runtime import keep_large_allocations
 from .scene import Scene, load_scene
 from .solution import Solution
 
 
 def _scene(scene) -> Scene:
+    keep_large_allocations()
     return scene if isinstance(scene, Scene) else load_scene(scene)
 
 
@@ -112,8 +114,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
             shift = arr.mean(axis=-1, keepdims=True)
             sums = [np.zeros(arr.shape[:-1]) for _ in range(4)]
         d = arr - shift
-        for k in range(4):
-            sums[k] += np.sum(d ** (k + 1), axis=-1)
+        d2 = d * d
+        for k, power in enumerate((d, d2, d2 * d, d2 * d2)):
+            sums[k] += power.sum(axis=-1)
     n = float(samples)
     m1, m2r, m3r, m4r = (s / n for s in sums)
     mean = shift[..., 0] + m1

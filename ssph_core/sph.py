@@ -118,5 +118,10 @@ def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
     for a in range(d):
         off = sp.coo_matrix((weights[:, a], (pairs.i, pairs.j)), shape=(n, n)).tocsr()
         diag = -np.asarray(off.sum(axis=1)).ravel()
-        mats.append((off + sp.diags(diag)).tocsr())
+        # on symmetric stencils the diagonal cancels to round-off: store no such entries
+        scale = np.asarray(abs(off).max(axis=1).todense()).ravel()
+        diag[np.abs(diag) <= 1e-13 * scale] = 0.0
+        mat = (off + sp.diags(diag)).tocsr()
+        mat.eliminate_zeros()
+        mats.append(mat)
     return mats
