@@ -33,7 +33,7 @@ def _load(args):
 def _try_exact(scene):
     from .reference import exact
     try:
-        return exact(scene)
+        return exact(scene, last_only=True)
     except SSPHError:
         return None
 
@@ -138,9 +138,14 @@ def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
                                   ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
         else:
             out["matched"] = None
-    else:
-        e = errors(main, mc)
-        out["ssph"]["within_band"] = {"mean": e["mean"] <= band["mean"], "std": e["std"] <= band["std"]}
+    vs_mc = errors(main, mc)
+    mc_band_own = mc_band(mc)
+    out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],
+                         "band_mean": mc_band_own["mean"], "band_std": mc_band_own["std"],
+                         "within_band": {"mean": vs_mc["mean"] <= mc_band_own["mean"],
+                                         "std": vs_mc["std"] <= mc_band_own["std"]},
+                         "within_2x_band": {"mean": vs_mc["mean"] <= 2 * mc_band_own["mean"],
+                                            "std": vs_mc["std"] <= 2 * mc_band_own["std"]}}
     return out
 
 
@@ -156,6 +161,8 @@ def cmd_compare(args) -> int:
         errs = f"mean {d['error_mean']:.3e}, std {d['error_std']:.3e}" if "error_mean" in d else "(reference)"
         print(f"  {key:<12} solve {d['solve_s']:9.4f} s   error {errs}")
     print(f"  MC standard-error band: mean {out['monte_carlo']['band_mean']:.3e}, std {out['monte_carlo']['band_std']:.3e}")
+    v = out["ssph_vs_mc"]
+    print(f"  S-SPH vs MC: mean {v['mean']:.3e} (band {v['band_mean']:.3e}), std {v['std']:.3e} (band {v['band_std']:.3e})")
     print(f"  solve-time ratio MC / S-SPH (order {out['ssph']['order']}): {out['ratio_mc_over_ssph']:.1f}x")
     if out.get("matched"):
         m = out["matched"]

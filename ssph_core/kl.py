@@ -39,6 +39,27 @@ class KLExpansion:
     modes: np.ndarray         # (N, M), already scaled by sqrt(eigenvalue)
     captured: float           # fraction of the total variance kept
     total_variance: float     # ∫ Var κ dx
+    x: np.ndarray = None      # (N, d) Nyström nodes
+    weights: np.ndarray = None
+    variance: float = 0.0
+    length: float = 1.0
+    covariance: str = "squared_exponential"
+
+    def modes_at(self, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        """``√λ_k ψ_k`` at arbitrary points by Nyström interpolation, shape (n_points, M).
+
+        ``ψ_k(x) = λ_k⁻¹ Σ_j C(x, x_j) V_j ψ_k(x_j)``, which reproduces the
+        modes exactly at the particles.
+        """
+        points = np.asarray(points, float).reshape(-1, self.x.shape[1])
+        coef = self.weights[:, None] * self.modes / self.eigenvalues[None, :]
+        out = np.empty((points.shape[0], self.modes.shape[1]))
+        corr = COVARIANCES[self.covariance]
+        for start in range(0, points.shape[0], chunk):
+            p = points[start:start + chunk]
+            d = np.sqrt(((p[:, None, :] - self.x[None, :, :]) ** 2).sum(-1))
+            out[start:start + chunk] = (self.variance * corr(d, self.length)) @ coef
+        return out
 
 
 def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: float,
@@ -79,4 +100,9 @@ def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: f
         modes = int(min(np.searchsorted(frac, energy - 1e-12) + 1, n))
     lam, vec = lam[:modes], vec[:, :modes]
     psi = vec / sw[:, None]
-    return KLExpansion(lam, psi * np.sqrt(lam)[None, :], float(lam.sum() / total), total)
+    if np.any(lam <= 0):
+        raise SceneError(f"{key}: only {int(np.sum(lam > 0))} modes have a positive eigenvalue; "
+                         f"ask for fewer modes")
+    return KLExpansion(lam, psi * np.sqrt(lam)[None, :], float(lam.sum() / total), total,
+                       x=np.asarray(x, float), weights=np.asarray(volume, float), variance=float(variance),
+                       length=float(length), covariance=covariance)

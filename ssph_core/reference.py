@@ -11,34 +11,29 @@ import numpy as np
 
 from .errors import SSPHError
 from .integrate import time_grid
+from .expressions import parse
 from .problem import Problem
 from .scene import Scene
 from .solution import Solution
 
 
-def exact(scene: Scene, points: int = 240, budget: int = 40_000) -> Solution:
+def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool = False) -> Solution:
     """Exact mean and std of a scene whose operator provides ``exact``.
 
-    Each germ gets ``points`` Gauss nodes (fewer when the tensor grid would
-    exceed ``budget`` nodes).  Raises SSPHError when the operator has no exact solution for the scene
-    (e.g. an initial condition that is a KL random field known only at the
-    particles).
+    Quadrature: see :func:`_reference_rule`.  A KL random field in an initial
+    condition is evaluated off the particles by Nyström interpolation of its
+    modes, so the reference is exact for the truncated field.  Raises
+    SSPHError when the operator has no exact solution for the scene, or a KL
+    field is a coefficient.  ``last_only`` computes the final snapshot only.
     """
     from .solvers import _scene
     scene = _scene(scene)
     problem = Problem(scene)
     op = problem.operator
-    if any(c.kind == "field" for c in problem.coefficients.values()) or \
-            any(n in problem.field_names for e in problem.initial_exprs.values() for n in e.names):
-        raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field enters it)")
+    if any(c.kind == "field" for c in problem.coefficients.values()):
+        raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
+    nodes, weights = _reference_rule(problem, points, budget)
     dims = tuple(range(len(problem.germs)))
-    n_per = points
-    while n_per ** max(1, len(dims)) > budget and n_per > 2:
-        n_per -= 1
-    import itertools
-    rules = [g.gauss(n_per) for g in problem.germs]
-    nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(dims))
-    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)
     values = {}
     for pname, expr in problem.param_exprs.items():
         values[pname] = problem.evaluate(expr, nodes, dims)[:1] if not (expr.names & set(problem.coords)) \
@@ -49,28 +44,57 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000) -> Solution:
             values[name] = problem.germs[d].to_value(nodes[:, d])[None, :]
 
     dom = scene.data["domain"]
+    x = problem.particles.x
+
+    def wrap(coords):
+        env = {}
+        for a, c in enumerate(problem.coords):
+            xa = np.asarray(coords[c], float)
+            if dom["periodic"][a]:
+                lo, length = dom["lower"][a], dom["upper"][a] - dom["lower"][a]
+                xa = lo + np.mod(xa - lo, length)
+            env[c] = xa
+        return env
+
+    def field_at(name, env):
+        """A KL field at arbitrary coordinates (Nyström interpolation of its modes)."""
+        kl = problem.kl_expansion(name)
+        arrs = np.broadcast_arrays(*[np.broadcast_to(env[c], (x.shape[0], np.shape(env[c])[-1]))
+                                     for c in problem.coords])
+        n, qc = arrs[0].shape
+        pts = np.stack(arrs, axis=-1)                                  # (N, Qc, d)
+        cols = pts.transpose(1, 0, 2).reshape(qc, -1)
+        uniq, inv = np.unique(cols, axis=0, return_inverse=True)
+        g = kl.modes_at(uniq.reshape(-1, len(problem.coords))).reshape(len(uniq), n, -1)
+        mean_expr = parse(scene.data["stochastic"]["fields"][name]["mean"], "mean", problem.coords)
+        val = np.broadcast_to(np.asarray(mean_expr(**env), float), (n, nodes.shape[0])).copy()
+        xi = nodes[:, list(problem.germ_dims[name])]                    # (Q, M)
+        inv = np.broadcast_to(inv.reshape(-1), (nodes.shape[0],)) if qc == 1 else inv.reshape(-1)
+        for m in range(xi.shape[1]):
+            val += g[inv, :, m].T * xi[None, :, m]
+        return val
 
     def initial_for(field):
         expr = problem.initial_exprs[field]
 
         def u0(**coords):
             """u0 at coordinates (arrays broadcastable to (N, Q)), wrapped into periodic axes."""
-            env = {}
-            for a, c in enumerate(problem.coords):
-                xa = np.asarray(coords[c], float)
-                if dom["periodic"][a]:
-                    lo, length = dom["lower"][a], dom["upper"][a] - dom["lower"][a]
-                    xa = lo + np.mod(xa - lo, length)
-                env[c] = xa
-            env.update({n: values[n] for n in expr.names if n in values})
-            return np.broadcast_to(np.asarray(expr(**env), float), (x.shape[0], nodes.shape[0]))
+            env = wrap(coords)
+            values_here = dict(env)
+            for n in expr.names:
+                if n in problem.field_names:
+                    values_here[n] = field_at(n, env)
+                elif n in values:
+                    values_here[n] = values[n]
+            return np.broadcast_to(np.asarray(expr(**values_here), float), (x.shape[0], nodes.shape[0]))
         return u0
 
-    x = problem.particles.x
     initial = {f: initial_for(f) for f in problem.fields}
     tim = scene.data["time"]
     n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
     times = snaps * dt
+    if last_only:
+        times = times[-1:]     # errors are usually wanted at t_end only
     means, stds = [], []
     for t in times:
         sol = op.exact(x, float(t), values, initial)
@@ -82,6 +106,27 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000) -> Solution:
         stds.append(np.sqrt(np.clip(v, 0, None)))
     return Solution(x, times, np.stack(means), np.stack(stds), problem.fields,
                     meta={"method": "exact", "quadrature_points": int(nodes.shape[0])})
+
+
+def _reference_rule(problem: Problem, points: int, budget: int):
+    """Tensor Gauss rule for the exact reference.
+
+    A germ with a declared degree cap (``stochastic.max_degree``) gets cap + 1
+    points, which integrates the square of a solution of that degree exactly;
+    the other germs share the rest of the ``budget``, up to ``points`` each.
+    """
+    import itertools
+    from .problem import UNCAPPED
+    fixed = {d: problem.caps[d] + 1 for d in range(len(problem.germs)) if problem.caps[d] < UNCAPPED}
+    free = [d for d in range(len(problem.germs)) if d not in fixed]
+    room = budget / max(1, int(np.prod(list(fixed.values()), dtype=float)))
+    n_free = points
+    while free and n_free > 2 and n_free ** len(free) > room:
+        n_free -= 1
+    rules = [problem.germs[d].gauss(fixed.get(d, n_free)) for d in range(len(problem.germs))]
+    nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(problem.germs))
+    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)
+    return nodes, weights
 
 
 def relative_l2(a: np.ndarray, b: np.ndarray) -> float:

@@ -81,6 +81,9 @@ def test_random_field_initial_condition(small):
     band = mc_band(mc, sol)
     e = errors(sol, mc)
     assert e["mean"] < 3 * band["mean"] and e["std"] < 3 * band["std"]
+    ref = ssph_core.exact(scene)            # Nyström-interpolated KL modes: exact for the truncated field
+    e = errors(sol, ref)
+    assert e["mean"] < 1e-3 and e["std"] < 5e-2      # order 2 in c: the speed truncation dominates std
     # at t = 0 the S-SPH std is the truncated field's std exactly
     p_std = np.sqrt(np.sum(np.asarray(sol.coeffs[0, :, 0, 1:]) ** 2, axis=1))
     assert np.allclose(sol.std[0, :, 0], p_std)
