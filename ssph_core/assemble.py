@@ -31,7 +31,7 @@ def build_rhs(problem: Problem, algebra):
             mats = []
             for factor in term.factors:
                 mat = None if isinstance(factor, FieldFactor) else problem.derivative_matrix(factor)
-                mats.append((factor, index[factor.field], mat))
+                mats.append((factor, tuple(index[name] for name in factor.fields), mat))
                 uses[factor] = uses.get(factor, 0) + 1
             fns = [algebra.coefficient_fn(p, term.constant if n == 0 else 1.0) for n, p in enumerate(term.params)]
             leftover = 1.0 if term.params else term.constant
@@ -51,7 +51,12 @@ def build_rhs(problem: Problem, algebra):
                     if factor in cache:
                         arr, made = cache[factor], False
                     else:
-                        arr, made = (U[fi], False) if mat is None else (mat @ U[fi], True)
+                        inner, made = U[fi[0]], False
+                        for other in fi[1:]:                 # a product inside a derivative
+                            inner, made = algebra.product(inner, U[other]), True
+                        if mat is not None:
+                            inner, made = mat @ inner, True
+                        arr = inner
                         if factor in shared:
                             cache[factor], made = arr, False
                     if value is None:

@@ -25,6 +25,7 @@ from .errors import PluginError
 BUILTIN_MODULES = (
     "ssph_core.builtins",
     "ssph_plugins.advection",
+    "ssph_plugins.burgers1d",
 )
 
 

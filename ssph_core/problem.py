@@ -21,7 +21,7 @@ from .errors import SceneError
 from .expressions import Expression, parse
 from .kl import KLExpansion, karhunen_loeve
 from .plugins import registry
-from .scene import COORDS, Scene
+from .scene import COORDS, DISCRETISATION, Scene
 from .terms import Derivative, FieldFactor, Laplacian
 
 
@@ -58,9 +58,10 @@ class Problem:
         for f, terms in self.terms.items():
             for term in terms:
                 for factor in term.factors:
-                    if factor.field not in self.fields:
-                        raise SceneError(f"operator {data['operator']!r}: term {term} of field {f!r} uses "
-                                         f"unknown field {factor.field!r}")
+                    for name in factor.fields:
+                        if name not in self.fields:
+                            raise SceneError(f"operator {data['operator']!r}: term {term} of field {f!r} uses "
+                                             f"unknown field {name!r}")
                     if isinstance(factor, Derivative) and factor.axis >= scene.dim:
                         raise SceneError(f"operator {data['operator']!r}: term {term} differentiates along axis "
                                          f"{factor.axis} in a {scene.dim}-D scene")
@@ -72,7 +73,7 @@ class Problem:
         self.coords = COORDS[: scene.dim]
         self.input_names = list(sto["inputs"])
         self.field_names = list(sto["fields"])
-        names = self.coords + tuple(self.input_names) + tuple(self.field_names)
+        names = self.coords + DISCRETISATION + tuple(self.input_names) + tuple(self.field_names)
         # parameters: scene binding, else an input/field of the same name, else the default
         self.param_exprs: dict[str, Expression] = {}
         for pname, default in self.operator.parameters.items():
@@ -134,12 +135,19 @@ class Problem:
         return np.broadcast_to(np.asarray(expr(**self.coordinates()), float), (self.particles.n, 1))[:, 0]
 
     def coordinates(self) -> dict:
-        return {c: self.particles.x[:, a][:, None] for a, c in enumerate(self.coords)}
+        """Names an expression may use besides inputs and fields: coordinates, h, dx."""
+        out = {c: self.particles.x[:, a][:, None] for a, c in enumerate(self.coords)}
+        out.update(self.discretisation_names())
+        return out
+
+    def discretisation_names(self) -> dict:
+        p = self.particles
+        return {"h": p.h, "dx": float((p.upper[0] - p.lower[0]) / self.scene.data["particles"]["n"][0])}
 
     def evaluate(self, expr: Expression, xi: np.ndarray, dims) -> np.ndarray:
         """Evaluate an expression at germ samples ``xi`` (Q, len(dims)) → (N, Q)."""
         col = {d: c for c, d in enumerate(dims)}
-        values = self.coordinates() if any(n in self.coords for n in expr.names) else {}
+        values = self.coordinates() if expr.names & (set(self.coords) | set(DISCRETISATION)) else {}
         for name in expr.names:
             if name in self.input_names:
                 d = self.germ_dims[name][0]
@@ -156,6 +164,7 @@ class Problem:
         names = expr.names
         fields = names & set(self.field_names)
         space = names & set(self.coords)
+        names = names - set(DISCRETISATION)
         if fields:
             if expr.text.strip() not in self.field_names:
                 raise SceneError(f"parameters.{pname} = {expr.text!r}: a random field can be used as a "
@@ -191,15 +200,18 @@ class Problem:
             return self.gradient()[factor.axis]
         if isinstance(factor, Laplacian):
             if "laplacian" not in self._cache:
-                g = self.gradient()
-                self._cache["laplacian"] = sum((ga @ ga for ga in g[1:]), g[0] @ g[0]).tocsr()
-                self.built.append("laplacian")
+                kind = self.scene.data["particles"]["laplacian"]
+                if kind == "brookshaw":
+                    self._cache["laplacian"] = sph.laplacian_brookshaw(self.particles, self.kernel, self.pairs())
+                else:
+                    self._cache["laplacian"] = sph.laplacian_gradient_twice(self.gradient())
+                self.built.append(f"laplacian:{kind}")
             return self._cache["laplacian"]
         raise TypeError(factor)
 
     def needs_product(self) -> bool:
         """Whether any term multiplies two field factors (needs the triple tensor)."""
-        return any(len(t.factors) >= 2 for terms in self.terms.values() for t in terms)
+        return any(sum(len(f.fields) for f in t.factors) >= 2 for terms in self.terms.values() for t in terms)
 
     # --------------------------------------------------------------------- basis
     def basis(self, order: int | None = None) -> PolynomialBasis:

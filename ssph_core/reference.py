@@ -32,7 +32,12 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     op = problem.operator
     if any(c.kind == "field" for c in problem.coefficients.values()):
         raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
+    points = min(points, getattr(op, "exact_points", None) or points)
     nodes, weights = _reference_rule(problem, points, budget)
+    limit = getattr(op, "exact_max_nodes", None)
+    if limit is not None and nodes.shape[0] > limit:
+        raise SSPHError(f"scene {scene.name!r}: the exact reference would need {nodes.shape[0]} quadrature nodes "
+                        f"(operator {scene.data['operator']!r} allows {limit}); compare against Monte Carlo")
     dims = tuple(range(len(problem.germs)))
     values = {}
     for pname, expr in problem.param_exprs.items():
@@ -47,7 +52,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     x = problem.particles.x
 
     def wrap(coords):
-        env = {}
+        env = dict(problem.discretisation_names())
         for a, c in enumerate(problem.coords):
             xa = np.asarray(coords[c], float)
             if dom["periodic"][a]:
@@ -59,8 +64,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     def field_at(name, env):
         """A KL field at arbitrary coordinates (Nyström interpolation of its modes)."""
         kl = problem.kl_expansion(name)
-        arrs = np.broadcast_arrays(*[np.broadcast_to(env[c], (x.shape[0], np.shape(env[c])[-1]))
-                                     for c in problem.coords])
+        arrs = np.broadcast_arrays(*[np.atleast_2d(env[c]) for c in problem.coords])
         n, qc = arrs[0].shape
         pts = np.stack(arrs, axis=-1)                                  # (N, Qc, d)
         cols = pts.transpose(1, 0, 2).reshape(qc, -1)
@@ -78,7 +82,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
         expr = problem.initial_exprs[field]
 
         def u0(**coords):
-            """u0 at coordinates (arrays broadcastable to (N, Q)), wrapped into periodic axes."""
+            """u0 at coordinates (arrays of shape (K, Q) or (K, 1)), wrapped into periodic axes."""
             env = wrap(coords)
             values_here = dict(env)
             for n in expr.names:
@@ -86,7 +90,8 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
                     values_here[n] = field_at(n, env)
                 elif n in values:
                     values_here[n] = values[n]
-            return np.broadcast_to(np.asarray(expr(**values_here), float), (x.shape[0], nodes.shape[0]))
+            rows = max(np.shape(env[c])[0] for c in problem.coords)
+            return np.broadcast_to(np.asarray(expr(**values_here), float), (rows, nodes.shape[0]))
         return u0
 
     initial = {f: initial_for(f) for f in problem.fields}
@@ -123,6 +128,8 @@ def _reference_rule(problem: Problem, points: int, budget: int):
     n_free = points
     while free and n_free > 2 and n_free ** len(free) > room:
         n_free -= 1
+    if not problem.germs:
+        return np.zeros((1, 0)), np.ones(1)
     rules = [problem.germs[d].gauss(fixed.get(d, n_free)) for d in range(len(problem.germs))]
     nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(problem.germs))
     weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)

@@ -20,6 +20,7 @@ from .errors import SceneError
 from .expressions import CONSTANTS, FUNCTIONS, parse
 
 COORDS = ("x", "y", "z")
+DISCRETISATION = ("h", "dx")   # names expressions may use: smoothing length, particle spacing
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,8 @@ SCHEMA: dict[str, Any] = {
         "h_factor": Key("float", 1.2, _positive, "smoothing length h = h_factor · dx"),
         "kernel": Key("str", "cubic_spline"),
         "correction": Key("bool", True, doc="gradient correction B of Eq. 27-28"),
+        "laplacian": Key("str", "brookshaw", lambda v: None if v in ("brookshaw", "gradient_twice")
+                         else "allowed: brookshaw, gradient_twice"),
     },
     "time": {
         "dt": Key("float", REQUIRED, _positive),
@@ -257,7 +260,7 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
         reg.get("bases", sto["basis"], "stochastic.basis")
         if tim["dt"] > tim["t_end"]:
             raise SceneError(f"time.dt = {tim['dt']} exceeds time.t_end = {tim['t_end']}")
-        reserved = set(COORDS) | {"t"} | set(FUNCTIONS) | set(CONSTANTS)
+        reserved = set(COORDS) | set(DISCRETISATION) | {"t"} | set(FUNCTIONS) | set(CONSTANTS)
         for group in ("inputs", "fields"):
             for name, table in sto[group].items():
                 key = f"stochastic.{group}.{name}"
@@ -299,7 +302,7 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
                                  f"its fields: {', '.join(op_cls.fields)}")
             _check_type(f"initial.{name}", Key("expr"), value)
         coords = COORDS[:dim]
-        names = coords + tuple(random_names)
+        names = coords + DISCRETISATION + tuple(random_names)
         for name, f in sto["fields"].items():
             parse(f["mean"], f"stochastic.fields.{name}.mean", coords)
         for name, value in out["parameters"].items():

@@ -5,6 +5,12 @@ the same at every step, so it is built once as a CSR matrix and applied to all
 expansion coefficients (or all Monte Carlo samples) in one sparse-times-dense
 product.
 
+* :func:`laplacian_brookshaw` — the direct SPH Laplacian (Brookshaw 1985)
+  ``Δu_i ≈ 2 Σ_j V_j (u_i − u_j) (x_ij · ∇_i W_ij) / |x_ij|²``; a compact
+  stencil that damps the grid-scale (odd–even) mode.
+* :func:`laplacian_gradient_twice` — the paper's second derivative, the
+  (corrected) gradient applied twice (App. B): wider stencil, blind to the
+  odd–even mode.
 * :func:`gradient` — the symmetric SPH gradient (paper Eq. 14, 47, Alg. 2)
   ``∇u_i ≈ Σ_j (u_j − u_i) ∇_i W_ij V_j``, which maps constants to zero, and
   with ``correction=True`` the corrected gradient of Eq. 27–28,
@@ -125,3 +131,24 @@ def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
         mat.eliminate_zeros()
         mats.append(mat)
     return mats
+
+
+def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | None = None) -> sp.csr_matrix:
+    """The Brookshaw SPH Laplacian as a CSR matrix (exact for quadratics on regular lattices)."""
+    if pairs is None:
+        pairs = pairs_for(particles, kernel)
+    n = particles.n
+    dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
+    # x_ij · ∇_i W_ij / r² = W'(r) / r
+    w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
+    off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(n, n)).tocsr()
+    diag = -np.asarray(off.sum(axis=1)).ravel()
+    return (off + sp.diags(diag)).tocsr()
+
+
+def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:
+    """``Σ_a G_a G_a`` from the per-axis gradient matrices (paper App. B)."""
+    return sum((g @ g for g in grads[1:]), grads[0] @ grads[0]).tocsr()
+
+
+LAPLACIANS = ("brookshaw", "gradient_twice")

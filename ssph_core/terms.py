@@ -31,27 +31,35 @@ class FieldFactor:
     """The field itself."""
     field: str
 
+    @property
+    def fields(self) -> tuple:
+        return (self.field,)
+
     def __str__(self):
         return self.field
 
 
 @dataclass(frozen=True)
 class Derivative:
-    """``∂ field / ∂ x_axis`` by the SPH gradient (Eq. 14, 47; corrected by Eq. 27–28)."""
-    field: str
+    """``∂(Π fields) / ∂x_axis`` by the SPH gradient (Eq. 14, 47; corrected by Eq. 27–28).
+
+    ``fields`` is one field, or several whose (Galerkin) product is
+    differentiated — a conservative flux such as ``∂x(u²)``.
+    """
+    fields: tuple
     axis: int = 0
 
     def __str__(self):
-        return f"d{'xyz'[self.axis]}({self.field})"
+        return f"d{'xyz'[self.axis]}({'*'.join(self.fields)})"
 
 
 @dataclass(frozen=True)
 class Laplacian:
-    """``Δ field`` (the gradient applied twice, paper App. B)."""
-    field: str
+    """``Δ(Π fields)`` by the scene's SPH Laplacian (Brookshaw, or the gradient twice, App. B)."""
+    fields: tuple
 
     def __str__(self):
-        return f"laplacian({self.field})"
+        return f"laplacian({'*'.join(self.fields)})"
 
 
 Factor = FieldFactor | Derivative | Laplacian
@@ -150,21 +158,31 @@ def _factor_expr(factor) -> _Expr:
     return Term(1.0, (), (factor,))
 
 
-def dx(field: Field, axis: int = 0) -> _Expr:
-    """``∂field/∂x_axis`` (axis 0 = x, 1 = y, 2 = z)."""
-    return _factor_expr(Derivative(field.name, int(axis)))
+def _field_product(expr) -> tuple:
+    """The field names of a Field or a plain product of Fields (``u``, ``u*u*u``)."""
+    terms = _as_expr(expr).terms()
+    if len(terms) != 1 or terms[0].params or terms[0].constant != 1.0 or \
+            not terms[0].factors or not all(isinstance(f, FieldFactor) for f in terms[0].factors):
+        raise TypeError(f"can only differentiate a field or a product of fields, not {expr!r}")
+    return tuple(f.field for f in terms[0].factors)
 
 
-def dy(field: Field) -> _Expr:
+def dx(field, axis: int = 0) -> _Expr:
+    """``∂field/∂x_axis`` (axis 0 = x, 1 = y, 2 = z); ``dx(u*u)`` differentiates the product."""
+    return _factor_expr(Derivative(_field_product(field), int(axis)))
+
+
+def dy(field) -> _Expr:
     return dx(field, 1)
 
 
-def dz(field: Field) -> _Expr:
+def dz(field) -> _Expr:
     return dx(field, 2)
 
 
-def laplacian(field: Field) -> _Expr:
-    return _factor_expr(Laplacian(field.name))
+def laplacian(field) -> _Expr:
+    """``Δfield``; ``laplacian(u*u*u)`` applies it to the product."""
+    return _factor_expr(Laplacian(_field_product(field)))
 
 
 # ---------------------------------------------------------------------- operator
@@ -194,6 +212,11 @@ class Operator(ABC):
     @abstractmethod
     def rhs(self) -> dict:
         """``{field: expression}`` with ``∂field/∂t = expression``."""
+
+    exact_points: ClassVar[int | None] = None
+    """Gauss nodes per germ for the exact reference's quadrature (None: the core's default)."""
+    exact_max_nodes: ClassVar[int | None] = None
+    """Refuse an exact reference that would need more quadrature nodes than this."""
 
     def exact(self, x, t, values: dict, initial: dict):
         """Optional exact solution per sample, for validation.
