@@ -18,9 +18,10 @@ def build_rhs(problem: Problem, algebra):
     """Return ``rhs(t, U)`` for a state ``U`` of shape (fields, particles, columns).
 
     A term's constant is folded into its first coefficient's coupling (so
-    ``−c ∂u/∂x`` costs one matrix product, not two); each distinct derivative
-    used by several terms is applied once per call; the result is always a
-    new array (integrators update it in place).
+    ``−c ∂u/∂x`` costs one matrix product, not two); within one call every
+    product of plain fields (``u·u``, ``u·u·u``) and every derivative used by
+    several terms is computed once; the result is always a new array
+    (integrators update it in place).
     """
     index = {f: k for k, f in enumerate(problem.fields)}
     plan = []
@@ -28,39 +29,47 @@ def build_rhs(problem: Problem, algebra):
     for f in problem.fields:
         terms = []
         for term in problem.terms[f]:
-            mats = []
-            for factor in term.factors:
+            factors = list(term.factors)
+            lead = []
+            while factors and isinstance(factors[0], FieldFactor):
+                lead.append(index[factors.pop(0).field])
+            derivs = []
+            for factor in factors:
                 mat = None if isinstance(factor, FieldFactor) else problem.derivative_matrix(factor)
-                mats.append((factor, tuple(index[name] for name in factor.fields), mat))
+                derivs.append((factor, tuple(index[name] for name in factor.fields), mat))
                 uses[factor] = uses.get(factor, 0) + 1
             fns = [algebra.coefficient_fn(p, term.constant if n == 0 else 1.0) for n, p in enumerate(term.params)]
             leftover = 1.0 if term.params else term.constant
-            terms.append((leftover, fns, mats))
+            terms.append((leftover, fns, tuple(lead), derivs))
         plan.append(terms)
-    one = algebra.one() if any(not mats for terms in plan for _, _, mats in terms) else None
+    one = algebra.one() if any(not lead and not derivs for terms in plan for _, _, lead, derivs in terms) else None
     shared = {factor for factor, n in uses.items() if n > 1}
 
     def rhs(t, U):
-        cache = {}
+        products = {}     # plain-field products by field-index tuple (prefixes reused)
+        derived = {}      # derivative factors used by several terms
+
+        def field_product(idx):
+            if len(idx) == 1:
+                return U[idx[0]]
+            if idx not in products:
+                products[idx] = algebra.product(field_product(idx[:-1]), U[idx[-1]])
+            return products[idx]
+
         results = []
         for terms in plan:
             acc, fresh = None, False      # fresh: acc is a new array that rhs may hand out
-            for constant, fns, mats in terms:
-                value, new = None, False
-                for factor, fi, mat in mats:
-                    if factor in cache:
-                        arr, made = cache[factor], False
+            for constant, fns, lead, derivs in terms:
+                value, new = (field_product(lead), False) if lead else (None, False)
+                for factor, idx, mat in derivs:
+                    if factor in derived:
+                        arr = derived[factor]
                     else:
-                        inner, made = U[fi[0]], False
-                        for other in fi[1:]:                 # a product inside a derivative
-                            inner, made = algebra.product(inner, U[other]), True
-                        if mat is not None:
-                            inner, made = mat @ inner, True
-                        arr = inner
+                        arr = field_product(idx) if mat is None else mat @ field_product(idx)
                         if factor in shared:
-                            cache[factor], made = arr, False
+                            derived[factor] = arr
                     if value is None:
-                        value, new = arr, made
+                        value, new = arr, mat is not None and factor not in shared
                     else:
                         value, new = algebra.product(value, arr), True
                 if value is None:
