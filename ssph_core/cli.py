@@ -1,4 +1,4 @@
-"""The ``ssph`` command: list, run, mc, compare.
+"""The ``ssph`` command: list, run, mc, compare, bench.
 
 Errors the user can cause are printed as one line, ``ssph: error: ...``,
 without a traceback, and the exit code is 2 (1 for an unstable run).
@@ -171,10 +171,16 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from .bench import main as bench
+    return bench()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ssph", description="Stochastic SPH: intrusive polynomial chaos on SPH operators")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
+    sub.add_parser("bench", help="Galerkin product kernel throughput next to numpy's dgemm rate")
 
     def scene_cmd(name, help):
         c = sub.add_parser(name, help=help)
@@ -201,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare}[args.command]
+    handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
+               "bench": cmd_bench}[args.command]
     try:
         return handler(args)
     except StabilityError as exc:

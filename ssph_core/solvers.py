@@ -158,8 +158,10 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     """Non-intrusive stochastic collocation with pseudo-spectral projection.
 
     Runs the deterministic discretisation at Gauss nodes of the germs (level
-    defaults to the basis order) and projects onto the same PC basis as
-    :func:`solve`: ``û_l = Σ_q w_q u(ξ_q) Φ_l(ξ_q)``.
+    defaults to the basis order).  ``mean`` and ``std`` are the quadrature
+    moments ``Σ_q w_q u_q`` and ``(Σ_q w_q u_q² − mean²)^½``; ``coeffs`` is the
+    pseudo-spectral projection onto the same PC basis as :func:`solve`,
+    ``û_l = Σ_q w_q u(ξ_q) Φ_l(ξ_q)``.
     """
     t_start = time.perf_counter()
     scene = _scene(scene)
@@ -168,19 +170,24 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     level = int(scene.data["stochastic"]["order"] if order is None else order) if level is None else int(level)
     nodes, weights = collocation_nodes(problem, level, sparse)
     t_setup = time.perf_counter()
-    coeffs, solve_s, times, dt = None, 0.0, None, None
+    coeffs, first, second, solve_s, times, dt = None, 0.0, 0.0, 0.0, None, None
     for start in range(0, nodes.shape[0], batch):
         part = slice(start, start + batch)
         algebra = SampleAlgebra(problem, nodes[part])
         u0 = np.stack([algebra.initial(f) for f in problem.fields])
         states, times, dt, s = _run(problem, algebra, u0, progress, f"{scene.name} collocation")
         solve_s += s
+        arr = np.stack(states).transpose(0, 2, 1, 3)                          # (n_t, N, F, Q_b)
         proj = weights[part][:, None] * basis.evaluate(nodes[part])          # (Q_b, P)
-        c = np.stack(states).transpose(0, 2, 1, 3) @ proj                      # (n_t, N, F, P)
+        c = arr @ proj                                                        # (n_t, N, F, P)
         coeffs = c if coeffs is None else coeffs + c
+        first = first + arr @ weights[part]
+        second = second + (arr * arr) @ weights[part]
     timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
                "total_s": time.perf_counter() - t_start}
     meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,
-                 basis_size=basis.size, dt=dt)
-    return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
-                    problem.fields, coeffs=coeffs, timings=timings, meta=meta)
+                 basis_size=basis.size, dt=dt, moments="quadrature")
+    # mean and std are the quadrature moments (not truncated to the basis); coeffs is the PC projection
+    std = np.sqrt(np.clip(second - first * first, 0.0, None))
+    return Solution(problem.particles.x, times, first, std, problem.fields, coeffs=coeffs,
+                    timings=timings, meta=meta)

@@ -1,0 +1,97 @@
+import numpy as np
+import pytest
+
+import ssph_core
+from ssph_core import sph
+from ssph_core.integrate import heun
+from ssph_core.kernels import BUILTIN_KERNELS
+from ssph_plugins.burgers1d import hopf_lax
+
+DET = {"stochastic.inputs": {}, "particles.n": [128], "time.dt": 2e-3}
+
+
+def deterministic(amplitude, **over):
+    o = dict(DET, **{"initial.u": f"{amplitude} * sin(2*pi*x)"})
+    o.update({k.replace("__", "."): v for k, v in over.items()})
+    return ssph_core.load_scene("burgers1d-random-ic", overrides=o)
+
+
+def test_order_zero_is_deterministic_sph_burgers():
+    scene = deterministic(0.3, time__t_end=0.2, parameters__nu_linear=1e-4, parameters__nu_quad=2e-3)
+    sol = ssph_core.solve(scene)
+    p = sph.lattice([128], [0.0], [1.0], [True], 1.2)
+    k = BUILTIN_KERNELS["cubic_spline"]
+    g = sph.gradient(p, k, correction=True)[0]
+    lap = sph.laplacian_brookshaw(p, k)
+    u = 0.3 * np.sin(2 * np.pi * p.x[:, 0])
+
+    def rhs(t, u):   # written by hand: −u u_x + ν1 Δu + ½ ν2 (u² Δu + Δu³ − u Δu²)
+        return -u * (g @ u) + 1e-4 * (lap @ u) + 0.5 * 2e-3 * (u * u * (lap @ u) + lap @ u ** 3 - u * (lap @ u ** 2))
+    for n in range(100):
+        u = heun(rhs, n * 2e-3, u, 2e-3)
+    assert sol.coeffs.shape[-1] == 1
+    assert np.allclose(sol.mean[-1, :, 0], u, atol=1e-13)
+
+
+def test_hopf_lax_is_characteristics_before_the_shock_and_symmetric_after():
+    x = np.linspace(0, 1, 200, endpoint=False)
+
+    def u0(x):
+        return np.broadcast_to(0.4 * np.sin(2 * np.pi * np.mod(x, 1.0)), (np.shape(x)[0], 1))
+    t = 0.2                                   # shock at 1/(2π 0.4) ≈ 0.40
+    u = hopf_lax(u0, x, t)[:, 0]
+    assert np.allclose(u, 0.4 * np.sin(2 * np.pi * (x - u * t)), atol=1e-10)
+    late = hopf_lax(u0, x, 0.6)[:, 0]          # after the shock: odd symmetry about x = 0.5, mass conserved
+    assert abs(np.delete(late, 100).mean()) < 1e-3   # x = 0.5 is the shock itself
+    assert np.allclose(late[1:100], -late[199:100:-1], atol=2e-2)
+    assert late[99] > 0.2 and late[101] < -0.2   # the jump sits at x = 0.5
+
+
+def test_stabilised_shock_stays_bounded_and_converges_to_the_entropy_solution():
+    errs = []
+    for n in (128, 256):
+        scene = deterministic(0.6, particles__n=[n], time__dt=1e-3)
+        sol = ssph_core.solve(scene)
+        ref = ssph_core.exact(scene, last_only=True)
+        u = sol.mean[-1, :, 0]
+        assert np.all(np.isfinite(u)) and np.abs(u).max() <= 0.6 * 1.03
+        errs.append(np.abs(u - ref.mean[-1, :, 0]).mean())
+    assert errs[1] < 0.7 * errs[0]
+
+
+def test_unstabilised_shock_is_stopped_with_the_packages_error():
+    scene = deterministic(0.6, parameters__nu_linear=0.0, parameters__nu_quad=0.0, time__dt=1e-3,
+                          particles__n=[256])
+    with pytest.raises(ssph_core.StabilityError, match="step"):
+        ssph_core.solve(scene)
+
+
+def test_random_scene_before_shocks_matches_exact_and_stays_bounded_through_them():
+    over = {"particles.n": [128], "time.dt": 2e-3, "stochastic.order": 2}
+    early = ssph_core.load_scene("burgers1d-random-ic", {**over, "time.t_end": 0.2})
+    e = ssph_core.errors(ssph_core.solve(early), ssph_core.exact(early, points=8, last_only=True))
+    assert e["mean"] < 2e-2 and e["std"] < 4e-2
+    late = ssph_core.load_scene("burgers1d-random-ic", over)
+    sol = ssph_core.solve(late)
+    band = sol.mean[-1] + 3 * sol.std[-1]
+    assert np.all(np.isfinite(band)) and band.max() < 1.05 * 0.55
+
+
+def test_monte_carlo_and_collocation_run_the_same_term_pointwise():
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [64], "time.dt": 4e-3, "time.t_end": 0.2,
+                                                         "stochastic.order": 2})
+    sol = ssph_core.solve(scene)
+    col = ssph_core.collocation(scene, level=4)
+    mc = ssph_core.monte_carlo(scene, samples=300, seed=0)
+    assert ssph_core.errors(col, sol)["mean"] < 1e-3
+    band = ssph_core.reference.mc_band(mc, sol)
+    e = ssph_core.errors(mc, sol)
+    assert e["mean"] < 3 * band["mean"] and e["std"] < 3 * band["std"]
+
+
+def test_random_field_scene_runs_and_builds_the_triple_tensor():
+    scene = ssph_core.load_scene("burgers1d-random-field", {"particles.n": [128], "time.dt": 2e-3,
+                                                            "stochastic.fields.u0.length": 0.05})
+    sol = ssph_core.solve(scene)
+    assert "triple_tensor" in sol.meta["problem"]["built"] and "kl:u0" in sol.meta["problem"]["built"]
+    assert sol.meta["basis_size"] == 21 and np.all(np.isfinite(sol.std))
