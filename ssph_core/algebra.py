@@ -123,7 +123,7 @@ class SampleAlgebra:
 
     def _prepare(self, c: Coefficient):
         p = self.problem
-        if c.kind in ("constant",):
+        if c.kind == "constant":
             return c.value
         if c.kind == "spatial":
             return c.value[:, None]

@@ -156,6 +156,15 @@ def standard_normal_germ(name: str) -> Germ:
     return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite")
 
 
+def tensor_grid(rules) -> tuple[np.ndarray, np.ndarray]:
+    """Tensor product of 1-D rules [(nodes, weights), ...] → (nodes (Q, d), weights (Q,))."""
+    if not rules:
+        return np.zeros((1, 0)), np.ones(1)
+    nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(rules))
+    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)
+    return nodes, weights
+
+
 # --------------------------------------------------------------------- index sets
 def multi_indices(n_germs: int, order: int, caps: Sequence[int] | None = None) -> np.ndarray:
     """Multi-indices with total degree ≤ ``order`` (Eq. 11) and ``α_d ≤ caps[d]``.
@@ -246,10 +255,7 @@ class PolynomialBasis:
             if int(np.prod(npts, dtype=float)) <= budget or extra == 0:
                 break
             extra -= 1
-        rules = [self.germs[d].gauss(n) for d, n in zip(dims, npts)]
-        nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(dims))
-        weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1)
-        return nodes, weights
+        return tensor_grid([self.germs[d].gauss(n) for d, n in zip(dims, npts)])
 
     def project(self, values: np.ndarray, dims: Sequence[int], nodes: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:

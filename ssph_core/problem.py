@@ -224,10 +224,6 @@ class Problem:
             self._cache[key] = PolynomialBasis(self.germs, idx)
         return self._cache[key]
 
-    def memory_estimate(self, columns: int, snapshots: int) -> int:
-        """Bytes for the state and stored snapshots (fields × particles × columns)."""
-        return 8 * len(self.fields) * self.particles.n * columns * (snapshots + 6)
-
     def describe(self) -> dict:
         """What the scene resolved to, for metadata."""
         return {

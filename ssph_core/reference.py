@@ -11,6 +11,7 @@ import numpy as np
 
 from .errors import SSPHError
 from .integrate import time_grid
+from .basis import tensor_grid
 from .expressions import parse
 from .problem import Problem
 from .scene import Scene
@@ -120,7 +121,6 @@ def _reference_rule(problem: Problem, points: int, budget: int):
     points, which integrates the square of a solution of that degree exactly;
     the other germs share the rest of the ``budget``, up to ``points`` each.
     """
-    import itertools
     from .problem import UNCAPPED
     fixed = {d: problem.caps[d] + 1 for d in range(len(problem.germs)) if problem.caps[d] < UNCAPPED}
     free = [d for d in range(len(problem.germs)) if d not in fixed]
@@ -128,12 +128,7 @@ def _reference_rule(problem: Problem, points: int, budget: int):
     n_free = points
     while free and n_free > 2 and n_free ** len(free) > room:
         n_free -= 1
-    if not problem.germs:
-        return np.zeros((1, 0)), np.ones(1)
-    rules = [problem.germs[d].gauss(fixed.get(d, n_free)) for d in range(len(problem.germs))]
-    nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(problem.germs))
-    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)
-    return nodes, weights
+    return tensor_grid([problem.germs[d].gauss(fixed.get(d, n_free)) for d in range(len(problem.germs))])
 
 
 def relative_l2(a: np.ndarray, b: np.ndarray) -> float:

@@ -18,6 +18,7 @@ import numpy as np
 
 from .algebra import GalerkinAlgebra, SampleAlgebra
 from .assemble import build_rhs
+from .basis import tensor_grid
 from .integrate import Progress, integrate, time_grid
 from .problem import Problem
 from .runtime import keep_large_allocations
@@ -146,11 +147,7 @@ def collocation_nodes(problem: Problem, level: int, sparse: bool = False):
         joint = chaospy.J(*[g.dist for g in problem.germs])
         nodes, weights = chaospy.generate_quadrature(level, joint, rule="gaussian", sparse=True)
         return np.asarray(nodes).T.reshape(-1, len(problem.germs)), np.asarray(weights)
-    import itertools
-    rules = [g.gauss(min(level, cap) + 1) for g, cap in zip(problem.germs, problem.caps)]
-    nodes = np.array(list(itertools.product(*[r[0] for r in rules])))
-    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1)
-    return nodes.reshape(-1, len(problem.germs)), weights
+    return tensor_grid([g.gauss(min(level, cap) + 1) for g, cap in zip(problem.germs, problem.caps)])
 
 
 def collocation(scene, level: int | None = None, order: int | None = None, sparse: bool = False,

@@ -107,3 +107,12 @@ def test_unstable_run_stops_with_error_not_nans(small, tmp_path):
                  "--set", "time.dt=0.01", "--out", str(tmp_path / "o")])
     assert code == 1
     assert not (tmp_path / "o" / "solution.npz").exists()
+
+
+def test_sparse_grid_collocation_agrees_with_tensor_grid(small):
+    scene = small("advection-random-ic", stochastic__order=2, particles__n=[64], time__dt=4e-3)
+    tensor = ssph_core.collocation(scene, level=3)
+    sparse = ssph_core.collocation(scene, level=3, sparse=True)
+    assert sparse.meta["sparse"] and sparse.meta["nodes"] != tensor.meta["nodes"]
+    e = errors(sparse, tensor)
+    assert e["mean"] < 1e-3 and e["std"] < 2e-2
