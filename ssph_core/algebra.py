@@ -116,7 +116,8 @@ class SampleAlgebra:
 
     def __init__(self, problem: Problem, xi: np.ndarray):
         self.problem = problem
-        self.xi = np.asarray(xi, float).reshape(-1, len(problem.germs))
+        xi = np.asarray(xi, float)
+        self.xi = xi if xi.ndim == 2 else xi.reshape(-1, len(problem.germs))
         self.columns = self.xi.shape[0]
         self._values = {name: self._prepare(c) for name, c in problem.coefficients.items()}
         self._fns = {}

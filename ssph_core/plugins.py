@@ -104,7 +104,11 @@ def make_plugin_manager(extra_plugins=(), load_entry_points: bool = True,
     for modname in BUILTIN_MODULES:
         pm.register(importlib.import_module(modname), name=modname)
     for plugin in extra_plugins:
-        pm.register(plugin)
+        name = getattr(plugin, "__name__", None) or repr(plugin)
+        try:
+            pm.register(plugin, name=name)
+        except pluggy.PluginValidationError as exc:
+            raise PluginError(f"plugin {name!r}: {exc}") from exc
     if load_entry_points:
         for name in os.environ.get("SSPH_DISABLE_PLUGINS", "").split(","):
             if name.strip():
@@ -113,7 +117,8 @@ def make_plugin_manager(extra_plugins=(), load_entry_points: bool = True,
     try:
         pm.check_pending()
     except pluggy.PluginValidationError as exc:
-        raise PluginError(f"plugin {exc.plugin!r}: {exc}; hooks must be named "
+        name = pm.get_name(exc.plugin) or repr(exc.plugin)
+        raise PluginError(f"plugin {name!r}: {exc}; hooks must be named "
                           f"{', '.join(n for n in dir(hookspecs) if n.startswith('ssph_'))}") from exc
     return pm
 

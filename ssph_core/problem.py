@@ -44,9 +44,14 @@ class Coefficient:
 
 
 class Problem:
-    """Operator, particles, germs and lazily built discrete operators of a scene."""
+    """Operator, particles, germs and lazily built discrete operators of a scene.
 
-    def __init__(self, scene: Scene):
+    Germs are made only for the inputs and fields that the used parameters and
+    the initial conditions reference (all bound parameters with
+    ``include_unused``, as the exact reference needs).
+    """
+
+    def __init__(self, scene: Scene, include_unused: bool = False):
         self.scene = scene
         self.built: list[str] = []
         self._cache: dict = {}
@@ -91,6 +96,9 @@ class Problem:
             used |= self.param_exprs[p].names
         for e in self.initial_exprs.values():
             used |= e.names
+        if include_unused:      # references evaluate every parameter, used by the terms or not
+            for e in self.param_exprs.values():
+                used |= e.names
         # germs: one per used input, M per used KL field, in scene order
         basis_builder = reg.get("bases", sto["basis"], "stochastic.basis")
         self.germs, self.germ_dims = [], {}

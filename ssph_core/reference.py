@@ -29,7 +29,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     """
     from .solvers import _scene
     scene = _scene(scene)
-    problem = Problem(scene)
+    problem = Problem(scene, include_unused=True)
     op = problem.operator
     if any(c.kind == "field" for c in problem.coefficients.values()):
         raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
