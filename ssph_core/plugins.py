@@ -109,6 +109,7 @@ def make_plugin_manager(extra_plugins=(), load_entry_points: bool = True,
             pm.register(plugin, name=name)
         except pluggy.PluginValidationError as exc:
             raise PluginError(f"plugin {name!r}: {exc}") from exc
+        ORIGINS.setdefault(name, f"inline plugin {name}")
     if load_entry_points:
         for name in os.environ.get("SSPH_DISABLE_PLUGINS", "").split(","):
             if name.strip():
@@ -134,6 +135,8 @@ def _load_entry_points(pm: pluggy.PluginManager, strict: bool) -> None:
             if strict:
                 raise PluginError(f"plugin {ep.name!r} ({ep.value}) failed to import: {exc!r}") from exc
             warnings.warn(f"ssph: skipping plugin {ep.name!r} ({ep.value}): import failed: {exc!r}", stacklevel=2)
+            continue
+        if pm.is_registered(plugin):      # the same module under another entry-point name
             continue
         try:
             pm.register(plugin, name=ep.name)

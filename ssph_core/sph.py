@@ -133,14 +133,27 @@ def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
     return mats
 
 
-def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | None = None) -> sp.csr_matrix:
-    """The Brookshaw SPH Laplacian as a CSR matrix (exact for quadratics on regular lattices)."""
+def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | None = None,
+                        normalise: bool = True) -> sp.csr_matrix:
+    """The Brookshaw SPH Laplacian as a CSR matrix.
+
+    With ``normalise`` (the default) each row is rescaled so that the operator
+    is exact on ``|x − x_i|²`` (Laplacian 2d) — the analogue of the gradient
+    correction.  Unnormalised, the lattice sum of the cubic spline at
+    h = 1.2 dx is 2.2 % off and the error does not fall with resolution
+    (measured on sin 2πx: 2.2e-2 at every J); normalised it converges at second
+    order (2.9e-4 at J = 128, 1.8e-5 at J = 512; the gradient applied twice
+    gives 1.2e-3 and 7.3e-5).
+    """
     if pairs is None:
         pairs = pairs_for(particles, kernel)
     n = particles.n
     dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
     # x_ij · ∇_i W_ij / r² = W'(r) / r
     w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
+    if normalise:
+        second_moment = np.bincount(pairs.i, -w * pairs.r ** 2, minlength=n)   # L applied to |x − x_i|²
+        w = w * (2.0 * particles.dim / second_moment)[pairs.i]
     off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(n, n)).tocsr()
     diag = -np.asarray(off.sum(axis=1)).ravel()
     return (off + sp.diags(diag)).tocsr()

@@ -94,3 +94,63 @@ def test_list_shows_origins(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "advection" in out and "built-in ssph_plugins.advection" in out and "advection-random-field" in out
+
+
+def test_third_party_kernel_integrator_and_scene_hooks(tmp_path):
+    from ssph_core.integrate import heun
+    from ssph_core.kernels import Kernel, WENDLAND_C2
+    calls = []
+
+    def counting_heun(rhs, t, u, dt):
+        calls.append(t)
+        return heun(rhs, t, u, dt)
+    wide = Kernel("my_kernel", WENDLAND_C2.support, WENDLAND_C2.shape, WENDLAND_C2.dshape, WENDLAND_C2.sigma)
+    scene = tmp_path / "mine.toml"
+    scene.write_text(open(ssph_core.plugins.registry().entries["scenes"]["advection-gaussian"].obj).read()
+                     .replace('name = "advection-gaussian"', 'name = "mine"'))
+    mod = third_party(ssph_kernels=lambda: [wide], ssph_integrators=lambda: {"counting": counting_heun},
+                      ssph_scenes=lambda: {"mine": str(scene)})
+    with plugins.activate(mod) as reg:
+        assert reg.entries["scenes"]["mine"].origin.startswith("inline plugin")
+        s = ssph_core.load_scene("mine", {"particles.kernel": "my_kernel", "time.integrator": "counting",
+                                          "particles.n": [64], "time.dt": 0.05, "stochastic.order": 1})
+        sol = ssph_core.solve(s)
+    assert len(calls) == 10 and np.all(np.isfinite(sol.mean))
+
+
+def fake_entry_points(monkeypatch, *eps):
+    import importlib.metadata as md
+    monkeypatch.setattr(md, "entry_points", lambda group=None: [md.EntryPoint(n, v, "ssph") for n, v in eps])
+
+
+def test_a_plugin_that_fails_to_import_is_reported_and_skipped(monkeypatch):
+    fake_entry_points(monkeypatch, ("broken", "ssph_no_such_module_xyz"), ("again", "ssph_plugins.advection"),
+                      ("plain", "colorsys"))
+    monkeypatch.delenv("SSPH_STRICT_PLUGINS", raising=False)
+    with pytest.warns(UserWarning, match="skipping plugin 'broken'.*ssph_no_such_module_xyz"):
+        pm = plugins.make_plugin_manager()
+    assert pm.get_plugin("broken") is None and pm.get_plugin("plain") is not None   # the others still load
+    assert "advection" in plugins.Registry(pm).entries["operators"]
+
+
+def test_strict_plugins_make_an_import_failure_fatal(monkeypatch):
+    fake_entry_points(monkeypatch, ("broken", "ssph_no_such_module_xyz"))
+    monkeypatch.setenv("SSPH_STRICT_PLUGINS", "1")
+    with pytest.raises(PluginError, match="broken.*failed to import"):
+        plugins.make_plugin_manager()
+
+
+def test_disabled_plugins_are_not_loaded(monkeypatch):
+    fake_entry_points(monkeypatch, ("broken", "ssph_no_such_module_xyz"))
+    monkeypatch.setenv("SSPH_DISABLE_PLUGINS", "broken, other")
+    monkeypatch.setenv("SSPH_STRICT_PLUGINS", "1")
+    pm = plugins.make_plugin_manager()          # strict, yet no error: the broken plugin is blocked
+    assert pm.is_blocked("broken")
+
+
+def test_hook_with_wrong_arguments_names_the_plugin():
+    def ssph_operators(extra):
+        return []
+    mod = third_party(ssph_operators=ssph_operators)
+    with pytest.raises(PluginError, match="(?s)plugin 'ssph_third_party'.*extra"):
+        plugins.make_plugin_manager([mod], load_entry_points=False)

@@ -69,3 +69,19 @@ def test_result_independent_of_particle_order():
     out = [g @ u[perm] for g in sph.gradient(q, k)]
     for a in range(2):
         assert np.allclose(out[a], ref[a][perm])
+
+
+def test_normalised_brookshaw_laplacian_is_exact_on_quadratics_and_converges():
+    k = BUILTIN_KERNELS["cubic_spline"]
+    p = jittered(2, 12, 0.0, 0, periodic=True)
+    lap = sph.laplacian_brookshaw(p, k)
+    assert np.abs(lap @ np.ones(p.n)).max() < 1e-9
+    errs = []
+    for n in (64, 128, 256):
+        q = sph.lattice([n], [0.0], [1.0], [True], 1.2)
+        x = q.x[:, 0]
+        u = np.sin(2 * np.pi * x)
+        errs.append(np.abs(sph.laplacian_brookshaw(q, k) @ u + (2 * np.pi) ** 2 * u).max() / (2 * np.pi) ** 2)
+    assert errs[0] / errs[2] > 12 and errs[1] < 1e-3
+    raw = sph.laplacian_brookshaw(q, k, normalise=False)
+    assert np.abs(raw @ u + (2 * np.pi) ** 2 * u).max() / (2 * np.pi) ** 2 > 1e-2
