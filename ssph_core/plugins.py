@@ -2,11 +2,12 @@
 
 Built-in plugins (``ssph_plugins.*`` and the core's own kernels, bases and
 integrators) are registered exactly like third-party ones; third-party
-packages register modules under the entry-point group ``ssph``.  After loading,
-``check_pending()`` makes a misspelt ``ssph_*`` hook fail loudly.  A
-third-party plugin that fails to import is reported (a warning) and skipped,
-unless ``SSPH_STRICT_PLUGINS=1``; ``SSPH_DISABLE_PLUGINS=a,b`` blocks plugins
-by entry-point name.
+packages register modules under the entry-point group ``ssph``.  A third-party
+plugin that fails to import, has a misspelt ``ssph_*`` hook or a hook with
+wrong arguments is reported (a warning naming it) and unregistered while the
+rest load; ``SSPH_STRICT_PLUGINS=1`` makes that a PluginError.  After loading,
+``check_pending()`` makes the same mistakes in built-in or inline plugins
+fatal.  ``SSPH_DISABLE_PLUGINS=a,b`` blocks plugins by entry-point name.
 """
 from __future__ import annotations
 
@@ -140,8 +141,18 @@ def _load_entry_points(pm: pluggy.PluginManager, strict: bool) -> None:
             continue
         try:
             pm.register(plugin, name=ep.name)
+            unknown = [h.name for h in pm.get_hookcallers(plugin) or [] if not h.has_spec()]
+            if unknown:
+                raise pluggy.PluginValidationError(plugin, f"unknown hook(s) {', '.join(unknown)}")
         except pluggy.PluginValidationError as exc:
-            raise PluginError(f"plugin {ep.name!r} ({ep.value}): {exc}") from exc
+            if pm.is_registered(plugin):
+                pm.unregister(plugin)
+            message = (f"plugin {ep.name!r} ({ep.value}): {exc}; hooks must be named "
+                       f"{', '.join(n for n in dir(hookspecs) if n.startswith('ssph_'))}")
+            if strict:
+                raise PluginError(message) from exc
+            warnings.warn(f"ssph: skipping {message}", stacklevel=2)
+            continue
         dist = f"{ep.dist.name} {ep.dist.version}" if ep.dist is not None else "unknown distribution"
         ORIGINS[ep.name] = f"{dist} (entry point {ep.name} = {ep.value})"
 

@@ -154,3 +154,17 @@ def test_hook_with_wrong_arguments_names_the_plugin():
     mod = third_party(ssph_operators=ssph_operators)
     with pytest.raises(PluginError, match="(?s)plugin 'ssph_third_party'.*extra"):
         plugins.make_plugin_manager([mod], load_entry_points=False)
+
+
+def test_an_entry_point_with_a_misspelt_hook_is_skipped_with_a_message(monkeypatch, tmp_path):
+    (tmp_path / "ssph_typo_plugin.py").write_text(
+        "from ssph_core.hookspecs import hookimpl\n\n@hookimpl\ndef ssph_operater():\n    return []\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    fake_entry_points(monkeypatch, ("typo", "ssph_typo_plugin"))
+    monkeypatch.delenv("SSPH_STRICT_PLUGINS", raising=False)
+    with pytest.warns(UserWarning, match="skipping plugin 'typo'.*ssph_operater"):
+        pm = plugins.make_plugin_manager()
+    assert pm.get_plugin("typo") is None and "advection" in plugins.Registry(pm).entries["operators"]
+    monkeypatch.setenv("SSPH_STRICT_PLUGINS", "1")
+    with pytest.raises(PluginError, match="typo.*ssph_operater"):
+        plugins.make_plugin_manager()
