@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from .errors import SSPHError, StabilityError
+from .errors import Interrupted, SSPHError, StabilityError
 
 
 def _overrides(pairs) -> dict:
@@ -205,12 +205,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _on_sigterm(signum, frame):
+    raise KeyboardInterrupt("SIGTERM")
+
+
 def main(argv=None) -> int:
+    import signal
+    import warnings
+    warnings.formatwarning = lambda message, *a, **k: f"{message}\n"
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
                "bench": cmd_bench}[args.command]
     try:
         return handler(args)
+    except Interrupted as exc:
+        out = getattr(args, "out", None)
+        if exc.partial is not None and out:
+            exc.partial.save(out)
+            print(f"ssph: {exc}; wrote the completed part to {out} (meta.json: partial)", file=sys.stderr)
+        else:
+            print(f"ssph: {exc}; nothing complete to write", file=sys.stderr)
+        return 130
     except StabilityError as exc:
         print(f"ssph: error: {exc}", file=sys.stderr)
         return 1
@@ -218,7 +241,7 @@ def main(argv=None) -> int:
         print(f"ssph: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("ssph: interrupted", file=sys.stderr)
+        print("ssph: interrupted before the run started; nothing written", file=sys.stderr)
         return 130
 
 

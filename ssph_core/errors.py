@@ -26,3 +26,17 @@ class StabilityError(SSPHError):
         super().__init__(message)
         self.step = step
         self.time = time
+
+
+class Interrupted(SSPHError):
+    """A run was interrupted (Ctrl-C or SIGTERM); ``partial`` holds what was complete, if anything.
+
+    ``states`` and ``step`` are set by the integrator: the snapshots stored
+    before the interruption and the last completed step.
+    """
+
+    def __init__(self, message: str, partial=None, states=None, step: int | None = None):
+        super().__init__(message)
+        self.partial = partial
+        self.states = states
+        self.step = step

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import StabilityError
+from .errors import Interrupted, StabilityError
 
 
 def heun(rhs, t, u, dt):
@@ -97,7 +97,9 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
 
     The state is checked after every step: a non-finite value, or an RMS past
     ``growth_limit × max(1, max|u0|)``, stops the run with a StabilityError that
-    names the step, the time, the field and a smaller step to try.
+    names the step, the time, the field and a smaller step to try.  A
+    KeyboardInterrupt (Ctrl-C, or SIGTERM in the CLI) becomes
+    :class:`~ssph_core.errors.Interrupted` carrying the snapshots stored so far.
     """
     u = np.array(u0, dtype=float)
     flat = u.size
@@ -105,6 +107,16 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     limit2 = (growth_limit * max(1.0, float(np.abs(u).max()) if flat else 1.0)) ** 2 * max(flat, 1)
     out = [u.copy()] if 0 in snapshot_steps else []
     wanted = set(int(s) for s in snapshot_steps)
+    try:
+        _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2)
+    except KeyboardInterrupt:
+        done = len(out)
+        raise Interrupted(f"interrupted after {done} of {len(wanted)} snapshots", states=out,
+                          step=int(sorted(wanted)[done - 1]) if done else 0) from None
+    return out
+
+
+def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2):
     t = 0.0
     for n in range(1, n_steps + 1):
         u = step(rhs, t, u, dt)
@@ -124,4 +136,3 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
             out.append(u.copy())
         if progress is not None:
             progress(n)
-    return out

@@ -20,7 +20,9 @@ from .algebra import GalerkinAlgebra, SampleAlgebra
 from .assemble import build_rhs
 from .basis import tensor_grid
 from .integrate import Progress, integrate, time_grid
+from .errors import Interrupted, SSPHError
 from .problem import Problem
+from .resources import check_memory, state_bytes
 from .runtime import keep_large_allocations
 from .scene import Scene, load_scene
 from .solution import Solution
@@ -41,10 +43,15 @@ def _versions() -> dict:
             "python": platform.python_version(), "platform": platform.platform()}
 
 
+def _grid(problem: Problem):
+    tim = problem.scene.data["time"]
+    return time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+
+
 def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str):
     """Integrate one state; returns (snapshot states, times, dt used, solve seconds)."""
     tim = problem.scene.data["time"]
-    n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+    n_steps, dt, snaps = _grid(problem)
     rhs = build_rhs(problem, algebra)
     bar = Progress(label, n_steps, enabled=progress)
     t0 = time.perf_counter()
@@ -67,19 +74,38 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
     scene = _scene(scene)
     problem = Problem(scene)
     basis = problem.basis(order)
+    n_snap = len(_grid(problem)[2])
+    check_memory(state_bytes(len(problem.fields), problem.particles.n, basis.size, n_snap)
+                 + (8 * basis.size ** 2 * (basis.dim + 3) if problem.needs_product() else 0),
+                 f"S-SPH of {scene.name!r} with P = {basis.size} basis functions",
+                 "stochastic.order (or stochastic.max_degree), time.snapshots or particles.n")
     algebra = GalerkinAlgebra(problem, basis)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     t_setup = time.perf_counter()
     algebra.compile()
     t_compile = time.perf_counter()
-    states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH")
-    coeffs = np.stack(states).transpose(0, 2, 1, 3)            # (n_t, N, F, P)
-    timings = {"setup_s": t_setup - t_start, "compile_s": t_compile - t_setup, "solve_s": solve_s,
-               "total_s": time.perf_counter() - t_start}
     meta = _meta(problem, "s-sph", order=int(basis.indices.sum(axis=1).max()) if basis.size else 0,
-                 basis_size=basis.size, multi_indices=basis.indices, dt=dt)
-    return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
-                    problem.fields, coeffs=coeffs, timings=timings, meta=meta)
+                 basis_size=basis.size, multi_indices=basis.indices)
+
+    def finish(states, times, solve_s, partial=None):
+        coeffs = np.stack(states).transpose(0, 2, 1, 3)            # (n_t, N, F, P)
+        timings = {"setup_s": t_setup - t_start, "compile_s": t_compile - t_setup, "solve_s": solve_s,
+                   "total_s": time.perf_counter() - t_start}
+        return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
+                        problem.fields, coeffs=coeffs, timings=timings,
+                        meta=dict(meta, **({"partial": partial} if partial else {})))
+
+    try:
+        states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH")
+    except Interrupted as exc:
+        if exc.states:
+            _, dt, snaps = _grid(problem)
+            exc.partial = finish(exc.states, snaps[:len(exc.states)] * dt, time.perf_counter() - t_compile,
+                                 partial={"reason": str(exc), "snapshots_completed": len(exc.states),
+                                          "last_step": exc.step})
+        raise
+    meta["dt"] = dt
+    return finish(states, times, solve_s)
 
 
 def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
@@ -95,20 +121,42 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     scene = _scene(scene)
     problem = Problem(scene)
     if samples < 2:
-        from .errors import SSPHError
         raise SSPHError(f"monte_carlo: samples = {samples}; need at least 2 samples for a standard deviation")
+    n_snap = len(_grid(problem)[2])
+    f, n = len(problem.fields), problem.particles.n
+    check_memory(state_bytes(f, n, min(batch, samples), n_snap) + 8 * 4 * f * n * n_snap
+                 + 16 * samples * len(problem.germs),
+                 f"Monte Carlo of {scene.name!r} in batches of {min(batch, samples)}",
+                 "the batch size (--batch), time.snapshots or particles.n")
     rng = np.random.default_rng(seed)
     u = rng.random((samples, len(problem.germs)))
     xi = np.empty_like(u)
     for d, g in enumerate(problem.germs):
         xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
     t_setup = time.perf_counter()
-    sums, shift, solve_s, times, dt = None, None, 0.0, None, None
+    sums, shift, solve_s, times, done = None, None, 0.0, None, 0
+    _, dt, snaps = _grid(problem)
+    meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt)
+
+    def finish(partial=None):
+        stats = _sample_statistics(sums, shift, done)
+        timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
+                   "total_s": time.perf_counter() - t_start}
+        return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
+                        std_se=stats[3], timings=timings,
+                        meta=dict(meta, **({"partial": partial, "samples_completed": done} if partial else {})))
+
     for start in range(0, samples, batch):
         algebra = SampleAlgebra(problem, xi[start:start + batch])
         u0 = np.stack([algebra.initial(f) for f in problem.fields])
         label = f"{scene.name} MC {start + algebra.columns}/{samples}"
-        states, times, dt, s = _run(problem, algebra, u0, progress, label)
+        try:
+            states, times, dt, s = _run(problem, algebra, u0, progress, label)
+        except Interrupted as exc:
+            if done >= 2:
+                exc.partial = finish({"reason": f"{exc} of batch {start // batch + 1}; statistics over the "
+                                                f"{done} samples of the completed batches"})
+            raise
         solve_s += s
         arr = np.stack(states).transpose(0, 2, 1, 3)              # (n_t, N, F, S_batch)
         if shift is None:
@@ -118,20 +166,21 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         d2 = d * d
         for k, power in enumerate((d, d2, d2 * d, d2 * d2)):
             sums[k] += power.sum(axis=-1)
-    n = float(samples)
+        done += algebra.columns
+    return finish()
+
+
+def _sample_statistics(sums, shift, n_samples: int):
+    """Mean, unbiased std and their standard errors from shifted power sums."""
+    n = float(n_samples)
     m1, m2r, m3r, m4r = (s / n for s in sums)
     mean = shift[..., 0] + m1
     m2 = np.clip(m2r - m1 ** 2, 0.0, None)
     m4 = m4r - 4 * m3r * m1 + 6 * m2r * m1 ** 2 - 3 * m1 ** 4
     var = m2 * n / (n - 1)
-    std = np.sqrt(var)
     with np.errstate(divide="ignore", invalid="ignore"):
         std_se = np.where(m2 > 0, np.sqrt(np.clip(m4 - m2 ** 2, 0, None) / n) / (2 * np.sqrt(m2)), 0.0)
-    timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
-               "total_s": time.perf_counter() - t_start}
-    meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt)
-    return Solution(problem.particles.x, times, mean, std, problem.fields,
-                    mean_se=np.sqrt(var / n), std_se=std_se, timings=timings, meta=meta)
+    return mean, np.sqrt(var), np.sqrt(var / n), std_se
 
 
 def collocation_nodes(problem: Problem, level: int, sparse: bool = False):
@@ -166,6 +215,11 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     basis = problem.basis(order)
     level = int(scene.data["stochastic"]["order"] if order is None else order) if level is None else int(level)
     nodes, weights = collocation_nodes(problem, level, sparse)
+    n_snap = len(_grid(problem)[2])
+    check_memory(state_bytes(len(problem.fields), problem.particles.n, min(batch, nodes.shape[0]), n_snap)
+                 + 8 * len(problem.fields) * problem.particles.n * n_snap * (basis.size + 2),
+                 f"collocation of {scene.name!r} on {nodes.shape[0]} nodes",
+                 "the level, stochastic.order, time.snapshots or particles.n")
     t_setup = time.perf_counter()
     coeffs, first, second, solve_s, times, dt = None, 0.0, 0.0, 0.0, None, None
     for start in range(0, nodes.shape[0], batch):
