@@ -76,10 +76,25 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _executor(workers: int):
+    """A local process pool for ``--workers N`` (N > 1), else None (in-process)."""
+    if workers is None or workers <= 1:
+        return None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+
+
 def cmd_mc(args) -> int:
     from .solvers import monte_carlo
     scene = _load(args)
-    sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch, progress=not args.quiet)
+    pool = _executor(args.workers)
+    try:
+        sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch,
+                          progress=not args.quiet, executor=pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     t = sol.timings
     print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s, "
           f"total {t['total_s']:.3f} s")
@@ -196,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--samples", type=int, required=True)
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--batch", type=int, default=1000, help="samples per batch")
+    m.add_argument("--workers", type=int, default=1, help="local worker processes for the batches")
     m.add_argument("--out", metavar="DIR")
     m.add_argument("--quiet", action="store_true")
     c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")

@@ -109,11 +109,16 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
 
 
 def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
-                progress: bool = False) -> Solution:
+                progress: bool = False, executor=None) -> Solution:
     """Monte Carlo through the same engine: ``samples`` seeded draws in batches.
 
     The germ samples are drawn at once from ``numpy.random.default_rng(seed)``
-    (inverse CDF of each germ's law), so results do not depend on ``batch``.
+    (inverse CDF of each germ's law), so results do not depend on ``batch``'s
+    scheduling.  The first batch runs in this process; the others run here
+    too, or on ``executor`` (any ``concurrent.futures.Executor``, e.g. a
+    ``ProcessPoolExecutor`` — ``ssph mc --workers N``).  Each batch returns
+    power sums about the first batch's mean, added in batch order, so the
+    result is bit-identical for any number of workers.
     Returns mean, std (unbiased) and their standard errors
     ``se(mean) = s/√n`` and ``se(std) ≈ √((m4 − s⁴)/n) / (2s)``.
     """
@@ -134,40 +139,83 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     for d, g in enumerate(problem.germs):
         xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
     t_setup = time.perf_counter()
-    sums, shift, solve_s, times, done = None, None, 0.0, None, 0
     _, dt, snaps = _grid(problem)
-    meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt)
+    meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
+                 workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
+    state = {"sums": None, "done": 0, "solve_s": 0.0}
 
     def finish(partial=None):
-        stats = _sample_statistics(sums, shift, done)
-        timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
+        stats = _sample_statistics(state["sums"], shift, state["done"])
+        timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": state["solve_s"],
                    "total_s": time.perf_counter() - t_start}
+        extra = {"partial": partial, "samples_completed": state["done"]} if partial else {}
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
-                        std_se=stats[3], timings=timings,
-                        meta=dict(meta, **({"partial": partial, "samples_completed": done} if partial else {})))
+                        std_se=stats[3], timings=timings, meta=dict(meta, **extra))
 
-    for start in range(0, samples, batch):
-        algebra = SampleAlgebra(problem, xi[start:start + batch])
-        u0 = np.stack([algebra.initial(f) for f in problem.fields])
-        label = f"{scene.name} MC {start + algebra.columns}/{samples}"
-        try:
-            states, times, dt, s = _run(problem, algebra, u0, progress, label)
-        except Interrupted as exc:
-            if done >= 2:
-                exc.partial = finish({"reason": f"{exc} of batch {start // batch + 1}; statistics over the "
-                                                f"{done} samples of the completed batches"})
-            raise
-        solve_s += s
-        arr = np.stack(states).transpose(0, 2, 1, 3)              # (n_t, N, F, S_batch)
-        if shift is None:
-            shift = arr.mean(axis=-1, keepdims=True)
-            sums = [np.zeros(arr.shape[:-1]) for _ in range(4)]
-        d = arr - shift
-        d2 = d * d
-        for k, power in enumerate((d, d2, d2 * d, d2 * d2)):
-            sums[k] += power.sum(axis=-1)
-        done += algebra.columns
+    def add(sums, seconds, count):
+        state["sums"] = sums if state["sums"] is None else [a + b for a, b in zip(state["sums"], sums)]
+        state["solve_s"] += seconds
+        state["done"] += count
+
+    starts = list(range(0, samples, batch))
+    shift = None
+    try:
+        first, seconds = _sample_batch(problem, xi[:batch], progress, f"{scene.name} MC {min(batch, samples)}/{samples}")
+        shift = first.mean(axis=-1, keepdims=True)
+        add(_power_sums(first, shift), seconds, first.shape[-1])
+        if executor is None:
+            for start in starts[1:]:
+                arr, seconds = _sample_batch(problem, xi[start:start + batch], progress,
+                                             f"{scene.name} MC {min(start + batch, samples)}/{samples}")
+                add(_power_sums(arr, shift), seconds, arr.shape[-1])
+        else:
+            futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], shift)
+                       for start in starts[1:]]
+            for fut in futures:
+                sums, seconds, count = fut.result()
+                add(sums, seconds, count)
+    except Interrupted as exc:
+        if state["done"] >= 2:
+            exc.partial = finish({"reason": f"{exc}; statistics over the {state['done']} samples of the "
+                                            f"completed batches"})
+        raise
+    except KeyboardInterrupt:
+        exc = Interrupted("interrupted while waiting for Monte Carlo batches")
+        if state["done"] >= 2:
+            exc.partial = finish({"reason": f"{exc}; statistics over the {state['done']} samples of the "
+                                            f"completed batches"})
+        raise exc from None
     return finish()
+
+
+def _sample_batch(problem: Problem, xi: np.ndarray, progress: bool, label: str):
+    """One batch of samples through the pointwise engine: (n_t, N, F, S) and solve seconds."""
+    algebra = SampleAlgebra(problem, xi)
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    states, _, _, seconds = _run(problem, algebra, u0, progress, label)
+    return np.stack(states).transpose(0, 2, 1, 3), seconds
+
+
+def _power_sums(arr: np.ndarray, shift: np.ndarray) -> list[np.ndarray]:
+    d = arr - shift
+    d2 = d * d
+    return [p.sum(axis=-1) for p in (d, d2, d2 * d, d2 * d2)]
+
+
+_WORKER_PROBLEMS: dict = {}
+
+
+def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray):
+    """A batch on an executor worker (the problem is rebuilt once per worker process)."""
+    import json
+    from .scene import validate
+    key = (source, json.dumps(data, sort_keys=True, default=str))
+    if key not in _WORKER_PROBLEMS:
+        keep_large_allocations()
+        _WORKER_PROBLEMS.clear()
+        _WORKER_PROBLEMS[key] = Problem(validate(data, source))
+    arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], xi, False, "")
+    return _power_sums(arr, shift), seconds, arr.shape[-1]
 
 
 def _sample_statistics(sums, shift, n_samples: int):

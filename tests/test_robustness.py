@@ -103,3 +103,17 @@ def test_same_seed_gives_bit_identical_monte_carlo(small):
     b = ssph_core.monte_carlo(scene, samples=50, seed=3, batch=50)
     assert np.array_equal(a.mean, b.mean) and np.array_equal(a.std, b.std)
     assert a.meta["seed"] == 3 and "numpy" in a.meta["versions"] and "platform" in a.meta["versions"]
+
+
+def test_monte_carlo_on_an_executor_is_bit_identical(small):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+    scene = small("advection-random-ic", stochastic__order=1, particles__n=[32], time__dt=1e-2)
+    one = ssph_core.monte_carlo(scene, samples=90, seed=4, batch=20)
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        two = ssph_core.monte_carlo(scene, samples=90, seed=4, batch=20, executor=pool)
+    with ThreadPoolExecutor(2) as pool:
+        threads = ssph_core.monte_carlo(scene, samples=90, seed=4, batch=20, executor=pool)
+    for other in (two, threads):
+        assert np.array_equal(one.mean, other.mean) and np.array_equal(one.std, other.std)
+        assert np.array_equal(one.std_se, other.std_se)
