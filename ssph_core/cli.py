@@ -1,4 +1,4 @@
-"""The ``ssph`` command: list, run, mc, compare, bench.
+"""The ``ssph`` command: list, run, mc, compare, stability, bench.
 
 Errors the user can cause are printed as one line, ``ssph: error: ...``,
 without a traceback, and the exit code is 2 (1 for an unstable run).
@@ -64,6 +64,10 @@ def cmd_run(args) -> int:
           f"{sol.x.shape[0]} particles, t_end = {sol.t[-1]:g}")
     print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
           f"total {t['total_s']:.3f} s")
+    if "stability" in sol.meta:
+        st_ = sol.meta["stability"]
+        print(f"time.dt = auto: predicted stable limit {st_['dt_max']:.4g}, used {st_['dt_used']:.4g} "
+              f"({st_['integrator']})")
     for line in _kl_lines(sol):
         print(line)
     ref = _try_exact(scene)
@@ -186,6 +190,43 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def stability_report(scene) -> dict:
+    """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum."""
+    from .algebra import GalerkinAlgebra
+    from .problem import Problem
+    from .stability import coupling_speeds, estimate
+    problem = Problem(scene)
+    basis = problem.basis()
+    algebra = GalerkinAlgebra(problem, basis)
+    algebra.compile()
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    est = estimate(problem, algebra, u0)
+    dt = scene.data["time"]["dt"]
+    est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
+               stable_at_scene_dt=None if dt == "auto" else bool(dt <= est["dt_max"]))
+    return est
+
+
+def cmd_stability(args) -> int:
+    scene = _load(args)
+    r = stability_report(scene)
+    if args.json:
+        print(json.dumps(r, indent=2, default=float))
+        return 0
+    lam = complex(*r["largest_eigenvalue"])
+    print(f"{r['scene']}: {r['integrator']} integrator, P = {r['basis_size']}")
+    for name, v in r["coupling_speeds"].items():
+        print(f"  coupling E[{name} Φ_i Φ_l]: eigenvalues in [{v['min']:.4g}, {v['max']:.4g}]")
+    print(f"  largest Jacobian eigenvalue |λ| = {abs(lam):.4g} ({lam.real:.4g} {lam.imag:+.4g}i)")
+    print(f"  predicted largest stable dt (growth ≤ {r['growth_allowed']:g} over the run): {r['dt_max']:.4g}")
+    if r["stable_at_scene_dt"] is None:
+        print(f"  time.dt = auto → {0.8 * r['dt_max']:.4g}")
+    else:
+        verdict = "stable" if r["stable_at_scene_dt"] else "UNSTABLE: lower time.dt or use time.dt = 'auto'"
+        print(f"  scene dt = {r['dt_scene']:g}: {verdict}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import main as bench
     return bench()
@@ -214,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--workers", type=int, default=1, help="local worker processes for the batches")
     m.add_argument("--out", metavar="DIR")
     m.add_argument("--quiet", action="store_true")
+    st_ = scene_cmd("stability", "predicted largest stable time step vs the scene's")
+    st_.add_argument("--json", action="store_true")
     c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
     c.add_argument("--samples", type=int, required=True)
     c.add_argument("--seed", type=int, default=0)
@@ -239,7 +282,7 @@ def main(argv=None) -> int:
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
-               "bench": cmd_bench}[args.command]
+               "bench": cmd_bench, "stability": cmd_stability}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:

@@ -131,7 +131,7 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
                 f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
                 f"{fields[bad]!r} {what}. time.dt = {dt:g} is probably above the stability limit of the "
                 f"{integrator or 'chosen'} integrator for this scene; try time.dt = {dt / 2:g} "
-                f"(or a lower stochastic.order, or time.integrator = 'rk4')", step=n, time=t)
+                f"(`ssph stability` predicts the limit; time.dt = 'auto' picks a safe step)", step=n, time=t)
         if n in wanted:
             out.append(u.copy())
         if progress is not None:

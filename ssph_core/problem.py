@@ -53,6 +53,8 @@ class Problem:
 
     def __init__(self, scene: Scene, include_unused: bool = False):
         self.scene = scene
+        self.resolved_dt: float | None = None     # time.dt = "auto", once resolved
+        self.stability: dict | None = None
         self.built: list[str] = []
         self._cache: dict = {}
         reg = registry()

@@ -18,14 +18,16 @@ from .scene import Scene
 from .solution import Solution
 
 
-def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool = False) -> Solution:
+def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool = False,
+          times=None) -> Solution:
     """Exact mean and std of a scene whose operator provides ``exact``.
 
     Quadrature: see :func:`_reference_rule`.  A KL random field in an initial
     condition is evaluated off the particles by Nyström interpolation of its
     modes, so the reference is exact for the truncated field.  Raises
     SSPHError when the operator has no exact solution for the scene, or a KL
-    field is a coefficient.  ``last_only`` computes the final snapshot only.
+    field is a coefficient.  ``times`` overrides the scene's snapshot times;
+    ``last_only`` computes the final one only.
     """
     from .solvers import _scene
     scene = _scene(scene)
@@ -97,8 +99,13 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
 
     initial = {f: initial_for(f) for f in problem.fields}
     tim = scene.data["time"]
-    n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
-    times = snaps * dt
+    if times is not None:
+        times = np.asarray(times, float)
+    elif tim["dt"] == "auto":
+        times = np.linspace(0.0, tim["t_end"], tim["snapshots"])
+    else:
+        n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+        times = snaps * dt
     if last_only:
         times = times[-1:]     # errors are usually wanted at t_end only
     means, stds = [], []

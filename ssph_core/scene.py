@@ -67,7 +67,7 @@ SCHEMA: dict[str, Any] = {
                          else "allowed: brookshaw, gradient_twice"),
     },
     "time": {
-        "dt": Key("float", REQUIRED, _positive),
+        "dt": Key("dt", REQUIRED, _positive, 'a step > 0, or "auto" (from the operator\'s spectrum)'),
         "t_end": Key("float", REQUIRED, _positive),
         "integrator": Key("str", "heun"),
         "snapshots": Key("int", 11, _at_least(2)),
@@ -183,6 +183,12 @@ def _check_type(key: str, spec: Key, value):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             fail("a number")
         value = float(value)
+    elif kind == "dt":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            fail('a number or "auto"')
+        value = float(value)
     elif kind == "expr":
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
             fail("a number or an expression string")
@@ -258,7 +264,7 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
         reg.get("kernels", part["kernel"], "particles.kernel")
         reg.get("integrators", tim["integrator"], "time.integrator")
         reg.get("bases", sto["basis"], "stochastic.basis")
-        if tim["dt"] > tim["t_end"]:
+        if tim["dt"] != "auto" and tim["dt"] > tim["t_end"]:
             raise SceneError(f"time.dt = {tim['dt']} exceeds time.t_end = {tim['t_end']}")
         reserved = set(COORDS) | set(DISCRETISATION) | {"t"} | set(FUNCTIONS) | set(CONSTANTS)
         for group in ("inputs", "fields"):

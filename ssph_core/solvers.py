@@ -20,7 +20,7 @@ from .algebra import GalerkinAlgebra, SampleAlgebra
 from .assemble import build_rhs
 from .basis import tensor_grid
 from .integrate import Progress, integrate, time_grid
-from .errors import Interrupted, SSPHError
+from .errors import Interrupted, SSPHError, StabilityError
 from .problem import Problem
 from .resources import check_memory, state_bytes
 from .runtime import keep_large_allocations
@@ -45,7 +45,27 @@ def _versions() -> dict:
 
 def _grid(problem: Problem):
     tim = problem.scene.data["time"]
-    return time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+    dt = problem.resolved_dt if problem.resolved_dt is not None else tim["dt"]
+    if dt == "auto":
+        raise SSPHError("time.dt = 'auto' is resolved only once the initial state exists")
+    return time_grid(dt, tim["t_end"], tim["snapshots"])
+
+
+AUTO_SAFETY = 0.8
+
+
+def _resolve_dt(problem: Problem, algebra, u0: np.ndarray) -> None:
+    """``time.dt = "auto"``: 0.8 × the largest stable step from the operator's spectrum."""
+    if problem.scene.data["time"]["dt"] != "auto" or problem.resolved_dt is not None:
+        return
+    from .stability import estimate
+    est = estimate(problem, algebra, u0)
+    if est["dt_max"] <= 0:
+        raise StabilityError(f"time.dt = 'auto': no stable step exists for the {est['integrator']} integrator "
+                             f"(largest Re λ = {est['max_real_part']:.3g}: the semi-discrete operator itself "
+                             f"has growing modes)")
+    problem.resolved_dt = AUTO_SAFETY * est["dt_max"]
+    problem.stability = dict(est, dt_used=problem.resolved_dt, safety=AUTO_SAFETY)
 
 
 def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str):
@@ -64,8 +84,11 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str):
 
 
 def _meta(problem: Problem, method: str, **extra) -> dict:
-    return {"method": method, "scene": problem.scene.data, "scene_source": problem.scene.source,
-            "problem": problem.describe(), "versions": _versions(), **extra}
+    out = {"method": method, "scene": problem.scene.data, "scene_source": problem.scene.source,
+           "problem": problem.describe(), "versions": _versions(), **extra}
+    if problem.stability is not None:
+        out["stability"] = problem.stability
+    return out
 
 
 def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
@@ -74,7 +97,7 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
     scene = _scene(scene)
     problem = Problem(scene)
     basis = problem.basis(order)
-    n_snap = len(_grid(problem)[2])
+    n_snap = problem.scene.data["time"]["snapshots"]
     check_memory(state_bytes(len(problem.fields), problem.particles.n, basis.size, n_snap)
                  + (8 * basis.size ** 2 * (basis.dim + 3) if problem.needs_product() else 0),
                  f"S-SPH of {scene.name!r} with P = {basis.size} basis functions",
@@ -82,14 +105,17 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
     algebra = GalerkinAlgebra(problem, basis)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     t_setup = time.perf_counter()
-    algebra.compile()
+    algebra.compile()                # the numba kernel's first call (compiled, or loaded from the cache)
     t_compile = time.perf_counter()
+    _resolve_dt(problem, algebra, u0)
+    t_stability = time.perf_counter()
     meta = _meta(problem, "s-sph", order=int(basis.indices.sum(axis=1).max()) if basis.size else 0,
                  basis_size=basis.size, multi_indices=basis.indices)
 
     def finish(states, times, solve_s, partial=None):
         coeffs = np.stack(states).transpose(0, 2, 1, 3)            # (n_t, N, F, P)
-        timings = {"setup_s": t_setup - t_start, "compile_s": t_compile - t_setup, "solve_s": solve_s,
+        timings = {"setup_s": t_setup - t_start, "compile_s": t_compile - t_setup,
+                   "stability_s": t_stability - t_compile, "solve_s": solve_s,
                    "total_s": time.perf_counter() - t_start}
         return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
                         problem.fields, coeffs=coeffs, timings=timings,
@@ -100,7 +126,7 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
     except Interrupted as exc:
         if exc.states:
             _, dt, snaps = _grid(problem)
-            exc.partial = finish(exc.states, snaps[:len(exc.states)] * dt, time.perf_counter() - t_compile,
+            exc.partial = finish(exc.states, snaps[:len(exc.states)] * dt, time.perf_counter() - t_stability,
                                  partial={"reason": str(exc), "snapshots_completed": len(exc.states),
                                           "last_step": exc.step})
         raise
@@ -127,7 +153,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     problem = Problem(scene)
     if samples < 2:
         raise SSPHError(f"monte_carlo: samples = {samples}; need at least 2 samples for a standard deviation")
-    n_snap = len(_grid(problem)[2])
+    n_snap = problem.scene.data["time"]["snapshots"]
     f, n = len(problem.fields), problem.particles.n
     check_memory(state_bytes(f, n, min(batch, samples), n_snap) + 8 * 4 * f * n * n_snap
                  + 16 * samples * len(problem.germs),
@@ -138,6 +164,8 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     xi = np.empty_like(u)
     for d, g in enumerate(problem.germs):
         xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
+    _resolve_dt(problem, SampleAlgebra(problem, xi[:batch]),
+                np.stack([SampleAlgebra(problem, xi[:batch]).initial(f) for f in problem.fields]))
     t_setup = time.perf_counter()
     _, dt, snaps = _grid(problem)
     meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
@@ -169,7 +197,8 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
                                              f"{scene.name} MC {min(start + batch, samples)}/{samples}")
                 add(_power_sums(arr, shift), seconds, arr.shape[-1])
         else:
-            futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], shift)
+            futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], shift,
+                                       problem.resolved_dt)
                        for start in starts[1:]]
             for fut in futures:
                 sums, seconds, count = fut.result()
@@ -205,7 +234,7 @@ def _power_sums(arr: np.ndarray, shift: np.ndarray) -> list[np.ndarray]:
 _WORKER_PROBLEMS: dict = {}
 
 
-def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray):
+def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt=None):
     """A batch on an executor worker (the problem is rebuilt once per worker process)."""
     import json
     from .scene import validate
@@ -214,6 +243,7 @@ def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray):
         keep_large_allocations()
         _WORKER_PROBLEMS.clear()
         _WORKER_PROBLEMS[key] = Problem(validate(data, source))
+    _WORKER_PROBLEMS[key].resolved_dt = dt
     arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], xi, False, "")
     return _power_sums(arr, shift), seconds, arr.shape[-1]
 
@@ -263,7 +293,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     basis = problem.basis(order)
     level = int(scene.data["stochastic"]["order"] if order is None else order) if level is None else int(level)
     nodes, weights = collocation_nodes(problem, level, sparse)
-    n_snap = len(_grid(problem)[2])
+    n_snap = problem.scene.data["time"]["snapshots"]
     check_memory(state_bytes(len(problem.fields), problem.particles.n, min(batch, nodes.shape[0]), n_snap)
                  + 8 * len(problem.fields) * problem.particles.n * n_snap * (basis.size + 2),
                  f"collocation of {scene.name!r} on {nodes.shape[0]} nodes",
@@ -274,6 +304,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         part = slice(start, start + batch)
         algebra = SampleAlgebra(problem, nodes[part])
         u0 = np.stack([algebra.initial(f) for f in problem.fields])
+        _resolve_dt(problem, algebra, u0)
         states, times, dt, s = _run(problem, algebra, u0, progress, f"{scene.name} collocation")
         solve_s += s
         arr = np.stack(states).transpose(0, 2, 1, 3)                          # (n_t, N, F, Q_b)

@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+import ssph_core
+from ssph_core.algebra import GalerkinAlgebra
+from ssph_core.cli import main, stability_report
+from ssph_core.integrate import BUILTIN_INTEGRATORS
+from ssph_core.problem import Problem
+from ssph_core.stability import amplification, max_stable_dt
+
+
+def test_amplification_polynomials_of_the_builtin_integrators():
+    z = np.array([0.3 + 0.2j, -1.0, 1.5j])
+    assert np.allclose(amplification(BUILTIN_INTEGRATORS["heun"], z), 1 + z + z ** 2 / 2)
+    assert np.allclose(amplification(BUILTIN_INTEGRATORS["rk4"], z), 1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24)
+    assert np.allclose(amplification(BUILTIN_INTEGRATORS["ssprk3"], z), 1 + z + z ** 2 / 2 + z ** 3 / 6)
+
+
+def test_diffusive_limit_of_heun_is_two_over_lambda():
+    dt = max_stable_dt(np.array([-1000.0]), BUILTIN_INTEGRATORS["heun"], t_end=1.0, growth=1.0)
+    assert dt == pytest.approx(2e-3, rel=1e-3)
+
+
+def small(name, **over):
+    base = {"particles.n": [128], "stochastic.order": 5}
+    base.update({k.replace("__", "."): v for k, v in over.items()})
+    return ssph_core.load_scene(name, base)
+
+
+@pytest.mark.parametrize("name, integrator", [("advection-lognormal", "heun"), ("advection-gaussian", "heun"),
+                                              ("advection-lognormal", "rk4")])
+def test_estimate_is_conservative_on_linear_scenes(name, integrator):
+    scene = small(name, time__integrator=integrator, time__dt=1e-3)
+    dt_max = stability_report(scene)["dt_max"]
+    ok = ssph_core.solve(scene.with_overrides({"time.dt": dt_max}))
+    assert np.all(np.isfinite(ok.mean)) and np.abs(ok.mean[-1]).max() < 10.0       # growth ≤ 10 was allowed
+    with pytest.raises(ssph_core.StabilityError):
+        ssph_core.solve(scene.with_overrides({"time.dt": 2 * dt_max, "time.t_end": 5.0}))
+
+
+def test_auto_dt_picks_a_safe_step_and_says_so():
+    scene = small("advection-lognormal", time__integrator="heun", time__dt="auto", particles__n=[512])
+    sol = ssph_core.solve(scene)
+    st = sol.meta["stability"]
+    assert st["dt_used"] == pytest.approx(0.8 * st["dt_max"]) and sol.meta["dt"] <= st["dt_used"]
+    with pytest.raises(ssph_core.StabilityError):
+        ssph_core.solve(scene.with_overrides({"time.dt": 1e-3}))       # the fixed paper step blows up
+
+
+def test_stability_command_flags_an_unstable_scene(capsys):
+    assert main(["stability", "advection-lognormal", "--set", "time.integrator='heun'"]) == 0
+    out = capsys.readouterr().out
+    assert "predicted largest stable dt" in out and "UNSTABLE" in out
