@@ -1,4 +1,4 @@
-"""The ``ssph`` command: list, run, mc, compare, stability, bench.
+"""The ``ssph`` command: list, run, mc, compare, stability, report, bench.
 
 Errors the user can cause are printed as one line, ``ssph: error: ...``,
 without a traceback, and the exit code is 2 (1 for an unstable run).
@@ -227,6 +227,24 @@ def cmd_stability(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from pathlib import Path
+    from .report import sweep, write
+    pool = _executor(args.workers)
+    results = {}
+    try:
+        for name in args.scenes:
+            rows, ref = sweep(name, quick=args.quick, overrides=_overrides(args.set), executor=pool)
+            results[rows[0].scene if rows else name] = (rows, ref)
+            print(f"{name}: {len(rows)} runs, reference = {ref}")
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    for path in write(Path(args.out), results):
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import main as bench
     return bench()
@@ -237,6 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
     sub.add_parser("bench", help="Galerkin product kernel throughput next to numpy's dgemm rate")
+    rp = sub.add_parser("report", help="error against run time: S-SPH orders, MC sample counts, collocation levels")
+    rp.add_argument("scenes", nargs="+", metavar="SCENE")
+    rp.add_argument("--out", required=True, metavar="DIR", help="write DIR/report.csv, report.md, error_vs_time.png")
+    rp.add_argument("--quick", action="store_true", help="a reduced sweep (about a minute for the 1-D scenes)")
+    rp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override scene keys (all scenes)")
+    rp.add_argument("--workers", type=int, default=1, help="local worker processes for Monte Carlo batches")
 
     def scene_cmd(name, help):
         c = sub.add_parser(name, help=help)
@@ -282,7 +306,7 @@ def main(argv=None) -> int:
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
-               "bench": cmd_bench, "stability": cmd_stability}[args.command]
+               "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:

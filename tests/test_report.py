@@ -1,0 +1,19 @@
+import csv
+
+import pytest
+
+from ssph_core.cli import main
+
+TINY = ["--set", "particles.n=[32]", "--set", "time.dt=0.01", "--set", "time.t_end=0.2"]
+
+
+def test_quick_report_writes_csv_markdown_and_png(tmp_path, capsys):
+    assert main(["report", "advection-gaussian", "--quick", "--out", str(tmp_path), *TINY]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "report.csv")))
+    methods = {r["method"] for r in rows}
+    assert methods == {"s-sph", "collocation", "monte-carlo"} and rows[0]["reference"] == "exact"
+    assert all(float(r["solve_s"]) > 0 and float(r["error_mean"]) >= 0 for r in rows)
+    md = (tmp_path / "report.md").read_text()
+    assert "Speed-up at matched accuracy" in md and "advection-gaussian" in md
+    pytest.importorskip("matplotlib")
+    assert (tmp_path / "error_vs_time.png").stat().st_size > 10_000
