@@ -245,6 +245,11 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_extreme(args) -> int:
+    from .extreme import main as extreme
+    return extreme(bisect=not args.no_bisect)
+
+
 def cmd_bench(args) -> int:
     from .bench import main as bench
     return bench()
@@ -255,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
     sub.add_parser("bench", help="Galerkin product kernel throughput next to numpy's dgemm rate")
+    ex = sub.add_parser("extreme", help="the extreme-case suite: predicted vs observed stable dt, outcome, error")
+    ex.add_argument("--no-bisect", action="store_true", help="skip the observed-dt bisection (faster)")
     rp = sub.add_parser("report", help="error against run time: S-SPH orders, MC sample counts, collocation levels")
     rp.add_argument("scenes", nargs="+", metavar="SCENE")
     rp.add_argument("--out", required=True, metavar="DIR", help="write DIR/report.csv, report.md, error_vs_time.png")
@@ -306,7 +313,8 @@ def main(argv=None) -> int:
 def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
-               "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report}[args.command]
+               "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,
+               "extreme": cmd_extreme}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:

@@ -51,3 +51,15 @@ def test_stability_command_flags_an_unstable_scene(capsys):
     assert main(["stability", "advection-lognormal", "--set", "time.integrator='heun'"]) == 0
     out = capsys.readouterr().out
     assert "predicted largest stable dt" in out and "UNSTABLE" in out
+
+
+def test_extreme_case_runner_reports_instead_of_writing_nans():
+    from ssph_core.extreme import Case, run_case, table
+    case = Case("stiff viscosity, tiny", "burgers1d-random-ic",
+                {"parameters.nu_linear": 1.0, "particles.n": [64], "time.t_end": 0.02, "stochastic.order": 1,
+                 "time.dt": 1e-3}, "test")
+    r = run_case(case)
+    assert r["outcome"].startswith("unstable at the scene's dt") and "auto" in r["outcome"]
+    assert r["dt_predicted"] < 1e-3 and r["dt_observed"] is not None
+    assert 0.5 * r["dt_predicted"] <= r["dt_observed"] <= 4 * r["dt_predicted"]   # close to reality
+    assert "stiff viscosity, tiny" in table([r])

@@ -1,0 +1,144 @@
+"""The extreme-case suite: stiff, long, wide and high-order variants of the scenes.
+
+``ssph extreme`` runs each case and prints, per case: the step the stability
+estimate predicts, the largest step observed to run (a geometric bisection of
+time.dt over actual runs), whether the scene's own step is stable, the error
+against the exact reference where there is one, and the solve time.  A case
+the method cannot handle is reported with the reason, never as NaN output.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SSPHError, StabilityError
+from .reference import errors, exact
+from .scene import load_scene
+from .solvers import solve
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    scene: str
+    overrides: dict
+    note: str
+    exact_applies: bool = True     # False where the operator's exact solution is of another problem
+
+
+CASES = [
+    Case("lognormal speed, large sigma, high order", "advection-lognormal",
+         {"stochastic.inputs.c.sigma": 1.5, "stochastic.order": 8}, "underlying σ = 1.5, q = 8, RK4"),
+    Case("Gaussian speed, sigma = 0.5", "advection-gaussian", {"stochastic.inputs.c.sigma": 0.5}, "q = 5"),
+    Case("long horizon T = 5, q = 5", "advection-gaussian", {"time.t_end": 5.0}, "needed order ~ (kσt)²"),
+    Case("long horizon T = 5, q = 10", "advection-gaussian", {"time.t_end": 5.0, "stochastic.order": 10}, ""),
+    Case("high order q = 10", "advection-gaussian", {"stochastic.order": 10}, ""),
+    Case("stiff viscosity nu = 1 at dt = 1e-3", "burgers1d-random-ic",
+         {"parameters.nu_linear": 1.0, "particles.n": [128], "time.t_end": 0.05, "stochastic.order": 3},
+         "Burgers + ν Δu, J = 128; no exact reference for the viscous problem", exact_applies=False),
+    Case("shock-forming Burgers, twice the amplitude", "burgers1d-random-ic",
+         {"stochastic.inputs.alpha.mu": 0.5, "stochastic.inputs.alpha.sigma": 0.2, "stochastic.order": 3},
+         "α ~ N(0.5, 0.2)"),
+    Case("many inputs: 15 KL modes at order 2", "advection-random-field",
+         {"stochastic.fields.u0.modes": 15, "stochastic.order": 2}, "degree ≤ 1 per mode"),
+]
+
+
+def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, growth: float = 10.0) -> float | None:
+    """Largest dt on a geometric ladder (from ``start``) whose run stays within ``growth``.
+
+    The same criterion as the prediction: the run completes and its largest
+    coefficient at t_end is at most ``growth`` times the largest at t = 0.
+    """
+    t_end = scene.data["time"]["t_end"]
+
+    def runs(dt):
+        if dt > t_end:
+            return False
+        try:
+            sol = solve(scene.with_overrides({"time.dt": dt}))
+        except StabilityError:
+            return False
+        return float(np.abs(sol.coeffs[-1]).max()) <= growth * float(np.abs(sol.coeffs[0]).max())
+    dt = start
+    if runs(dt):
+        for _ in range(tries):
+            if not runs(dt * factor):
+                return dt
+            dt *= factor
+        return dt
+    for _ in range(tries):
+        dt /= factor
+        if runs(dt):
+            return dt
+    return None
+
+
+def run_case(case: Case, bisect: bool = True) -> dict:
+    from .cli import stability_report
+    scene = load_scene(case.scene, case.overrides)
+    out = {"case": case.name, "note": case.note, "dt_scene": scene.data["time"]["dt"]}
+    try:
+        est = stability_report(scene)
+        out["dt_predicted"] = est["dt_max"]
+    except SSPHError as exc:
+        out["dt_predicted"] = None
+        out["outcome"] = f"no estimate: {exc}"
+        return out
+    out["dt_observed"] = observed_max_dt(scene, max(est["dt_max"], 1e-7)) if bisect else None
+    t0 = time.perf_counter()
+    try:
+        sol = solve(scene)
+        out["outcome"] = "stable at the scene's dt"
+        out["solve_s"] = sol.timings["solve_s"]
+        if case.exact_applies:
+            try:
+                e = errors(sol, exact(scene, last_only=True))
+                out["error_mean"], out["error_std"] = e["mean"], e["std"]
+            except SSPHError as exc:
+                out["error_note"] = str(exc)
+    except StabilityError as exc:
+        out["outcome"] = f"unstable at the scene's dt: {str(exc).split(':')[0]}"
+        out["solve_s"] = time.perf_counter() - t0
+        if out["dt_predicted"]:
+            auto = scene.with_overrides({"time.dt": "auto"})
+            steps = scene.data["time"]["t_end"] / (0.8 * out["dt_predicted"])
+            if steps <= 2e5:
+                sol = solve(auto)
+                out["outcome"] += f"; with time.dt = auto ({0.8 * out['dt_predicted']:.3g}) it runs"
+                out["solve_s_auto"] = sol.timings["solve_s"]
+                if case.exact_applies:
+                    try:
+                        e = errors(sol, exact(auto, times=sol.t[-1:]))
+                        out["error_mean"], out["error_std"] = e["mean"], e["std"]
+                    except SSPHError as exc:
+                        out["error_note"] = str(exc)
+            else:
+                out["outcome"] += f"; time.dt = auto would need {steps:.3g} steps (not run)"
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    def f(x, fmt="{:.3g}"):
+        return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
+    lines = ["| case | scene dt | predicted stable dt | observed largest dt | outcome | mean error | std error | solve s |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['case']} ({r['note']}) | {f(r['dt_scene'])} | {f(r.get('dt_predicted'))} | "
+                     f"{f(r.get('dt_observed'))} | {r.get('outcome', '')} | {f(r.get('error_mean'))} | "
+                     f"{f(r.get('error_std'))} | {f(r.get('solve_s_auto', r.get('solve_s')), '{:.3f}')} |")
+    return "\n".join(lines)
+
+
+def main(bisect: bool = True) -> int:
+    rows = []
+    for case in CASES:
+        r = run_case(case, bisect=bisect)
+        rows.append(r)
+        print(f"{r['case']}: {r.get('outcome')}", flush=True)
+    print()
+    print(table(rows))
+    return 0
