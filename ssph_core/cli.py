@@ -9,8 +9,6 @@ import argparse
 import json
 import sys
 
-import numpy as np
-
 from .errors import Interrupted, SSPHError, StabilityError
 
 
@@ -30,14 +28,6 @@ def _load(args):
     return load_scene(args.scene, _overrides(args.set))
 
 
-def _try_exact(scene):
-    from .reference import exact
-    try:
-        return exact(scene, last_only=True)
-    except SSPHError:
-        return None
-
-
 def _kl_lines(sol) -> list[str]:
     return [f"KL field {name}: {info['modes']} modes capture {100 * info['captured_energy']:.2f} % of the variance"
             for name, info in sol.meta.get("problem", {}).get("kl", {}).items()]
@@ -55,6 +45,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from .compare import _try_exact
     from .reference import errors
     from .solvers import solve
     scene = _load(args)
@@ -111,64 +102,8 @@ def cmd_mc(args) -> int:
     return 0
 
 
-def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
-    """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
-
-    The reference is the exact solution where the operator has one, else the
-    Monte Carlo run itself (then S-SPH's difference is set against the MC
-    standard-error band).  ``matched`` is the lowest order whose mean and std
-    errors are both no worse than Monte Carlo's.
-    """
-    from .reference import errors, mc_band
-    from .solvers import collocation, monte_carlo, solve
-    q = scene.data["stochastic"]["order"]
-    ref = _try_exact(scene)
-    mc = monte_carlo(scene, samples=samples, seed=seed)
-    sweep = {}
-    for order in (orders or range(1, q + 1)):
-        sol = solve(scene, order=order)
-        sweep[order] = sol
-    main = sweep.get(q) or solve(scene)
-    col = collocation(scene)
-    out = {"scene": scene.name, "reference": "exact" if ref is not None else f"monte-carlo ({samples} samples)",
-           "samples": samples, "seed": seed, "kl": main.meta["problem"]["kl"]}
-    base = ref if ref is not None else mc
-    band = mc_band(mc, base)
-
-    def entry(sol, method):
-        e = errors(sol, base) if sol is not mc or ref is not None else None
-        d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
-        if e is not None:
-            d["error_mean"], d["error_std"] = e["mean"], e["std"]
-        return d
-
-    out["ssph"] = dict(entry(main, "s-sph"), order=q, basis_size=main.meta["basis_size"])
-    out["monte_carlo"] = dict(entry(mc, "monte-carlo"), band_mean=band["mean"], band_std=band["std"])
-    out["collocation"] = dict(entry(col, "collocation"), nodes=col.meta["nodes"])
-    out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
-    out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
-    if ref is not None:
-        emc = errors(mc, ref)
-        ok = [o for o, s in sweep.items()
-              if errors(s, ref)["mean"] <= emc["mean"] and errors(s, ref)["std"] <= emc["std"]]
-        if ok:
-            o = min(ok)
-            out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,
-                                  ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
-        else:
-            out["matched"] = None
-    vs_mc = errors(main, mc)
-    mc_band_own = mc_band(mc)
-    out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],
-                         "band_mean": mc_band_own["mean"], "band_std": mc_band_own["std"],
-                         "within_band": {"mean": vs_mc["mean"] <= mc_band_own["mean"],
-                                         "std": vs_mc["std"] <= mc_band_own["std"]},
-                         "within_2x_band": {"mean": vs_mc["mean"] <= 2 * mc_band_own["mean"],
-                                            "std": vs_mc["std"] <= 2 * mc_band_own["std"]}}
-    return out
-
-
 def cmd_compare(args) -> int:
+    from .compare import compare
     scene = _load(args)
     out = compare(scene, args.samples, args.seed)
     if args.json:
@@ -190,24 +125,8 @@ def cmd_compare(args) -> int:
     return 0
 
 
-def stability_report(scene) -> dict:
-    """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum."""
-    from .algebra import GalerkinAlgebra
-    from .problem import Problem
-    from .stability import coupling_speeds, estimate
-    problem = Problem(scene)
-    basis = problem.basis()
-    algebra = GalerkinAlgebra(problem, basis)
-    algebra.compile()
-    u0 = np.stack([algebra.initial(f) for f in problem.fields])
-    est = estimate(problem, algebra, u0)
-    dt = scene.data["time"]["dt"]
-    est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
-               stable_at_scene_dt=None if dt == "auto" else bool(dt <= est["dt_max"]))
-    return est
-
-
 def cmd_stability(args) -> int:
+    from .stability import stability_report
     scene = _load(args)
     r = stability_report(scene)
     if args.json:

@@ -18,6 +18,7 @@ from .errors import SSPHError, StabilityError
 from .reference import errors, exact
 from .scene import load_scene
 from .solvers import solve
+from .stability import stability_report
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,6 @@ def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, g
 
 
 def run_case(case: Case, bisect: bool = True) -> dict:
-    from .cli import stability_report
     scene = load_scene(case.scene, case.overrides)
     out = {"case": case.name, "note": case.note, "dt_scene": scene.data["time"]["dt"]}
     try:

@@ -107,3 +107,19 @@ def coupling_speeds(problem, basis) -> dict:
             eig = np.linalg.eigvalsh(0.5 * (mat + mat.T))
             out[name] = {"min": float(eig.min()), "max": float(eig.max())}
     return out
+
+
+def stability_report(scene) -> dict:
+    """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum."""
+    from .algebra import GalerkinAlgebra
+    from .problem import Problem
+    problem = Problem(scene)
+    basis = problem.basis()
+    algebra = GalerkinAlgebra(problem, basis)
+    algebra.compile()
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    est = estimate(problem, algebra, u0)
+    dt = scene.data["time"]["dt"]
+    est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
+               stable_at_scene_dt=None if dt == "auto" else bool(dt <= est["dt_max"]))
+    return est

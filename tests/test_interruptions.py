@@ -22,7 +22,7 @@ def run_and_kill(args, out, wait_for):
 @pytest.mark.parametrize("cmd", ["run", "mc"])
 def test_sigterm_leaves_a_readable_partial_result(tmp_path, cmd):
     args = {"run": ["run", "advection-random-field", "--set", "time.t_end=20", "--set", "time.snapshots=2001"],
-            "mc": ["mc", "advection-gaussian", "--samples", "200000", "--batch", "400"]}[cmd]
+            "mc": ["mc", "advection-gaussian", "--samples", "200000", "--batch", "100"]}[cmd]
     code, err = run_and_kill(args, tmp_path / "o", wait_for=6.0)
     assert code == 130, err
     assert "partial" in err and "Traceback" not in err

@@ -1,0 +1,68 @@
+"""S-SPH against Monte Carlo and collocation in one process (``ssph compare``)."""
+from __future__ import annotations
+
+from .errors import SSPHError
+from .reference import errors, exact, mc_band
+from .solvers import collocation, monte_carlo, solve
+
+
+def _try_exact(scene):
+    try:
+        return exact(scene, last_only=True)
+    except SSPHError:
+        return None
+
+
+def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
+    """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
+
+    The reference is the exact solution where the operator has one, else the
+    Monte Carlo run itself (then S-SPH's difference is set against the MC
+    standard-error band).  ``matched`` is the lowest order whose mean and std
+    errors are both no worse than Monte Carlo's.
+    """
+    q = scene.data["stochastic"]["order"]
+    ref = _try_exact(scene)
+    mc = monte_carlo(scene, samples=samples, seed=seed)
+    sweep = {}
+    for order in (orders or range(1, q + 1)):
+        sol = solve(scene, order=order)
+        sweep[order] = sol
+    main = sweep.get(q) or solve(scene)
+    col = collocation(scene)
+    out = {"scene": scene.name, "reference": "exact" if ref is not None else f"monte-carlo ({samples} samples)",
+           "samples": samples, "seed": seed, "kl": main.meta["problem"]["kl"]}
+    base = ref if ref is not None else mc
+    band = mc_band(mc, base)
+
+    def entry(sol, method):
+        e = errors(sol, base) if sol is not mc or ref is not None else None
+        d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
+        if e is not None:
+            d["error_mean"], d["error_std"] = e["mean"], e["std"]
+        return d
+
+    out["ssph"] = dict(entry(main, "s-sph"), order=q, basis_size=main.meta["basis_size"])
+    out["monte_carlo"] = dict(entry(mc, "monte-carlo"), band_mean=band["mean"], band_std=band["std"])
+    out["collocation"] = dict(entry(col, "collocation"), nodes=col.meta["nodes"])
+    out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
+    out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
+    if ref is not None:
+        emc = errors(mc, ref)
+        ok = [o for o, s in sweep.items()
+              if errors(s, ref)["mean"] <= emc["mean"] and errors(s, ref)["std"] <= emc["std"]]
+        if ok:
+            o = min(ok)
+            out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,
+                                  ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
+        else:
+            out["matched"] = None
+    vs_mc = errors(main, mc)
+    mc_band_own = mc_band(mc)
+    out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],
+                         "band_mean": mc_band_own["mean"], "band_std": mc_band_own["std"],
+                         "within_band": {"mean": vs_mc["mean"] <= mc_band_own["mean"],
+                                         "std": vs_mc["std"] <= mc_band_own["std"]},
+                         "within_2x_band": {"mean": vs_mc["mean"] <= 2 * mc_band_own["mean"],
+                                            "std": vs_mc["std"] <= 2 * mc_band_own["std"]}}
+    return out
