@@ -71,8 +71,19 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _executor(workers: int):
-    """A local process pool for ``--workers N`` (N > 1), else None (in-process)."""
+def _executor(workers: int, scheduler: str | None = None):
+    """The executor for Monte Carlo batches.
+
+    ``--scheduler ADDRESS`` (a running dask.distributed scheduler, the
+    ``dask`` extra) gives that cluster's ``concurrent.futures`` executor;
+    ``--workers N`` (N > 1) a local process pool; otherwise None (in-process).
+    """
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise SSPHError("--scheduler needs dask.distributed: pip install 'ssph[dask]'") from None
+        return Client(scheduler).get_executor()
     if workers is None or workers <= 1:
         return None
     import multiprocessing
@@ -83,12 +94,12 @@ def _executor(workers: int):
 def cmd_mc(args) -> int:
     from .solvers import monte_carlo
     scene = _load(args)
-    pool = _executor(args.workers)
+    pool = _executor(args.workers, args.scheduler)
     try:
         sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch,
                           progress=not args.quiet, executor=pool)
     finally:
-        if pool is not None:
+        if pool is not None and hasattr(pool, "_max_workers"):
             pool.shutdown(cancel_futures=True)
     t = sol.timings
     print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s, "
@@ -149,7 +160,7 @@ def cmd_stability(args) -> int:
 def cmd_report(args) -> int:
     from pathlib import Path
     from .report import sweep, write
-    pool = _executor(args.workers)
+    pool = _executor(args.workers, args.scheduler)
     results = {}
     try:
         for name in args.scenes:
@@ -157,7 +168,7 @@ def cmd_report(args) -> int:
             results[rows[0].scene if rows else name] = (rows, ref)
             print(f"{name}: {len(rows)} runs, reference = {ref}")
     finally:
-        if pool is not None:
+        if pool is not None and hasattr(pool, "_max_workers"):
             pool.shutdown(cancel_futures=True)
     for path in write(Path(args.out), results):
         print(f"wrote {path}")
@@ -187,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="a reduced sweep (about a minute for the 1-D scenes)")
     rp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override scene keys (all scenes)")
     rp.add_argument("--workers", type=int, default=1, help="local worker processes for Monte Carlo batches")
+    rp.add_argument("--scheduler", metavar="ADDRESS", help="run Monte Carlo batches on a dask.distributed cluster")
 
     def scene_cmd(name, help):
         c = sub.add_parser(name, help=help)
@@ -203,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--batch", type=int, default=1000, help="samples per batch")
     m.add_argument("--workers", type=int, default=1, help="local worker processes for the batches")
+    m.add_argument("--scheduler", metavar="ADDRESS", help="run the batches on a dask.distributed cluster")
     m.add_argument("--out", metavar="DIR")
     m.add_argument("--quiet", action="store_true")
     st_ = scene_cmd("stability", "predicted largest stable time step vs the scene's")

@@ -117,3 +117,13 @@ def test_monte_carlo_on_an_executor_is_bit_identical(small):
     for other in (two, threads):
         assert np.array_equal(one.mean, other.mean) and np.array_equal(one.std, other.std)
         assert np.array_equal(one.std_se, other.std_se)
+
+
+def test_monte_carlo_on_a_local_dask_cluster_is_bit_identical(small):
+    distributed = pytest.importorskip("distributed")
+    scene = small("advection-random-ic", stochastic__order=1, particles__n=[32], time__dt=1e-2)
+    one = ssph_core.monte_carlo(scene, samples=60, seed=2, batch=20)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c, \
+            distributed.Client(c) as client:
+        on_dask = ssph_core.monte_carlo(scene, samples=60, seed=2, batch=20, executor=client.get_executor())
+    assert np.array_equal(one.mean, on_dask.mean) and np.array_equal(one.std, on_dask.std)
