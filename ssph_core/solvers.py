@@ -119,7 +119,7 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
                    "total_s": time.perf_counter() - t_start}
         return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
                         problem.fields, coeffs=coeffs, timings=timings,
-                        meta=dict(meta, **({"partial": partial} if partial else {})))
+                        meta=dict(meta, problem=problem.describe(), **({"partial": partial} if partial else {})))
 
     try:
         states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH")
@@ -178,7 +178,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
                    "total_s": time.perf_counter() - t_start}
         extra = {"partial": partial, "samples_completed": state["done"]} if partial else {}
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
-                        std_se=stats[3], timings=timings, meta=dict(meta, **extra))
+                        std_se=stats[3], timings=timings, meta=dict(meta, problem=problem.describe(), **extra))
 
     def add(sums, seconds, count):
         state["sums"] = sums if state["sums"] is None else [a + b for a, b in zip(state["sums"], sums)]
@@ -315,7 +315,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         second = second + (arr * arr) @ weights[part]
     timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
                "total_s": time.perf_counter() - t_start}
-    meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,
+    meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,  # after the runs
                  basis_size=basis.size, dt=dt, moments="quadrature")
     # mean and std are the quadrature moments (not truncated to the basis); coeffs is the PC projection
     std = np.sqrt(np.clip(second - first * first, 0.0, None))

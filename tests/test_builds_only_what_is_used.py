@@ -34,3 +34,9 @@ def test_deterministic_speed_has_no_coupling(small):
     assert p.germs == [] and "coupling:c" not in p.built
     sol = ssph_core.solve(p.scene)
     assert sol.std.max() < 1e-14
+
+
+def test_solution_metadata_lists_what_was_built(small):
+    sol = ssph_core.solve(small("advection-gaussian"))
+    built = sol.meta["problem"]["built"]
+    assert "gradient" in built and "coupling:c" in built and not any(b.startswith("laplacian") for b in built)
