@@ -129,9 +129,8 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
             what = "became non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"
             raise StabilityError(
                 f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
-                f"{fields[bad]!r} {what}. time.dt = {dt:g} is probably above the stability limit of the "
-                f"{integrator or 'chosen'} integrator for this scene; try time.dt = {dt / 2:g} "
-                f"(`ssph stability` predicts the limit; time.dt = 'auto' picks a safe step)", step=n, time=t)
+                f"{fields[bad]!r} {what} with time.dt = {dt:g} and the {integrator or 'chosen'} integrator "
+                f"(try time.dt = {dt / 2:g}, or time.dt = 'auto')", step=n, time=t)
         if n in wanted:
             out.append(u.copy())
         if progress is not None:

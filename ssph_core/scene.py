@@ -166,6 +166,8 @@ def apply_overrides(data: dict, overrides: dict) -> dict:
 # -------------------------------------------------------------------- validation
 def _check_type(key: str, spec: Key, value):
     kind = spec.kind
+    if value is None and spec.default is None:      # an optional key left unset (resolved scenes carry None)
+        return None
 
     def fail(what):
         raise SceneError(f"{key} = {value!r}: expected {what}")

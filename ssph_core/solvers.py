@@ -78,9 +78,26 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str):
     try:
         states = integrate(rhs, u0, problem.integrator, dt, n_steps, snaps, problem.fields,
                            tim["integrator"], progress=bar)
+    except StabilityError as exc:
+        raise _with_prediction(exc, problem, algebra, u0, dt) from None
     finally:
         bar.close()
     return states, snaps * dt, dt, time.perf_counter() - t0
+
+
+def _with_prediction(exc: StabilityError, problem: Problem, algebra, u0, dt) -> StabilityError:
+    """Add the spectrum's verdict to a blow-up: the predicted limit and what kind of mode is fastest."""
+    from .stability import estimate
+    try:
+        est = estimate(problem, algebra, u0)
+    except Exception:        # the estimate is advice; the blow-up itself is the error
+        return exc
+    lam = complex(*est["largest_eigenvalue"])
+    kind = "oscillatory (advective terms)" if abs(lam.imag) >= abs(lam.real) else "damped (diffusive terms)"
+    message = (f"{exc}. The spectrum predicts a stable limit dt ≤ {est['dt_max']:.3g} for the "
+               f"{est['integrator']} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}); "
+               f"set time.dt = {0.8 * est['dt_max']:.3g} or time.dt = 'auto'")
+    return StabilityError(message, step=exc.step, time=exc.time)
 
 
 def _meta(problem: Problem, method: str, **extra) -> dict:

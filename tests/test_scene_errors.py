@@ -58,3 +58,9 @@ def test_junk_toml_and_unknown_scene():
 def test_overrides_are_dotted_keys():
     s = ssph_core.load_scene("advection-gaussian", overrides={"stochastic.order": 2, "time.dt": 5e-4})
     assert s.get("stochastic.order") == 2 and s.get("time.dt") == 5e-4
+
+
+def test_a_resolved_scene_revalidates():
+    s = ssph_core.load_scene("advection-random-field")
+    again = s.with_overrides({"stochastic.fields.u0.modes": 7})
+    assert again.get("stochastic.fields.u0.modes") == 7 and again.get("stochastic.fields.u0.energy") is None
