@@ -1,4 +1,7 @@
-"""The extreme-case suite: stiff, long, wide and high-order variants of the scenes.
+"""The extreme-case runner: stiff, long, wide and high-order variants of scenes.
+
+The runner is generic; the built-in suite of cases (variants of the paper's
+scenes) lives with the plugins, in ``ssph_plugins/extreme_cases.py``.
 
 ``ssph extreme`` runs each case and prints, per case: the step the stability
 estimate predicts, the largest step observed to run (a geometric bisection of
@@ -28,24 +31,6 @@ class Case:
     overrides: dict
     note: str
     exact_applies: bool = True     # False where the operator's exact solution is of another problem
-
-
-CASES = [
-    Case("lognormal speed, large sigma, high order", "advection-lognormal",
-         {"stochastic.inputs.c.sigma": 1.5, "stochastic.order": 8}, "underlying σ = 1.5, q = 8, RK4"),
-    Case("Gaussian speed, sigma = 0.5", "advection-gaussian", {"stochastic.inputs.c.sigma": 0.5}, "q = 5"),
-    Case("long horizon T = 5, q = 5", "advection-gaussian", {"time.t_end": 5.0}, "needed order ~ (kσt)²"),
-    Case("long horizon T = 5, q = 10", "advection-gaussian", {"time.t_end": 5.0, "stochastic.order": 10}, ""),
-    Case("high order q = 10", "advection-gaussian", {"stochastic.order": 10}, ""),
-    Case("stiff viscosity nu = 1 at dt = 1e-3", "burgers1d-random-ic",
-         {"parameters.nu_linear": 1.0, "particles.n": [128], "time.t_end": 0.05, "stochastic.order": 3},
-         "Burgers + ν Δu, J = 128; no exact reference for the viscous problem", exact_applies=False),
-    Case("shock-forming Burgers, twice the amplitude", "burgers1d-random-ic",
-         {"stochastic.inputs.alpha.mu": 0.5, "stochastic.inputs.alpha.sigma": 0.2, "stochastic.order": 3},
-         "α ~ N(0.5, 0.2)"),
-    Case("many inputs: 15 KL modes at order 2", "advection-random-field",
-         {"stochastic.fields.u0.modes": 15, "stochastic.order": 2}, "degree ≤ 1 per mode"),
-]
 
 
 def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, growth: float = 10.0) -> float | None:
@@ -133,9 +118,12 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(bisect: bool = True) -> int:
+def main(bisect: bool = True, cases=None) -> int:
+    """Run ``cases`` (default: the built-in suite, ``ssph_plugins.extreme_cases.CASES``)."""
+    if cases is None:
+        from ssph_plugins.extreme_cases import CASES as cases
     rows = []
-    for case in CASES:
+    for case in cases:
         r = run_case(case, bisect=bisect)
         rows.append(r)
         print(f"{r['case']}: {r.get('outcome')}", flush=True)

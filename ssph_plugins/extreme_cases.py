@@ -1,0 +1,19 @@
+"""The built-in extreme-case suite run by ``ssph extreme`` (see docs/stability.md)."""
+from ssph_core.extreme import Case
+
+CASES = [
+    Case("lognormal speed, large sigma, high order", "advection-lognormal",
+         {"stochastic.inputs.c.sigma": 1.5, "stochastic.order": 8}, "underlying σ = 1.5, q = 8, RK4"),
+    Case("Gaussian speed, sigma = 0.5", "advection-gaussian", {"stochastic.inputs.c.sigma": 0.5}, "q = 5"),
+    Case("long horizon T = 5, q = 5", "advection-gaussian", {"time.t_end": 5.0}, "needed order ~ (kσt)²"),
+    Case("long horizon T = 5, q = 10", "advection-gaussian", {"time.t_end": 5.0, "stochastic.order": 10}, ""),
+    Case("high order q = 10", "advection-gaussian", {"stochastic.order": 10}, ""),
+    Case("stiff viscosity nu = 1 at dt = 1e-3", "burgers1d-random-ic",
+         {"parameters.nu_linear": 1.0, "particles.n": [128], "time.t_end": 0.05, "stochastic.order": 3},
+         "Burgers + ν Δu, J = 128; no exact reference for the viscous problem", exact_applies=False),
+    Case("shock-forming Burgers, twice the amplitude", "burgers1d-random-ic",
+         {"stochastic.inputs.alpha.mu": 0.5, "stochastic.inputs.alpha.sigma": 0.2, "stochastic.order": 3},
+         "α ~ N(0.5, 0.2)"),
+    Case("many inputs: 15 KL modes at order 2", "advection-random-field",
+         {"stochastic.fields.u0.modes": 15, "stochastic.order": 2}, "degree ≤ 1 per mode"),
+]
