@@ -214,9 +214,6 @@ class PolynomialBasis:
         """Number of germs p."""
         return len(self.germs)
 
-    def germ_index(self, name: str) -> int:
-        return [g.name for g in self.germs].index(name)
-
     # ---------------------------------------------------------------- evaluation
     def evaluate(self, xi: np.ndarray, dims: Sequence[int] | None = None) -> np.ndarray:
         """``Φ_α(ξ)`` at samples ``xi`` of shape (S, len(dims)) → (S, P).
@@ -338,11 +335,3 @@ class PolynomialBasis:
     def variance(coeffs: np.ndarray) -> np.ndarray:
         """Variance from coefficients: ``Σ_{l≥1} û_l²`` (orthonormality, Eq. 20)."""
         return np.sum(coeffs[..., 1:] ** 2, axis=-1)
-
-    def sample_germs(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` independent samples of all germs, shape (n, p), by inverse CDF."""
-        u = rng.random((n, self.dim))
-        out = np.empty_like(u)
-        for d, g in enumerate(self.germs):
-            out[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
-        return out

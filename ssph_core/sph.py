@@ -163,5 +163,3 @@ def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:
     """``Σ_a G_a G_a`` from the per-axis gradient matrices (paper App. B)."""
     return sum((g @ g for g in grads[1:]), grads[0] @ grads[0]).tocsr()
 
-
-LAPLACIANS = ("brookshaw", "gradient_twice")

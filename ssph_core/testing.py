@@ -8,7 +8,8 @@ call on a small scene of theirs::
         testing.check_all("path/to/my-small-scene.toml")
 
 Each check raises ``AssertionError`` with a message saying what differs, by
-how much, and where.  The built-in plugins' tests use the same kit.
+how much, and where.  The built-in plugins' tests use the same kit.  This
+module needs hypothesis (the ``test`` extra).
 
 Checks
 ------

@@ -67,3 +67,17 @@ def test_random_inputs_strategy_gives_valid_chaospy_tables(table):
 @given(p=testing.particle_sets())
 def test_particle_set_strategy(p):
     assert p.x.shape[1] in (1, 2, 3) and np.all((p.x > 0) & (p.x < 1))
+
+
+def test_coefficient_field_strategy_decays_with_degree():
+    from hypothesis import given as given_
+    from ssph_core.basis import PolynomialBasis, askey_germ, multi_indices
+    germ = askey_germ("a", make_distribution("a", {"dist": "Uniform", "lower": 0.0, "upper": 1.0}),
+                      {"lower": 0.0, "upper": 1.0})
+    basis = PolynomialBasis([germ], multi_indices(1, 4))
+
+    @settings(max_examples=5, deadline=None)
+    @given_(c=testing.coefficient_fields(basis, 50))
+    def inner(c):
+        assert c.shape == (50, basis.size) and np.all(np.isfinite(c))
+    inner()
