@@ -22,10 +22,11 @@ class PluginError(SSPHError):
 class StabilityError(SSPHError):
     """The time integration became non-finite or grew without bound."""
 
-    def __init__(self, message: str, step: int | None = None, time: float | None = None):
+    def __init__(self, message: str, step: int | None = None, time: float | None = None, last_state=None):
         super().__init__(message)
         self.step = step
         self.time = time
+        self.last_state = last_state      # the last finite state, for diagnosing which term grew
 
 
 class Interrupted(SSPHError):

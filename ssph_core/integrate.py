@@ -119,6 +119,7 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
 def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2):
     t = 0.0
     for n in range(1, n_steps + 1):
+        previous = u               # steps return new arrays: the last accepted state stays intact
         u = step(rhs, t, u, dt)
         t = n * dt
         v = u.reshape(-1)
@@ -130,7 +131,7 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
             raise StabilityError(
                 f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
                 f"{fields[bad]!r} {what} with time.dt = {dt:g} and the {integrator or 'chosen'} integrator "
-                f"(try time.dt = {dt / 2:g}, or time.dt = 'auto')", step=n, time=t)
+                f"(try time.dt = {dt / 2:g}, or time.dt = 'auto')", step=n, time=t, last_state=previous)
         if n in wanted:
             out.append(u.copy())
         if progress is not None:

@@ -94,10 +94,29 @@ def _with_prediction(exc: StabilityError, problem: Problem, algebra, u0, dt) -> 
         return exc
     lam = complex(*est["largest_eigenvalue"])
     kind = "oscillatory (advective terms)" if abs(lam.imag) >= abs(lam.real) else "damped (diffusive terms)"
-    message = (f"{exc}. The spectrum predicts a stable limit dt ≤ {est['dt_max']:.3g} for the "
+    grew = _largest_term(problem, algebra, exc.last_state)
+    message = (f"{exc}. {grew}The spectrum predicts a stable limit dt ≤ {est['dt_max']:.3g} for the "
                f"{est['integrator']} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}); "
                f"set time.dt = {0.8 * est['dt_max']:.3g} or time.dt = 'auto'")
-    return StabilityError(message, step=exc.step, time=exc.time)
+    return StabilityError(message, step=exc.step, time=exc.time, last_state=exc.last_state)
+
+
+def _largest_term(problem: Problem, algebra, state) -> str:
+    """Which declared term dominated the right-hand side at the last finite state (a sentence, or '')."""
+    if state is None or not np.all(np.isfinite(state)):
+        return ""
+    all_terms = problem.terms
+    best, size = None, -1.0
+    try:
+        for f, terms in all_terms.items():
+            for term in terms:
+                problem.terms = {g: ([term] if g == f else []) for g in all_terms}
+                value = float(np.abs(build_rhs(problem, algebra)(0.0, state)).max())
+                if value > size:
+                    best, size = f"{f}: {term}", value
+    finally:
+        problem.terms = all_terms
+    return f"The largest term at the last finite step was {best} (max {size:.3g}). " if best else ""
 
 
 def _meta(problem: Problem, method: str, **extra) -> dict:

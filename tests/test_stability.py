@@ -64,3 +64,13 @@ def test_extreme_case_runner_reports_instead_of_writing_nans():
     assert r["dt_predicted"] < 1e-3 and r["dt_observed"] is not None
     assert 0.5 * r["dt_predicted"] <= r["dt_observed"] <= 4 * r["dt_predicted"]   # close to reality
     assert "stiff viscosity, tiny" in table([r])
+
+
+def test_a_blow_up_names_the_term_that_grew_and_the_predicted_step():
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 1, "parameters.nu_linear": 1.0,
+                                                         "particles.n": [64], "time.t_end": 0.02})
+    with pytest.raises(ssph_core.StabilityError) as info:
+        ssph_core.solve(scene)
+    msg = str(info.value)
+    assert "step 2 of 20" in msg and "nu_linear * laplacian(u)" in msg
+    assert "predicts a stable limit" in msg and "diffusive" in msg
