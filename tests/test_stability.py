@@ -72,5 +72,5 @@ def test_a_blow_up_names_the_term_that_grew_and_the_predicted_step():
     with pytest.raises(ssph_core.StabilityError) as info:
         ssph_core.solve(scene)
     msg = str(info.value)
-    assert "of 20 (t = " in msg and "nu_linear * laplacian(u)" in msg
+    assert "of 20 (t = " in msg and "The largest term at the last finite step was u:" in msg and "laplacian" in msg
     assert "predicts a stable limit" in msg and "diffusive" in msg
