@@ -64,7 +64,7 @@ class KLExpansion:
 
 def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: float,
                    covariance: str = "squared_exponential", modes: int | None = None,
-                   energy: float | None = None, key: str = "field") -> KLExpansion:
+                   energy: float | None = None, key: str = "field", lattice: tuple | None = None) -> KLExpansion:
     """Nyström KL expansion of a stationary Gaussian field on the particles.
 
     Parameters
@@ -74,6 +74,10 @@ def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: f
     covariance : name in :data:`COVARIANCES`.
     modes : keep this many modes; or
     energy : keep the fewest modes whose eigenvalues sum to this fraction.
+    lattice : particles per axis when ``x`` is a full tensor lattice (``sph.lattice``
+        order) with equal volumes.  The squared-exponential kernel is then a
+        Kronecker product of 1-D kernels, so the eigenpairs are products of 1-D
+        Nyström eigenpairs: exact, and the only way above DENSE_LIMIT particles.
     """
     if covariance not in COVARIANCES:
         raise SceneError(f"{key}.covariance = {covariance!r}; allowed: {', '.join(COVARIANCES)}")
@@ -86,14 +90,19 @@ def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: f
         raise SceneError(f"{key}.energy = {energy}: must be in (0, 1]")
     sw = np.sqrt(volume)
     total = float(variance * volume.sum())
-    dist = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)) if n <= DENSE_LIMIT else None
-    if dist is not None:
+    separable = (lattice is not None and covariance == "squared_exponential" and x.shape[1] > 1
+                 and np.allclose(volume, volume[0]))
+    if n <= DENSE_LIMIT and not (separable and n > 400):
+        dist = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
         kmat = variance * COVARIANCES[covariance](dist, length) * sw[:, None] * sw[None, :]
         lam, vec = scipy.linalg.eigh(kmat)
         lam, vec = lam[::-1], vec[:, ::-1]
+    elif separable:
+        lam, vec = _kronecker_eigenpairs(x, volume, variance, length, lattice, modes, energy, total)
     else:
-        raise SceneError(f"{key}: KL on {n} particles needs the sparse eigensolver, "
-                         f"which is not available yet; use at most {DENSE_LIMIT} particles")
+        raise SceneError(f"{key}: KL on {n} particles with the {covariance!r} covariance needs a sparse "
+                         f"eigensolver, which is not available yet; use at most {DENSE_LIMIT} particles or "
+                         f"the squared_exponential covariance (separable on the particle lattice)")
     lam = np.clip(lam, 0.0, None)
     if energy is not None:
         frac = np.cumsum(lam) / total
@@ -106,3 +115,34 @@ def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: f
     return KLExpansion(lam, psi * np.sqrt(lam)[None, :], float(lam.sum() / total), total,
                        x=np.asarray(x, float), weights=np.asarray(volume, float), variance=float(variance),
                        length=float(length), covariance=covariance)
+
+
+def _kronecker_eigenpairs(x, volume, variance, length, lattice, modes, energy, total, max_candidates=200_000):
+    """Leading eigenpairs of a separable kernel on a tensor lattice, as products of 1-D ones."""
+    import itertools
+    axes = []
+    for a, n_a in enumerate(lattice):
+        stride = int(np.prod(lattice[a + 1:]))
+        coords = x[::stride, a][:n_a]                      # the axis' coordinates in lattice order
+        w = np.full(n_a, float(np.ptp(coords)) / (n_a - 1) if n_a > 1 else 1.0)
+        k = np.exp(-((coords[:, None] - coords[None, :]) / length) ** 2) * np.sqrt(w[:, None] * w[None, :])
+        lam_a, vec_a = scipy.linalg.eigh(k)
+        axes.append((lam_a[::-1].clip(0), vec_a[:, ::-1] / np.sqrt(w)[:, None]))
+    keep = [len(l) for l, _ in axes]
+    while int(np.prod(keep, dtype=float)) > max_candidates:
+        keep = [max(1, k // 2) if k == max(keep) else k for k in keep]
+    cands = []
+    for idx in itertools.product(*[range(k) for k in keep]):
+        cands.append((variance * float(np.prod([axes[a][0][i] for a, i in enumerate(idx)])), idx))
+    cands.sort(key=lambda c: -c[0])
+    if energy is not None:
+        frac = np.cumsum([c[0] for c in cands]) / total
+        modes = int(min(np.searchsorted(frac, energy - 1e-12) + 1, len(cands)))
+    lam = np.array([c[0] for c in cands[:modes]])
+    vecs = []
+    for _, idx in cands[:modes]:
+        v = axes[0][1][:, idx[0]]
+        for a in range(1, len(axes)):
+            v = np.kron(v, axes[a][1][:, idx[a]])
+        vecs.append(v * np.sqrt(volume))                    # back to the symmetric (W^½) form
+    return lam, np.stack(vecs, axis=1)

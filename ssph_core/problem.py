@@ -135,7 +135,8 @@ class Problem:
             f = self.scene.data["stochastic"]["fields"][name]
             p = self.particles
             self.kl[name] = karhunen_loeve(p.x, p.volume, f["variance"], f["length"], f["covariance"],
-                                           modes=f["modes"], energy=f["energy"], key=f"stochastic.fields.{name}")
+                                           modes=f["modes"], energy=f["energy"], key=f"stochastic.fields.{name}",
+                                           lattice=tuple(self.scene.data["particles"]["n"]))
             self.built.append(f"kl:{name}")
         return self.kl[name]
 

@@ -40,3 +40,20 @@ def test_bad_requests_are_scene_errors():
         karhunen_loeve(p.x, p.volume, 1.0, 0.1, "matern", modes=2)
     with pytest.raises(SceneError, match="modes"):
         karhunen_loeve(p.x, p.volume, 1.0, 0.1, modes=50)
+
+
+def test_kronecker_path_on_a_2d_lattice_matches_the_dense_solve():
+    p = sph.lattice([24, 20], [0.0, 0.0], [1.0, 0.5], [False, False], 1.2)
+    dense = karhunen_loeve(p.x, p.volume, 0.3, 0.2, modes=12)
+    kron = karhunen_loeve(p.x, p.volume, 0.3, 0.2, modes=12, lattice=(24, 20))
+    assert np.allclose(kron.eigenvalues, dense.eigenvalues, rtol=1e-8)
+    assert np.allclose(kron.modes @ kron.modes.T, dense.modes @ dense.modes.T, atol=1e-8)
+    assert kron.captured == pytest.approx(dense.captured)
+
+
+def test_large_lattices_use_the_kronecker_path():
+    p = sph.lattice([80, 80], [0.0, 0.0], [1.0, 1.0], [False, False], 1.2)     # 6400 > DENSE_LIMIT
+    kl = karhunen_loeve(p.x, p.volume, 1.0, 0.3, energy=0.95, lattice=(80, 80))
+    assert kl.captured >= 0.95 and kl.modes.shape == (6400, kl.eigenvalues.size)
+    with pytest.raises(SceneError, match="sparse"):
+        karhunen_loeve(p.x, p.volume, 1.0, 0.3, "exponential", modes=3, lattice=(80, 80))
