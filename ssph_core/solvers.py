@@ -200,8 +200,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     xi = np.empty_like(u)
     for d, g in enumerate(problem.germs):
         xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
-    _resolve_dt(problem, SampleAlgebra(problem, xi[:batch]),
-                np.stack([SampleAlgebra(problem, xi[:batch]).initial(f) for f in problem.fields]))
+    if scene.data["time"]["dt"] == "auto":          # the step from the first batch's spectrum
+        first_batch = SampleAlgebra(problem, xi[:batch])
+        _resolve_dt(problem, first_batch, np.stack([first_batch.initial(f) for f in problem.fields]))
     t_setup = time.perf_counter()
     _, dt, snaps = _grid(problem)
     meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,

@@ -74,3 +74,12 @@ def test_a_blow_up_names_the_term_that_grew_and_the_predicted_step():
     msg = str(info.value)
     assert "of 20 (t = " in msg and "The largest term at the last finite step was u:" in msg and "laplacian" in msg
     assert "predicts a stable limit" in msg and "diffusive" in msg
+
+
+def test_auto_dt_in_monte_carlo_and_collocation():
+    scene = small("advection-lognormal", time__integrator="heun", time__dt="auto", particles__n=[256],
+                  stochastic__order=2)
+    mc = ssph_core.monte_carlo(scene, samples=40, seed=0, batch=20)
+    col = ssph_core.collocation(scene, level=3)
+    for sol in (mc, col):
+        assert sol.meta["stability"]["dt_used"] > 0 and np.all(np.isfinite(sol.mean))
