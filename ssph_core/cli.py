@@ -91,6 +91,12 @@ def _executor(workers: int, scheduler: str | None = None):
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
 
 
+def _shutdown(pool) -> None:
+    """Shut down a pool made by :func:`_executor` (a dask client executor is left to its cluster)."""
+    if pool is not None and hasattr(pool, "_max_workers"):
+        pool.shutdown(cancel_futures=True)
+
+
 def cmd_mc(args) -> int:
     from .solvers import monte_carlo
     scene = _load(args)
@@ -99,8 +105,7 @@ def cmd_mc(args) -> int:
         sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch,
                           progress=not args.quiet, executor=pool)
     finally:
-        if pool is not None and hasattr(pool, "_max_workers"):
-            pool.shutdown(cancel_futures=True)
+        _shutdown(pool)
     t = sol.timings
     print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s, "
           f"total {t['total_s']:.3f} s")
@@ -168,8 +173,7 @@ def cmd_report(args) -> int:
             results[rows[0].scene if rows else name] = (rows, ref)
             print(f"{name}: {len(rows)} runs, reference = {ref}")
     finally:
-        if pool is not None and hasattr(pool, "_max_workers"):
-            pool.shutdown(cancel_futures=True)
+        _shutdown(pool)
     for path in write(Path(args.out), results):
         print(f"wrote {path}")
     return 0

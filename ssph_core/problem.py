@@ -22,7 +22,7 @@ from .expressions import Expression, parse
 from .kl import KLExpansion, karhunen_loeve
 from .plugins import registry
 from .scene import COORDS, DISCRETISATION, Scene
-from .terms import Derivative, FieldFactor, Laplacian
+from .terms import Derivative, Laplacian
 
 
 UNCAPPED = 10**6
@@ -140,10 +140,21 @@ class Problem:
             self.built.append(f"kl:{name}")
         return self.kl[name]
 
+    def field_mean_expr(self, name: str) -> Expression:
+        """The mean of random field ``name`` as an expression of the coordinates."""
+        key = ("mean_expr", name)
+        if key not in self._cache:
+            f = self.scene.data["stochastic"]["fields"][name]
+            self._cache[key] = parse(f["mean"], f"stochastic.fields.{name}.mean", self.coords)
+        return self._cache[key]
+
     def field_mean(self, name: str) -> np.ndarray:
-        f = self.scene.data["stochastic"]["fields"][name]
-        expr = parse(f["mean"], f"stochastic.fields.{name}.mean", self.coords)
-        return np.broadcast_to(np.asarray(expr(**self.coordinates()), float), (self.particles.n, 1))[:, 0]
+        """The mean of random field ``name`` at the particles, shape (N,)."""
+        key = ("mean", name)
+        if key not in self._cache:
+            value = np.asarray(self.field_mean_expr(name)(**self.coordinates()), float)
+            self._cache[key] = np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy()
+        return self._cache[key]
 
     def coordinates(self) -> dict:
         """Names an expression may use besides inputs and fields: coordinates, h, dx."""

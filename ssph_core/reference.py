@@ -12,7 +12,6 @@ import numpy as np
 from .errors import SSPHError
 from .integrate import time_grid
 from .basis import tensor_grid
-from .expressions import parse
 from .problem import Problem
 from .scene import Scene
 from .solution import Solution
@@ -44,8 +43,8 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     dims = tuple(range(len(problem.germs)))
     values = {}
     for pname, expr in problem.param_exprs.items():
-        values[pname] = problem.evaluate(expr, nodes, dims)[:1] if not (expr.names & set(problem.coords)) \
-            else problem.evaluate(expr, nodes, dims)
+        value = problem.evaluate(expr, nodes, dims)                     # (N, Q)
+        values[pname] = value if expr.names & set(problem.coords) else value[:1]
     for name in problem.input_names:
         if name in problem.germ_dims:
             d = problem.germ_dims[name][0]
@@ -73,8 +72,8 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
         cols = pts.transpose(1, 0, 2).reshape(qc, -1)
         uniq, inv = np.unique(cols, axis=0, return_inverse=True)
         g = kl.modes_at(uniq.reshape(-1, len(problem.coords))).reshape(len(uniq), n, -1)
-        mean_expr = parse(scene.data["stochastic"]["fields"][name]["mean"], "mean", problem.coords)
-        val = np.broadcast_to(np.asarray(mean_expr(**env), float), (n, nodes.shape[0])).copy()
+        mean = np.asarray(problem.field_mean_expr(name)(**env), float)
+        val = np.broadcast_to(mean, (n, nodes.shape[0])).copy()
         xi = nodes[:, list(problem.germ_dims[name])]                    # (Q, M)
         inv = np.broadcast_to(inv.reshape(-1), (nodes.shape[0],)) if qc == 1 else inv.reshape(-1)
         for m in range(xi.shape[1]):

@@ -219,6 +219,7 @@ def check_particle_order(scene, order: int = 1, seed: int = 0) -> None:
     shuffled = Problem(scene)
     p = shuffled.particles
     shuffled.particles = sph.ParticleSet(p.x[perm], p.volume[perm], p.h, p.lower, p.upper, p.periodic)
+    shuffled._cache = {k: v for k, v in shuffled._cache.items() if k[0] != "mean"}   # per-particle caches
     shuffled.coefficients = {k: _permuted(c, perm) for k, c in problem.coefficients.items()}
     for name, kl in problem.kl.items():
         shuffled.kl[name] = copy.copy(kl)

@@ -1,7 +1,6 @@
 import itertools
 import math
 
-import chaospy
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st

@@ -1,5 +1,4 @@
 import copy
-import math
 import tomllib
 from pathlib import Path
 

@@ -2,11 +2,9 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core.algebra import GalerkinAlgebra
 from ssph_core.cli import main
 from ssph_core.stability import stability_report
 from ssph_core.integrate import BUILTIN_INTEGRATORS
-from ssph_core.problem import Problem
 from ssph_core.stability import amplification, max_stable_dt
 
 

@@ -6,7 +6,7 @@ import ssph_core
 from ssph_core import plugins, testing
 from ssph_core.basis import make_distribution
 from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Operator, Param, dx
+from ssph_core.terms import Field, Param, dx
 from ssph_plugins.advection import Advection
 
 SMALL = {"particles.n": [64], "time.dt": 4e-3, "stochastic.order": 3}

@@ -1,5 +1,4 @@
 """The example plugin's own tests, written with ssph's testing kit."""
-import ssph_core
 from ssph_core import testing
 from ssph_core.plugins import registry
 
