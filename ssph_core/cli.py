@@ -1,4 +1,4 @@
-"""The ``ssph`` command: list, run, mc, compare, stability, report, bench.
+"""The ``ssph`` command: list, run, mc, compare, stability, report, plot, export, bench.
 
 Errors the user can cause are printed as one line, ``ssph: error: ...``,
 without a traceback, and the exit code is 2 (1 for an unstable run).
@@ -48,6 +48,11 @@ def cmd_run(args) -> int:
     from .compare import _try_exact
     from .reference import errors
     from .solvers import solve
+    if args.plot:
+        if not args.out:
+            raise SSPHError("--plot writes the pictures to OUT/plots: give --out OUT as well")
+        from .plotting import require_matplotlib
+        require_matplotlib()                       # fail now, not after the run
     scene = _load(args)
     sol = solve(scene, progress=not args.quiet)
     t = sol.timings
@@ -68,6 +73,11 @@ def cmd_run(args) -> int:
     if args.out:
         sol.save(args.out)
         print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+        if args.plot:
+            from pathlib import Path
+            from .plotting import plot_solution
+            for path in plot_solution(sol, Path(args.out) / "plots"):
+                print(f"wrote {path}")
     return 0
 
 
@@ -179,6 +189,42 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _load_run(path: str):
+    """The Solution saved in a run directory (``--out`` of run / mc), or an SSPHError saying what is missing."""
+    import zipfile
+    from pathlib import Path
+    from .solution import Solution
+    p = Path(path)
+    npz = p if p.is_file() else p / "solution.npz"
+    if not npz.is_file():
+        raise SSPHError(f"{path}: no run here (no solution.npz); write one with `ssph run SCENE --out DIR`")
+    try:
+        return Solution.load(p)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise SSPHError(f"{npz}: cannot read the saved run ({exc})") from None
+
+
+def cmd_plot(args) -> int:
+    from pathlib import Path
+    from .plotting import plot_solution
+    sol = _load_run(args.run_dir)
+    ref = _load_run(args.reference) if args.reference else None
+    out = Path(args.out) if args.out else Path(args.run_dir) / "plots"
+    for path in plot_solution(sol, out, times=args.times, fields=args.field, reference=ref):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from pathlib import Path
+    from .vtk import export_vtk
+    sol = _load_run(args.run_dir)
+    out = Path(args.out) if args.out else Path(args.run_dir) / "vtk"
+    written = export_vtk(sol, out)
+    print(f"wrote {len(written) - 1} VTK files and {written[-1]} (open it in ParaView)")
+    return 0
+
+
 def cmd_extreme(args) -> int:
     from .extreme import main as extreme
     return extreme(bisect=not args.no_bisect)
@@ -204,6 +250,18 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--workers", type=int, default=1, help="local worker processes for Monte Carlo batches")
     rp.add_argument("--scheduler", metavar="ADDRESS", help="run Monte Carlo batches on a dask.distributed cluster")
 
+    pl = sub.add_parser("plot", help="PNG plots of a saved run: 1-D profiles, 2-D mean/std contours")
+    pl.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
+    pl.add_argument("--times", nargs="+", action="extend", type=float, metavar="T",
+                    help="snapshot times to draw (nearest stored snapshot; default first, middle, last)")
+    pl.add_argument("--field", nargs="+", action="extend", metavar="F", help="fields to draw (default all)")
+    pl.add_argument("--reference", metavar="RUN_DIR2", help="a second saved run (e.g. Monte Carlo) drawn alongside")
+    pl.add_argument("--out", metavar="DIR", help="where the PNGs go (default RUN_DIR/plots)")
+    xp = sub.add_parser("export", help="export a saved run for ParaView (legacy VTK files + .vtk.series)")
+    xp.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
+    xp.add_argument("--format", choices=["vtk"], default="vtk", help="output format (vtk)")
+    xp.add_argument("--out", metavar="DIR", help="where the files go (default RUN_DIR/vtk)")
+
     def scene_cmd(name, help):
         c = sub.add_parser(name, help=help)
         c.add_argument("scene", help="a built-in scene name or a path to a TOML scene file")
@@ -214,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = scene_cmd("run", "intrusive S-SPH run")
     r.add_argument("--out", metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--plot", action="store_true", help="after saving, write PNG plots to OUT/plots (needs --out)")
     m = scene_cmd("mc", "Monte Carlo run through the same engine")
     m.add_argument("--samples", type=int, required=True)
     m.add_argument("--seed", type=int, default=0)
@@ -250,7 +309,7 @@ def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
                "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,
-               "extreme": cmd_extreme}[args.command]
+               "extreme": cmd_extreme, "plot": cmd_plot, "export": cmd_export}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:
