@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import PolynomialBasis
+from .errors import SceneError
 from .problem import Coefficient, Problem
 from .products import TripleProduct
 
@@ -75,8 +76,59 @@ class GalerkinAlgebra:
         """``X ↦ scale · (a X)`` for coefficient ``name``, the scale folded into its coupling."""
         key = (name, float(scale))
         if key not in self._apply:
+            if name in self.problem.operator.positive:
+                self.check_positive(name)
             self._apply[key] = self._prepare(self.problem.coefficients[name], float(scale))
         return self._apply[key]
+
+    def check_positive(self, name: str) -> float:
+        """Refuse a coefficient whose Galerkin matrix ``E[a Φ_i Φ_j]`` is not positive definite.
+
+        For a KL field the matrix at particle n is ``ā_n I + Σ_m c_nm E[ξ_m ΦΦ]``;
+        its smallest eigenvalue is bounded below by ``ā_n − Σ_m |c_nm| ρ_m``
+        (ρ_m the spectral radius of ``E[ξ_m ΦΦ]``, the largest Gauss node), and
+        computed exactly where that bound is not positive.  Returns the
+        smallest eigenvalue found (or the bound, when it suffices).
+        """
+        key = ("positive", name)
+        if key in self._apply:
+            return self._apply[key]
+        p, c = self.problem, self.problem.coefficients[name]
+        where = ""
+        if c.kind == "constant":
+            low = float(c.value)
+        elif c.kind == "spatial":
+            k = int(np.argmin(c.value))
+            low, where = float(c.value[k]), f" at particle {k} (x = {p.particles.x[k].round(4).tolist()})"
+        elif c.kind == "random":
+            mat = self._matrix(c)
+            low = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
+        else:
+            mean = p.field_mean(c.name)
+            modes = p.kl_expansion(c.name).modes
+            mats = [self.basis.linear_coupling(d).toarray() for d in c.dims]
+            rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() if m.size else 0.0 for m in mats])
+            bound = mean - np.abs(modes) @ rho
+            low, k = float(bound.min()), int(np.argmin(bound))
+            doubt = np.flatnonzero(bound <= 0)
+            if doubt.size:
+                exact = np.empty(doubt.size)
+                for s0 in range(0, doubt.size, 512):
+                    part = doubt[s0:s0 + 512]
+                    stack = mean[part, None, None] * np.eye(self.basis.size) + np.einsum("nm,mij->nij",
+                                                                                         modes[part], np.stack(mats))
+                    exact[s0:s0 + 512] = np.linalg.eigvalsh(stack)[:, 0]
+                low, k = float(exact.min()), int(doubt[np.argmin(exact)])
+            where = f" at particle {k} (x = {p.particles.x[k].round(4).tolist()})"
+        if not low > 0:
+            raise SceneError(
+                f"parameters.{name}: must stay positive, but its Galerkin matrix E[{name} Φ_i Φ_j] has the "
+                f"eigenvalue {low:.3g}{where} with P = {self.basis.size} basis functions — the coupled system "
+                f"would have growing modes.  Lower the field's variance, use a lower order, or a positive "
+                f"(e.g. lognormal) model of {name}")
+        self._apply[key] = low
+        p.built.append(f"positivity:{name}")
+        return low
 
     def product(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self.triple(X, Y)
@@ -105,6 +157,27 @@ class GalerkinAlgebra:
         dims = p.dims_of(expr.names)
         nodes, weights = b.tensor_rule(dims)
         return b.project(p.evaluate(expr, nodes, dims), dims, nodes, weights)
+
+    def _projected(self, expr, t, x=None):
+        p, b = self.problem, self.basis
+        key = ("projected", expr.text, x is None)
+        if "t" not in expr.names and key in self._apply:
+            return self._apply[key]
+        dims = p.dims_of(expr.names)
+        nodes, weights = b.tensor_rule(dims)
+        out = b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
+        if "t" not in expr.names:
+            self._apply[key] = out
+        return out
+
+    def boundary(self, field: str, t: float):
+        """2ĝ at the ghost particles, ``ĝ_l = E[g(w, t; ξ) Φ_l]`` at their wall points (Eq. 26); None if g = 0."""
+        expr = self.problem.boundary_exprs.get(field)
+        return None if expr is None else 2.0 * self._projected(expr, t, self.problem.ghosts().wall)
+
+    def forcing(self, field: str, t: float) -> np.ndarray:
+        """``E[f(x, t; ξ) Φ_l]`` at the particles."""
+        return self._projected(self.problem.forcing_exprs[field], t)
 
     def compile(self) -> None:
         if self.triple is not None:
@@ -140,6 +213,13 @@ class SampleAlgebra:
         """``X ↦ scale · a X`` pointwise."""
         key = (name, float(scale))
         if key not in self._fns:
+            if name in self.problem.operator.positive:
+                a = np.broadcast_to(np.asarray(self._values[name], float), (self.problem.particles.n, self.columns))
+                if not np.all(a > 0):
+                    n, s = np.unravel_index(int(np.argmin(a)), a.shape)
+                    raise SceneError(f"parameters.{name}: must stay positive, but it is {a.min():.3g} in sample "
+                                     f"{int(s)} of this batch at particle {int(n)}; lower the field's variance "
+                                     f"or use a positive (e.g. lognormal) model of {name}")
             a = scale * self._values[name]
             self._fns[key] = lambda X, a=a: a * X
         return self._fns[key]
@@ -154,6 +234,23 @@ class SampleAlgebra:
     def initial(self, field: str) -> np.ndarray:
         dims = tuple(range(len(self.problem.germs)))
         return self.problem.evaluate(self.problem.initial_exprs[field], self.xi, dims)
+
+    def _evaluated(self, expr, t, x=None):
+        key = ("evaluated", expr.text, x is None)
+        if "t" not in expr.names and key in self._fns:
+            return self._fns[key]
+        out = self.problem.evaluate(expr, self.xi, tuple(range(len(self.problem.germs))), x=x, t=t)
+        if "t" not in expr.names:
+            self._fns[key] = out
+        return out
+
+    def boundary(self, field: str, t: float):
+        """2g at the ghosts' wall points, per sample; None if g = 0."""
+        expr = self.problem.boundary_exprs.get(field)
+        return None if expr is None else 2.0 * self._evaluated(expr, t, self.problem.ghosts().wall)
+
+    def forcing(self, field: str, t: float) -> np.ndarray:
+        return self._evaluated(self.problem.forcing_exprs[field], t)
 
     def compile(self) -> None:
         pass

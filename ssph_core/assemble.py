@@ -4,7 +4,10 @@ For each field f: ``R_f = Σ_terms constant · (coefficients applied to
 Π factors)`` (the Galerkin form is Eq. 23; Alg. 3 lines 9–10).  Factors are
 fields, or SPH derivatives of fields applied as one sparse product to all
 columns.  Only the derivative matrices the terms use are built, and each
-distinct derivative is applied once per evaluation.
+distinct derivative is applied once per evaluation.  With Dirichlet walls a
+derivative sees the ghost particles' values ``2ĝ(t) − u_mirror``
+(:mod:`ssph_core.walls`, Eq. 26); a scene's forcing ``f(x, t; ξ)`` is added
+projected (Eq. 23's right-hand side).
 """
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import numpy as np
 
 from .problem import Problem
 from .terms import FieldFactor
+from .walls import WallOperator
 
 
 def build_rhs(problem: Problem, algebra):
@@ -44,10 +48,13 @@ def build_rhs(problem: Problem, algebra):
         plan.append(terms)
     one = algebra.one() if any(not lead and not derivs for terms in plan for _, _, lead, derivs in terms) else None
     shared = {factor for factor, n in uses.items() if n > 1}
+    forced = [problem.fields[k] in problem.forcing_exprs for k in range(len(problem.fields))]
+    ghosts = problem.ghosts()
 
     def rhs(t, U):
         products = {}     # plain-field products by field-index tuple (prefixes reused)
         derived = {}      # derivative factors used by several terms
+        data2, ghost_values = {}, {}
 
         def field_product(idx):
             if len(idx) == 1:
@@ -55,6 +62,31 @@ def build_rhs(problem: Problem, algebra):
             if idx not in products:
                 products[idx] = algebra.product(field_product(idx[:-1]), U[idx[-1]])
             return products[idx]
+
+        def wall_data(k):
+            """2ĝ at the ghosts for field k (None: zero data)."""
+            if k not in data2:
+                data2[k] = algebra.boundary(problem.fields[k], t)
+            return data2[k]
+
+        def ghost_product(idx):
+            if idx not in ghost_values:
+                if len(idx) == 1:
+                    k = idx[0]
+                    g = -U[k][ghosts.mirror]
+                    if wall_data(k) is not None:
+                        g += wall_data(k)
+                    ghost_values[idx] = g
+                else:
+                    ghost_values[idx] = algebra.product(ghost_product(idx[:-1]), ghost_product(idx[-1:]))
+            return ghost_values[idx]
+
+        def derivative(mat, idx):
+            if not isinstance(mat, WallOperator):
+                return mat @ field_product(idx)
+            if len(idx) == 1:
+                return mat.apply(U[idx[0]], wall_data(idx[0]))
+            return mat.apply_product(field_product(idx), ghost_product(idx))
 
         results = []
         for terms in plan:
@@ -65,7 +97,7 @@ def build_rhs(problem: Problem, algebra):
                     if factor in derived:
                         arr = derived[factor]
                     else:
-                        arr = field_product(idx) if mat is None else mat @ field_product(idx)
+                        arr = field_product(idx) if mat is None else derivative(mat, idx)
                         if factor in shared:
                             derived[factor] = arr
                     if value is None:
@@ -84,6 +116,14 @@ def build_rhs(problem: Problem, algebra):
                     acc += value
                 else:
                     acc, fresh = acc + value, True
+            if forced[len(results)]:
+                force = algebra.forcing(problem.fields[len(results)], t)
+                if acc is None:
+                    acc, fresh = force.copy(), True
+                elif fresh:
+                    acc += force
+                else:
+                    acc, fresh = acc + force, True
             if acc is None:
                 acc, fresh = np.zeros_like(U[0]), True
             results.append(acc if fresh else acc.copy())

@@ -21,6 +21,8 @@ FUNCTIONS = {
         "sin", "cos", "tan", "exp", "log", "sqrt", "abs", "tanh", "sinh", "cosh",
         "arctan", "arcsin", "arccos", "minimum", "maximum", "where", "sign", "heaviside")
 }
+FUNCTIONS["maxabs"] = lambda a: np.max(np.abs(a), axis=0, keepdims=True)
+"""``maxabs(e)``: the largest |e| over the particles, per sample (the normalisation of paper Eq. 43)."""
 CONSTANTS = {"pi": np.pi, "e": np.e}
 _BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
            ast.Div: operator.truediv, ast.Pow: operator.pow, ast.Mod: operator.mod}

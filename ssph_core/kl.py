@@ -44,6 +44,7 @@ class KLExpansion:
     variance: float = 0.0
     length: float = 1.0
     covariance: str = "squared_exponential"
+    series: list | None = None    # the Fourier terms (k, "sin"|"cos") of a covariance = "fourier" field
 
     def modes_at(self, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
         """``√λ_k ψ_k`` at arbitrary points by Nyström interpolation, shape (n_points, M).
@@ -52,6 +53,8 @@ class KLExpansion:
         modes exactly at the particles.
         """
         points = np.asarray(points, float).reshape(-1, self.x.shape[1])
+        if self.series is not None:
+            return np.sqrt(self.variance) * _fourier_functions(points, self.series)
         coef = self.weights[:, None] * self.modes / self.eigenvalues[None, :]
         out = np.empty((points.shape[0], self.modes.shape[1]))
         corr = COVARIANCES[self.covariance]
@@ -146,3 +149,52 @@ def _kronecker_eigenpairs(x, volume, variance, length, lattice, modes, energy, t
             v = np.kron(v, axes[a][1][:, idx[a]])
         vecs.append(v * np.sqrt(volume))                    # back to the symmetric (W^½) form
     return lam, np.stack(vecs, axis=1)
+
+
+def fourier_terms(dim: int, wavenumbers: int) -> list[tuple]:
+    """The terms ``(k, "sin" | "cos")`` of a random Fourier series (paper Eq. 44), in truncation order.
+
+    Every integer wave vector k with ``|k_a| ≤ wavenumbers`` contributes
+    ``a_k sin(2π k·x) + b_k cos(2π k·x)`` as printed (k and −k both appear);
+    ``a_0`` multiplies ``sin 0 = 0`` and is left out.  Order: by |k|², then k,
+    sine before cosine — so a truncation keeps the longest waves.
+    """
+    import itertools
+    ks = sorted(itertools.product(range(-wavenumbers, wavenumbers + 1), repeat=dim),
+                key=lambda k: (sum(c * c for c in k), k))
+    return [(k, kind) for k in ks for kind in ("sin", "cos") if not (kind == "sin" and not any(k))]
+
+
+def fourier_field(x: np.ndarray, volume: np.ndarray, variance: float, wavenumbers: int,
+                  modes: int | None = None, energy: float | None = None, key: str = "field") -> KLExpansion:
+    """A random Fourier series ``Σ_k a_k sin(2π k·x) + b_k cos(2π k·x)``, a_k, b_k ~ N(0, σ²) (Eq. 44).
+
+    Returned in the KL form ``mean + modes @ ξ`` with ξ standard normal, so the
+    engine treats it like any other random field.  Every term carries the same
+    variance (the covariance spectrum is flat, DESIGN.md §5): a truncation to
+    M terms keeps the first M of :func:`fourier_terms`, and ``captured`` is the
+    fraction of ``∫ Var w dx`` they hold.
+    """
+    terms = fourier_terms(x.shape[1], int(wavenumbers))
+    if (modes is None) == (energy is None):
+        raise SceneError(f"{key}: give exactly one of 'modes' (a count) or 'energy' (a fraction in (0, 1])")
+    funcs = _fourier_functions(x, terms)
+    power = (funcs ** 2).T @ volume * variance              # ∫ variance of each term
+    total = float(power.sum())
+    if energy is not None:
+        modes = int(min(np.searchsorted(np.cumsum(power) / total, energy - 1e-12) + 1, len(terms)))
+    if not 1 <= modes <= len(terms):
+        raise SceneError(f"{key}.modes = {modes}: a Fourier series with wavenumbers = {wavenumbers} in "
+                         f"{x.shape[1]}-D has {len(terms)} terms")
+    return KLExpansion(np.full(modes, float(variance)), np.sqrt(variance) * funcs[:, :modes],
+                       float(power[:modes].sum() / total), total, x=np.asarray(x, float),
+                       weights=np.asarray(volume, float), variance=float(variance), length=0.0,
+                       covariance="fourier", series=terms[:modes])
+
+
+def _fourier_functions(x: np.ndarray, terms) -> np.ndarray:
+    out = np.empty((x.shape[0], len(terms)))
+    for m, (k, kind) in enumerate(terms):
+        phase = 2 * np.pi * (x @ np.asarray(k, float))
+        out[:, m] = np.sin(phase) if kind == "sin" else np.cos(phase)
+    return out

@@ -27,6 +27,7 @@ BUILTIN_MODULES = (
     "ssph_core.builtins",
     "ssph_plugins.advection",
     "ssph_plugins.burgers1d",
+    "ssph_plugins.burgers2d",
 )
 
 

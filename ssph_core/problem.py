@@ -19,10 +19,11 @@ from . import sph
 from .basis import PolynomialBasis, make_distribution, multi_indices, standard_normal_germ
 from .errors import SceneError
 from .expressions import Expression, parse
-from .kl import KLExpansion, karhunen_loeve
+from .kl import KLExpansion, fourier_field, karhunen_loeve
 from .plugins import registry
 from .scene import COORDS, DISCRETISATION, Scene
 from .terms import Derivative, Laplacian
+from .walls import GhostLayer, WallOperator, ghost_layer, with_ghosts
 
 
 UNCAPPED = 10**6
@@ -92,14 +93,19 @@ class Problem:
                 value = default
             self.param_exprs[pname] = parse(value, f"parameters.{pname}", names)
         self.initial_exprs = {f: parse(data["initial"][f], f"initial.{f}", names) for f in self.fields}
+        timed = names + ("t",)
+        self.boundary_exprs = {f: parse(v, f"boundary.{f}", timed) for f, v in data["boundary"].items()}
+        self.forcing_exprs = {f: parse(v, f"forcing.{f}", timed) for f, v in data["forcing"].items()}
+        self.exact_exprs = {f: parse(v, f"exact.{f}", timed) for f, v in data["exact"].items()}
+        self.wall_axes = [not per and dom["walls"] == "dirichlet" for per in dom["periodic"]]
         used_params = {p for terms in self.terms.values() for t in terms for p in t.params}
         used = set()
         for p in used_params:
             used |= self.param_exprs[p].names
-        for e in self.initial_exprs.values():
+        for e in [*self.initial_exprs.values(), *self.boundary_exprs.values(), *self.forcing_exprs.values()]:
             used |= e.names
         if include_unused:      # references evaluate every parameter, used by the terms or not
-            for e in self.param_exprs.values():
+            for e in [*self.param_exprs.values(), *self.exact_exprs.values()]:
                 used |= e.names
         # germs: one per used input, M per used KL field, in scene order
         basis_builder = reg.get("bases", sto["basis"], "stochastic.basis")
@@ -134,6 +140,11 @@ class Problem:
         if name not in self.kl:
             f = self.scene.data["stochastic"]["fields"][name]
             p = self.particles
+            if f["covariance"] == "fourier":
+                self.kl[name] = fourier_field(p.x, p.volume, f["variance"], f["wavenumbers"], modes=f["modes"],
+                                              energy=f["energy"], key=f"stochastic.fields.{name}")
+                self.built.append(f"fourier:{name}")
+                return self.kl[name]
             self.kl[name] = karhunen_loeve(p.x, p.volume, f["variance"], f["length"], f["covariance"],
                                            modes=f["modes"], energy=f["energy"], key=f"stochastic.fields.{name}",
                                            lattice=tuple(self.scene.data["particles"]["n"]))
@@ -166,10 +177,24 @@ class Problem:
         p = self.particles
         return {"h": p.h, "dx": float((p.upper[0] - p.lower[0]) / self.scene.data["particles"]["n"][0])}
 
-    def evaluate(self, expr: Expression, xi: np.ndarray, dims) -> np.ndarray:
-        """Evaluate an expression at germ samples ``xi`` (Q, len(dims)) → (N, Q)."""
+    def evaluate(self, expr: Expression, xi: np.ndarray, dims, x: np.ndarray | None = None,
+                 t: float | None = None) -> np.ndarray:
+        """Evaluate an expression at germ samples ``xi`` (Q, len(dims)) → (N, Q).
+
+        ``x`` (K, d): other points than the particles (then the result is
+        (K, Q); random fields are known at the particles only); ``t``: the
+        time, for boundary data and forcing.
+        """
         col = {d: c for c, d in enumerate(dims)}
         values = self.coordinates() if expr.names & (set(self.coords) | set(DISCRETISATION)) else {}
+        rows = self.particles.n
+        if x is not None:
+            values.update({c: x[:, a][:, None] for a, c in enumerate(self.coords)})
+            rows = x.shape[0]
+            if expr.names & set(self.field_names):
+                raise SceneError(f"expression {expr.text!r}: a random field is known at the particles only")
+        if "t" in expr.names:
+            values["t"] = float(t if t is not None else 0.0)
         for name in expr.names:
             if name in self.input_names:
                 d = self.germ_dims[name][0]
@@ -179,7 +204,7 @@ class Problem:
                 cols = [col[d] for d in self.germ_dims[name]]
                 values[name] = self.field_mean(name)[:, None] + kl.modes @ xi[:, cols].T
         out = np.asarray(expr(**values), float)
-        return np.broadcast_to(out, (self.particles.n, xi.shape[0])).copy()
+        return np.broadcast_to(out, (rows, xi.shape[0])).copy()
 
     def _coefficient(self, pname: str) -> Coefficient:
         expr = self.param_exprs[pname]
@@ -203,30 +228,70 @@ class Problem:
         return Coefficient("random", pname, expr=expr, dims=self.dims_of(names))
 
     # ----------------------------------------------------------------- operators
+    def ghosts(self) -> GhostLayer | None:
+        """The ghost particles of the Dirichlet walls (None without walls)."""
+        if not any(self.wall_axes):
+            return None
+        if "ghosts" not in self._cache:
+            radius = self.kernel.support * self.particles.h
+            self._cache["ghosts"] = ghost_layer(self.particles, self.scene.data["particles"]["n"],
+                                                self.wall_axes, radius)
+            self.built.append("ghosts")
+        return self._cache["ghosts"]
+
     def pairs(self):
+        """Neighbour pairs (of real particles with real and ghost particles, where there are walls)."""
         if "pairs" not in self._cache:
-            self._cache["pairs"] = sph.pairs_for(self.particles, self.kernel)
+            ghosts = self.ghosts()
+            parts = self.particles if ghosts is None else with_ghosts(self.particles, ghosts)
+            self._cache["pairs"] = sph.rows_of(sph.pairs_for(parts, self.kernel),
+                                               None if ghosts is None else self.particles.n)
             self.built.append("neighbours")
         return self._cache["pairs"]
 
-    def gradient(self) -> list[sp.csr_matrix]:
-        if "grad" not in self._cache:
+    def _walled(self, full):
+        """Split an operator over real + ghost particles into a :class:`WallOperator`."""
+        ghosts = self.ghosts()
+        return full if ghosts is None else WallOperator.split(full, self.particles.n, ghosts.mirror)
+
+    def _all_particles(self):
+        ghosts = self.ghosts()
+        return self.particles if ghosts is None else with_ghosts(self.particles, ghosts)
+
+    def _full_gradient(self) -> list[sp.csr_matrix]:
+        """Gradient rows of the real particles over real + ghost particles."""
+        if "grad_full" not in self._cache:
             corr = self.scene.data["particles"]["correction"]
-            self._cache["grad"] = sph.gradient(self.particles, self.kernel, corr, self.pairs())
+            self._cache["grad_full"] = sph.gradient(self._all_particles(), self.kernel, corr, self.pairs(),
+                                                    n_rows=self.particles.n)
             self.built.append("gradient")
+        return self._cache["grad_full"]
+
+    def gradient(self) -> list:
+        """Per-axis gradient operators (CSR, or :class:`WallOperator` with walls)."""
+        if "grad" not in self._cache:
+            self._cache["grad"] = [self._walled(g) for g in self._full_gradient()]
         return self._cache["grad"]
 
-    def derivative_matrix(self, factor) -> sp.csr_matrix:
-        """The sparse matrix of a derivative factor (built on first use)."""
+    def derivative_matrix(self, factor):
+        """The sparse operator of a derivative factor (built on first use)."""
         if isinstance(factor, Derivative):
             return self.gradient()[factor.axis]
         if isinstance(factor, Laplacian):
             if "laplacian" not in self._cache:
                 kind = self.scene.data["particles"]["laplacian"]
                 if kind == "brookshaw":
-                    self._cache["laplacian"] = sph.laplacian_brookshaw(self.particles, self.kernel, self.pairs())
+                    full = sph.laplacian_brookshaw(self._all_particles(), self.kernel, self.pairs(),
+                                                   n_rows=self.particles.n)
+                elif self.ghosts() is None:
+                    full = sph.laplacian_gradient_twice(self._full_gradient())
                 else:
-                    self._cache["laplacian"] = sph.laplacian_gradient_twice(self.gradient())
+                    # inner gradient through the ghosts, outer one corrected over the real particles (App. B)
+                    corr = self.scene.data["particles"]["correction"]
+                    outer = sph.gradient(self.particles, self.kernel, corr)
+                    full = sum((o @ g for o, g in zip(outer[1:], self._full_gradient()[1:])),
+                               outer[0] @ self._full_gradient()[0]).tocsr()
+                self._cache["laplacian"] = self._walled(full)
                 self.built.append(f"laplacian:{kind}")
             return self._cache["laplacian"]
         raise TypeError(factor)

@@ -32,6 +32,8 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     scene = _scene(scene)
     problem = Problem(scene, include_unused=True)
     op = problem.operator
+    if problem.exact_exprs:
+        return _scene_exact(problem, points, budget, times, last_only)
     if any(c.kind == "field" for c in problem.coefficients.values()):
         raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
     points = min(points, getattr(op, "exact_points", None) or points)
@@ -97,16 +99,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
         return u0
 
     initial = {f: initial_for(f) for f in problem.fields}
-    tim = scene.data["time"]
-    if times is not None:
-        times = np.asarray(times, float)
-    elif tim["dt"] == "auto":
-        times = np.linspace(0.0, tim["t_end"], tim["snapshots"])
-    else:
-        n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
-        times = snaps * dt
-    if last_only:
-        times = times[-1:]     # errors are usually wanted at t_end only
+    times = _snapshot_times(scene, times, last_only)
     means, stds = [], []
     for t in times:
         sol = op.exact(x, float(t), values, initial)
@@ -118,6 +111,38 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
         stds.append(np.sqrt(np.clip(v, 0, None)))
     return Solution(x, times, np.stack(means), np.stack(stds), problem.fields,
                     meta={"method": "exact", "quadrature_points": int(nodes.shape[0])})
+
+
+def _snapshot_times(scene: Scene, times, last_only: bool) -> np.ndarray:
+    tim = scene.data["time"]
+    if times is not None:
+        times = np.asarray(times, float)
+    elif tim["dt"] == "auto":
+        times = np.linspace(0.0, tim["t_end"], tim["snapshots"])
+    else:
+        n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+        times = snaps * dt
+    return times[-1:] if last_only else times
+
+
+def _scene_exact(problem: Problem, points: int, budget: int, times, last_only: bool) -> Solution:
+    """Mean and std of the scene's own ``[exact]`` expressions (e.g. a manufactured solution)."""
+    scene = problem.scene
+    missing = [f for f in problem.fields if f not in problem.exact_exprs]
+    if missing:
+        raise SSPHError(f"scene {scene.name!r}: [exact] gives no expression for field(s) {missing}")
+    nodes, weights = _reference_rule(problem, points, budget)
+    dims = tuple(range(len(problem.germs)))
+    means, stds = [], []
+    for t in _snapshot_times(scene, times, last_only):
+        vals = [problem.evaluate(problem.exact_exprs[f], nodes, dims, t=float(t)) for f in problem.fields]
+        m = np.stack([v @ weights for v in vals], axis=-1)
+        var = np.stack([((v - (v @ weights)[:, None]) ** 2) @ weights for v in vals], axis=-1)
+        means.append(m)
+        stds.append(np.sqrt(np.clip(var, 0, None)))
+    return Solution(problem.particles.x, _snapshot_times(scene, times, last_only), np.stack(means),
+                    np.stack(stds), problem.fields,
+                    meta={"method": "exact", "source": "scene [exact]", "quadrature_points": int(nodes.shape[0])})
 
 
 def _reference_rule(problem: Problem, points: int, budget: int):

@@ -57,6 +57,9 @@ SCHEMA: dict[str, Any] = {
         "lower": Key("floats", REQUIRED),
         "upper": Key("floats", REQUIRED),
         "periodic": Key("bools", REQUIRED),
+        "walls": Key("str", "none", lambda v: None if v in ("none", "dirichlet") else "allowed: none, dirichlet",
+                     "non-periodic axes: 'none' (the particles just end; the corrected gradient copes) or "
+                     "'dirichlet' (ghost particles carrying the [boundary] data, paper §3.3)"),
     },
     "particles": {
         "n": Key("ints", REQUIRED, lambda v: None if all(n >= 2 for n in v) else "needs ≥ 2 particles per axis"),
@@ -81,13 +84,17 @@ SCHEMA: dict[str, Any] = {
     },
     "parameters": FREE,
     "initial": FREE,
+    "boundary": FREE,   # Dirichlet data per field on the walls: expressions of x, y, z, t and inputs (Eq. 26)
+    "forcing": FREE,    # a source term per field f(x, t; ξ) (Eq. 1), projected by Eq. 26's quadrature
+    "exact": FREE,      # an exact solution per field (e.g. a manufactured one), for validation
 }
 
 FIELD_SCHEMA = {
     "mean": Key("expr", 0.0),
     "covariance": Key("str", "squared_exponential"),
     "variance": Key("float", REQUIRED, _positive),
-    "length": Key("float", REQUIRED, _positive),
+    "length": Key("float", None, _positive, "correlation length ℓ (KL covariances)"),
+    "wavenumbers": Key("int", 4, _at_least(0), "covariance = 'fourier': |k_a| ≤ wavenumbers (Eq. 44)"),
     "modes": Key("int", None, _at_least(1)),
     "energy": Key("float", None, _fraction),
 }
@@ -281,6 +288,8 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
                 else:
                     sto[group][name] = _validate_table(key, table, FIELD_SCHEMA)
                     f = sto[group][name]
+                    if f["covariance"] != "fourier" and f["length"] is None:
+                        raise SceneError(f"{key}.length: required key is missing (the correlation length ℓ)")
                     if (f["modes"] is None) == (f["energy"] is None):
                         raise SceneError(f"{key}: give exactly one of 'modes' (a count) or 'energy' (a fraction)")
                     if f["modes"] is not None and f["modes"] > math.prod(part["n"]):
@@ -317,6 +326,18 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
             parse(value, f"parameters.{name}", names)
         for name, value in out["initial"].items():
             parse(value, f"initial.{name}", names)
+        timed = names + ("t",)
+        for table in ("boundary", "forcing", "exact"):
+            for name, value in out[table].items():
+                if name not in op_cls.fields:
+                    raise SceneError(f"{table}.{name}: operator {out['operator']!r} has no field {name!r}; "
+                                     f"its fields: {', '.join(op_cls.fields)}")
+                _check_type(f"{table}.{name}", Key("expr"), value)
+                allowed = timed if table == "forcing" else tuple(n for n in timed if n not in sto["fields"])
+                parse(value, f"{table}.{name}", allowed)
+        if out["boundary"] and (dom["walls"] != "dirichlet" or all(dom["periodic"])):
+            raise SceneError("boundary: Dirichlet data needs walls: set domain.walls = 'dirichlet' and at least "
+                             "one non-periodic axis in domain.periodic")
         for name in op_cls.fields:
             if name not in out["initial"]:
                 raise SceneError(f"initial.{name}: the initial condition of field {name!r} is missing")

@@ -79,19 +79,23 @@ def kernel_gradients(particles: ParticleSet, kernel: Kernel, pairs: Pairs) -> np
     return (dwdr / np.where(pairs.r > 0, pairs.r, 1.0))[:, None] * pairs.dx
 
 
-def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray) -> np.ndarray:
-    """The gradient-correction matrices B_i of Eq. 28, shape (N, d, d).
+def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray,
+                        n_rows: int | None = None) -> np.ndarray:
+    """The gradient-correction matrices B_i of Eq. 28, shape (n_rows, d, d).
 
     ``M_i[a, b] = Σ_j V_j ∂_a W_ij (x_j − x_i)_b`` and ``B_i = M_i⁻¹``; a
     particle whose neighbours do not span the space (singular M_i) is refused.
+    ``n_rows``: only the first n_rows particles (the real ones, when ghost
+    particles follow them) get a matrix.
     """
     d = particles.dim
+    n = particles.n if n_rows is None else n_rows
     vj = particles.volume[pairs.j]
     xji = -pairs.dx  # x_j - x_i
-    m = np.zeros((particles.n, d, d))
+    m = np.zeros((n, d, d))
     for a in range(d):
         for b in range(d):
-            m[:, a, b] = np.bincount(pairs.i, vj * gradw[:, a] * xji[:, b], minlength=particles.n)
+            m[:, a, b] = np.bincount(pairs.i, vj * gradw[:, a] * xji[:, b], minlength=n)
     det = np.linalg.det(m)
     scale = np.abs(np.einsum("nii->n", m)) ** d + 1e-300
     bad = np.abs(det) < 1e-10 * scale
@@ -104,37 +108,49 @@ def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray)
     return np.linalg.inv(m)
 
 
+def rows_of(pairs: Pairs, n_rows: int | None) -> Pairs:
+    """The pairs whose first particle is among the first ``n_rows`` (all if None)."""
+    if n_rows is None:
+        return pairs
+    keep = pairs.i < n_rows
+    return Pairs(pairs.i[keep], pairs.j[keep], pairs.dx[keep], pairs.r[keep])
+
+
 def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
-             pairs: Pairs | None = None) -> list[sp.csr_matrix]:
+             pairs: Pairs | None = None, n_rows: int | None = None) -> list[sp.csr_matrix]:
     """The SPH gradient as one CSR matrix per axis (Eq. 47, or Eq. 27–28 corrected).
 
     Returns
     -------
-    list of (N, N) CSR matrices ``G_a`` with ``(∂u/∂x_a)_i ≈ (G_a u)_i``.
+    list of (n_rows, N) CSR matrices ``G_a`` with ``(∂u/∂x_a)_i ≈ (G_a u)_i``;
+    ``n_rows`` (default N) limits the rows to the first particles — the real
+    ones, when ghost particles are appended after them (:mod:`ssph_core.walls`).
     """
     if pairs is None:
         pairs = pairs_for(particles, kernel)
+    pairs = rows_of(pairs, n_rows)
     n, d = particles.n, particles.dim
+    rows = n if n_rows is None else n_rows
     gradw = kernel_gradients(particles, kernel, pairs)
     weights = particles.volume[pairs.j][:, None] * gradw          # V_j ∇_i W_ij
     if correction:
-        binv = correction_matrices(particles, pairs, gradw)
+        binv = correction_matrices(particles, pairs, gradw, rows)
         weights = np.einsum("kab,kb->ka", binv[pairs.i], weights)
     mats = []
     for a in range(d):
-        off = sp.coo_matrix((weights[:, a], (pairs.i, pairs.j)), shape=(n, n)).tocsr()
+        off = sp.coo_matrix((weights[:, a], (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
         diag = -np.asarray(off.sum(axis=1)).ravel()
         # on symmetric stencils the diagonal cancels to round-off: store no such entries
         scale = np.asarray(abs(off).max(axis=1).todense()).ravel()
         diag[np.abs(diag) <= 1e-13 * scale] = 0.0
-        mat = (off + sp.diags(diag)).tocsr()
+        mat = (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
         mat.eliminate_zeros()
         mats.append(mat)
     return mats
 
 
 def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | None = None,
-                        normalise: bool = True) -> sp.csr_matrix:
+                        normalise: bool = True, n_rows: int | None = None) -> sp.csr_matrix:
     """The Brookshaw SPH Laplacian as a CSR matrix.
 
     With ``normalise`` (the default) each row is rescaled so that the operator
@@ -147,16 +163,18 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     """
     if pairs is None:
         pairs = pairs_for(particles, kernel)
+    pairs = rows_of(pairs, n_rows)
     n = particles.n
+    rows = n if n_rows is None else n_rows
     dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
     # x_ij · ∇_i W_ij / r² = W'(r) / r
     w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
     if normalise:
-        second_moment = np.bincount(pairs.i, -w * pairs.r ** 2, minlength=n)   # L applied to |x − x_i|²
+        second_moment = np.bincount(pairs.i, -w * pairs.r ** 2, minlength=rows)   # L applied to |x − x_i|²
         w = w * (2.0 * particles.dim / second_moment)[pairs.i]
-    off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(n, n)).tocsr()
+    off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
     diag = -np.asarray(off.sum(axis=1)).ravel()
-    return (off + sp.diags(diag)).tocsr()
+    return (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
 
 
 def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:

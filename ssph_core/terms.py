@@ -201,6 +201,10 @@ class Operator(ABC):
         Spatial dimensions the PDE is defined in.
     description : str
         One line for ``ssph list``.
+    positive : tuple of str
+        Parameters that must stay positive (a viscosity, a diffusivity): the
+        core refuses a binding whose Galerkin matrix ``E[a Φ_i Φ_j]`` is not
+        positive definite at some particle, or a sample where a ≤ 0.
     """
 
     name: ClassVar[str]
@@ -208,6 +212,7 @@ class Operator(ABC):
     parameters: ClassVar[dict] = {}
     dims: ClassVar[tuple] = (1, 2, 3)
     description: ClassVar[str] = ""
+    positive: ClassVar[tuple] = ()
 
     @abstractmethod
     def rhs(self) -> dict:
