@@ -133,6 +133,10 @@ class GalerkinAlgebra:
     def product(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self.triple(X, Y)
 
+    def product_sum(self, pairs, scales, out=None) -> np.ndarray:
+        """``Σ_q scales[q] · Galerkin(X_q Y_q)`` in one pass of the triple-product kernel."""
+        return self.triple.sum(pairs, scales, out=out)
+
     def one(self) -> np.ndarray:
         out = np.zeros((self.problem.particles.n, self.columns))
         out[:, 0] = 1.0
@@ -154,9 +158,11 @@ class GalerkinAlgebra:
                 if hit.size:
                     out[:, hit[0]] = modes[:, m]
             return out
-        dims = p.dims_of(expr.names)
-        nodes, weights = b.tensor_rule(dims)
-        return b.project(p.evaluate(expr, nodes, dims), dims, nodes, weights)
+        key = ("initial", expr.text)          # fields with the same initial expression share one projection
+        if key not in self._apply:
+            dims = p.dims_of(expr.names)
+            self._apply[key] = b.project_adaptive(lambda nodes: p.evaluate(expr, nodes, dims), dims)[0]
+        return self._apply[key].copy()
 
     def _projected(self, expr, t, x=None):
         p, b = self.problem, self.basis
@@ -164,8 +170,12 @@ class GalerkinAlgebra:
         if "t" not in expr.names and key in self._apply:
             return self._apply[key]
         dims = p.dims_of(expr.names)
-        nodes, weights = b.tensor_rule(dims)
-        out = b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
+        rule = ("rule", expr.text, x is None)          # the rule found at the first call serves later times
+        if rule in self._apply:
+            nodes, weights = b.tensor_rule(dims, self._apply[rule])
+            out = b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
+        else:
+            out, self._apply[rule] = b.project_adaptive(lambda nodes: p.evaluate(expr, nodes, dims, x=x, t=t), dims)
         if "t" not in expr.names:
             self._apply[key] = out
         return out
@@ -181,7 +191,10 @@ class GalerkinAlgebra:
 
     def compile(self) -> None:
         if self.triple is not None:
-            self.triple.compile()
+            # build_rhs fuses a field's quadratic terms (two factors, no coefficient) into one call
+            most = max(sum(1 for t in terms if not t.params and len(t.factors) == 2)
+                       for terms in self.problem.terms.values())
+            self.triple.compile(max(1, most))
 
 
 class SampleAlgebra:
@@ -227,6 +240,17 @@ class SampleAlgebra:
     @staticmethod
     def product(X, Y):
         return X * Y
+
+    @staticmethod
+    def product_sum(pairs, scales, out=None) -> np.ndarray:
+        """``Σ_q scales[q] · X_q Y_q`` pointwise."""
+        (x0, y0), rest = pairs[0], pairs[1:]
+        out = np.multiply(x0, y0, out=out)
+        if scales[0] != 1.0:
+            out *= scales[0]
+        for (x, y), s in zip(rest, scales[1:]):
+            out += s * (x * y)
+        return out
 
     def one(self) -> np.ndarray:
         return np.ones((self.problem.particles.n, self.columns))

@@ -22,16 +22,17 @@ def build_rhs(problem: Problem, algebra):
     """Return ``rhs(t, U)`` for a state ``U`` of shape (fields, particles, columns).
 
     A term's constant is folded into its first coefficient's coupling (so
-    ``−c ∂u/∂x`` costs one matrix product, not two); within one call every
-    product of plain fields (``u·u``, ``u·u·u``) and every derivative used by
-    several terms is computed once; the result is always a new array
-    (integrators update it in place).
+    ``−c ∂u/∂x`` costs one matrix product, not two); the quadratic terms of a
+    field without coefficients (``−u ∂x u − v ∂y u``) are summed in one fused
+    product call; within one call every product of plain fields (``u·u``,
+    ``u·u·u``) and every derivative used by several terms is computed once.
+    The result is always a new array (integrators update it in place).
     """
     index = {f: k for k, f in enumerate(problem.fields)}
     plan = []
     uses = {}
     for f in problem.fields:
-        terms = []
+        quadratic, others = [], []
         for term in problem.terms[f]:
             factors = list(term.factors)
             lead = []
@@ -42,13 +43,18 @@ def build_rhs(problem: Problem, algebra):
                 mat = None if isinstance(factor, FieldFactor) else problem.derivative_matrix(factor)
                 derivs.append((factor, tuple(index[name] for name in factor.fields), mat))
                 uses[factor] = uses.get(factor, 0) + 1
+            if not term.params and len(term.factors) == 2:      # (GalerkinAlgebra.compile counts these too)
+                operands = [(None, (k,), None) for k in lead] + derivs
+                quadratic.append((term.constant, operands))
+                continue
             fns = [algebra.coefficient_fn(p, term.constant if n == 0 else 1.0) for n, p in enumerate(term.params)]
             leftover = 1.0 if term.params else term.constant
-            terms.append((leftover, fns, tuple(lead), derivs))
-        plan.append(terms)
-    one = algebra.one() if any(not lead and not derivs for terms in plan for _, _, lead, derivs in terms) else None
+            others.append((leftover, fns, tuple(lead), derivs))
+        plan.append((quadratic, others))
+    one = algebra.one() if any(not lead and not derivs for _, others in plan for _, _, lead, derivs in others) \
+        else None
     shared = {factor for factor, n in uses.items() if n > 1}
-    forced = [problem.fields[k] in problem.forcing_exprs for k in range(len(problem.fields))]
+    forced = [f in problem.forcing_exprs for f in problem.fields]
     ghosts = problem.ghosts()
 
     def rhs(t, U):
@@ -81,52 +87,54 @@ def build_rhs(problem: Problem, algebra):
                     ghost_values[idx] = algebra.product(ghost_product(idx[:-1]), ghost_product(idx[-1:]))
             return ghost_values[idx]
 
-        def derivative(mat, idx):
-            if not isinstance(mat, WallOperator):
-                return mat @ field_product(idx)
-            if len(idx) == 1:
-                return mat.apply(U[idx[0]], wall_data(idx[0]))
-            return mat.apply_product(field_product(idx), ghost_product(idx))
+        def operand(factor, idx, mat):
+            """A factor's array: a field, a product of fields, or a derivative (walls included)."""
+            if factor is not None and factor in derived:
+                return derived[factor]
+            if mat is None:
+                arr = field_product(idx)
+            elif not isinstance(mat, WallOperator):
+                arr = mat @ field_product(idx)
+            elif len(idx) == 1:
+                arr = mat.apply(U[idx[0]], wall_data(idx[0]))
+            else:
+                arr = mat.apply_product(field_product(idx), ghost_product(idx))
+            if factor in shared:
+                derived[factor] = arr
+            return arr
 
-        results = []
-        for terms in plan:
-            acc, fresh = None, False      # fresh: acc is a new array that rhs may hand out
-            for constant, fns, lead, derivs in terms:
-                value, new = (field_product(lead), False) if lead else (None, False)
+        out = np.empty_like(U)
+        for k, (quadratic, others) in enumerate(plan):
+            dest, started = out[k], False
+            if quadratic:
+                pairs = [(operand(*a), operand(*b)) for _, (a, b) in quadratic]
+                algebra.product_sum(pairs, [c for c, _ in quadratic], out=dest)
+                started = True
+            for constant, fns, lead, derivs in others:
+                value = field_product(lead) if lead else None
                 for factor, idx, mat in derivs:
-                    if factor in derived:
-                        arr = derived[factor]
-                    else:
-                        arr = field_product(idx) if mat is None else derivative(mat, idx)
-                        if factor in shared:
-                            derived[factor] = arr
-                    if value is None:
-                        value, new = arr, mat is not None and factor not in shared
-                    else:
-                        value, new = algebra.product(value, arr), True
+                    arr = operand(factor, idx, mat)
+                    value = arr if value is None else algebra.product(value, arr)
                 if value is None:
                     value = one
                 for fn in fns:
-                    value, new = fn(value), True
+                    value = fn(value)
                 if constant != 1.0:
-                    value, new = constant * value, True
-                if acc is None:
-                    acc, fresh = value, new
-                elif fresh:
-                    acc += value
+                    value = constant * value
+                if started:
+                    dest += value
                 else:
-                    acc, fresh = acc + value, True
-            if forced[len(results)]:
-                force = algebra.forcing(problem.fields[len(results)], t)
-                if acc is None:
-                    acc, fresh = force.copy(), True
-                elif fresh:
-                    acc += force
+                    dest[...] = value
+                    started = True
+            if forced[k]:
+                force = algebra.forcing(problem.fields[k], t)
+                if started:
+                    dest += force
                 else:
-                    acc, fresh = acc + force, True
-            if acc is None:
-                acc, fresh = np.zeros_like(U[0]), True
-            results.append(acc if fresh else acc.copy())
-        return results[0][None] if len(results) == 1 else np.stack(results)
+                    dest[...] = force
+                    started = True
+            if not started:
+                dest[...] = 0.0
+        return out
 
     return rhs

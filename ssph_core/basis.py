@@ -254,6 +254,29 @@ class PolynomialBasis:
             extra -= 1
         return tensor_grid([self.germs[d].gauss(n) for d, n in zip(dims, npts)])
 
+    def project_adaptive(self, func: Callable[[np.ndarray], np.ndarray], dims: Sequence[int],
+                         extras: Sequence[int] = (0, 1, 2, 4, 8), tol: float = 1e-10) -> tuple[np.ndarray, int]:
+        """``E[f Φ_l]`` with as few Gauss nodes as ``f`` needs: (coefficients, extra used).
+
+        ``func(nodes)`` returns f at germ nodes (Q, len(dims)) as (K, Q).  The
+        rule grows through ``extras`` (see :meth:`tensor_rule`) until two
+        successive projections agree to ``tol`` (relative): a polynomial f of
+        degree ≤ q + 1 stops at the second rule (for 5 germs at q = 3: 4⁵ and
+        5⁵ nodes instead of 10⁵), a non-polynomial one goes on to the largest.
+        """
+        previous, used = None, None
+        for extra in extras:
+            nodes, weights = self.tensor_rule(dims, extra)
+            coeffs = self.project(func(nodes), dims, nodes, weights)
+            if previous is not None:
+                scale = max(float(np.abs(coeffs).max()), 1e-300)
+                if float(np.abs(coeffs - previous).max()) <= tol * scale:
+                    return coeffs, used
+            previous, used = coeffs, extra
+            if nodes.shape[0] >= np.prod([int(self.degree[d]) + 1 + extras[-1] for d in dims], dtype=float):
+                break                     # the budget capped the rule: no larger one exists
+        return previous, used
+
     def project(self, values: np.ndarray, dims: Sequence[int], nodes: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:
         """Galerkin projection ``û_l = E[f Φ_l]`` (Eq. 25–26) from ``values`` (..., Q)."""

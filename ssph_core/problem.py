@@ -204,6 +204,8 @@ class Problem:
                 cols = [col[d] for d in self.germ_dims[name]]
                 values[name] = self.field_mean(name)[:, None] + kl.modes @ xi[:, cols].T
         out = np.asarray(expr(**values), float)
+        if out.shape == (rows, xi.shape[0]) and out.flags.writeable and out.base is None:
+            return out
         return np.broadcast_to(out, (rows, xi.shape[0])).copy()
 
     def _coefficient(self, pname: str) -> Coefficient:

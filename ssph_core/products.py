@@ -24,40 +24,45 @@ PARALLEL_MIN_PARTICLES = 4096
 
 
 @numba.njit(cache=True, inline="always")
-def _block(x, y, ti, tj, tk, tv, out, n0):
-    n_particles, size = x.shape
+def _block(xs, ys, scales, ti, tj, tk, tv, out, n0):
+    """``out[n0:n0+64] = Σ_q scales[q] · (xs[q] ⊛ ys[q])`` on one block of particles."""
+    n_particles, size = out.shape
     nb = min(BLOCK, n_particles - n0)
     xb = np.empty((size, BLOCK))
     yb = np.empty((size, BLOCK))
     ob = np.zeros((size, BLOCK))
-    for p in range(size):
-        for b in range(nb):
-            xb[p, b] = x[n0 + b, p]
-            yb[p, b] = y[n0 + b, p]
-    for e in range(tv.shape[0]):
-        i = ti[e]
-        j = tj[e]
-        k = tk[e]
-        v = tv[e]
-        for b in range(nb):
-            ob[k, b] += v * xb[i, b] * yb[j, b]
+    for q in range(len(xs)):
+        x = xs[q]
+        y = ys[q]
+        s = scales[q]
+        for p in range(size):
+            for b in range(nb):
+                xb[p, b] = x[n0 + b, p]
+                yb[p, b] = s * y[n0 + b, p]
+        for e in range(tv.shape[0]):
+            i = ti[e]
+            j = tj[e]
+            k = tk[e]
+            v = tv[e]
+            for b in range(nb):
+                ob[k, b] += v * xb[i, b] * yb[j, b]
     for b in range(nb):
         for p in range(size):
             out[n0 + b, p] = ob[p, b]
 
 
 @numba.njit(cache=True)
-def _galerkin_product(x, y, ti, tj, tk, tv, out):
-    for n0 in range(0, x.shape[0], BLOCK):
-        _block(x, y, ti, tj, tk, tv, out, n0)
+def _galerkin_product(xs, ys, scales, ti, tj, tk, tv, out):
+    for n0 in range(0, out.shape[0], BLOCK):
+        _block(xs, ys, scales, ti, tj, tk, tv, out, n0)
     return out
 
 
 @numba.njit(cache=True, parallel=True)
-def _galerkin_product_parallel(x, y, ti, tj, tk, tv, out):
-    n_blocks = (x.shape[0] + BLOCK - 1) // BLOCK
+def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, out):
+    n_blocks = (out.shape[0] + BLOCK - 1) // BLOCK
     for blk in numba.prange(n_blocks):
-        _block(x, y, ti, tj, tk, tv, out, blk * BLOCK)
+        _block(xs, ys, scales, ti, tj, tk, tv, out, blk * BLOCK)
     return out
 
 
@@ -76,12 +81,23 @@ class TripleProduct:
         return int(self.v.size)
 
     def __call__(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        out = np.empty((x.shape[0], self.size))
-        kernel = _galerkin_product_parallel if x.shape[0] >= PARALLEL_MIN_PARTICLES else _galerkin_product
-        return kernel(np.ascontiguousarray(x), np.ascontiguousarray(y), self.i, self.j, self.k, self.v, out)
+        return self.sum([(x, y)], [1.0])
 
-    def compile(self) -> None:
-        """Trigger (or load from cache) the compilation of both kernels on tiny inputs."""
+    def sum(self, pairs, scales, out: np.ndarray | None = None) -> np.ndarray:
+        """``Σ_q scales[q] · (x_q ⊛ y_q)`` in one pass (a sum of quadratic terms, e.g. ``−u ∂x u − v ∂y u``)."""
+        xs = tuple(np.ascontiguousarray(x) for x, _ in pairs)
+        ys = tuple(np.ascontiguousarray(y) for _, y in pairs)
+        n = xs[0].shape[0]
+        if out is None:
+            out = np.empty((n, self.size))
+        kernel = _galerkin_product_parallel if n >= PARALLEL_MIN_PARTICLES else _galerkin_product
+        return kernel(xs, ys, np.asarray(scales, float), self.i, self.j, self.k, self.v, out)
+
+    def compile(self, terms: int = 1) -> None:
+        """Trigger (or load from cache) the compilation of both kernels for sums of ``terms`` products."""
         z = np.zeros((1, self.size))
-        _galerkin_product(z, z, self.i, self.j, self.k, self.v, np.empty_like(z))
-        _galerkin_product_parallel(z, z, self.i, self.j, self.k, self.v, np.empty_like(z))
+        for count in sorted({1, int(terms)}):
+            pairs = [(z, z)] * count
+            xs, ys = tuple(x for x, _ in pairs), tuple(y for _, y in pairs)
+            _galerkin_product(xs, ys, np.ones(count), self.i, self.j, self.k, self.v, np.empty_like(z))
+            _galerkin_product_parallel(xs, ys, np.ones(count), self.i, self.j, self.k, self.v, np.empty_like(z))

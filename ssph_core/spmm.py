@@ -1,0 +1,460 @@
+"""Sparse (CSR) times dense products for the SPH operators, in numba.
+
+The SPH derivative operators are CSR matrices ``D`` (N × M) applied to dense
+coefficient arrays ``X`` of shape (M, P) in C order.  scipy's ``D @ X`` is
+single-threaded; :class:`SparseOperator` wraps one CSR matrix and applies it
+with a numba kernel: rows are spread over the cores (``prange``), each row
+walks its non-zeros four at a time and updates the contiguous output row
+
+    ``y[i, :] = (((y[i, :] + a_0 x[j_0, :]) + a_1 x[j_1, :]) + a_2 x[j_2, :]) + a_3 x[j_3, :]``
+
+so the innermost loop runs over the P contiguous columns and vectorises, and
+the output row is loaded and stored once per four non-zeros rather than once
+per non-zero.  The summation order is scipy's (non-zeros in storage order);
+the kernels are compiled with ``fastmath={"contract"}`` so multiply-adds fuse
+into FMAs, which makes them 10–15 % faster and changes the result only by
+rounding (max |Δ| ≈ 5e-16 · max |y| against scipy on the SPH Laplacian; the
+strict variant was bitwise identical to scipy).
+
+:func:`apply_many` applies k matrices to the same X in one pass over the union
+of their sparsity patterns (built once by :class:`FusedOperator`, zero-filled):
+each group of four neighbour rows of X is read once and accumulated into the k
+outputs.
+
+Measured figures
+----------------
+On this machine (2-core Intel Xeon, AVX-512; shared, so the minimum of 5–20
+interleaved repeats is quoted), numba 0.68 with 2 threads (OpenMP layer),
+``benchmark()``: the 128 × 128 periodic lattice, cubic spline, h = 1.6 dx
+(N = 16384; the Brookshaw Laplacian has 37 non-zeros per row, each gradient
+35.7).  Per application of the Laplacian (606 208 non-zeros):
+
+============================  ==================  ==================
+method                        P = 56              P = 112
+============================  ==================  ==================
+scipy ``L @ X``               7.4 ms  4.6 GFMA/s  19.9 ms  3.4 GFMA/s
+numba serial                  4.0 ms  8.5 GFMA/s   7.5 ms  9.0 GFMA/s
+numba parallel (2 threads)    1.9 ms  18 GFMA/s    3.4 ms  20 GFMA/s
+============================  ==================  ==================
+
+Gx, Gy and L on the same X (three products, 1.78 M useful FMAs per column):
+
+============================  ==================  ==================
+method                        P = 56              P = 112
+============================  ==================  ==================
+scipy, three products         22.7 ms             60.2 ms
+numba parallel, three         5.2 ms              9.8 ms
+fused (:func:`apply_many`)    4.4 ms              9.3 ms
+============================  ==================  ==================
+
+Fusion saves about 15 % at P = 56 and 5 % at P = 112 (the X neighbourhood
+of a row already sits in the 2 MiB L2, so the saving is loop overhead and
+L2→L1 traffic, not memory bandwidth).  A specialised three-output kernel was
+no faster than the generic k-output one and was dropped; register-tiled
+kernels (8 or 16 scalar accumulators) did not vectorise under numba and ran
+at half the speed; unrolling by eight non-zeros instead of four gained ≤ 5 %.
+Below ``PARALLEL_MIN_WORK`` multiply-adds (see the constant) the serial
+kernel is used: the threads' start-up cost (~10 µs) outweighs the gain.
+"""
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+_FASTMATH = {"contract"}
+
+#: Below this many multiply-adds (nnz × P) per call the serial kernel is used.
+#: Measured: at N = 1024 (32² lattice, 37 nnz/row) and P = 56 (2.1 M FMA) the
+#: parallel kernel is ~1.6× faster; at N = 256 and P = 56 (0.5 M FMA) they are
+#: even; at N = 256, P = 10 serial wins 2×.
+PARALLEL_MIN_WORK = 500_000
+
+#: :class:`FusedOperator` only fuses when the union pattern adds at most this
+#: fraction of extra (zero-filled) multiply-adds over the separate products.
+FUSE_MAX_OVERHEAD = 0.10
+
+
+# ---------------------------------------------------------------------------
+# kernels
+# ---------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _row_product(indptr, indices, data, x, out, i):
+    """``out[i, :] = Σ_e data[e] · x[indices[e], :]`` over the non-zeros e of row i.
+
+    Non-zeros are taken four at a time so that the output row is loaded and
+    stored once per four of them; the sum runs in storage order (scipy's).
+    """
+    p = x.shape[1]
+    o = out[i]
+    for c in range(p):
+        o[c] = 0.0
+    e = indptr[i]
+    stop = indptr[i + 1]
+    while e + 3 < stop:
+        a0 = data[e]
+        a1 = data[e + 1]
+        a2 = data[e + 2]
+        a3 = data[e + 3]
+        x0 = x[indices[e]]
+        x1 = x[indices[e + 1]]
+        x2 = x[indices[e + 2]]
+        x3 = x[indices[e + 3]]
+        for c in range(p):
+            o[c] = (((o[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]
+        e += 4
+    while e < stop:
+        a0 = data[e]
+        x0 = x[indices[e]]
+        for c in range(p):
+            o[c] += a0 * x0[c]
+        e += 1
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _spmm_serial(indptr, indices, data, x, out):
+    """``out = A @ x`` for CSR ``A`` = (indptr, indices, data), one thread."""
+    for i in range(out.shape[0]):
+        _row_product(indptr, indices, data, x, out, i)
+    return out
+
+
+@numba.njit(cache=True, parallel=True, fastmath=_FASTMATH)
+def _spmm_parallel(indptr, indices, data, x, out):
+    """``out = A @ x`` for CSR ``A`` = (indptr, indices, data), rows over the threads."""
+    for i in numba.prange(out.shape[0]):
+        _row_product(indptr, indices, data, x, out, i)
+    return out
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _row_product_many(indptr, indices, data, x, out, i):
+    """``out[m, i, :] = Σ_e data[m, e] · x[indices[e], :]`` for every m, row i.
+
+    The k matrices share one pattern (indptr, indices); each group of four
+    neighbour rows of x is fetched once and accumulated into all k outputs.
+    """
+    p = x.shape[1]
+    k = data.shape[0]
+    for m in range(k):
+        o = out[m, i]
+        for c in range(p):
+            o[c] = 0.0
+    e = indptr[i]
+    stop = indptr[i + 1]
+    while e + 3 < stop:
+        x0 = x[indices[e]]
+        x1 = x[indices[e + 1]]
+        x2 = x[indices[e + 2]]
+        x3 = x[indices[e + 3]]
+        for m in range(k):
+            d = data[m]
+            a0 = d[e]
+            a1 = d[e + 1]
+            a2 = d[e + 2]
+            a3 = d[e + 3]
+            o = out[m, i]
+            for c in range(p):
+                o[c] = (((o[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]
+        e += 4
+    while e < stop:
+        x0 = x[indices[e]]
+        for m in range(k):
+            a0 = data[m, e]
+            o = out[m, i]
+            for c in range(p):
+                o[c] += a0 * x0[c]
+        e += 1
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _spmm_many_serial(indptr, indices, data, x, out):
+    """``out[m] = A_m @ x`` for k CSR matrices sharing a pattern, one thread."""
+    for i in range(out.shape[1]):
+        _row_product_many(indptr, indices, data, x, out, i)
+    return out
+
+
+@numba.njit(cache=True, parallel=True, fastmath=_FASTMATH)
+def _spmm_many_parallel(indptr, indices, data, x, out):
+    """``out[m] = A_m @ x`` for k CSR matrices sharing a pattern, rows over the threads."""
+    for i in numba.prange(out.shape[1]):
+        _row_product_many(indptr, indices, data, x, out, i)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Python side
+# ---------------------------------------------------------------------------
+
+def _index_arrays(indptr, indices, n_cols: int):
+    """Index arrays in the kernels' dtypes: int64 row pointers, int32 columns where they fit."""
+    itype = np.int32 if n_cols <= np.iinfo(np.int32).max else np.int64
+    return np.ascontiguousarray(indptr, np.int64), np.ascontiguousarray(indices, itype)
+
+
+def _is_real(dtype) -> bool:
+    return np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer) or dtype == np.bool_
+
+
+def _as_columns(X, n_rows: int):
+    """(X as a C-contiguous float64 (M, P) array, whether X was 1-D); checks the shape."""
+    X = np.asarray(X)
+    if X.ndim not in (1, 2):
+        raise ValueError(f"expected a 1-D or 2-D array, got {X.ndim}-D")
+    if X.shape[0] != n_rows:
+        raise ValueError(f"dimension mismatch: operator has {n_rows} columns, X has {X.shape[0]} rows")
+    vector = X.ndim == 1
+    X = np.ascontiguousarray(X, np.float64)
+    return (X.reshape(n_rows, 1) if vector else X), vector
+
+
+def _check_out(out, shape):
+    if out is None:
+        return np.empty(shape)
+    if out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
+    return out
+
+
+class SparseOperator:
+    """One CSR matrix applied to dense (M, P) arrays by a numba kernel.
+
+    ``op @ X`` equals ``op.matrix @ X`` (to rounding: FMAs) for 1-D and 2-D
+    real X; X is made C-contiguous float64 first when it is not.  Complex
+    matrices or X, and sparse X, go to scipy.  The matrix is treated as
+    immutable: its arrays are shared, not copied, where their dtypes allow.
+    """
+
+    def __init__(self, matrix):
+        self.matrix = sp.csr_matrix(matrix) if not sp.issparse(matrix) or matrix.format != "csr" else matrix
+        self.shape = self.matrix.shape
+        self._real = _is_real(self.matrix.dtype)
+        if self._real:
+            self._indptr, self._indices = _index_arrays(self.matrix.indptr, self.matrix.indices, self.shape[1])
+            self._data = np.ascontiguousarray(self.matrix.data, np.float64)
+
+    @property
+    def nnz(self) -> int:
+        return int(self.matrix.nnz)
+
+    def apply(self, X, out: np.ndarray | None = None, parallel: bool | None = None) -> np.ndarray:
+        """``matrix @ X``; ``out`` (C-contiguous float64, (N, P) or (N,)) is reused when given.
+
+        ``parallel`` forces the kernel; by default the threaded one runs from
+        ``PARALLEL_MIN_WORK`` multiply-adds up.
+        """
+        if sp.issparse(X) or not self._real or not _is_real(np.asarray(X).dtype):
+            result = self.matrix @ X
+            if out is not None:
+                out[...] = result
+                return out
+            return result
+        X2, vector = _as_columns(X, self.shape[1])
+        shape = (self.shape[0], X2.shape[1])
+        out = _check_out(out, shape[:1] if vector else shape).reshape(shape)   # a view
+        if parallel is None:
+            parallel = self.nnz * X2.shape[1] >= PARALLEL_MIN_WORK
+        kernel = _spmm_parallel if parallel else _spmm_serial
+        kernel(self._indptr, self._indices, self._data, X2, out)
+        return out.reshape(self.shape[0]) if vector else out
+
+    def __matmul__(self, X):
+        return self.apply(X)
+
+    def __repr__(self) -> str:
+        return f"SparseOperator(shape={self.shape}, nnz={self.nnz})"
+
+
+def _operator(op) -> SparseOperator:
+    return op if isinstance(op, SparseOperator) else SparseOperator(op)
+
+
+class FusedOperator:
+    """k matrices of one shape applied to the same X in a single pass.
+
+    The matrices are merged once onto the union of their sparsity patterns
+    (columns sorted within each row, missing entries zero-filled).  When the
+    union would add more than ``FUSE_MAX_OVERHEAD`` extra multiply-adds, or
+    any matrix is complex, the products are done one by one instead
+    (``self.fused`` is False).  Caveat of the zero-filling: a zero-filled
+    entry times an inf/nan in X gives nan where the separate product would not.
+    """
+
+    def __init__(self, ops):
+        self.ops = [_operator(op) for op in ops]
+        if not self.ops:
+            raise ValueError("FusedOperator needs at least one matrix")
+        self.shape = self.ops[0].shape
+        if any(op.shape != self.shape for op in self.ops):
+            raise ValueError(f"all matrices must have the same shape, got {[op.shape for op in self.ops]}")
+        self.fused = False
+        if all(op._real for op in self.ops):
+            self._merge()
+
+    def _merge(self) -> None:
+        n, m = self.shape
+        keys = []
+        for op in self.ops:
+            a = op.matrix
+            rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(a.indptr))
+            keys.append(rows * m + a.indices.astype(np.int64))
+        union = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+        extra = len(self.ops) * union.size - sum(op.nnz for op in self.ops)
+        if extra > FUSE_MAX_OVERHEAD * max(sum(op.nnz for op in self.ops), 1):
+            return
+        data = np.zeros((len(self.ops), union.size))
+        for row, (op, k) in enumerate(zip(self.ops, keys)):
+            np.add.at(data[row], np.searchsorted(union, k), op._data)   # add.at: duplicates sum
+        indptr = np.zeros(n + 1, np.int64)
+        np.cumsum(np.bincount(union // m, minlength=n), out=indptr[1:])
+        self._indptr, self._indices = _index_arrays(indptr, union % m, m)
+        self._data = data
+        self.fused = True
+
+    @property
+    def nnz(self) -> int:
+        """Non-zeros of the shared (union) pattern, or the sum over the matrices when not fused."""
+        return int(self._indices.size) if self.fused else sum(op.nnz for op in self.ops)
+
+    def apply(self, X, out: np.ndarray | None = None, parallel: bool | None = None) -> list[np.ndarray]:
+        """``[A_m @ X for A_m in matrices]``; ``out`` of shape (k, N, P) (or (k, N)) is reused when given."""
+        k = len(self.ops)
+        if not self.fused or sp.issparse(X) or not _is_real(np.asarray(X).dtype):
+            return [op.apply(X, None if out is None else out[m], parallel) for m, op in enumerate(self.ops)]
+        X2, vector = _as_columns(X, self.shape[1])
+        shape = (k, self.shape[0], X2.shape[1])
+        out = _check_out(out, shape[:2] if vector else shape).reshape(shape)   # a view
+        if parallel is None:
+            parallel = self.nnz * X2.shape[1] >= PARALLEL_MIN_WORK
+        kernel = _spmm_many_parallel if parallel else _spmm_many_serial
+        kernel(self._indptr, self._indices, self._data, X2, out)
+        return [out[m].reshape(self.shape[0]) if vector else out[m] for m in range(k)]
+
+    def __repr__(self) -> str:
+        return f"FusedOperator(k={len(self.ops)}, shape={self.shape}, nnz={self.nnz}, fused={self.fused})"
+
+
+_FUSED_CACHE: OrderedDict = OrderedDict()
+_FUSED_CACHE_SIZE = 16
+
+
+def apply_many(ops, X, out: np.ndarray | None = None) -> list[np.ndarray]:
+    """``[A @ X for A in ops]`` in one fused pass (see :class:`FusedOperator`).
+
+    ``ops`` is a :class:`FusedOperator` (build it once and keep it), or a
+    sequence of :class:`SparseOperator` / CSR matrices of one shape.  A
+    sequence of SparseOperators is fused once and kept in a small cache keyed
+    by the operators' identities (the cache holds references to them, so an
+    identity is never reused while cached); a sequence with raw CSR matrices
+    is merged afresh on every call, which costs about one product.
+    """
+    if isinstance(ops, FusedOperator):
+        return ops.apply(X, out)
+    ops = tuple(ops)
+    if ops and all(isinstance(op, SparseOperator) for op in ops):
+        key = tuple(id(op) for op in ops)
+        entry = _FUSED_CACHE.get(key)
+        if entry is None:
+            entry = (ops, FusedOperator(ops))
+            _FUSED_CACHE[key] = entry
+            if len(_FUSED_CACHE) > _FUSED_CACHE_SIZE:
+                _FUSED_CACHE.popitem(last=False)
+        else:
+            _FUSED_CACHE.move_to_end(key)
+        return entry[1].apply(X, out)
+    return FusedOperator(ops).apply(X, out)
+
+
+def compile() -> None:
+    """Trigger (or load from numba's disk cache) the compilation of all kernels on tiny inputs."""
+    indptr = np.array([0, 1], np.int64)
+    indices = np.zeros(1, np.int32)
+    x = np.ones((1, 1))
+    _spmm_serial(indptr, indices, np.ones(1), x, np.empty((1, 1)))
+    _spmm_parallel(indptr, indices, np.ones(1), x, np.empty((1, 1)))
+    _spmm_many_serial(indptr, indices, np.ones((1, 1)), x, np.empty((1, 1, 1)))
+    _spmm_many_parallel(indptr, indices, np.ones((1, 1)), x, np.empty((1, 1, 1)))
+
+
+# ---------------------------------------------------------------------------
+# benchmark
+# ---------------------------------------------------------------------------
+
+def sph_operators(n_side: int = 128, h_factor: float = 1.6, kernel: str = "cubic_spline"):
+    """Gx, Gy (corrected gradient) and the Brookshaw Laplacian on a periodic n_side² lattice."""
+    from . import sph
+    from .kernels import BUILTIN_KERNELS
+    particles = sph.lattice([n_side, n_side], [0.0, 0.0], [1.0, 1.0], [True, True], h_factor)
+    w = BUILTIN_KERNELS[kernel]
+    pairs = sph.pairs_for(particles, w)
+    gx, gy = sph.gradient(particles, w, pairs=pairs)
+    return gx, gy, sph.laplacian_brookshaw(particles, w, pairs=pairs)
+
+
+def benchmark(n_side: int = 128, columns: int = 56, repeats: int = 5, verbose: bool = True) -> dict:
+    """Time scipy against the numba kernels on the SPH Laplacian (and Gx, Gy, L fused).
+
+    Every method runs ``repeats`` rounds, interleaved, three calls a round; the
+    minimum is reported (the machine is shared).  Returns
+    ``{name: {"ms": ..., "gfma_s": ...}}`` plus ``"n"``, ``"columns"``,
+    ``"nnz_per_row"``, ``"threads"``; GFMA/s counts the useful multiply-adds
+    (the separate matrices' non-zeros × P), also for the fused pass.
+    """
+    gx, gy, lap = sph_operators(n_side)
+    n = lap.shape[0]
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((n, columns))
+    op = SparseOperator(lap)
+    ops = [SparseOperator(m) for m in (gx, gy, lap)]
+    fused = FusedOperator(ops)
+    out = np.empty((n, columns))
+    outs = np.empty((3, n, columns))
+    compile()
+
+    # correctness first
+    ref = lap @ X
+    scale = np.abs(ref).max()
+    assert np.abs(op.apply(X, parallel=False) - ref).max() <= 1e-13 * scale
+    assert np.abs(op.apply(X, parallel=True) - ref).max() <= 1e-13 * scale
+    for m, y in zip((gx, gy, lap), fused.apply(X)):
+        r = m @ X
+        assert np.abs(y - r).max() <= 1e-13 * np.abs(r).max()
+
+    methods = {
+        "scipy": (lambda: lap @ X, lap.nnz),
+        "numba_serial": (lambda: op.apply(X, out, parallel=False), lap.nnz),
+        "numba_parallel": (lambda: op.apply(X, out, parallel=True), lap.nnz),
+        "numba_parallel_alloc": (lambda: op @ X, lap.nnz),
+        "scipy_3ops": (lambda: [m @ X for m in (gx, gy, lap)], gx.nnz + gy.nnz + lap.nnz),
+        "numba_parallel_3ops": (lambda: [o.apply(X, outs[k], parallel=True) for k, o in enumerate(ops)],
+                                gx.nnz + gy.nnz + lap.nnz),
+        "fused_3ops_serial": (lambda: fused.apply(X, outs, parallel=False), gx.nnz + gy.nnz + lap.nnz),
+        "fused_3ops_parallel": (lambda: fused.apply(X, outs, parallel=True), gx.nnz + gy.nnz + lap.nnz),
+    }
+    best = {name: np.inf for name in methods}
+    for _ in range(repeats):
+        for name, (f, _nnz) in methods.items():
+            for _ in range(3):
+                t0 = time.perf_counter()
+                f()
+                best[name] = min(best[name], time.perf_counter() - t0)
+    result = {"n": n, "columns": columns, "nnz_per_row": lap.nnz / n, "threads": numba.get_num_threads()}
+    for name, (_f, nnz) in methods.items():
+        result[name] = {"ms": best[name] * 1e3, "gfma_s": nnz * columns / best[name] / 1e9}
+    if verbose:
+        print(f"N = {n}, P = {columns}, nnz/row = {lap.nnz / n:.1f} (L), {gx.nnz / n:.1f} (Gx), "
+              f"numba threads = {result['threads']}, fused union nnz/row = {fused.nnz / n:.1f}")
+        for name in methods:
+            print(f"  {name:22s} {result[name]['ms']:8.2f} ms  {result[name]['gfma_s']:6.2f} GFMA/s")
+    return result
+
+
+if __name__ == "__main__":
+    import sys
+    benchmark(columns=int(sys.argv[1]) if len(sys.argv) > 1 else 56,
+              repeats=int(sys.argv[2]) if len(sys.argv) > 2 else 5)
