@@ -81,6 +81,25 @@ class GalerkinAlgebra:
             self._apply[key] = self._prepare(self.problem.coefficients[name], float(scale))
         return self._apply[key]
 
+    def coefficient_bound(self, name: str) -> float:
+        """An upper bound of the largest |eigenvalue| of ``E[a Φ_i Φ_j]`` over the particles."""
+        key = ("bound", name)
+        if key not in self._apply:
+            p, c = self.problem, self.problem.coefficients[name]
+            if c.kind == "constant":
+                bound = abs(float(c.value))
+            elif c.kind == "spatial":
+                bound = float(np.abs(c.value).max())
+            elif c.kind == "random":
+                mat = self._matrix(c)
+                bound = float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
+            else:
+                rho = np.array([np.abs(np.linalg.eigvalsh(self.basis.linear_coupling(d).toarray())).max()
+                                for d in c.dims])
+                bound = float((np.abs(p.field_mean(c.name)) + np.abs(p.kl_expansion(c.name).modes) @ rho).max())
+            self._apply[key] = bound
+        return self._apply[key]
+
     def check_positive(self, name: str) -> float:
         """Refuse a coefficient whose Galerkin matrix ``E[a Φ_i Φ_j]`` is not positive definite.
 
@@ -221,6 +240,10 @@ class SampleAlgebra:
             kl = p.kl_expansion(c.name)
             return p.field_mean(c.name)[:, None] + kl.modes @ self.xi[:, list(c.dims)].T
         raise ValueError(c.kind)
+
+    def coefficient_bound(self, name: str) -> float:
+        """The largest |a| over particles and samples."""
+        return float(np.abs(self._values[name]).max())
 
     def coefficient_fn(self, name: str, scale: float = 1.0):
         """``X ↦ scale · a X`` pointwise."""

@@ -54,12 +54,18 @@ def cmd_run(args) -> int:
         from .plotting import require_matplotlib
         require_matplotlib()                       # fail now, not after the run
     scene = _load(args)
-    sol = solve(scene, progress=not args.quiet)
+    if args.resume and not args.out:
+        raise SSPHError("--resume continues from OUT/checkpoint.npz: give --out OUT as well")
+    sol = solve(scene, progress=not args.quiet, checkpoint_dir=args.out, checkpoint_every=args.checkpoint_every,
+                resume=args.resume)
     t = sol.timings
     print(f"{scene.name}: S-SPH, order {sol.meta['order']}, P = {sol.meta['basis_size']} basis functions, "
           f"{sol.x.shape[0]} particles, t_end = {sol.t[-1]:g}")
     print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
-          f"total {t['total_s']:.3f} s")
+          f"total {t['total_s']:.3f} s; peak memory {_peak_memory_mib():.0f} MiB")
+    stepping = sol.meta.get("time_stepping", {})
+    if stepping.get("substeps", 1) > 1:
+        print(f"time stepping: {stepping['reason']}")
     if "stability" in sol.meta:
         st_ = sol.meta["stability"]
         print(f"time.dt = auto: predicted stable limit {st_['dt_max']:.4g}, used {st_['dt_used']:.4g} "
@@ -73,12 +79,21 @@ def cmd_run(args) -> int:
     if args.out:
         sol.save(args.out)
         print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+        from .checkpoint import FILE
+        from pathlib import Path
+        (Path(args.out) / FILE).unlink(missing_ok=True)      # the run is complete: its checkpoint is spent
         if args.plot:
             from pathlib import Path
             from .plotting import plot_solution
             for path in plot_solution(sol, Path(args.out) / "plots"):
                 print(f"wrote {path}")
     return 0
+
+
+def _peak_memory_mib() -> float:
+    """Peak resident memory of this process (ru_maxrss, KiB on Linux)."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _executor(workers: int, scheduler: str | None = None):
@@ -125,6 +140,9 @@ def cmd_mc(args) -> int:
     if args.out:
         sol.save(args.out)
         print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+        from .checkpoint import FILE
+        from pathlib import Path
+        (Path(args.out) / FILE).unlink(missing_ok=True)      # the run is complete: its checkpoint is spent
     return 0
 
 
@@ -273,6 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--plot", action="store_true", help="after saving, write PNG plots to OUT/plots (needs --out)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.npz (written during runs with --out) where it exists")
+    r.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+                   help="with --out, write OUT/checkpoint.npz atomically this often (default 30 s)")
     m = scene_cmd("mc", "Monte Carlo run through the same engine")
     m.add_argument("--samples", type=int, required=True)
     m.add_argument("--seed", type=int, default=0)
@@ -316,7 +338,8 @@ def _main(argv=None) -> int:
         out = getattr(args, "out", None)
         if exc.partial is not None and out:
             exc.partial.save(out)
-            print(f"ssph: {exc}; wrote the completed part to {out} (meta.json: partial)", file=sys.stderr)
+            resume = " (continue with the same command and --resume)" if args.command == "run" else ""
+            print(f"ssph: {exc}; wrote the completed part to {out} (meta.json: partial){resume}", file=sys.stderr)
         else:
             print(f"ssph: {exc}; nothing complete to write", file=sys.stderr)
         return 130

@@ -45,7 +45,7 @@ def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, g
         if dt > t_end:
             return False
         try:
-            sol = solve(scene.with_overrides({"time.dt": dt}))
+            sol = solve(scene.with_overrides({"time.dt": dt, "time.substeps": 1}))
         except StabilityError:
             return False
         return float(np.abs(sol.coeffs[-1]).max()) <= growth * float(np.abs(sol.coeffs[0]).max())
@@ -64,7 +64,10 @@ def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, g
 
 
 def run_case(case: Case, bisect: bool = True) -> dict:
-    scene = load_scene(case.scene, case.overrides)
+    """Predict, bisect and run one case: first with one step per dt (the bare integrator), and
+    where that blows up, with the remedies — ``time.dt = "auto"`` and ``time.substeps = "auto"``."""
+    chosen = load_scene(case.scene, case.overrides)
+    scene = chosen.with_overrides({"time.substeps": 1})
     out = {"case": case.name, "note": case.note, "dt_scene": scene.data["time"]["dt"]}
     try:
         est = stability_report(scene)
@@ -103,6 +106,14 @@ def run_case(case: Case, bisect: bool = True) -> dict:
                         out["error_note"] = str(exc)
             else:
                 out["outcome"] += f"; time.dt = auto would need {steps:.3g} steps (not run)"
+        if chosen.data["time"]["substeps"] == "auto":
+            try:
+                sol = solve(chosen)
+                k = sol.meta["time_stepping"]["substeps"]
+                out["outcome"] += (f"; with time.substeps = auto it runs ({k} substeps)" if k > 1 else
+                                   "; time.substeps = auto sees no diffusion limit and does not help")
+            except StabilityError:
+                out["outcome"] += "; time.substeps = auto does not help (the limit is not diffusive)"
     return out
 
 

@@ -63,8 +63,9 @@ def time_grid(dt: float, t_end: float, snapshots: int) -> tuple[int, float, np.n
 class Progress:
     """A one-line progress bar on stderr, shown once a run has lasted ``delay`` seconds."""
 
-    def __init__(self, label: str, total: int, enabled: bool = True, delay: float = 2.0):
+    def __init__(self, label: str, total: int, enabled: bool = True, delay: float = 2.0, first: int = 0):
         self.label, self.total, self.enabled, self.delay = label, total, enabled, delay
+        self.first = first          # steps already done before this run (a resumed run)
         self.start = _time.perf_counter()
         self.last = 0.0
         self.shown = False
@@ -78,7 +79,8 @@ class Progress:
             return
         self.last = now
         frac = done / self.total
-        left = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        ran = (done - self.first) / max(self.total - self.first, 1)
+        left = elapsed * (1 - ran) / ran if ran > 0 else float("nan")
         bar = "#" * int(30 * frac)
         sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {elapsed:6.1f}s elapsed, {left:6.1f}s left")
         sys.stderr.flush()
@@ -92,8 +94,18 @@ class Progress:
 
 def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps: int,
               snapshot_steps: np.ndarray, fields: tuple, integrator: str = "",
-              progress: Callable[[int], None] | None = None, growth_limit: float = 1e6) -> list[np.ndarray]:
+              progress: Callable[[int], None] | None = None, growth_limit: float = 1e6,
+              start_step: int = 0, stored: list | None = None,
+              checkpoint: Callable[[int, np.ndarray, list], None] | None = None,
+              scale: float | None = None) -> list[np.ndarray]:
     """March ``u0`` for ``n_steps`` steps; return copies of the state at ``snapshot_steps``.
+
+    Resuming: ``u0`` is the state after ``start_step`` steps and ``stored``
+    the snapshots taken so far; the march then continues exactly as the
+    uninterrupted one would have (same steps, same times, same arithmetic).
+    ``checkpoint(n, u, snapshots)`` is offered the state after every step
+    (it decides itself whether to write).  ``scale``: max|u0| of the original
+    initial state, for the growth limit (default: this u0's).
 
     The state is checked after every step: a non-finite value, or an RMS past
     ``growth_limit × max(1, max|u0|)``, stops the run with a StabilityError that
@@ -104,21 +116,32 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     u = np.array(u0, dtype=float)
     flat = u.size
     # one BLAS pass per step: ‖u‖² is non-finite iff some entry is, and bounds every |u_i|
-    limit2 = (growth_limit * max(1.0, float(np.abs(u).max()) if flat else 1.0)) ** 2 * max(flat, 1)
-    out = [u.copy()] if 0 in snapshot_steps else []
+    if scale is None:
+        scale = float(np.abs(u).max()) if flat else 1.0
+    limit2 = (growth_limit * max(1.0, scale)) ** 2 * max(flat, 1)
+    if stored is not None:
+        out = list(stored)
+    else:
+        out = [u.copy()] if 0 in snapshot_steps else []
     wanted = set(int(s) for s in snapshot_steps)
+    last = {"n": start_step, "u": u}       # the last completed step, for a checkpoint on interruption
     try:
-        _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2)
+        _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
+               checkpoint, last)
     except KeyboardInterrupt:
+        if checkpoint is not None and hasattr(checkpoint, "write") and last["n"] > start_step:
+            taken = sum(1 for w in wanted if w <= last["n"])   # snapshots up to that step, exactly
+            checkpoint.write(last["n"], last["u"], out[:taken], getattr(checkpoint, "substeps", 1))
         done = len(out)
         raise Interrupted(f"interrupted after {done} of {len(wanted)} snapshots", states=out,
                           step=int(sorted(wanted)[done - 1]) if done else 0) from None
     return out
 
 
-def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2):
-    t = 0.0
-    for n in range(1, n_steps + 1):
+def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start=0,
+           checkpoint=None, last=None):
+    t = start * dt
+    for n in range(start + 1, n_steps + 1):
         previous = u               # steps return new arrays: the last accepted state stays intact
         u = step(rhs, t, u, dt)
         t = n * dt
@@ -134,5 +157,9 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
                 f"(try time.dt = {dt / 2:g}, or time.dt = 'auto')", step=n, time=t, last_state=previous)
         if n in wanted:
             out.append(u.copy())
+        if last is not None:
+            last["n"], last["u"] = n, u
+        if checkpoint is not None:
+            checkpoint(n, u, out)
         if progress is not None:
             progress(n)

@@ -56,6 +56,7 @@ class Problem:
         self.scene = scene
         self.resolved_dt: float | None = None     # time.dt = "auto", once resolved
         self.stability: dict | None = None
+        self.stepping: dict | None = None         # substeps chosen for stability, by the last run
         self.built: list[str] = []
         self._cache: dict = {}
         reg = registry()

@@ -74,6 +74,8 @@ SCHEMA: dict[str, Any] = {
         "t_end": Key("float", REQUIRED, _positive),
         "integrator": Key("str", "heun"),
         "snapshots": Key("int", 11, _at_least(2)),
+        "substeps": Key("substeps", "auto", doc='steps per dt (an integer ≥ 1), or "auto": as many as the '
+                        'diffusion terms need for stability (recorded in the metadata)'),
     },
     "stochastic": {
         "order": Key("int", REQUIRED, _at_least(0), "maximum total degree q (Eq. 11)"),
@@ -198,6 +200,9 @@ def _check_type(key: str, spec: Key, value):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             fail('a number or "auto"')
         value = float(value)
+    elif kind == "substeps":
+        if value != "auto" and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            fail('an integer ≥ 1 or "auto"')
     elif kind == "expr":
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
             fail("a number or an expression string")

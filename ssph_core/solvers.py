@@ -68,18 +68,53 @@ def _resolve_dt(problem: Problem, algebra, u0: np.ndarray) -> None:
     problem.stability = dict(est, dt_used=problem.resolved_dt, safety=AUTO_SAFETY)
 
 
-def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str):
-    """Integrate one state; returns (snapshot states, times, dt used, solve seconds)."""
+def _substeps(problem: Problem, algebra, dt: float) -> tuple[int, dict | None]:
+    """Steps per dt: ``time.substeps``, or for "auto" as many as the diffusion terms need."""
+    setting = problem.scene.data["time"]["substeps"]
+    if setting != "auto":
+        return int(setting), None
+    from .stability import diffusion_limit
+    limit = diffusion_limit(problem, algebra)
+    if limit is None or dt <= SUBSTEP_SAFETY * limit["dt_max"]:
+        return 1, None
+    k = int(np.ceil(dt / (SUBSTEP_SAFETY * limit["dt_max"])))
+    return k, dict(limit, substeps=k, dt_step=dt / k,
+                   reason=f"time.dt = {dt:g} exceeds the diffusion limit {limit['dt_max']:.3g} of the "
+                          f"{problem.scene.data['time']['integrator']} integrator (|λ| ≤ {limit['rate']:.3g}); "
+                          f"{k} substeps of {dt / k:.3g}")
+
+
+SUBSTEP_SAFETY = 0.9
+
+
+def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, checkpoint=None,
+         resume: bool = False):
+    """Integrate one state; returns (snapshot states, times, dt used, solve seconds).
+
+    The state is marched in ``substeps`` steps per dt where stability needs it
+    (``problem.stepping`` records it); ``checkpoint`` (a
+    :class:`~ssph_core.checkpoint.Checkpoint`) is written during the run and,
+    with ``resume``, read first.
+    """
     tim = problem.scene.data["time"]
     n_steps, dt, snaps = _grid(problem)
+    k, info = _substeps(problem, algebra, dt)
+    problem.stepping = info
     rhs = build_rhs(problem, algebra)
-    bar = Progress(label, n_steps, enabled=progress)
+    start, state, stored = 0, u0, None
+    if checkpoint is not None:
+        checkpoint.substeps = k
+        found = checkpoint.load(k) if resume else None
+        if found is not None:
+            start, state, stored = found
+    bar = Progress(label, n_steps * k, enabled=progress, first=start)
     t0 = time.perf_counter()
     try:
-        states = integrate(rhs, u0, problem.integrator, dt, n_steps, snaps, problem.fields,
-                           tim["integrator"], progress=bar)
+        states = integrate(rhs, state, problem.integrator, dt / k, n_steps * k, snaps * k, problem.fields,
+                           tim["integrator"], progress=bar, start_step=start, stored=stored,
+                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0)
     except StabilityError as exc:
-        raise _with_prediction(exc, problem, algebra, u0, dt) from None
+        raise _with_prediction(exc, problem, algebra, u0, dt / k) from None
     finally:
         bar.close()
     return states, snaps * dt, dt, time.perf_counter() - t0
@@ -127,13 +162,27 @@ def _meta(problem: Problem, method: str, **extra) -> dict:
     return out
 
 
-def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
-    """Intrusive S-SPH of a scene (name, path or :class:`Scene`) at ``order``."""
+def solve(scene, order: int | None = None, progress: bool = False, checkpoint_dir=None,
+          checkpoint_every: float = 30.0, checkpoint_steps: int | None = None, resume: bool = False) -> Solution:
+    """Intrusive S-SPH of a scene (name, path or :class:`Scene`) at ``order``.
+
+    ``checkpoint_dir``: write ``checkpoint.npz`` there during the run, every
+    ``checkpoint_every`` seconds (or every ``checkpoint_steps`` steps); with
+    ``resume``, continue from it.  The result equals an uninterrupted run's.
+    """
     t_start = time.perf_counter()
     scene = _scene(scene)
     problem = Problem(scene)
-    basis = problem.basis(order)
     n_snap = problem.scene.data["time"]["snapshots"]
+    q = int(scene.data["stochastic"]["order"] if order is None else order)
+    if not any(c < q for c in problem.caps):      # without caps P is known before the basis is built
+        import math
+        p_full = math.comb(len(problem.germs) + q, q)
+        check_memory(state_bytes(len(problem.fields), problem.particles.n, p_full, n_snap),
+                     f"S-SPH of {scene.name!r} with {len(problem.germs)} random inputs at order {q} "
+                     f"(P = {p_full} basis functions)",
+                     "stochastic.order, the number of random inputs (KL modes) or particles.n — or use Monte Carlo")
+    basis = problem.basis(order)
     check_memory(state_bytes(len(problem.fields), problem.particles.n, basis.size, n_snap)
                  + (8 * basis.size ** 2 * (basis.dim + 3) if problem.needs_product() else 0),
                  f"S-SPH of {scene.name!r} with P = {basis.size} basis functions",
@@ -157,8 +206,14 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
                         problem.fields, coeffs=coeffs, timings=timings,
                         meta=dict(meta, problem=problem.describe(), **({"partial": partial} if partial else {})))
 
+    ckpt = None
+    if checkpoint_dir is not None:
+        from .checkpoint import Checkpoint
+        ckpt = Checkpoint(checkpoint_dir, scene.data, basis.size, checkpoint_every, checkpoint_steps)
+    elif resume:
+        raise SSPHError("resume = True needs a checkpoint directory (ssph run ... --out DIR --resume)")
     try:
-        states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH")
+        states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH", ckpt, resume)
     except Interrupted as exc:
         if exc.states:
             _, dt, snaps = _grid(problem)
@@ -167,6 +222,9 @@ def solve(scene, order: int | None = None, progress: bool = False) -> Solution:
                                           "last_step": exc.step})
         raise
     meta["dt"] = dt
+    meta["time_stepping"] = problem.stepping or {"substeps": 1}
+    if ckpt is not None:
+        meta["checkpoints_written"] = ckpt.written
     return finish(states, times, solve_s)
 
 
@@ -215,7 +273,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
                    "total_s": time.perf_counter() - t_start}
         extra = {"partial": partial, "samples_completed": state["done"]} if partial else {}
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
-                        std_se=stats[3], timings=timings, meta=dict(meta, problem=problem.describe(), **extra))
+                        std_se=stats[3], timings=timings,
+                        meta=dict(meta, problem=problem.describe(), time_stepping=problem.stepping or {"substeps": 1},
+                                  **extra))
 
     def add(sums, seconds, count):
         state["sums"] = sums if state["sums"] is None else [a + b for a, b in zip(state["sums"], sums)]
@@ -353,7 +413,8 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
                "total_s": time.perf_counter() - t_start}
     meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,  # after the runs
-                 basis_size=basis.size, dt=dt, moments="quadrature")
+                 basis_size=basis.size, dt=dt, moments="quadrature",
+                 time_stepping=problem.stepping or {"substeps": 1})
     # mean and std are the quadrature moments (not truncated to the basis); coeffs is the PC projection
     std = np.sqrt(np.clip(second - first * first, 0.0, None))
     return Solution(problem.particles.x, times, first, std, problem.fields, coeffs=coeffs,

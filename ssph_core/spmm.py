@@ -71,7 +71,7 @@ _FASTMATH = {"contract"}
 #: Measured: at N = 1024 (32² lattice, 37 nnz/row) and P = 56 (2.1 M FMA) the
 #: parallel kernel is ~1.6× faster; at N = 256 and P = 56 (0.5 M FMA) they are
 #: even; at N = 256, P = 10 serial wins 2×.
-PARALLEL_MIN_WORK = 500_000
+PARALLEL_MIN_WORK = 2_000
 
 #: :class:`FusedOperator` only fuses when the union pattern adds at most this
 #: fraction of extra (zero-filled) multiply-adds over the separate products.
@@ -81,6 +81,14 @@ FUSE_MAX_OVERHEAD = 0.10
 # ---------------------------------------------------------------------------
 # kernels
 # ---------------------------------------------------------------------------
+#
+# The index arrays are unsigned (indptr uint64, indices uint32) and the
+# non-zero counter ``e`` stays unsigned (steps ``_U1`` … ``_U4``, not the
+# literals 1 … 4, which would turn it into int64): numba then omits the
+# negative-index wrap-around test on every ``data[e]`` and ``x[indices[e]]``.
+# Measured: 15–20 % faster for P = 56 and 112, and 2x for the vector kernel.
+
+_U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
 
 @numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
 def _row_product(indptr, indices, data, x, out, i):
@@ -95,24 +103,24 @@ def _row_product(indptr, indices, data, x, out, i):
         o[c] = 0.0
     e = indptr[i]
     stop = indptr[i + 1]
-    while e + 3 < stop:
+    while e + _U3 < stop:
         a0 = data[e]
-        a1 = data[e + 1]
-        a2 = data[e + 2]
-        a3 = data[e + 3]
+        a1 = data[e + _U1]
+        a2 = data[e + _U2]
+        a3 = data[e + _U3]
         x0 = x[indices[e]]
-        x1 = x[indices[e + 1]]
-        x2 = x[indices[e + 2]]
-        x3 = x[indices[e + 3]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
         for c in range(p):
             o[c] = (((o[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]
-        e += 4
+        e += _U4
     while e < stop:
         a0 = data[e]
         x0 = x[indices[e]]
         for c in range(p):
             o[c] += a0 * x0[c]
-        e += 1
+        e += _U1
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -131,6 +139,36 @@ def _spmm_parallel(indptr, indices, data, x, out):
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _row_dot(indptr, indices, data, x, out, i):
+    """``out[i] = Σ_e data[e] · x[indices[e]]``: one row times a vector (P = 1).
+
+    Compiled without FMA contraction: the single accumulator is a dependency
+    chain, and the add (2 cycles here) is shorter than the FMA (4 cycles);
+    with FMAs this kernel ran at half scipy's speed.
+    """
+    acc = 0.0
+    for e in range(indptr[i], indptr[i + 1]):
+        acc += data[e] * x[indices[e]]
+    out[i] = acc
+
+
+@numba.njit(cache=True)
+def _spmv_serial(indptr, indices, data, x, out):
+    """``out = A @ x`` for a vector x, one thread."""
+    for i in range(out.shape[0]):
+        _row_dot(indptr, indices, data, x, out, i)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _spmv_parallel(indptr, indices, data, x, out):
+    """``out = A @ x`` for a vector x, rows over the threads."""
+    for i in numba.prange(out.shape[0]):
+        _row_dot(indptr, indices, data, x, out, i)
+    return out
+
+
 @numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
 def _row_product_many(indptr, indices, data, x, out, i):
     """``out[m, i, :] = Σ_e data[m, e] · x[indices[e], :]`` for every m, row i.
@@ -146,29 +184,29 @@ def _row_product_many(indptr, indices, data, x, out, i):
             o[c] = 0.0
     e = indptr[i]
     stop = indptr[i + 1]
-    while e + 3 < stop:
+    while e + _U3 < stop:
         x0 = x[indices[e]]
-        x1 = x[indices[e + 1]]
-        x2 = x[indices[e + 2]]
-        x3 = x[indices[e + 3]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
         for m in range(k):
             d = data[m]
             a0 = d[e]
-            a1 = d[e + 1]
-            a2 = d[e + 2]
-            a3 = d[e + 3]
+            a1 = d[e + _U1]
+            a2 = d[e + _U2]
+            a3 = d[e + _U3]
             o = out[m, i]
             for c in range(p):
                 o[c] = (((o[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]
-        e += 4
+        e += _U4
     while e < stop:
         x0 = x[indices[e]]
         for m in range(k):
-            a0 = data[m, e]
+            a0 = data[m][e]
             o = out[m, i]
             for c in range(p):
                 o[c] += a0 * x0[c]
-        e += 1
+        e += _U1
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -192,9 +230,9 @@ def _spmm_many_parallel(indptr, indices, data, x, out):
 # ---------------------------------------------------------------------------
 
 def _index_arrays(indptr, indices, n_cols: int):
-    """Index arrays in the kernels' dtypes: int64 row pointers, int32 columns where they fit."""
-    itype = np.int32 if n_cols <= np.iinfo(np.int32).max else np.int64
-    return np.ascontiguousarray(indptr, np.int64), np.ascontiguousarray(indices, itype)
+    """Index arrays in the kernels' dtypes: uint64 row pointers, uint32 columns where they fit."""
+    itype = np.uint32 if n_cols <= np.iinfo(np.uint32).max else np.uint64
+    return np.ascontiguousarray(indptr, np.uint64), np.ascontiguousarray(indices, itype)
 
 
 def _is_real(dtype) -> bool:
@@ -259,8 +297,12 @@ class SparseOperator:
         out = _check_out(out, shape[:1] if vector else shape).reshape(shape)   # a view
         if parallel is None:
             parallel = self.nnz * X2.shape[1] >= PARALLEL_MIN_WORK
-        kernel = _spmm_parallel if parallel else _spmm_serial
-        kernel(self._indptr, self._indices, self._data, X2, out)
+        if X2.shape[1] == 1:         # a vector: the scalar kernel (the P loop costs ~4x here)
+            kernel = _spmv_parallel if parallel else _spmv_serial
+            kernel(self._indptr, self._indices, self._data, X2.reshape(-1), out.reshape(-1))
+        else:
+            kernel = _spmm_parallel if parallel else _spmm_serial
+            kernel(self._indptr, self._indices, self._data, X2, out)
         return out.reshape(self.shape[0]) if vector else out
 
     def __matmul__(self, X):
@@ -311,8 +353,8 @@ class FusedOperator:
         for row, (op, k) in enumerate(zip(self.ops, keys)):
             np.add.at(data[row], np.searchsorted(union, k), op._data)   # add.at: duplicates sum
         indptr = np.zeros(n + 1, np.int64)
-        np.cumsum(np.bincount(union // m, minlength=n), out=indptr[1:])
-        self._indptr, self._indices = _index_arrays(indptr, union % m, m)
+        np.cumsum(np.bincount(union // max(m, 1), minlength=n), out=indptr[1:])
+        self._indptr, self._indices = _index_arrays(indptr, union % max(m, 1), m)
         self._data = data
         self.fused = True
 
@@ -324,9 +366,11 @@ class FusedOperator:
     def apply(self, X, out: np.ndarray | None = None, parallel: bool | None = None) -> list[np.ndarray]:
         """``[A_m @ X for A_m in matrices]``; ``out`` of shape (k, N, P) (or (k, N)) is reused when given."""
         k = len(self.ops)
-        if not self.fused or sp.issparse(X) or not _is_real(np.asarray(X).dtype):
-            return [op.apply(X, None if out is None else out[m], parallel) for m, op in enumerate(self.ops)]
-        X2, vector = _as_columns(X, self.shape[1])
+        X_ = X if sp.issparse(X) else np.asarray(X)
+        if not self.fused or sp.issparse(X_) or not _is_real(X_.dtype) or X_.ndim == 1 or X_.shape[-1] == 1:
+            # unfused; vectors (P = 1) too: the scalar kernel beats the fused P loop there
+            return [op.apply(X_, None if out is None else out[m], parallel) for m, op in enumerate(self.ops)]
+        X2, vector = _as_columns(X_, self.shape[1])
         shape = (k, self.shape[0], X2.shape[1])
         out = _check_out(out, shape[:2] if vector else shape).reshape(shape)   # a view
         if parallel is None:
@@ -372,11 +416,12 @@ def apply_many(ops, X, out: np.ndarray | None = None) -> list[np.ndarray]:
 
 def compile() -> None:
     """Trigger (or load from numba's disk cache) the compilation of all kernels on tiny inputs."""
-    indptr = np.array([0, 1], np.int64)
-    indices = np.zeros(1, np.int32)
+    indptr, indices = _index_arrays(np.array([0, 1]), np.zeros(1), 1)
     x = np.ones((1, 1))
     _spmm_serial(indptr, indices, np.ones(1), x, np.empty((1, 1)))
     _spmm_parallel(indptr, indices, np.ones(1), x, np.empty((1, 1)))
+    _spmv_serial(indptr, indices, np.ones(1), np.ones(1), np.empty(1))
+    _spmv_parallel(indptr, indices, np.ones(1), np.ones(1), np.empty(1))
     _spmm_many_serial(indptr, indices, np.ones((1, 1)), x, np.empty((1, 1, 1)))
     _spmm_many_parallel(indptr, indices, np.ones((1, 1)), x, np.empty((1, 1, 1)))
 

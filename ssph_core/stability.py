@@ -123,3 +123,48 @@ def stability_report(scene) -> dict:
     est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
                stable_at_scene_dt=None if dt == "auto" else bool(dt <= est["dt_max"]))
     return est
+
+
+def laplacian_radius(problem) -> float:
+    """Spectral radius of the scene's SPH Laplacian (ARPACK, cached on the problem)."""
+    key = "laplacian_radius"
+    if key not in problem._cache:
+        from .terms import Laplacian
+        mat = problem.derivative_matrix(Laplacian(problem.fields[:1]))
+        mat = getattr(mat, "interior", mat)
+        if mat.shape[0] <= 400:
+            lam = np.linalg.eigvals(mat.toarray())
+        else:
+            lam = spla.eigs(mat, k=1, which="LM", return_eigenvectors=False, tol=1e-3, maxiter=5000)
+        problem._cache[key] = float(np.abs(lam).max())
+    return problem._cache[key]
+
+
+def diffusion_limit(problem, algebra) -> dict | None:
+    """The largest stable step the diffusion terms allow, from bounds (cheap; None if no such term).
+
+    A diffusion term is ``a · Δ(field)``; its Galerkin-coupled eigenvalues lie
+    in ``[−ρ(L) a_max, 0]`` with ρ(L) the Laplacian's spectral radius and
+    a_max the largest eigenvalue of ``E[a Φ_i Φ_j]`` over the particles (for
+    samples: the largest value), so the integrator must be stable at
+    ``z = −ρ(L) a_max dt`` (Heun: ``dt ≤ 2 / (ρ a_max)``).
+    """
+    from .terms import Laplacian
+    rates = []
+    for f, terms in problem.terms.items():
+        rate = 0.0
+        for term in terms:
+            if len(term.factors) == 1 and isinstance(term.factors[0], Laplacian) and \
+                    len(term.factors[0].fields) == 1:
+                a = abs(term.constant)
+                for name in term.params:
+                    a *= algebra.coefficient_bound(name)
+                rate += a
+        if rate > 0:
+            rates.append(rate)
+    if not rates:
+        return None
+    rho = laplacian_radius(problem) * max(rates)
+    dt_max = max_stable_dt(np.array([-rho]), problem.integrator, problem.scene.data["time"]["t_end"])
+    return {"dt_max": dt_max, "rate": rho, "laplacian_radius": laplacian_radius(problem),
+            "largest_diffusivity": max(rates)}

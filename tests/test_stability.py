@@ -66,7 +66,8 @@ def test_extreme_case_runner_reports_instead_of_writing_nans():
 
 def test_a_blow_up_names_the_term_that_grew_and_the_predicted_step():
     scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 1, "parameters.nu_linear": 1.0,
-                                                         "particles.n": [64], "time.t_end": 0.02})
+                                                         "particles.n": [64], "time.t_end": 0.02,
+                                                         "time.substeps": 1})
     with pytest.raises(ssph_core.StabilityError) as info:
         ssph_core.solve(scene)
     msg = str(info.value)
@@ -81,3 +82,18 @@ def test_auto_dt_in_monte_carlo_and_collocation():
     col = ssph_core.collocation(scene, level=3)
     for sol in (mc, col):
         assert sol.meta["stability"]["dt_used"] > 0 and np.all(np.isfinite(sol.mean))
+
+
+def test_automatic_substeps_keep_a_stiff_diffusion_stable_and_say_so():
+    """The same stiff case with time.substeps = "auto" (the default) runs, in substeps recorded in the metadata."""
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 1, "parameters.nu_linear": 1.0,
+                                                         "particles.n": [64], "time.t_end": 0.02})
+    sol = ssph_core.solve(scene)
+    stepping = sol.meta["time_stepping"]
+    assert stepping["substeps"] > 1 and "diffusion limit" in stepping["reason"]
+    assert stepping["dt_step"] <= stepping["dt_max"]
+    assert np.all(np.isfinite(sol.mean)) and float(np.abs(sol.mean[-1]).max()) <= float(np.abs(sol.mean[0]).max())
+    # substeps are the bare integrator at a smaller dt: the same as asking for that dt
+    k = stepping["substeps"]
+    fine = ssph_core.solve(scene.with_overrides({"time.dt": 1e-3 / k, "time.substeps": 1}))
+    np.testing.assert_allclose(sol.mean[-1], fine.mean[-1], rtol=1e-10, atol=1e-12)
