@@ -10,6 +10,13 @@ Carlo and stochastic collocation through the same engine::
 """
 __version__ = "0.1.0"
 
+import os as _os
+
+# numba's OpenMP threads spin after each parallel kernel by default; between kernels the
+# main thread then competes with them for the cores (measured on 2 cores: a Monte Carlo run
+# of 200 samples took 18.4 s instead of 3.0 s).  Passive waiting, unless the user chose.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from .errors import Interrupted, PluginError, SceneError, SSPHError, StabilityError  # noqa: E402
 from .reference import errors, exact, relative_l2  # noqa: E402
 from .scene import Scene, load_scene  # noqa: E402

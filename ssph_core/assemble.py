@@ -40,7 +40,7 @@ def build_rhs(problem: Problem, algebra):
                 lead.append(index[factors.pop(0).field])
             derivs = []
             for factor in factors:
-                mat = None if isinstance(factor, FieldFactor) else problem.derivative_matrix(factor)
+                mat = None if isinstance(factor, FieldFactor) else problem.fast_operator(factor)
                 derivs.append((factor, tuple(index[name] for name in factor.fields), mat))
                 uses[factor] = uses.get(factor, 0) + 1
             if not term.params and len(term.factors) == 2:      # (GalerkinAlgebra.compile counts these too)

@@ -128,7 +128,10 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     try:
         _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
                checkpoint, last)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        # a signal that lands inside a threaded numba kernel surfaces as a SystemError caused by it
+        if isinstance(exc, SystemError) and not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            raise
         if checkpoint is not None and hasattr(checkpoint, "write") and last["n"] > start_step:
             taken = sum(1 for w in wanted if w <= last["n"])   # snapshots up to that step, exactly
             checkpoint.write(last["n"], last["u"], out[:taken], getattr(checkpoint, "substeps", 1))

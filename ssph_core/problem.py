@@ -299,6 +299,20 @@ class Problem:
             return self._cache["laplacian"]
         raise TypeError(factor)
 
+    def fast_operator(self, factor):
+        """The derivative operator of a factor with its matrices wrapped for the numba SpMM kernels."""
+        key = ("fast", factor)
+        if key not in self._cache:
+            from .spmm import SparseOperator
+            mat = self.derivative_matrix(factor)
+            if isinstance(mat, WallOperator):
+                mat = WallOperator(SparseOperator(mat.interior), SparseOperator(mat.raw), SparseOperator(mat.ghost),
+                                   mat.rows, mat.mirror)
+            else:
+                mat = SparseOperator(mat)
+            self._cache[key] = mat
+        return self._cache[key]
+
     def needs_product(self) -> bool:
         """Whether any term multiplies two field factors (needs the triple tensor)."""
         return any(sum(len(f.fields) for f in t.factors) >= 2 for terms in self.terms.values() for t in terms)

@@ -21,6 +21,7 @@ import numpy as np
 
 BLOCK = 64
 PARALLEL_MIN_PARTICLES = 4096
+PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads cost more than they save
 
 
 @numba.njit(cache=True, inline="always")
@@ -90,7 +91,8 @@ class TripleProduct:
         n = xs[0].shape[0]
         if out is None:
             out = np.empty((n, self.size))
-        kernel = _galerkin_product_parallel if n >= PARALLEL_MIN_PARTICLES else _galerkin_product
+        parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(pairs) >= PARALLEL_MIN_WORK
+        kernel = _galerkin_product_parallel if parallel else _galerkin_product
         return kernel(xs, ys, np.asarray(scales, float), self.i, self.j, self.k, self.v, out)
 
     def compile(self, terms: int = 1) -> None:
