@@ -23,38 +23,52 @@ outputs.
 
 Measured figures
 ----------------
-On this machine (2-core Intel Xeon, AVX-512; shared, so the minimum of 5–20
-interleaved repeats is quoted), numba 0.68 with 2 threads (OpenMP layer),
-``benchmark()``: the 128 × 128 periodic lattice, cubic spline, h = 1.6 dx
-(N = 16384; the Brookshaw Laplacian has 37 non-zeros per row, each gradient
-35.7).  Per application of the Laplacian (606 208 non-zeros):
+On this machine (2-core Intel Xeon, AVX-512, 2 MiB L2 per core; shared, so
+each figure is the minimum over several idle-gated runs of ``benchmark()``),
+numba 0.68 with 2 threads (OpenMP layer): the 128 × 128 periodic lattice,
+cubic spline, h = 1.6 dx, N = 16384; the Brookshaw Laplacian L has 37
+non-zeros per row (606 208), each corrected gradient 35.7.  One product L @ X:
 
-============================  ==================  ==================
-method                        P = 56              P = 112
-============================  ==================  ==================
-scipy ``L @ X``               7.4 ms  4.6 GFMA/s  19.9 ms  3.4 GFMA/s
-numba serial                  4.0 ms  8.5 GFMA/s   7.5 ms  9.0 GFMA/s
-numba parallel (2 threads)    1.9 ms  18 GFMA/s    3.4 ms  20 GFMA/s
-============================  ==================  ==================
+==========================  ======================  ======================
+method                      P = 56                  P = 112
+==========================  ======================  ======================
+scipy ``L @ X``             7.2 ms    4.7 GFMA/s    19.7 ms   3.4 GFMA/s
+numba serial                3.1 ms   11 GFMA/s       6.0 ms  11 GFMA/s
+numba parallel, 2 threads   1.5 ms   22 GFMA/s       3.1 ms  22 GFMA/s
+==========================  ======================  ======================
 
-Gx, Gy and L on the same X (three products, 1.78 M useful FMAs per column):
+(``op @ X`` allocating its output costs the same as ``op.apply(X, out)``.)
+Few columns gain less: at P = 10 serial ≈ scipy (2.0 vs 1.8 ms), parallel
+1.0 ms.  A vector (1-D X, or P = 1) goes to a scalar kernel: 0.29 ms serial,
+0.16–0.20 ms parallel, scipy 0.31 ms.
+Gx, Gy and L on the same X, three products (1.78 M useful FMAs per column):
 
-============================  ==================  ==================
-method                        P = 56              P = 112
-============================  ==================  ==================
-scipy, three products         22.7 ms             60.2 ms
-numba parallel, three         5.2 ms              9.8 ms
-fused (:func:`apply_many`)    4.4 ms              9.3 ms
-============================  ==================  ==================
+==========================  ======================  ======================
+method                      P = 56                  P = 112
+==========================  ======================  ======================
+scipy, three products       21.5 ms   4.6 GFMA/s    62.0 ms   3.2 GFMA/s
+numba parallel, three       4.8 ms   20 GFMA/s      10.1 ms  20 GFMA/s
+fused, serial               8.1 ms   12 GFMA/s      17.2 ms  12 GFMA/s
+fused, parallel             3.9 ms   25 GFMA/s       9.0 ms  22 GFMA/s
+==========================  ======================  ======================
 
-Fusion saves about 15 % at P = 56 and 5 % at P = 112 (the X neighbourhood
-of a row already sits in the 2 MiB L2, so the saving is loop overhead and
-L2→L1 traffic, not memory bandwidth).  A specialised three-output kernel was
-no faster than the generic k-output one and was dropped; register-tiled
-kernels (8 or 16 scalar accumulators) did not vectorise under numba and ran
-at half the speed; unrolling by eight non-zeros instead of four gained ≤ 5 %.
-Below ``PARALLEL_MIN_WORK`` multiply-adds (see the constant) the serial
-kernel is used: the threads' start-up cost (~10 µs) outweighs the gain.
+Fusion saves 15–25 % at P = 56 and ~12 % at P = 112 even though the union
+pattern (that of L) gives the gradients 3.7 % extra zero entries: a row's X
+neighbourhood (≈ 5 lattice rows, 290 kB at P = 56) already sits in L2, so
+what fusion saves is loop overhead and L2→L1 traffic, not DRAM bandwidth.
+The parallel figures need the second core idle: while another process kept
+it busy, the parallel kernel was no faster than the serial one (static row
+chunks wait for the slower thread), e.g. 4.2 vs 3.7 ms at P = 56.
+
+What did not help (measured, then dropped): a specialised three-output fused
+kernel (no faster than the generic k-output one, slower at P = 112);
+register-tiled kernels with 8 or 16 scalar accumulators (numba/LLVM did not
+vectorise them: half the speed); a constant-width 8-column inner loop (zmm
+code, but 2x slower); unrolling by eight non-zeros instead of four (≤ 5 %).
+What did: four non-zeros per output-row update (1.5x over one at a time),
+FMA contraction (10–15 %), unsigned indices (15–20 %, see the kernels).
+Compilation of the six kernels takes ~3.5 s once, then ~0.15 s from the
+on-disk cache (:func:`compile`).
 """
 from __future__ import annotations
 
@@ -68,10 +82,13 @@ import scipy.sparse as sp
 _FASTMATH = {"contract"}
 
 #: Below this many multiply-adds (nnz × P) per call the serial kernel is used.
-#: Measured: at N = 1024 (32² lattice, 37 nnz/row) and P = 56 (2.1 M FMA) the
-#: parallel kernel is ~1.6× faster; at N = 256 and P = 56 (0.5 M FMA) they are
-#: even; at N = 256, P = 10 serial wins 2×.
-PARALLEL_MIN_WORK = 2_000
+#: Measured on SPH Laplacians (37 nnz/row): the threads cost ~1.5 µs a call,
+#: so parallel loses below ~25 000 FMA (N = 64, P = 10: 10.4 vs 9.5 µs; N =
+#: 256, P = 1: 7.8 vs 6.3 µs) and wins above (N = 64, P = 56, 133 000 FMA:
+#: 13.4 vs 15.8 µs; N = 1024, P = 1: 11.8 vs 17.0 µs; from N = 1024, P = 10
+#: on it is 2x).  So for the SPH sizes (N ≥ 1024) the threaded kernel
+#: always runs, far below the N = 4096 one might guess.
+PARALLEL_MIN_WORK = 30_000
 
 #: :class:`FusedOperator` only fuses when the union pattern adds at most this
 #: fraction of extra (zero-filled) multiply-adds over the separate products.
@@ -89,6 +106,7 @@ FUSE_MAX_OVERHEAD = 0.10
 # Measured: 15–20 % faster for P = 56 and 112, and 2x for the vector kernel.
 
 _U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+
 
 @numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
 def _row_product(indptr, indices, data, x, out, i):
@@ -144,8 +162,8 @@ def _row_dot(indptr, indices, data, x, out, i):
     """``out[i] = Σ_e data[e] · x[indices[e]]``: one row times a vector (P = 1).
 
     Compiled without FMA contraction: the single accumulator is a dependency
-    chain, and the add (2 cycles here) is shorter than the FMA (4 cycles);
-    with FMAs this kernel ran at half scipy's speed.
+    chain, and the add (2 cycles here) is shorter than the FMA (4 cycles):
+    with FMAs this kernel ran 15 % slower (N = 16384: 0.33 vs 0.29 ms).
     """
     acc = 0.0
     for e in range(indptr[i], indptr[i + 1]):
@@ -264,21 +282,29 @@ class SparseOperator:
 
     ``op @ X`` equals ``op.matrix @ X`` (to rounding: FMAs) for 1-D and 2-D
     real X; X is made C-contiguous float64 first when it is not.  Complex
-    matrices or X, and sparse X, go to scipy.  The matrix is treated as
-    immutable: its arrays are shared, not copied, where their dtypes allow.
+    matrices or X, and sparse X, go to scipy.
+
+    ``matrix`` is a canonical copy (sorted indices, duplicates summed) of the
+    given matrix, and the kernels work on their own copies of its arrays: the
+    operator is a snapshot, later in-place changes to either matrix are not
+    seen.  (Sharing the arrays is unsafe: scipy canonicalises a matrix in
+    place in e.g. ``abs(A)``, which would scramble the kernel's view of it.)
     """
 
     def __init__(self, matrix):
-        self.matrix = sp.csr_matrix(matrix) if not sp.issparse(matrix) or matrix.format != "csr" else matrix
+        if isinstance(matrix, SparseOperator):
+            matrix = matrix.matrix
+        self.matrix = sp.csr_matrix(matrix, copy=True)
+        self.matrix.sum_duplicates()
         self.shape = self.matrix.shape
         self._real = _is_real(self.matrix.dtype)
         if self._real:
             self._indptr, self._indices = _index_arrays(self.matrix.indptr, self.matrix.indices, self.shape[1])
-            self._data = np.ascontiguousarray(self.matrix.data, np.float64)
+            self._data = np.array(self.matrix.data, np.float64)
 
     @property
     def nnz(self) -> int:
-        return int(self.matrix.nnz)
+        return int(self._data.size) if self._real else int(self.matrix.nnz)
 
     def apply(self, X, out: np.ndarray | None = None, parallel: bool | None = None) -> np.ndarray:
         """``matrix @ X``; ``out`` (C-contiguous float64, (N, P) or (N,)) is reused when given.
@@ -294,7 +320,7 @@ class SparseOperator:
             return result
         X2, vector = _as_columns(X, self.shape[1])
         shape = (self.shape[0], X2.shape[1])
-        out = _check_out(out, shape[:1] if vector else shape).reshape(shape)   # a view
+        out = _check_out(out, shape[:1] if vector else shape)
         if parallel is None:
             parallel = self.nnz * X2.shape[1] >= PARALLEL_MIN_WORK
         if X2.shape[1] == 1:         # a vector: the scalar kernel (the P loop costs ~4x here)
@@ -302,8 +328,8 @@ class SparseOperator:
             kernel(self._indptr, self._indices, self._data, X2.reshape(-1), out.reshape(-1))
         else:
             kernel = _spmm_parallel if parallel else _spmm_serial
-            kernel(self._indptr, self._indices, self._data, X2, out)
-        return out.reshape(self.shape[0]) if vector else out
+            kernel(self._indptr, self._indices, self._data, X2, out.reshape(shape))
+        return out
 
     def __matmul__(self, X):
         return self.apply(X)
@@ -320,7 +346,8 @@ class FusedOperator:
     """k matrices of one shape applied to the same X in a single pass.
 
     The matrices are merged once onto the union of their sparsity patterns
-    (columns sorted within each row, missing entries zero-filled).  When the
+    (columns sorted within each row, as in the canonical CSR each
+    :class:`SparseOperator` holds; missing entries zero-filled).  When the
     union would add more than ``FUSE_MAX_OVERHEAD`` extra multiply-adds, or
     any matrix is complex, the products are done one by one instead
     (``self.fused`` is False).  Caveat of the zero-filling: a zero-filled
@@ -342,16 +369,15 @@ class FusedOperator:
         n, m = self.shape
         keys = []
         for op in self.ops:
-            a = op.matrix
-            rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(a.indptr))
-            keys.append(rows * m + a.indices.astype(np.int64))
+            rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(op._indptr.astype(np.int64)))
+            keys.append(rows * m + op._indices.astype(np.int64))
         union = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
         extra = len(self.ops) * union.size - sum(op.nnz for op in self.ops)
         if extra > FUSE_MAX_OVERHEAD * max(sum(op.nnz for op in self.ops), 1):
             return
         data = np.zeros((len(self.ops), union.size))
         for row, (op, k) in enumerate(zip(self.ops, keys)):
-            np.add.at(data[row], np.searchsorted(union, k), op._data)   # add.at: duplicates sum
+            data[row, np.searchsorted(union, k)] = op._data      # canonical: no duplicate keys
         indptr = np.zeros(n + 1, np.int64)
         np.cumsum(np.bincount(union // max(m, 1), minlength=n), out=indptr[1:])
         self._indptr, self._indices = _index_arrays(indptr, union % max(m, 1), m)
@@ -364,20 +390,23 @@ class FusedOperator:
         return int(self._indices.size) if self.fused else sum(op.nnz for op in self.ops)
 
     def apply(self, X, out: np.ndarray | None = None, parallel: bool | None = None) -> list[np.ndarray]:
-        """``[A_m @ X for A_m in matrices]``; ``out`` of shape (k, N, P) (or (k, N)) is reused when given."""
+        """``[A_m @ X for A_m in matrices]``; ``out`` of shape (k, N, P) (or (k, N)) is reused when given.
+
+        The results are the k (C-contiguous) slices of one (k, N, P) array.
+        """
         k = len(self.ops)
         X_ = X if sp.issparse(X) else np.asarray(X)
-        if not self.fused or sp.issparse(X_) or not _is_real(X_.dtype) or X_.ndim == 1 or X_.shape[-1] == 1:
-            # unfused; vectors (P = 1) too: the scalar kernel beats the fused P loop there
+        if not self.fused or sp.issparse(X_) or not _is_real(X_.dtype) or X_.ndim != 2 or X_.shape[1] == 1:
+            # one by one; vectors (P = 1) too: the scalar kernel beats the fused P loop there
             return [op.apply(X_, None if out is None else out[m], parallel) for m, op in enumerate(self.ops)]
-        X2, vector = _as_columns(X_, self.shape[1])
+        X2, _ = _as_columns(X_, self.shape[1])
         shape = (k, self.shape[0], X2.shape[1])
-        out = _check_out(out, shape[:2] if vector else shape).reshape(shape)   # a view
+        out = _check_out(out, shape)
         if parallel is None:
             parallel = self.nnz * X2.shape[1] >= PARALLEL_MIN_WORK
         kernel = _spmm_many_parallel if parallel else _spmm_many_serial
-        kernel(self._indptr, self._indices, self._data, X2, out)
-        return [out[m].reshape(self.shape[0]) if vector else out[m] for m in range(k)]
+        kernel(self._indptr, self._indices, self._data, X2, out.reshape(shape))
+        return [out[m] for m in range(k)]
 
     def __repr__(self) -> str:
         return f"FusedOperator(k={len(self.ops)}, shape={self.shape}, nnz={self.nnz}, fused={self.fused})"
