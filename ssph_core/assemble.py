@@ -38,17 +38,31 @@ def build_rhs(problem: Problem, algebra):
             lead = []
             while factors and isinstance(factors[0], FieldFactor):
                 lead.append(index[factors.pop(0).field])
+            params, constant = list(term.params), term.constant
+            fold = not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor) and \
+                all(problem.coefficients[p].kind == "constant" for p in params)
+            if fold:          # c · D(u) with constant c: one pre-scaled operator, no extra pass
+                for p in params:
+                    algebra.coefficient_fn(p)          # its checks (e.g. positivity) still apply
+                    constant *= problem.coefficients[p].value
+                params = []
             derivs = []
             for factor in factors:
-                mat = None if isinstance(factor, FieldFactor) else problem.fast_operator(factor)
-                derivs.append((factor, tuple(index[name] for name in factor.fields), mat))
-                uses[factor] = uses.get(factor, 0) + 1
+                if isinstance(factor, FieldFactor):
+                    mat = None
+                else:
+                    mat = problem.fast_operator(factor, constant if fold else 1.0)
+                derivs.append((factor if not fold else (factor, constant), tuple(index[name] for name in factor.fields),
+                               mat))
+                uses[derivs[-1][0]] = uses.get(derivs[-1][0], 0) + 1
+            if fold:
+                constant = 1.0
             if not term.params and len(term.factors) == 2:      # (GalerkinAlgebra.compile counts these too)
                 operands = [(None, (k,), None) for k in lead] + derivs
-                quadratic.append((term.constant, operands))
+                quadratic.append((constant, operands))
                 continue
-            fns = [algebra.coefficient_fn(p, term.constant if n == 0 else 1.0) for n, p in enumerate(term.params)]
-            leftover = 1.0 if term.params else term.constant
+            fns = [algebra.coefficient_fn(p, constant if n == 0 else 1.0) for n, p in enumerate(params)]
+            leftover = 1.0 if params else constant
             others.append((leftover, fns, tuple(lead), derivs))
         plan.append((quadratic, others))
     one = algebra.one() if any(not lead and not derivs for _, others in plan for _, _, lead, derivs in others) \

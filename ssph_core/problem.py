@@ -299,12 +299,14 @@ class Problem:
             return self._cache["laplacian"]
         raise TypeError(factor)
 
-    def fast_operator(self, factor):
-        """The derivative operator of a factor with its matrices wrapped for the numba SpMM kernels."""
-        key = ("fast", factor)
+    def fast_operator(self, factor, scale: float = 1.0):
+        """``scale ×`` the derivative operator of a factor, wrapped for the numba SpMM kernels."""
+        key = ("fast", factor, float(scale))
         if key not in self._cache:
             from .spmm import SparseOperator
             mat = self.derivative_matrix(factor)
+            if scale != 1.0:
+                mat = mat.scaled(scale) if isinstance(mat, WallOperator) else (scale * mat).tocsr()
             if isinstance(mat, WallOperator):
                 mat = WallOperator(SparseOperator(mat.interior), SparseOperator(mat.raw), SparseOperator(mat.ghost),
                                    mat.rows, mat.mirror)

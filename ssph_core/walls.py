@@ -119,6 +119,10 @@ class WallOperator:
         rows = np.flatnonzero(np.diff(dg.indptr))
         return cls(interior, raw, dg[rows].tocsr(), rows, np.asarray(mirror))
 
+    def scaled(self, scale: float) -> "WallOperator":
+        return WallOperator((scale * self.interior).tocsr(), (scale * self.raw).tocsr(), (scale * self.ghost).tocsr(),
+                            self.rows, self.mirror)
+
     @property
     def shape(self):
         return self.interior.shape
