@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SSPHError, StabilityError
+from .errors import SceneError, SSPHError, StabilityError
 from .reference import errors, exact
 from .scene import load_scene
 from .solvers import solve
@@ -72,6 +72,10 @@ def run_case(case: Case, bisect: bool = True) -> dict:
     try:
         est = stability_report(scene)
         out["dt_predicted"] = est["dt_max"]
+    except SceneError as exc:      # e.g. a viscosity whose Galerkin matrix is not positive definite
+        out["dt_predicted"] = None
+        out["outcome"] = f"refused before running: {str(exc).split(': ', 1)[-1]}"
+        return out
     except SSPHError as exc:
         out["dt_predicted"] = None
         out["outcome"] = f"no estimate: {exc}"

@@ -16,4 +16,13 @@ CASES = [
          "α ~ N(0.5, 0.2)"),
     Case("many inputs: 15 KL modes at order 2", "advection-random-field",
          {"stochastic.fields.u0.modes": 15, "stochastic.order": 2}, "degree ≤ 1 per mode"),
+    Case("near-inviscid 2-D Burgers, nu = 1e-4", "burgers2d-fourier-ic",
+         {"parameters.nu": 1e-4, "particles.n": [16, 16], "stochastic.order": 2, "time.t_end": 0.25},
+         "16², q = 2, T = 0.25; no exact reference", exact_applies=False),
+    Case("stiff 2-D viscosity nu = 1 at dt = 1e-3", "burgers2d-fourier-ic",
+         {"parameters.nu": 1.0, "particles.n": [16, 16], "stochastic.order": 2, "time.t_end": 0.05},
+         "16², q = 2", exact_applies=False),
+    Case("Gaussian KL viscosity negative at the Gauss nodes", "burgers2d-random-viscosity",
+         {"stochastic.fields.nu.variance": 1e-3, "particles.n": [16, 16]},
+         "σ = 0.032: ν̄ − 2.33 σ < 0", exact_applies=False),
 ]
