@@ -153,3 +153,12 @@ def test_full_fourier_model_is_for_monte_carlo():
     np.testing.assert_allclose(np.abs(u0).max(axis=0), 2.0, rtol=1e-12)
     with pytest.raises(ssph_core.SSPHError):
         ssph_core.solve(scene)          # 161 inputs at q = 3: the memory guard refuses, with the reason
+
+
+def test_extreme_runner_reports_a_refused_viscosity_instead_of_running():
+    from ssph_core.extreme import Case, run_case
+    r = run_case(Case("indefinite viscosity", "burgers2d-random-viscosity",
+                      {"stochastic.fields.nu.variance": 1e-3, "particles.n": [16, 16]}, "test",
+                      exact_applies=False))
+    assert r["outcome"].startswith("refused before running") and "positive" in r["outcome"]
+    assert r["dt_predicted"] is None and "solve_s" not in r
