@@ -24,29 +24,36 @@ PARALLEL_MIN_PARTICLES = 4096
 PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads cost more than they save
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
 def _block(xs, ys, scales, ti, tj, tk, tv, out, n0):
-    """``out[n0:n0+64] = Σ_q scales[q] · (xs[q] ⊛ ys[q])`` on one block of particles."""
+    """``out[n0:n0+64] = Σ_q scales[q] · (xs[q] ⊛ ys[q])`` on one block of particles.
+
+    The innermost loop runs over the block's 64 particles with a fixed trip
+    count on row views, which LLVM vectorises (the earlier form, indexing
+    ``ob[k, b]`` up to a variable count, compiled to scalar code: 3.6 vs
+    4.3 GFMA/s serial at P = 56).  Rows past a short last block hold stale
+    but finite values and are not written out.
+    """
     n_particles, size = out.shape
     nb = min(BLOCK, n_particles - n0)
-    xb = np.empty((size, BLOCK))
-    yb = np.empty((size, BLOCK))
+    xb = np.zeros((size, BLOCK))
+    yb = np.zeros((size, BLOCK))
     ob = np.zeros((size, BLOCK))
     for q in range(len(xs)):
         x = xs[q]
         y = ys[q]
         s = scales[q]
-        for p in range(size):
-            for b in range(nb):
+        for b in range(nb):
+            for p in range(size):
                 xb[p, b] = x[n0 + b, p]
                 yb[p, b] = s * y[n0 + b, p]
         for e in range(tv.shape[0]):
-            i = ti[e]
-            j = tj[e]
-            k = tk[e]
+            orow = ob[tk[e]]
+            xrow = xb[ti[e]]
+            yrow = yb[tj[e]]
             v = tv[e]
-            for b in range(nb):
-                ob[k, b] += v * xb[i, b] * yb[j, b]
+            for b in range(BLOCK):
+                orow[b] += v * xrow[b] * yrow[b]
     for b in range(nb):
         for p in range(size):
             out[n0 + b, p] = ob[p, b]

@@ -133,9 +133,12 @@ def test_cli_run_resume_and_peak_memory(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["run", "burgers2d-fourier-ic", "--set", "particles.n=[16,16]", "--set", "time.t_end=0.02",
             "--out", str(out), "--quiet"]
-    assert main(args) == 0
+    assert main(args + ["--plot"]) == 0
     text = capsys.readouterr().out
     assert "peak memory" in text and not (out / "checkpoint.npz").exists()
+    pngs = sorted((out / "plots").glob("*.png"))
+    assert {p.name.split("_t")[0] for p in pngs} == {"u", "v"}             # contour plots of both components
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000 for p in pngs)
     assert main(args + ["--resume"]) == 0        # no checkpoint: starts afresh
     assert main(["run", "burgers2d-fourier-ic", "--resume"]) == 2
     assert "--out" in capsys.readouterr().err
@@ -162,3 +165,16 @@ def test_extreme_runner_reports_a_refused_viscosity_instead_of_running():
                       exact_applies=False))
     assert r["outcome"].startswith("refused before running") and "positive" in r["outcome"]
     assert r["dt_predicted"] is None and "solve_s" not in r
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["burgers2d-fourier-ic", "burgers2d-random-viscosity"])
+def test_ssph_agrees_with_monte_carlo_at_32(name):
+    """32², q = 3, T = 0.5: S-SPH's mean and std against 600 Monte Carlo samples of the same model."""
+    scene = ssph_core.load_scene(name, {"particles.n": [32, 32]})
+    sol = ssph_core.solve(scene)
+    mc = ssph_core.monte_carlo(scene, samples=600, batch=200, seed=3)
+    e, band = reference.errors(sol, mc), reference.mc_band(mc)
+    assert np.all(np.isfinite(sol.mean)) and np.all(np.isfinite(sol.std))
+    for stat in ("mean", "std"):
+        assert e[stat] <= max(3 * band[stat], 2e-2), (stat, e, band)
