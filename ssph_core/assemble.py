@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .problem import Problem
-from .terms import FieldFactor
+from .terms import FieldFactor, Laplacian
 from .walls import WallOperator
 
 
@@ -48,10 +48,16 @@ def build_rhs(problem: Problem, algebra):
                 params = []
             derivs = []
             for factor in factors:
+                scale = constant if fold else 1.0
+                parts = problem.laplacian_parts(factor, scale) if isinstance(factor, Laplacian) else None
                 if isinstance(factor, FieldFactor):
                     mat = None
+                elif parts is not None:         # gradient twice, through the first derivatives
+                    mat = _TwoStep([(d, problem.fast_operator(d), outer) for d, outer in parts])
+                    for d, _ in parts:
+                        uses[d] = uses.get(d, 0) + 1
                 else:
-                    mat = problem.fast_operator(factor, constant if fold else 1.0)
+                    mat = problem.fast_operator(factor, scale)
                 derivs.append((factor if not fold else (factor, constant), tuple(index[name] for name in factor.fields),
                                mat))
                 uses[derivs[-1][0]] = uses.get(derivs[-1][0], 0) + 1
@@ -105,7 +111,12 @@ def build_rhs(problem: Problem, algebra):
             """A factor's array: a field, a product of fields, or a derivative (walls included)."""
             if factor is not None and factor in derived:
                 return derived[factor]
-            if mat is None:
+            if isinstance(mat, _TwoStep):
+                arr = None
+                for d, inner, outer in mat.parts:
+                    term = outer @ operand(d, idx, inner)
+                    arr = term if arr is None else arr.__iadd__(term)
+            elif mat is None:
                 arr = field_product(idx)
             elif not isinstance(mat, WallOperator):
                 arr = mat @ field_product(idx)
@@ -152,3 +163,10 @@ def build_rhs(problem: Problem, algebra):
         return out
 
     return rhs
+
+
+class _TwoStep:
+    """A gradient-twice Laplacian applied as ``Σ_a outer_a (∂_a f)``, the ∂_a f shared with other terms."""
+
+    def __init__(self, parts):
+        self.parts = parts

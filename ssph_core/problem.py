@@ -290,14 +290,40 @@ class Problem:
                     full = sph.laplacian_gradient_twice(self._full_gradient())
                 else:
                     # inner gradient through the ghosts, outer one corrected over the real particles (App. B)
-                    corr = self.scene.data["particles"]["correction"]
-                    outer = sph.gradient(self.particles, self.kernel, corr)
+                    outer = self._outer_gradient()
                     full = sum((o @ g for o, g in zip(outer[1:], self._full_gradient()[1:])),
                                outer[0] @ self._full_gradient()[0]).tocsr()
                 self._cache["laplacian"] = self._walled(full)
                 self.built.append(f"laplacian:{kind}")
             return self._cache["laplacian"]
         raise TypeError(factor)
+
+    def _outer_gradient(self) -> list[sp.csr_matrix]:
+        """The outer gradient of the gradient-twice Laplacian: over the real particles only where there are walls."""
+        if self.ghosts() is None:
+            return self._full_gradient()
+        if "grad_outer" not in self._cache:
+            corr = self.scene.data["particles"]["correction"]
+            self._cache["grad_outer"] = sph.gradient(self.particles, self.kernel, corr)
+        return self._cache["grad_outer"]
+
+    def laplacian_parts(self, factor: Laplacian, scale: float = 1.0):
+        """The gradient-twice Laplacian as ``Σ_a scale·G_a^outer (∂_a f)``, or None for a direct Laplacian.
+
+        Applied in two steps it reuses the first derivatives that advective
+        terms compute anyway (``∂x u``, ``∂y u``), and each step has the
+        gradient's stencil instead of the ~3.5× wider stencil of the
+        precomputed product matrix.  Returns [(Derivative, outer operator)].
+        """
+        if self.scene.data["particles"]["laplacian"] != "gradient_twice":
+            return None
+        key = ("laplacian_parts", factor, float(scale))
+        if key not in self._cache:
+            from .spmm import SparseOperator
+            self.derivative_matrix(factor)       # recorded as built, and used by the stability estimates
+            self._cache[key] = [(Derivative(factor.fields, a), SparseOperator((scale * g).tocsr()))
+                                for a, g in enumerate(self._outer_gradient())]
+        return self._cache[key]
 
     def fast_operator(self, factor, scale: float = 1.0):
         """``scale ×`` the derivative operator of a factor, wrapped for the numba SpMM kernels."""

@@ -178,3 +178,15 @@ def test_ssph_agrees_with_monte_carlo_at_32(name):
     assert np.all(np.isfinite(sol.mean)) and np.all(np.isfinite(sol.std))
     for stat in ("mean", "std"):
         assert e[stat] <= max(3 * band[stat], 2e-2), (stat, e, band)
+
+
+@pytest.mark.parametrize("name,over", [
+    ("burgers2d-manufactured", {"particles.n": [12, 12], "time.t_end": 0.02}),            # walls with data
+    ("burgers1d-random-ic", {"particles.n": [64], "time.t_end": 0.02, "stochastic.order": 2}),  # laplacian(u*u*u)
+])
+def test_gradient_twice_in_two_steps_equals_the_product_matrix(name, over, monkeypatch):
+    scene = ssph_core.load_scene(name, dict(over, **{"particles.laplacian": "gradient_twice"}))
+    two_step = ssph_core.solve(scene)
+    monkeypatch.setattr(Problem, "laplacian_parts", lambda self, factor, scale=1.0: None)
+    matrix = ssph_core.solve(scene)
+    np.testing.assert_allclose(two_step.coeffs, matrix.coeffs, rtol=0, atol=1e-13 * np.abs(matrix.coeffs).max())
