@@ -22,7 +22,22 @@ from .problem import Coefficient, Problem
 from .products import TripleProduct
 
 
-class GalerkinAlgebra:
+class _BoundaryAndForcing:
+    """Wall data and forcing of a scene, in an algebra's columns (its ``_data`` projects or samples)."""
+
+    problem: Problem
+
+    def boundary(self, field: str, t: float):
+        """2ĝ at the ghost particles' wall points (Eq. 26), the odd mirror's data term; None if g = 0."""
+        expr = self.problem.boundary_exprs.get(field)
+        return None if expr is None else 2.0 * self._data(expr, t, self.problem.ghosts().wall)
+
+    def forcing(self, field: str, t: float) -> np.ndarray:
+        """The forcing f(x, t; ξ) at the particles."""
+        return self._data(self.problem.forcing_exprs[field], t)
+
+
+class GalerkinAlgebra(_BoundaryAndForcing):
     """Galerkin products on PC coefficients of ``basis``."""
 
     def __init__(self, problem: Problem, basis: PolynomialBasis):
@@ -183,7 +198,8 @@ class GalerkinAlgebra:
             self._apply[key] = b.project_adaptive(lambda nodes: p.evaluate(expr, nodes, dims), dims)[0]
         return self._apply[key].copy()
 
-    def _projected(self, expr, t, x=None):
+    def _data(self, expr, t, x=None):
+        """``E[e(x, t; ξ) Φ_l]`` of an expression (cached when it does not depend on t), Eq. 25–26."""
         p, b = self.problem, self.basis
         key = ("projected", expr.text, x is None)
         if "t" not in expr.names and key in self._apply:
@@ -199,15 +215,6 @@ class GalerkinAlgebra:
             self._apply[key] = out
         return out
 
-    def boundary(self, field: str, t: float):
-        """2ĝ at the ghost particles, ``ĝ_l = E[g(w, t; ξ) Φ_l]`` at their wall points (Eq. 26); None if g = 0."""
-        expr = self.problem.boundary_exprs.get(field)
-        return None if expr is None else 2.0 * self._projected(expr, t, self.problem.ghosts().wall)
-
-    def forcing(self, field: str, t: float) -> np.ndarray:
-        """``E[f(x, t; ξ) Φ_l]`` at the particles."""
-        return self._projected(self.problem.forcing_exprs[field], t)
-
     def compile(self) -> None:
         if self.triple is not None:
             # build_rhs fuses a field's quadratic terms (two factors, no coefficient) into one call
@@ -216,7 +223,7 @@ class GalerkinAlgebra:
             self.triple.compile(max(1, most))
 
 
-class SampleAlgebra:
+class SampleAlgebra(_BoundaryAndForcing):
     """Pointwise products on samples ``xi`` (S, p) of all germs."""
 
     def __init__(self, problem: Problem, xi: np.ndarray):
@@ -282,7 +289,8 @@ class SampleAlgebra:
         dims = tuple(range(len(self.problem.germs)))
         return self.problem.evaluate(self.problem.initial_exprs[field], self.xi, dims)
 
-    def _evaluated(self, expr, t, x=None):
+    def _data(self, expr, t, x=None):
+        """An expression of (x, t, inputs) at the samples (cached when it does not depend on t)."""
         key = ("evaluated", expr.text, x is None)
         if "t" not in expr.names and key in self._fns:
             return self._fns[key]
@@ -290,14 +298,6 @@ class SampleAlgebra:
         if "t" not in expr.names:
             self._fns[key] = out
         return out
-
-    def boundary(self, field: str, t: float):
-        """2g at the ghosts' wall points, per sample; None if g = 0."""
-        expr = self.problem.boundary_exprs.get(field)
-        return None if expr is None else 2.0 * self._evaluated(expr, t, self.problem.ghosts().wall)
-
-    def forcing(self, field: str, t: float) -> np.ndarray:
-        return self._evaluated(self.problem.forcing_exprs[field], t)
 
     def compile(self) -> None:
         pass
