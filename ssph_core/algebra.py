@@ -28,9 +28,13 @@ class _BoundaryAndForcing:
     problem: Problem
 
     def boundary(self, field: str, t: float):
-        """2ĝ at the ghost particles' wall points (Eq. 26), the odd mirror's data term; None if g = 0."""
+        """The ghosts' data terms ``Σ_s coef_s ĝ(P_s m)`` (:mod:`ssph_core.walls`, Eq. 26); None if g = 0."""
         expr = self.problem.boundary_exprs.get(field)
-        return None if expr is None else 2.0 * self._data(expr, t, self.problem.ghosts().wall)
+        if expr is None:
+            return None
+        g = self.problem.ghosts()
+        values = self._data(expr, t, g.points.reshape(-1, g.points.shape[-1]))        # (S·G, C)
+        return np.einsum("gs,sgc->gc", g.coef, values.reshape(g.points.shape[0], g.n, -1))
 
     def forcing(self, field: str, t: float) -> np.ndarray:
         """The forcing f(x, t; ξ) at the particles."""
@@ -205,15 +209,19 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         if "t" not in expr.names and key in self._apply:
             return self._apply[key]
         dims = p.dims_of(expr.names)
-        rule = ("rule", expr.text, x is None)          # the rule found at the first call serves later times
-        if rule in self._apply:
-            nodes, weights = b.tensor_rule(dims, self._apply[rule])
-            out = b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
-        else:
-            out, self._apply[rule] = b.project_adaptive(lambda nodes: p.evaluate(expr, nodes, dims, x=x, t=t), dims)
         if "t" not in expr.names:
+            out = b.project_adaptive(lambda nodes: p.evaluate(expr, nodes, dims, x=x), dims)[0]
             self._apply[key] = out
-        return out
+            return out
+        # time-dependent data: one rule for the whole run, the largest that t = 0, T/2 and T need
+        # (a rule chosen at the first call would depend on where a resumed run starts)
+        rule = ("rule", expr.text, x is None)
+        if rule not in self._apply:
+            t_end = float(p.scene.data["time"]["t_end"])
+            self._apply[rule] = max(b.project_adaptive(lambda nodes, s=s: p.evaluate(expr, nodes, dims, x=x, t=s),
+                                                       dims)[1] for s in (0.0, 0.5 * t_end, t_end))
+        nodes, weights = b.tensor_rule(dims, self._apply[rule])
+        return b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
 
     def compile(self) -> None:
         if self.triple is not None:

@@ -90,7 +90,7 @@ def build_rhs(problem: Problem, algebra):
             return products[idx]
 
         def wall_data(k):
-            """2ĝ at the ghosts for field k (None: zero data)."""
+            """The ghosts' data terms for field k (None: zero data)."""
             if k not in data2:
                 data2[k] = algebra.boundary(problem.fields[k], t)
             return data2[k]
@@ -99,7 +99,7 @@ def build_rhs(problem: Problem, algebra):
             if idx not in ghost_values:
                 if len(idx) == 1:
                     k = idx[0]
-                    g = -U[k][ghosts.mirror]
+                    g = ghosts.sign[:, None] * U[k][ghosts.mirror]
                     if wall_data(k) is not None:
                         g += wall_data(k)
                     ghost_values[idx] = g

@@ -23,8 +23,9 @@ from .solution import _atomic
 FILE = "checkpoint.npz"
 
 
-def fingerprint(scene_data: dict, basis_size: int) -> str:
-    text = json.dumps(scene_data, sort_keys=True, default=str) + f"|P={basis_size}"
+def fingerprint(scene_data: dict, basis_size: int, dt: float | None = None, n_steps: int | None = None) -> str:
+    """The resolved scene, the basis size and the step actually used (``time.dt = "auto"`` resolves per run)."""
+    text = json.dumps(scene_data, sort_keys=True, default=str) + f"|P={basis_size}|dt={dt!r}|n={n_steps}"
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -34,10 +35,17 @@ class Checkpoint:
     def __init__(self, folder: str | Path, scene_data: dict, basis_size: int, every_s: float = 30.0,
                  every_steps: int | None = None):
         self.path = Path(folder) / FILE
+        self.scene_data, self.basis_size = scene_data, basis_size
         self.key = fingerprint(scene_data, basis_size)
         self.every_s, self.every_steps = float(every_s), every_steps
         self.last = time.perf_counter()
         self.written = 0
+        self.substeps = 1
+
+    def bind(self, dt: float, n_steps: int, substeps: int) -> None:
+        """The run's resolved step, step count and substeps (part of the checkpoint's identity)."""
+        self.key = fingerprint(self.scene_data, self.basis_size, float(dt), int(n_steps))
+        self.substeps = int(substeps)
 
     def load(self, substeps: int):
         """``(step, state, snapshots)`` from the checkpoint, or None if there is none."""
@@ -56,19 +64,19 @@ class Checkpoint:
         return step, state, stored
 
     def __call__(self, n: int, u: np.ndarray, snapshots: list) -> None:
+        """Offered after every step: write when due."""
         now = time.perf_counter()
         due = (self.every_steps is not None and n % self.every_steps == 0) or \
             (self.every_steps is None and now - self.last >= self.every_s)
         if due:
-            self.write(n, u, snapshots, self.substeps)
+            self.write(n, u, snapshots)
             self.last = time.perf_counter()
 
-    substeps = 1
-
-    def write(self, n: int, u: np.ndarray, snapshots: list, substeps: int) -> None:
+    def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
+        """Write the state after step n and the snapshots so far, atomically."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         snaps = np.stack(snapshots) if snapshots else np.zeros((0,) + u.shape)
-        _atomic(self.path, lambda f: np.savez(f, key=self.key, step=n, substeps=substeps, state=u,
+        _atomic(self.path, lambda f: np.savez(f, key=self.key, step=n, substeps=self.substeps, state=u,
                                                snapshots=snaps), binary=True)
         self.written += 1
 

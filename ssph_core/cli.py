@@ -79,11 +79,10 @@ def cmd_run(args) -> int:
     if args.out:
         sol.save(args.out)
         print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
-        from .checkpoint import FILE
         from pathlib import Path
+        from .checkpoint import FILE
         (Path(args.out) / FILE).unlink(missing_ok=True)      # the run is complete: its checkpoint is spent
         if args.plot:
-            from pathlib import Path
             from .plotting import plot_solution
             for path in plot_solution(sol, Path(args.out) / "plots"):
                 print(f"wrote {path}")
@@ -140,9 +139,6 @@ def cmd_mc(args) -> int:
     if args.out:
         sol.save(args.out)
         print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
-        from .checkpoint import FILE
-        from pathlib import Path
-        (Path(args.out) / FILE).unlink(missing_ok=True)      # the run is complete: its checkpoint is spent
     return 0
 
 

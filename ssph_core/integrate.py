@@ -96,16 +96,18 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
               snapshot_steps: np.ndarray, fields: tuple, integrator: str = "",
               progress: Callable[[int], None] | None = None, growth_limit: float = 1e6,
               start_step: int = 0, stored: list | None = None,
-              checkpoint: Callable[[int, np.ndarray, list], None] | None = None,
-              scale: float | None = None) -> list[np.ndarray]:
+              checkpoint=None,
+              scale: float | None = None, substeps: int = 1) -> list[np.ndarray]:
     """March ``u0`` for ``n_steps`` steps; return copies of the state at ``snapshot_steps``.
 
     Resuming: ``u0`` is the state after ``start_step`` steps and ``stored``
     the snapshots taken so far; the march then continues exactly as the
     uninterrupted one would have (same steps, same times, same arithmetic).
     ``checkpoint(n, u, snapshots)`` is offered the state after every step
-    (it decides itself whether to write).  ``scale``: max|u0| of the original
-    initial state, for the growth limit (default: this u0's).
+    (it decides itself whether to write); on an interruption its
+    ``write(n, u, snapshots)`` saves the last completed step.  ``scale``: max|u0| of the original
+    initial state, for the growth limit (default: this u0's).  ``substeps``:
+    how many of these steps make one ``time.dt`` (for the messages only).
 
     The state is checked after every step: a non-finite value, or an RMS past
     ``growth_limit × max(1, max|u0|)``, stops the run with a StabilityError that
@@ -124,17 +126,18 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     else:
         out = [u.copy()] if 0 in snapshot_steps else []
     wanted = set(int(s) for s in snapshot_steps)
-    last = {"n": start_step, "u": u}       # the last completed step, for a checkpoint on interruption
+    last = {"done": (start_step, u)}       # the last completed step, for a checkpoint on interruption
     try:
         _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
-               checkpoint, last)
+               checkpoint, last, substeps)
     except (KeyboardInterrupt, SystemError) as exc:
         # a signal that lands inside a threaded numba kernel surfaces as a SystemError caused by it
         if isinstance(exc, SystemError) and not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
             raise
-        if checkpoint is not None and hasattr(checkpoint, "write") and last["n"] > start_step:
-            taken = sum(1 for w in wanted if w <= last["n"])   # snapshots up to that step, exactly
-            checkpoint.write(last["n"], last["u"], out[:taken], getattr(checkpoint, "substeps", 1))
+        n_last, u_last = last["done"]
+        if checkpoint is not None and n_last > start_step:
+            taken = sum(1 for w in wanted if w <= n_last)   # snapshots up to that step, exactly
+            checkpoint.write(n_last, u_last, out[:taken])
         done = len(out)
         raise Interrupted(f"interrupted after {done} of {len(wanted)} snapshots", states=out,
                           step=int(sorted(wanted)[done - 1]) if done else 0) from None
@@ -142,7 +145,7 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
 
 
 def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start=0,
-           checkpoint=None, last=None):
+           checkpoint=None, last=None, substeps=1):
     t = start * dt
     for n in range(start + 1, n_steps + 1):
         previous = u               # steps return new arrays: the last accepted state stays intact
@@ -154,14 +157,17 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
             bad = int(np.argmax(np.nan_to_num(per_field, nan=np.inf)))
             peak = per_field[bad]
             what = "became non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"
+            scene_dt = dt * substeps
+            how = f" in {substeps} substeps of {dt:g}" if substeps > 1 else ""
             raise StabilityError(
                 f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
-                f"{fields[bad]!r} {what} with time.dt = {dt:g} and the {integrator or 'chosen'} integrator "
-                f"(try time.dt = {dt / 2:g}, or time.dt = 'auto')", step=n, time=t, last_state=previous)
+                f"{fields[bad]!r} {what} with time.dt = {scene_dt:g}{how} and the {integrator or 'chosen'} "
+                f"integrator (try time.dt = {scene_dt / 2:g}, or time.dt = 'auto')", step=n, time=t,
+                last_state=previous)
         if n in wanted:
             out.append(u.copy())
         if last is not None:
-            last["n"], last["u"] = n, u
+            last["done"] = (n, u)          # one store: never a step paired with another step's state
         if checkpoint is not None:
             checkpoint(n, u, out)
         if progress is not None:

@@ -44,7 +44,7 @@ class KLExpansion:
     variance: float = 0.0
     length: float = 1.0
     covariance: str = "squared_exponential"
-    series: list | None = None    # the Fourier terms (k, "sin"|"cos") of a covariance = "fourier" field
+    series: list | None = None    # the Fourier terms (k, "sin"|"cos", weight) of a covariance = "fourier" field
 
     def modes_at(self, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
         """``√λ_k ψ_k`` at arbitrary points by Nyström interpolation, shape (n_points, M).
@@ -54,7 +54,8 @@ class KLExpansion:
         """
         points = np.asarray(points, float).reshape(-1, self.x.shape[1])
         if self.series is not None:
-            return np.sqrt(self.variance) * _fourier_functions(points, self.series)
+            weight = np.array([w for _, _, w in self.series])
+            return _fourier_functions(points, self.series) * np.sqrt(weight * self.variance)[None, :]
         coef = self.weights[:, None] * self.modes / self.eigenvalues[None, :]
         out = np.empty((points.shape[0], self.modes.shape[1]))
         corr = COVARIANCES[self.covariance]
@@ -152,49 +153,62 @@ def _kronecker_eigenpairs(x, volume, variance, length, lattice, modes, energy, t
 
 
 def fourier_terms(dim: int, wavenumbers: int) -> list[tuple]:
-    """The terms ``(k, "sin" | "cos")`` of a random Fourier series (paper Eq. 44), in truncation order.
+    """The independent terms ``(k, "sin" | "cos", weight)`` of a random Fourier series (paper Eq. 44).
 
-    Every integer wave vector k with ``|k_a| ≤ wavenumbers`` contributes
-    ``a_k sin(2π k·x) + b_k cos(2π k·x)`` as printed (k and −k both appear);
-    ``a_0`` multiplies ``sin 0 = 0`` and is left out.  Order: by |k|², then k,
-    sine before cosine — so a truncation keeps the longest waves.
+    Eq. 44 sums ``a_k sin(2π k·x) + b_k cos(2π k·x)`` over every integer wave
+    vector with ``|k_a| ≤ wavenumbers``, k and −k both; since
+    ``sin(−θ) = −sin θ`` and ``cos(−θ) = cos θ``, the pair contributes
+    ``(a_k − a_−k) sin + (b_k + b_−k) cos`` with coefficients ~ N(0, 2σ²).
+    So one term per ±k pair (k in the half-space whose first non-zero
+    component is positive) with variance weight 2, and the constant
+    ``b_0`` with weight 1, give the same field in law with half the germs
+    (81 instead of 162 in 2-D at wavenumbers = 4; ``a_0`` multiplies
+    ``sin 0``).  Order: by |k|², then k, sine before cosine — a truncation
+    keeps the longest waves.
     """
     import itertools
-    ks = sorted(itertools.product(range(-wavenumbers, wavenumbers + 1), repeat=dim),
-                key=lambda k: (sum(c * c for c in k), k))
-    return [(k, kind) for k in ks for kind in ("sin", "cos") if not (kind == "sin" and not any(k))]
+    ks = [k for k in itertools.product(range(-wavenumbers, wavenumbers + 1), repeat=dim)
+          if next((c for c in k if c != 0), 1) > 0]
+    ks.sort(key=lambda k: (sum(c * c for c in k), k))
+    out = []
+    for k in ks:
+        if any(k):
+            out += [(k, "sin", 2.0), (k, "cos", 2.0)]
+        else:
+            out.append((k, "cos", 1.0))
+    return out
 
 
 def fourier_field(x: np.ndarray, volume: np.ndarray, variance: float, wavenumbers: int,
                   modes: int | None = None, energy: float | None = None, key: str = "field") -> KLExpansion:
     """A random Fourier series ``Σ_k a_k sin(2π k·x) + b_k cos(2π k·x)``, a_k, b_k ~ N(0, σ²) (Eq. 44).
 
-    Returned in the KL form ``mean + modes @ ξ`` with ξ standard normal, so the
-    engine treats it like any other random field.  Every term carries the same
-    variance (the covariance spectrum is flat, DESIGN.md §5): a truncation to
-    M terms keeps the first M of :func:`fourier_terms`, and ``captured`` is the
-    fraction of ``∫ Var w dx`` they hold.
+    Returned in the KL form ``mean + modes @ ξ`` with ξ standard normal (one
+    germ per independent term of :func:`fourier_terms`), so the engine treats
+    it like any other random field.  Every wave carries the same variance (the
+    covariance spectrum is flat, DESIGN.md §5): a truncation to M terms keeps
+    the first M, and ``captured`` is the fraction of ``∫ Var w dx`` they hold.
     """
     terms = fourier_terms(x.shape[1], int(wavenumbers))
     if (modes is None) == (energy is None):
         raise SceneError(f"{key}: give exactly one of 'modes' (a count) or 'energy' (a fraction in (0, 1])")
-    funcs = _fourier_functions(x, terms)
-    power = (funcs ** 2).T @ volume * variance              # ∫ variance of each term
+    weight = np.array([w for _, _, w in terms])
+    funcs = _fourier_functions(x, terms) * np.sqrt(weight * variance)[None, :]
+    power = (funcs ** 2).T @ volume                          # ∫ variance of each term
     total = float(power.sum())
     if energy is not None:
         modes = int(min(np.searchsorted(np.cumsum(power) / total, energy - 1e-12) + 1, len(terms)))
     if not 1 <= modes <= len(terms):
         raise SceneError(f"{key}.modes = {modes}: a Fourier series with wavenumbers = {wavenumbers} in "
-                         f"{x.shape[1]}-D has {len(terms)} terms")
-    return KLExpansion(np.full(modes, float(variance)), np.sqrt(variance) * funcs[:, :modes],
-                       float(power[:modes].sum() / total), total, x=np.asarray(x, float),
-                       weights=np.asarray(volume, float), variance=float(variance), length=0.0,
-                       covariance="fourier", series=terms[:modes])
+                         f"{x.shape[1]}-D has {len(terms)} independent terms")
+    return KLExpansion(power[:modes].copy(), funcs[:, :modes], float(power[:modes].sum() / total), total,
+                       x=np.asarray(x, float), weights=np.asarray(volume, float), variance=float(variance),
+                       length=0.0, covariance="fourier", series=terms[:modes])
 
 
 def _fourier_functions(x: np.ndarray, terms) -> np.ndarray:
     out = np.empty((x.shape[0], len(terms)))
-    for m, (k, kind) in enumerate(terms):
+    for m, (k, kind, _) in enumerate(terms):
         phase = 2 * np.pi * (x @ np.asarray(k, float))
         out[:, m] = np.sin(phase) if kind == "sin" else np.cos(phase)
     return out

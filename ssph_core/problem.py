@@ -57,6 +57,7 @@ class Problem:
         self.resolved_dt: float | None = None     # time.dt = "auto", once resolved
         self.stability: dict | None = None
         self.stepping: dict | None = None         # substeps chosen for stability, by the last run
+        self.fixed_substeps: tuple | None = None  # (k, info) decided once for all batches of a Monte Carlo run
         self.built: list[str] = []
         self._cache: dict = {}
         reg = registry()
@@ -255,7 +256,7 @@ class Problem:
     def _walled(self, full):
         """Split an operator over real + ghost particles into a :class:`WallOperator`."""
         ghosts = self.ghosts()
-        return full if ghosts is None else WallOperator.split(full, self.particles.n, ghosts.mirror)
+        return full if ghosts is None else WallOperator.split(full, self.particles.n, ghosts.mirror, ghosts.sign)
 
     def _all_particles(self):
         ghosts = self.ghosts()

@@ -73,8 +73,13 @@ def _substeps(problem: Problem, algebra, dt: float) -> tuple[int, dict | None]:
     setting = problem.scene.data["time"]["substeps"]
     if setting != "auto":
         return int(setting), None
+    if problem.fixed_substeps is not None:          # decided once for all of a Monte Carlo run's batches
+        return problem.fixed_substeps
     from .stability import diffusion_limit
-    limit = diffusion_limit(problem, algebra)
+    return _substeps_for(problem, dt, diffusion_limit(problem, algebra))
+
+
+def _substeps_for(problem: Problem, dt: float, limit: dict | None) -> tuple[int, dict | None]:
     if limit is None or dt <= SUBSTEP_SAFETY * limit["dt_max"]:
         return 1, None
     k = int(np.ceil(dt / (SUBSTEP_SAFETY * limit["dt_max"])))
@@ -103,7 +108,7 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, 
     rhs = build_rhs(problem, algebra)
     start, state, stored = 0, u0, None
     if checkpoint is not None:
-        checkpoint.substeps = k
+        checkpoint.bind(dt, n_steps, k)
         found = checkpoint.load(k) if resume else None
         if found is not None:
             start, state, stored = found
@@ -112,7 +117,7 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, 
     try:
         states = integrate(rhs, state, problem.integrator, dt / k, n_steps * k, snaps * k, problem.fields,
                            tim["integrator"], progress=bar, start_step=start, stored=stored,
-                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0)
+                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0, substeps=k)
     except StabilityError as exc:
         raise _with_prediction(exc, problem, algebra, u0, dt / k) from None
     finally:
@@ -178,7 +183,8 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     if not any(c < q for c in problem.caps):      # without caps P is known before the basis is built
         import math
         p_full = math.comb(len(problem.germs) + q, q)
-        check_memory(state_bytes(len(problem.fields), problem.particles.n, p_full, n_snap),
+        check_memory(state_bytes(len(problem.fields), problem.particles.n, p_full, n_snap)
+                     + (8 * p_full ** 2 * (len(problem.germs) + 3) if problem.needs_product() else 0),
                      f"S-SPH of {scene.name!r} with {len(problem.germs)} random inputs at order {q} "
                      f"(P = {p_full} basis functions)",
                      "stochastic.order, the number of random inputs (KL modes) or particles.n — or use Monte Carlo")
@@ -261,8 +267,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     if scene.data["time"]["dt"] == "auto":          # the step from the first batch's spectrum
         first_batch = SampleAlgebra(problem, xi[:batch])
         _resolve_dt(problem, first_batch, np.stack([first_batch.initial(f) for f in problem.fields]))
-    t_setup = time.perf_counter()
     _, dt, snaps = _grid(problem)
+    problem.fixed_substeps = _sample_substeps(problem, xi, batch, dt)
+    t_setup = time.perf_counter()
     meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
     state = {"sums": None, "done": 0, "solve_s": 0.0}
@@ -295,7 +302,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
                 add(_power_sums(arr, shift), seconds, arr.shape[-1])
         else:
             futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], shift,
-                                       problem.resolved_dt)
+                                       problem.resolved_dt, problem.fixed_substeps)
                        for start in starts[1:]]
             for fut in futures:
                 sums, seconds, count = fut.result()
@@ -331,7 +338,31 @@ def _power_sums(arr: np.ndarray, shift: np.ndarray) -> list[np.ndarray]:
 _WORKER_PROBLEMS: dict = {}
 
 
-def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt=None):
+def _sample_substeps(problem: Problem, xi: np.ndarray, batch: int, dt: float):
+    """Substeps for every batch of a Monte Carlo run, decided before the first one runs.
+
+    Every sample's coefficients are checked up front (a positive parameter
+    that is not positive in some sample is refused now, not after hours), and
+    the diffusion limit is taken over all samples, so all batches — in this
+    process or on workers — run the same time discretisation.
+    """
+    from .stability import diffusion_limit
+    positive = [p for p in problem.operator.positive if p in problem.coefficients]
+    worst = None
+    for start in range(0, xi.shape[0], batch):
+        algebra = SampleAlgebra(problem, xi[start:start + batch])
+        for name in positive:
+            algebra.coefficient_fn(name)
+        if problem.scene.data["time"]["substeps"] == "auto":
+            limit = diffusion_limit(problem, algebra)
+            if limit is not None and (worst is None or limit["dt_max"] < worst["dt_max"]):
+                worst = limit
+    if problem.scene.data["time"]["substeps"] != "auto":
+        return int(problem.scene.data["time"]["substeps"]), None
+    return _substeps_for(problem, dt, worst)
+
+
+def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt=None, substeps=None):
     """A batch on an executor worker (the problem is rebuilt once per worker process)."""
     import json
     from .scene import validate
@@ -341,6 +372,7 @@ def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt
         _WORKER_PROBLEMS.clear()
         _WORKER_PROBLEMS[key] = Problem(validate(data, source))
     _WORKER_PROBLEMS[key].resolved_dt = dt
+    _WORKER_PROBLEMS[key].fixed_substeps = substeps
     arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], xi, False, "")
     return _power_sums(arr, shift), seconds, arr.shape[-1]
 

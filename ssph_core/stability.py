@@ -135,7 +135,8 @@ def laplacian_radius(problem) -> float:
         if mat.shape[0] <= 400:
             lam = np.linalg.eigvals(mat.toarray())
         else:
-            lam = spla.eigs(mat, k=1, which="LM", return_eigenvectors=False, tol=1e-3, maxiter=5000)
+            v0 = np.random.default_rng(0).standard_normal(mat.shape[0])     # deterministic across processes
+            lam = spla.eigs(mat, k=1, which="LM", v0=v0, return_eigenvectors=False, tol=1e-3, maxiter=5000)
         problem._cache[key] = float(np.abs(lam).max())
     return problem._cache[key]
 

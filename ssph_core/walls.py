@@ -2,21 +2,25 @@
 
 A wall axis (non-periodic, ``domain.walls = "dirichlet"``) gets layers of
 ghost particles outside the domain, as deep as the kernel's support.  Each
-ghost g is the mirror image of a real particle m(g) through the nearest wall
-point w(g) (through the corner for the corner ghosts), and carries the odd
-extension of the field,
+ghost g is the mirror image of a real particle m(g) through the walls of the
+axes M(g) it lies beyond, and carries the odd extension of the field about
+each of those walls,
 
-    u_g = 2 ĝ(w_g, t) − u_m(g),
+    u_g = 2 ĝ(w_g, t) − u_m(g)                       (one wall, w_g on it)
+    u_g = Σ_{∅≠S⊆M} (−1)^{|M|−|S|} 2^{|S|} ĝ(P_S m, t) + (−1)^{|M|} u_m   (corners)
 
-so that the field interpolated halfway between ghost and mirror — on the
-wall — equals the Dirichlet data ĝ, whose PC coefficients come from Eq. 26
-(``ĝ_l = E[g Φ_l]``).  Real particles near a wall then see a full kernel
-support; the gradient-correction matrix of Eq. 27–28 is computed over it.
+with ``P_S m`` the mirror projected onto the walls of the axes in S (in 2-D
+corners: ``u_g = u_m − 2ĝ(P_x m) − 2ĝ(P_y m) + 4ĝ(corner)``, exact for
+bilinear fields), so that the field interpolated between ghost and mirror
+equals the Dirichlet data ĝ on the walls; its PC coefficients come from
+Eq. 26 (``ĝ_l = E[g Φ_l]``).  Real particles near a wall then see a full
+kernel support; the gradient-correction matrix of Eq. 27–28 is computed over it.
 
 A derivative operator D over real + ghost particles splits into
-``D = [D_rr  D_rg]``.  With ``S`` the (ghost × real) mirror selection,
+``D = [D_rr  D_rg]``.  With ``S`` the (ghost × real) mirror selection carrying
+the signs ``(−1)^{|M|}`` and ``d(t)`` the data terms above,
 
-    D [u; 2ĝ − S u] = (D_rr − D_rg S) u + D_rg (2ĝ),
+    D [u; S u + d] = (D_rr + D_rg S) u + D_rg d,
 
 so for a derivative of a plain field the walls fold into one (N × N) sparse
 matrix (:attr:`WallOperator.interior`) plus an affine part that exists only
@@ -25,6 +29,7 @@ takes the product of the ghost values instead (:meth:`WallOperator.apply_product
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -37,11 +42,17 @@ from .sph import ParticleSet
 
 @dataclass(frozen=True)
 class GhostLayer:
-    """Ghost particles: positions, the real particle each mirrors, and its wall point."""
+    """Ghost particles: positions, the real particle each mirrors, and where their wall data come from.
+
+    ``u_g = sign_g u_mirror(g) + Σ_s coef[g, s] ĝ(points[s, g])``.
+    """
 
     x: np.ndarray          # (G, d)
     mirror: np.ndarray     # (G,) indices of real particles
-    wall: np.ndarray       # (G, d) midpoint of ghost and mirror: where the Dirichlet data are taken
+    wall: np.ndarray       # (G, d) midpoint of ghost and mirror (on the wall, or the corner)
+    sign: np.ndarray       # (G,) (−1)^{number of mirrored axes}
+    points: np.ndarray     # (n_subsets, G, d) wall points P_S m for every non-empty subset S of the axes
+    coef: np.ndarray       # (G, n_subsets) (−1)^{|M|−|S|} 2^{|S|} where S ⊆ M, else 0
 
     @property
     def n(self) -> int:
@@ -70,9 +81,13 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
     idx = np.stack([m.ravel() for m in mesh], axis=1)                       # lattice indices
     outside = np.any((idx < 0) | (idx >= np.asarray(n_per_axis)), axis=1)
     idx = idx[outside]
-    if idx.size == 0:
-        return GhostLayer(np.zeros((0, particles.dim)), np.zeros(0, int), np.zeros((0, particles.dim)))
     n_arr = np.asarray(n_per_axis)
+    d = particles.dim
+    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
+    if idx.size == 0:
+        z = np.zeros((0, d))
+        return GhostLayer(z, np.zeros(0, int), z, np.zeros(0), np.zeros((len(subsets), 0, d)),
+                          np.zeros((0, len(subsets))))
     mirror_idx = np.where(idx < 0, -1 - idx, np.where(idx >= n_arr, 2 * n_arr - 1 - idx, idx))
     x = particles.lower + (idx + 0.5) * spacing
     mirror = np.ravel_multi_index(tuple(mirror_idx.T), tuple(n_per_axis))
@@ -80,8 +95,19 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
     lo, hi = particles.lower, particles.upper
     gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
     near = np.sqrt(np.sum(gap * gap, axis=1)) < radius
-    x, mirror = x[near], mirror[near]
-    return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]))
+    x, mirror, idx = x[near], mirror[near], idx[near]
+    beyond = (idx < 0) | (idx >= n_arr)                            # (G, d): the mirrored axes M
+    wall_coord = np.where(idx < 0, lo, hi)                         # the wall on the ghost's side, per axis
+    m_count = beyond.sum(axis=1)
+    points = np.empty((len(subsets), x.shape[0], d))
+    coef = np.zeros((x.shape[0], len(subsets)))
+    for s, subset in enumerate(subsets):
+        sub = np.asarray(subset)
+        points[s] = np.where(sub, wall_coord, particles.x[mirror])
+        inside = np.all(beyond | ~sub, axis=1)                     # S ⊆ M
+        size = int(sub.sum())
+        coef[:, s] = np.where(inside, (-1.0) ** (m_count - size) * 2.0 ** size, 0.0)
+    return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]), (-1.0) ** m_count, points, coef)
 
 
 def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
@@ -95,7 +121,7 @@ def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
 class WallOperator:
     """A derivative operator with ghost particles, applied to real-particle arrays.
 
-    ``interior`` = D_rr − D_rg S (walls with zero data folded in), ``raw`` =
+    ``interior`` = D_rr + D_rg S (walls with zero data folded in), ``raw`` =
     D_rr, ``ghost`` = D_rg restricted to ``rows`` (the real particles that see
     a ghost), ``mirror`` the ghosts' real particles.
     """
@@ -107,14 +133,14 @@ class WallOperator:
     mirror: np.ndarray
 
     @classmethod
-    def split(cls, full: sp.csr_matrix, n_real: int, mirror: np.ndarray) -> "WallOperator":
+    def split(cls, full: sp.csr_matrix, n_real: int, mirror: np.ndarray, sign: np.ndarray) -> "WallOperator":
         """From a (N, N + G) operator over real and ghost particles."""
         full = sp.csr_matrix(full)
         raw = full[:, :n_real].tocsr()
         dg = full[:, n_real:].tocsr()
-        select = sp.csr_matrix((np.ones(mirror.size), (np.arange(mirror.size), mirror)),
+        select = sp.csr_matrix((np.asarray(sign, float), (np.arange(mirror.size), mirror)),
                                shape=(mirror.size, n_real))
-        interior = (raw - dg @ select).tocsr()
+        interior = (raw + dg @ select).tocsr()
         interior.eliminate_zeros()
         rows = np.flatnonzero(np.diff(dg.indptr))
         return cls(interior, raw, dg[rows].tocsr(), rows, np.asarray(mirror))
@@ -131,11 +157,11 @@ class WallOperator:
         """Zero wall data: the folded operator."""
         return self.interior @ u
 
-    def apply(self, u: np.ndarray, data2: np.ndarray | None) -> np.ndarray:
-        """``D [u; 2ĝ − S u]`` for a plain field, ``data2`` = 2ĝ at the ghosts (None: zero)."""
+    def apply(self, u: np.ndarray, data: np.ndarray | None) -> np.ndarray:
+        """``D [u; S u + d]`` for a plain field, ``data`` = d, the ghosts' data terms (None: zero)."""
         out = self.interior @ u
-        if data2 is not None:
-            out[self.rows] += self.ghost @ data2
+        if data is not None:
+            out[self.rows] += self.ghost @ data
         return out
 
     def apply_product(self, product: np.ndarray, ghost_product: np.ndarray) -> np.ndarray:

@@ -30,6 +30,29 @@ def test_ghosts_mirror_the_lattice_through_the_walls():
     assert 4 * 16 * 3 < g.n <= 4 * 16 * 3 + 4 * 9
 
 
+def test_ghost_values_extend_bilinear_fields_exactly_edges_and_corners():
+    """u_g = sign u_mirror + Σ coef ĝ(points): the odd extension, exact for a + bx + cy + dxy."""
+    problem = Problem(small("burgers2d-manufactured", **{"particles.n": [8, 8]}))
+    g = problem.ghosts()
+    f = lambda p: 0.3 + 1.7 * p[..., 0] - 0.9 * p[..., 1] + 2.3 * p[..., 0] * p[..., 1]
+    ghost = g.sign * f(problem.particles.x[g.mirror]) + np.einsum("gs,sg->g", g.coef, f(g.points))
+    np.testing.assert_allclose(ghost, f(g.x), atol=1e-12)
+    corners = np.all((g.x < 0) | (g.x > 1), axis=1)
+    assert corners.any() and np.all(g.sign[corners] == 1) and np.all(g.sign[~corners] == -1)
+
+
+def test_corners_do_not_spoil_the_laplacian():
+    """Brookshaw Laplacian of sin πx sin πy (zero on the walls) with ghosts: corners as good as edges."""
+    problem = Problem(small("burgers2d-fourier-ic", **{"particles.n": [32, 32]}))
+    from ssph_core.terms import Laplacian
+    lap = problem.derivative_matrix(Laplacian(("u",)))
+    x = problem.particles.x
+    u = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
+    err = np.abs(lap @ u + 2 * np.pi ** 2 * u)
+    near_corner = np.all(np.minimum(x, 1 - x) < 0.1, axis=1)
+    assert err[near_corner].max() < 3 * err[~near_corner].max()
+
+
 def test_walls_hold_zero_and_the_flow_decays():
     sol = ssph_core.solve(small("burgers2d-fourier-ic"))
     problem = Problem(small("burgers2d-fourier-ic"))
@@ -41,7 +64,7 @@ def test_walls_hold_zero_and_the_flow_decays():
     w = kernel.W(np.linalg.norm(walls[:, None, :] - pts[None], axis=-1), h, 2) * problem.particles.volume[0]
     for k in (1, -1):
         c = sol.coeffs[k][:, 0, :]                    # every PC coefficient of u, (N, P)
-        at_wall = w @ np.concatenate([c, -c[g.mirror]])
+        at_wall = w @ np.concatenate([c, g.sign[:, None] * c[g.mirror]])
         assert np.abs(at_wall).max() < 1e-12 * np.abs(c).max()
     assert np.abs(sol.std[-1]).max() < np.abs(sol.std[0]).max()     # viscous decay, bounded
     # the first particle row, half a spacing from the wall, is small next to the interior
@@ -147,7 +170,7 @@ def test_cli_run_resume_and_peak_memory(tmp_path, capsys):
 def test_full_fourier_model_is_for_monte_carlo():
     scene = small("burgers2d-fourier-ic-full", **{"time.t_end": 0.01})
     mc = ssph_core.monte_carlo(scene, samples=20, batch=20)
-    assert np.all(np.isfinite(mc.mean)) and mc.meta["problem"]["kl"]["w"]["modes"] == 161
+    assert np.all(np.isfinite(mc.mean)) and mc.meta["problem"]["kl"]["w"]["modes"] == 81
     # every sample starts at max |u0| = 2 (Eq. 43)
     from ssph_core.algebra import SampleAlgebra
     problem = Problem(scene)
@@ -155,7 +178,7 @@ def test_full_fourier_model_is_for_monte_carlo():
     u0 = SampleAlgebra(problem, xi).initial("u")
     np.testing.assert_allclose(np.abs(u0).max(axis=0), 2.0, rtol=1e-12)
     with pytest.raises(ssph_core.SSPHError):
-        ssph_core.solve(scene)          # 161 inputs at q = 3: the memory guard refuses, with the reason
+        ssph_core.solve(scene)          # 81 inputs at q = 3: the memory guard refuses, with the reason
 
 
 def test_extreme_runner_reports_a_refused_viscosity_instead_of_running():
