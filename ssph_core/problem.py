@@ -306,6 +306,7 @@ class Problem:
         if "grad_outer" not in self._cache:
             corr = self.scene.data["particles"]["correction"]
             self._cache["grad_outer"] = sph.gradient(self.particles, self.kernel, corr)
+            self.built.append("gradient:outer")
         return self._cache["grad_outer"]
 
     def laplacian_parts(self, factor: Laplacian, scale: float = 1.0):
@@ -318,13 +319,12 @@ class Problem:
         """
         if self.scene.data["particles"]["laplacian"] != "gradient_twice":
             return None
-        key = ("laplacian_parts", factor, float(scale))
+        self.derivative_matrix(factor)           # recorded as built, and used by the stability estimates
+        key = ("outer_operators", float(scale))  # shared by Δu, Δv, ...
         if key not in self._cache:
             from .spmm import SparseOperator
-            self.derivative_matrix(factor)       # recorded as built, and used by the stability estimates
-            self._cache[key] = [(Derivative(factor.fields, a), SparseOperator((scale * g).tocsr()))
-                                for a, g in enumerate(self._outer_gradient())]
-        return self._cache[key]
+            self._cache[key] = [SparseOperator((scale * g).tocsr()) for g in self._outer_gradient()]
+        return [(Derivative(factor.fields, a), op) for a, op in enumerate(self._cache[key])]
 
     def fast_operator(self, factor, scale: float = 1.0):
         """``scale ×`` the derivative operator of a factor, wrapped for the numba SpMM kernels."""

@@ -31,8 +31,8 @@ def _block(xs, ys, scales, ti, tj, tk, tv, out, n0):
     The innermost loop runs over the block's 64 particles with a fixed trip
     count on row views, which LLVM vectorises (the earlier form, indexing
     ``ob[k, b]`` up to a variable count, compiled to scalar code: 3.6 vs
-    4.3 GFMA/s serial at P = 56).  Rows past a short last block hold stale
-    but finite values and are not written out.
+    4.3 GFMA/s serial at P = 56).  In a short last block the columns past
+    the particles are zeros and are not written out.
     """
     n_particles, size = out.shape
     nb = min(BLOCK, n_particles - n0)

@@ -87,7 +87,7 @@ SCHEMA: dict[str, Any] = {
     "parameters": FREE,
     "initial": FREE,
     "boundary": FREE,   # Dirichlet data per field on the walls: expressions of x, y, z, t and inputs (Eq. 26)
-    "forcing": FREE,    # a source term per field f(x, t; ξ) (Eq. 1), projected by Eq. 26's quadrature
+    "forcing": FREE,    # a source term per field f(x, t; ξ) (Eq. 1), projected as E[f Φ_l] (Eq. 23's right-hand side)
     "exact": FREE,      # an exact solution per field (e.g. a manufactured one), for validation
 }
 
