@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from .basis import PolynomialBasis
 from .errors import SceneError
 from .problem import Coefficient, Problem
-from .products import TripleProduct
+from .products import FieldCoupling, TripleProduct
 
 
 class _BoundaryAndForcing:
@@ -75,20 +75,12 @@ class GalerkinAlgebra(_BoundaryAndForcing):
                 return lambda X, m=mat: (m @ X.T).T
             return lambda X, m=mat: X @ m
         if c.kind == "field":
-            mean = scale * self.problem.field_mean(c.name)[:, None]
-            modes = scale * self.problem.kl_expansion(c.name).modes
             key = ("linear", c.name)
             if key not in self._apply:
-                self._apply[key] = [b.linear_coupling(d).T.tocsr() for d in c.dims]
+                self._apply[key] = [b.linear_coupling(d) for d in c.dims]        # E[ξ_m Φ_i Φ_j], symmetric
                 self.problem.built.append(f"coupling:{c.name}")
-            mats = self._apply[key]
-
-            def apply(X):
-                out = mean * X
-                for m, e in enumerate(mats):
-                    out += modes[:, m:m + 1] * (e @ X.T).T
-                return out
-            return apply
+            return FieldCoupling(scale * self.problem.field_mean(c.name), scale * self.problem.kl_expansion(c.name).modes,
+                                 self._apply[key])
         raise ValueError(c.kind)
 
     def coefficient_fn(self, name: str, scale: float = 1.0):

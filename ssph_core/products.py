@@ -110,3 +110,45 @@ class TripleProduct:
             xs, ys = tuple(x for x, _ in pairs), tuple(y for _, y in pairs)
             _galerkin_product(xs, ys, np.ones(count), self.i, self.j, self.k, self.v, np.empty_like(z))
             _galerkin_product_parallel(xs, ys, np.ones(count), self.i, self.j, self.k, self.v, np.empty_like(z))
+
+
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})
+def _field_coupling(x, mean, modes, ci, cj, cv, cm, out):
+    """``out[n] = mean[n] x[n] + Σ_m modes[n, m] (C_m x[n])`` for every particle n (rows in parallel)."""
+    n_particles, size = x.shape
+    for n in numba.prange(n_particles):
+        a = mean[n]
+        for p in range(size):
+            out[n, p] = a * x[n, p]
+        for e in range(cv.shape[0]):
+            out[n, ci[e]] += modes[n, cm[e]] * cv[e] * x[n, cj[e]]
+    return out
+
+
+class FieldCoupling:
+    """A KL random-field coefficient acting on PC coefficients (paper Eq. 29 in Eq. 23).
+
+    ``a(x, ξ) = ā(x) + Σ_m c_m(x) ξ_m`` multiplies a field u as
+    ``(a u)_i = ā u_i + Σ_m c_m Σ_j E[ξ_m Φ_i Φ_j] u_j`` at each particle: the
+    sparse ``E[ξ_m Φ_i Φ_j]`` of all modes in one list of non-zeros, applied
+    row by row in one pass (the earlier form, one scipy product per mode on
+    transposed arrays, cost ~60 ms per application at 128², P = 56, 5 modes).
+    """
+
+    def __init__(self, mean: np.ndarray, modes: np.ndarray, couplings):
+        self.mean = np.ascontiguousarray(mean, np.float64)
+        self.modes = np.ascontiguousarray(modes, np.float64)
+        rows, cols, vals, which = [], [], [], []
+        for m, mat in enumerate(couplings):
+            coo = mat.tocoo()
+            rows.append(coo.row)
+            cols.append(coo.col)
+            vals.append(coo.data)
+            which.append(np.full(coo.nnz, m))
+        cat = (lambda parts, dtype: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype))
+        self.ci, self.cj, self.cm = cat(rows, np.int64), cat(cols, np.int64), cat(which, np.int64)
+        self.cv = cat(vals, np.float64)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, np.float64)
+        return _field_coupling(x, self.mean, self.modes, self.ci, self.cj, self.cv, self.cm, np.empty_like(x))
