@@ -58,7 +58,14 @@ neighbourhood (≈ 5 lattice rows, 290 kB at P = 56) already sits in L2, so
 what fusion saves is loop overhead and L2→L1 traffic, not DRAM bandwidth.
 The parallel figures need the second core idle: while another process kept
 it busy, the parallel kernel was no faster than the serial one (static row
-chunks wait for the slower thread), e.g. 4.2 vs 3.7 ms at P = 56.
+chunks wait for the slower thread), e.g. 4.2 vs 3.7 ms at P = 56, and with
+spinning OpenMP threads (``OMP_WAIT_POLICY=ACTIVE``) it was 1.8x *slower*
+(5.9 vs 3.3 ms).  ``ssph_core/__init__`` now sets ``PASSIVE`` waiting; the
+tables above were (as far as could be told) taken with numba's default,
+spinning-then-sleeping threads.  Idle-machine runs with ``PASSIVE`` forced
+gave L @ X at P = 56 in 1.9 ms (serial 3.7) and the fused three in 4.6 ms:
+each parallel call pays ~0.3 ms to wake the second thread on this VM.
+``PARALLEL_MIN_WORK`` follows the policy.
 
 What did not help (measured, then dropped): a specialised three-output fused
 kernel (no faster than the generic k-output one, slower at P = 112);
@@ -72,6 +79,7 @@ on-disk cache (:func:`compile`).
 """
 from __future__ import annotations
 
+import os
 import time
 from collections import OrderedDict
 
@@ -82,13 +90,20 @@ import scipy.sparse as sp
 _FASTMATH = {"contract"}
 
 #: Below this many multiply-adds (nnz × P) per call the serial kernel is used.
-#: Measured on SPH Laplacians (37 nnz/row): the threads cost ~1.5 µs a call,
-#: so parallel loses below ~25 000 FMA (N = 64, P = 10: 10.4 vs 9.5 µs; N =
-#: 256, P = 1: 7.8 vs 6.3 µs) and wins above (N = 64, P = 56, 133 000 FMA:
-#: 13.4 vs 15.8 µs; N = 1024, P = 1: 11.8 vs 17.0 µs; from N = 1024, P = 10
-#: on it is 2x).  So for the SPH sizes (N ≥ 1024) the threaded kernel
-#: always runs, far below the N = 4096 one might guess.
-PARALLEL_MIN_WORK = 30_000
+#: It depends on how the OpenMP threads wait between kernels (read once, at
+#: import; ``ssph_core/__init__`` sets ``OMP_WAIT_POLICY=PASSIVE`` unless the
+#: user chose).  Measured on SPH Laplacians (37 nnz/row), serial vs parallel:
+#:
+#: * spinning threads (``ACTIVE``): ~1.5 µs a call, parallel loses below
+#:   ~25 000 FMA (N = 64, P = 10: 9.6 vs 8.8 µs; N = 256, P = 1: 6.3 vs
+#:   6.2 µs) and wins above (N = 64, P = 56: 14.3 vs 10.1 µs; from N = 256,
+#:   P = 10 on it is ~2x);
+#: * sleeping threads (``PASSIVE``): waking the second thread costs ~0.1–0.3
+#:   ms on this VM, so parallel only breaks even at ~2 M FMA (N = 1024,
+#:   P = 56: 191 vs 196 µs; N = 4096, P = 10: 475 vs 461 µs), wins at N =
+#:   4096, P = 56 (751 vs 653 µs) and at N = 16384, P = 56 (3.7 vs 1.9 ms).
+_PASSIVE_WAIT = os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "PASSIVE"
+PARALLEL_MIN_WORK = 2_000_000 if _PASSIVE_WAIT else 30_000
 
 #: :class:`FusedOperator` only fuses when the union pattern adds at most this
 #: fraction of extra (zero-filled) multiply-adds over the separate products.
