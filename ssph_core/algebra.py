@@ -105,9 +105,18 @@ class GalerkinAlgebra(_BoundaryAndForcing):
                 mat = self._matrix(c)
                 bound = float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
             else:
-                rho = np.array([np.abs(np.linalg.eigvalsh(self.basis.linear_coupling(d).toarray())).max()
-                                for d in c.dims])
-                bound = float((np.abs(p.field_mean(c.name)) + np.abs(p.kl_expansion(c.name).modes) @ rho).max())
+                # |ā_n| + Σ_m |c_nm| ρ_m bounds each particle's matrix; the largest bounds are replaced by
+                # exact eigenvalues until no remaining bound can exceed the largest exact one
+                mean, modes = p.field_mean(c.name), p.kl_expansion(c.name).modes
+                mats = np.stack([self.basis.linear_coupling(d).toarray() for d in c.dims])
+                rho = np.abs(np.linalg.eigvalsh(mats)).max(axis=1)
+                rough = np.abs(mean) + np.abs(modes) @ rho
+                bound = 0.0
+                for n in np.argsort(-rough):
+                    if rough[n] <= bound:
+                        break
+                    eig = np.linalg.eigvalsh(mean[n] * np.eye(self.basis.size) + np.tensordot(modes[n], mats, 1))
+                    bound = max(bound, float(np.abs(eig).max()))
             self._apply[key] = bound
         return self._apply[key]
 
