@@ -117,7 +117,7 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     """
     u = np.array(u0, dtype=float)
     flat = u.size
-    # one BLAS pass per step: ‖u‖² is non-finite iff some entry is, and bounds every |u_i|
+    # one pass per step: ‖u‖² is non-finite iff some entry is, and bounds every |u_i|
     if scale is None:
         scale = float(np.abs(u).max()) if flat else 1.0
     limit2 = (growth_limit * max(1.0, scale)) ** 2 * max(flat, 1)
@@ -152,7 +152,7 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
         u = step(rhs, t, u, dt)
         t = n * dt
         v = u.reshape(-1)
-        if not float(v @ v) <= limit2:
+        if not float(np.einsum("i,i->", v, v)) <= limit2:    # not BLAS: its spinning threads slow the kernels
             per_field = [np.abs(u[f]).max() for f in range(u.shape[0])]
             bad = int(np.argmax(np.nan_to_num(per_field, nan=np.inf)))
             peak = per_field[bad]
