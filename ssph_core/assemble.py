@@ -5,11 +5,13 @@ For each field f: ``R_f = Σ_terms constant · (coefficients applied to
 fields, or SPH derivatives of fields applied as one sparse product to all
 columns.  Only the derivative matrices the terms use are built, and each
 distinct derivative is applied once per evaluation.  With Dirichlet walls a
-derivative sees the ghost particles' values ``2ĝ(t) − u_mirror``
-(:mod:`ssph_core.walls`, Eq. 26); a scene's forcing ``f(x, t; ξ)`` is added
-projected (Eq. 23's right-hand side).
+derivative sees the ghost particles' values ``±u_mirror + d(t)`` (the odd
+extension and its wall-data terms, :mod:`ssph_core.walls`, Eq. 26); a scene's
+forcing ``f(x, t; ξ)`` is added projected (Eq. 23's right-hand side).
 """
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -80,7 +82,7 @@ def build_rhs(problem: Problem, algebra):
     def rhs(t, U):
         products = {}     # plain-field products by field-index tuple (prefixes reused)
         derived = {}      # derivative factors used by several terms
-        data2, ghost_values = {}, {}
+        wall_values, ghost_values = {}, {}
 
         def field_product(idx):
             if len(idx) == 1:
@@ -91,9 +93,9 @@ def build_rhs(problem: Problem, algebra):
 
         def wall_data(k):
             """The ghosts' data terms for field k (None: zero data)."""
-            if k not in data2:
-                data2[k] = algebra.boundary(problem.fields[k], t)
-            return data2[k]
+            if k not in wall_values:
+                wall_values[k] = algebra.boundary(problem.fields[k], t)
+            return wall_values[k]
 
         def ghost_product(idx):
             if idx not in ghost_values:
@@ -128,35 +130,31 @@ def build_rhs(problem: Problem, algebra):
                 derived[factor] = arr
             return arr
 
+        def term_value(constant, fns, lead, derivs):
+            value = field_product(lead) if lead else None
+            for factor, idx, mat in derivs:
+                arr = operand(factor, idx, mat)
+                value = arr if value is None else algebra.product(value, arr)
+            if value is None:
+                value = one
+            for fn in fns:
+                value = fn(value)
+            return constant * value if constant != 1.0 else value
+
         out = np.empty_like(U)
         for k, (quadratic, others) in enumerate(plan):
-            dest, started = out[k], False
+            dest, started = out[k], bool(quadratic)
             if quadratic:
                 pairs = [(operand(*a), operand(*b)) for _, (a, b) in quadratic]
                 algebra.product_sum(pairs, [c for c, _ in quadratic], out=dest)
-                started = True
-            for constant, fns, lead, derivs in others:
-                value = field_product(lead) if lead else None
-                for factor, idx, mat in derivs:
-                    arr = operand(factor, idx, mat)
-                    value = arr if value is None else algebra.product(value, arr)
-                if value is None:
-                    value = one
-                for fn in fns:
-                    value = fn(value)
-                if constant != 1.0:
-                    value = constant * value
+            values = (term_value(*term) for term in others)
+            if forced[k]:
+                values = itertools.chain(values, [algebra.forcing(problem.fields[k], t)])
+            for value in values:             # the first one is copied in, the rest added: one pass each
                 if started:
                     dest += value
                 else:
                     dest[...] = value
-                    started = True
-            if forced[k]:
-                force = algebra.forcing(problem.fields[k], t)
-                if started:
-                    dest += force
-                else:
-                    dest[...] = force
                     started = True
             if not started:
                 dest[...] = 0.0

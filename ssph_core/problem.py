@@ -319,7 +319,8 @@ class Problem:
         """
         if self.scene.data["particles"]["laplacian"] != "gradient_twice":
             return None
-        self.derivative_matrix(factor)           # recorded as built, and used by the stability estimates
+        if "laplacian:gradient_twice" not in self.built:
+            self.built.append("laplacian:gradient_twice")   # no product matrix: two steps (and stability.py)
         key = ("outer_operators", float(scale))  # shared by Δu, Δv, ...
         if key not in self._cache:
             from .spmm import SparseOperator

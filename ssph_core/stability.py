@@ -130,8 +130,18 @@ def laplacian_radius(problem) -> float:
     key = "laplacian_radius"
     if key not in problem._cache:
         from .terms import Laplacian
-        mat = problem.derivative_matrix(Laplacian(problem.fields[:1]))
-        mat = getattr(mat, "interior", mat)
+        factor = Laplacian(problem.fields[:1])
+        parts = problem.laplacian_parts(factor)
+        if parts is None:
+            mat = getattr(problem.derivative_matrix(factor), "interior", problem.derivative_matrix(factor))
+        else:            # gradient twice as the two steps the right-hand side applies, no product matrix
+            inner = [getattr(g, "interior", g) for g in problem.gradient()]
+            outer = [op.matrix for _, op in parts]
+            n = problem.particles.n
+            mat = spla.LinearOperator((n, n), dtype=float,
+                                      matvec=lambda v: sum(o @ (g @ v) for o, g in zip(outer, inner)))
+            if n <= 400:
+                mat = sum((o @ g for o, g in zip(outer, inner))).tocsr()
         if mat.shape[0] <= 400:
             lam = np.linalg.eigvals(mat.toarray())
         else:
