@@ -176,6 +176,10 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         """``Σ_q scales[q] · Galerkin(X_q Y_q)`` in one pass of the triple-product kernel."""
         return self.triple.sum(pairs, scales, out=out)
 
+    def product_sums(self, xs, ys, scales, outs) -> list:
+        """``outs[f] = Σ_q scales[f][q] · Galerkin(xs[q] ys[f][q])`` for several fields in one kernel pass."""
+        return self.triple.sums(xs, ys, scales, outs)
+
     def one(self) -> np.ndarray:
         out = np.zeros((self.problem.particles.n, self.columns))
         out[:, 0] = 1.0
@@ -227,9 +231,9 @@ class GalerkinAlgebra(_BoundaryAndForcing):
     def compile(self) -> None:
         if self.triple is not None:
             # build_rhs fuses a field's quadratic terms (two factors, no coefficient) into one call
-            most = max(sum(1 for t in terms if not t.params and len(t.factors) == 2)
-                       for terms in self.problem.terms.values())
-            self.triple.compile(max(1, most))
+            counts = [sum(1 for t in terms if not t.params and len(t.factors) == 2)
+                      for terms in self.problem.terms.values()]
+            self.triple.compile(max(1, max(counts)), max(1, sum(1 for c in counts if c)))
 
 
 class SampleAlgebra(_BoundaryAndForcing):
@@ -290,6 +294,11 @@ class SampleAlgebra(_BoundaryAndForcing):
         for (x, y), s in zip(rest, scales[1:]):
             out += s * (x * y)
         return out
+
+    @classmethod
+    def product_sums(cls, xs, ys, scales, outs) -> list:
+        """One :meth:`product_sum` per output (the Galerkin algebra's fused form, pointwise)."""
+        return [cls.product_sum(list(zip(xs, row)), s, out=o) for row, s, o in zip(ys, scales, outs)]
 
     def one(self) -> np.ndarray:
         return np.ones((self.problem.particles.n, self.columns))

@@ -73,6 +73,11 @@ def build_rhs(problem: Problem, algebra):
             leftover = 1.0 if params else constant
             others.append((leftover, fns, tuple(lead), derivs))
         plan.append((quadratic, others))
+    # fields whose quadratic terms share their left operands (u, v in −u ∂x f − v ∂y f): one kernel pass
+    lefts = [[a for _, (a, _) in quadratic] for quadratic, _ in plan]
+    joint = [k for k, left in enumerate(lefts) if left]
+    if len(joint) < 2 or any(lefts[k] != lefts[joint[0]] for k in joint):
+        joint = []
     one = algebra.one() if any(not lead and not derivs for _, others in plan for _, _, lead, derivs in others) \
         else None
     shared = {factor for factor, n in uses.items() if n > 1}
@@ -142,9 +147,13 @@ def build_rhs(problem: Problem, algebra):
             return constant * value if constant != 1.0 else value
 
         out = np.empty_like(U)
+        if joint:
+            algebra.product_sums([operand(*a) for _, (a, _) in plan[joint[0]][0]],
+                                 [[operand(*b) for _, (_, b) in plan[k][0]] for k in joint],
+                                 [[c for c, _ in plan[k][0]] for k in joint], [out[k] for k in joint])
         for k, (quadratic, others) in enumerate(plan):
             dest, started = out[k], bool(quadratic)
-            if quadratic:
+            if quadratic and k not in joint:
                 pairs = [(operand(*a), operand(*b)) for _, (a, b) in quadratic]
                 algebra.product_sum(pairs, [c for c, _ in quadratic], out=dest)
             values = (term_value(*term) for term in others)

@@ -25,53 +25,67 @@ PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads c
 
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _block(xs, ys, scales, ti, tj, tk, tv, out, n0):
-    """``out[n0:n0+64] = Σ_q scales[q] · (xs[q] ⊛ ys[q])`` on one block of particles.
+def _block(xs, ys, scales, ti, tj, tk, tv, outs, n0):
+    """``outs[f][n0:n0+64] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])`` on one block of particles.
 
+    F outputs share the Q left operands ``xs`` (``−u ∂x u − v ∂y u`` and
+    ``−u ∂x v − v ∂y v`` share u, v), which are transposed once per block.
     The innermost loop runs over the block's 64 particles with a fixed trip
     count on row views, which LLVM vectorises (the earlier form, indexing
     ``ob[k, b]`` up to a variable count, compiled to scalar code: 3.6 vs
     4.3 GFMA/s serial at P = 56).  In a short last block the columns past
     the particles are zeros and are not written out.
     """
-    n_particles, size = out.shape
+    n_out = len(outs)
+    n_pairs = len(xs)
+    n_particles, size = outs[0].shape
     nb = min(BLOCK, n_particles - n0)
-    xb = np.zeros((size, BLOCK))
-    yb = np.zeros((size, BLOCK))
-    ob = np.zeros((size, BLOCK))
-    for q in range(len(xs)):
+    xb = np.zeros((n_pairs, size, BLOCK))
+    yb = np.zeros((n_out * n_pairs, size, BLOCK))
+    ob = np.zeros((n_out, size, BLOCK))
+    for q in range(n_pairs):
         x = xs[q]
+        for b in range(nb):
+            for p in range(size):
+                xb[q, p, b] = x[n0 + b, p]
+    for q in range(n_out * n_pairs):
         y = ys[q]
         s = scales[q]
         for b in range(nb):
             for p in range(size):
-                xb[p, b] = x[n0 + b, p]
-                yb[p, b] = s * y[n0 + b, p]
-        for e in range(tv.shape[0]):
-            orow = ob[tk[e]]
-            xrow = xb[ti[e]]
-            yrow = yb[tj[e]]
-            v = tv[e]
-            for b in range(BLOCK):
-                orow[b] += v * xrow[b] * yrow[b]
-    for b in range(nb):
-        for p in range(size):
-            out[n0 + b, p] = ob[p, b]
+                yb[q, p, b] = s * y[n0 + b, p]
+    for e in range(tv.shape[0]):
+        i = ti[e]
+        j = tj[e]
+        k = tk[e]
+        v = tv[e]
+        for f in range(n_out):
+            orow = ob[f, k]
+            for q in range(n_pairs):
+                xrow = xb[q, i]
+                yrow = yb[f * n_pairs + q, j]
+                for b in range(BLOCK):
+                    orow[b] += v * xrow[b] * yrow[b]
+    for f in range(n_out):
+        out = outs[f]
+        for b in range(nb):
+            for p in range(size):
+                out[n0 + b, p] = ob[f, p, b]
 
 
 @numba.njit(cache=True)
-def _galerkin_product(xs, ys, scales, ti, tj, tk, tv, out):
-    for n0 in range(0, out.shape[0], BLOCK):
-        _block(xs, ys, scales, ti, tj, tk, tv, out, n0)
-    return out
+def _galerkin_product(xs, ys, scales, ti, tj, tk, tv, outs):
+    for n0 in range(0, outs[0].shape[0], BLOCK):
+        _block(xs, ys, scales, ti, tj, tk, tv, outs, n0)
+    return outs
 
 
 @numba.njit(cache=True, parallel=True)
-def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, out):
-    n_blocks = (out.shape[0] + BLOCK - 1) // BLOCK
+def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, outs):
+    n_blocks = (outs[0].shape[0] + BLOCK - 1) // BLOCK
     for blk in numba.prange(n_blocks):
-        _block(xs, ys, scales, ti, tj, tk, tv, out, blk * BLOCK)
-    return out
+        _block(xs, ys, scales, ti, tj, tk, tv, outs, blk * BLOCK)
+    return outs
 
 
 class TripleProduct:
@@ -93,28 +107,91 @@ class TripleProduct:
 
     def sum(self, pairs, scales, out: np.ndarray | None = None) -> np.ndarray:
         """``Σ_q scales[q] · (x_q ⊛ y_q)`` in one pass (a sum of quadratic terms, e.g. ``−u ∂x u − v ∂y u``)."""
-        xs = tuple(np.ascontiguousarray(x) for x, _ in pairs)
-        ys = tuple(np.ascontiguousarray(y) for _, y in pairs)
-        n = xs[0].shape[0]
+        xs = [x for x, _ in pairs]
+        n = np.shape(xs[0])[0]
         if out is None:
             out = np.empty((n, self.size))
-        parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(pairs) >= PARALLEL_MIN_WORK
-        kernel = _galerkin_product_parallel if parallel else _galerkin_product
-        return kernel(xs, ys, np.asarray(scales, float), self.i, self.j, self.k, self.v, out)
+        self.sums(xs, [[y for _, y in pairs]], [scales], [out])
+        return out
 
-    def compile(self, terms: int = 1) -> None:
-        """Trigger (or load from cache) the compilation of both kernels for sums of ``terms`` products."""
+    def sums(self, xs, ys, scales, outs) -> list:
+        """Several outputs sharing their left operands in one pass.
+
+        ``outs[f] = Σ_q scales[f][q] · (xs[q] ⊛ ys[f][q])``; with two fields
+        (2-D Burgers: ``−u ∂x u − v ∂y u`` and ``−u ∂x v − v ∂y v``) this is
+        ~10 % faster than two calls of :meth:`sum` (measured serially, P = 56,
+        N = 16384: 30.3 vs 33.0 ms), as u and v are read and transposed once.
+        """
+        xs = tuple(np.ascontiguousarray(x, np.float64) for x in xs)
+        flat_y = tuple(np.ascontiguousarray(y, np.float64) for row in ys for y in row)
+        if any(len(row) != len(xs) for row in ys) or len(scales) != len(ys) or len(outs) != len(ys):
+            raise ValueError("sums: every output needs one right operand and one scale per left operand")
+        flat_s = np.asarray([s for row in scales for s in row], np.float64)
+        outs = tuple(outs)
+        for o in outs:
+            if not (o.flags.c_contiguous and o.dtype == np.float64):
+                raise ValueError("sums: outputs must be C-contiguous float64 arrays")
+        n = xs[0].shape[0]
+        parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(flat_y) >= PARALLEL_MIN_WORK
+        kernel = _galerkin_product_parallel if parallel else _galerkin_product
+        kernel(xs, flat_y, flat_s, self.i, self.j, self.k, self.v, outs)
+        return list(outs)
+
+    def compile(self, terms: int = 1, outputs: int = 1) -> None:
+        """Trigger (or load from cache) the kernels for sums of ``terms`` products into 1 and ``outputs`` arrays."""
         z = np.zeros((1, self.size))
         for count in sorted({1, int(terms)}):
-            pairs = [(z, z)] * count
-            xs, ys = tuple(x for x, _ in pairs), tuple(y for _, y in pairs)
-            _galerkin_product(xs, ys, np.ones(count), self.i, self.j, self.k, self.v, np.empty_like(z))
-            _galerkin_product_parallel(xs, ys, np.ones(count), self.i, self.j, self.k, self.v, np.empty_like(z))
+            for n_out in sorted({1, int(outputs)}):
+                xs = (z,) * count
+                ys = (z,) * (count * n_out)
+                outs = tuple(np.empty_like(z) for _ in range(n_out))
+                for kernel in (_galerkin_product, _galerkin_product_parallel):
+                    kernel(xs, ys, np.ones(count * n_out), self.i, self.j, self.k, self.v, outs)
+
+
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _coupling_block(x, mean, modes, ci, cj, cv, cm, out, n0):
+    """``out[n] = mean[n] x[n] + Σ_m modes[n, m] (C_m x[n])`` on one block of 64 particles.
+
+    Transposed to (P, 64) like :func:`_block`, so each non-zero of ``C_m``
+    updates a whole row of the block with unit stride (vectorised).
+    """
+    n_particles, size = out.shape
+    nb = min(BLOCK, n_particles - n0)
+    xb = np.zeros((size, BLOCK))
+    mb = np.zeros((modes.shape[1], BLOCK))
+    ob = np.zeros((size, BLOCK))
+    for b in range(nb):
+        a = mean[n0 + b]
+        for p in range(size):
+            xb[p, b] = x[n0 + b, p]
+            ob[p, b] = a * x[n0 + b, p]
+        for m in range(modes.shape[1]):
+            mb[m, b] = modes[n0 + b, m]
+    for e in range(cv.shape[0]):
+        orow = ob[ci[e]]
+        xrow = xb[cj[e]]
+        mrow = mb[cm[e]]
+        v = cv[e]
+        for b in range(BLOCK):
+            orow[b] += v * mrow[b] * xrow[b]
+    for b in range(nb):
+        for p in range(size):
+            out[n0 + b, p] = ob[p, b]
+
+
+@numba.njit(cache=True, parallel=True)
+def _field_coupling(x, mean, modes, ci, cj, cv, cm, out):
+    """:func:`_coupling_block` over all blocks of particles (in parallel)."""
+    n_blocks = (out.shape[0] + BLOCK - 1) // BLOCK
+    for blk in numba.prange(n_blocks):
+        _coupling_block(x, mean, modes, ci, cj, cv, cm, out, blk * BLOCK)
+    return out
 
 
 @numba.njit(cache=True, parallel=True, fastmath={"contract"})
-def _field_coupling(x, mean, modes, ci, cj, cv, cm, out):
-    """``out[n] = mean[n] x[n] + Σ_m modes[n, m] (C_m x[n])`` for every particle n (rows in parallel)."""
+def _field_coupling_rows(x, mean, modes, ci, cj, cv, cm, out):
+    """The row-by-row form (scalar updates), kept as the reference of the blocked kernel."""
     n_particles, size = x.shape
     for n in numba.prange(n_particles):
         a = mean[n]

@@ -34,3 +34,41 @@ def test_numba_kernel_is_cached_on_disk():
     runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
             for _ in range(2)]
     assert int(runs[1].stdout.strip()) >= 1
+
+
+@settings(max_examples=10, deadline=None)
+@given(n=st.sampled_from([5, 64, 130, 4500]), fields=st.integers(1, 3), pairs=st.integers(1, 3),
+       seed=st.integers(0, 1000))
+def test_fused_sums_of_several_fields_equal_one_sum_per_field(n, fields, pairs, seed):
+    """``sums`` (left operands shared by the outputs) = one ``sum`` per output, in both kernels."""
+    b = PolynomialBasis([normal(f"g{i}") for i in range(2)], multi_indices(2, 3))
+    tp = TripleProduct(*b.triple_tensor(), b.size)
+    rng = np.random.default_rng(seed)
+    xs = [rng.normal(size=(n, b.size)) for _ in range(pairs)]
+    ys = [[rng.normal(size=(n, b.size)) for _ in range(pairs)] for _ in range(fields)]
+    scales = [list(rng.normal(size=pairs)) for _ in range(fields)]
+    outs = tp.sums(xs, ys, scales, [np.empty((n, b.size)) for _ in range(fields)])
+    for f in range(fields):
+        ref = sum(s * tp(x, y) for x, y, s in zip(xs, ys[f], scales[f]))
+        assert np.allclose(outs[f], ref, rtol=1e-12, atol=1e-12)
+
+
+def test_fused_sums_refuse_mismatched_operands():
+    import pytest
+    tp = TripleProduct(np.array([0]), np.array([0]), np.array([0]), np.array([1.0]), 1)
+    x = np.ones((3, 1))
+    with pytest.raises(ValueError, match="one right operand"):
+        tp.sums([x, x], [[x]], [[1.0]], [np.empty((3, 1))])
+
+
+@settings(max_examples=8, deadline=None)
+@given(n=st.sampled_from([3, 64, 200]), modes=st.integers(1, 4), seed=st.integers(0, 1000))
+def test_blocked_field_coupling_equals_the_row_by_row_form(n, modes, seed):
+    from ssph_core.products import FieldCoupling, _field_coupling_rows
+    b = PolynomialBasis([normal(f"g{i}") for i in range(modes)], multi_indices(modes, 2))
+    rng = np.random.default_rng(seed)
+    fc = FieldCoupling(rng.normal(size=n), rng.normal(size=(n, modes)),
+                       [b.linear_coupling(d) for d in range(modes)])
+    x = rng.normal(size=(n, b.size))
+    ref = _field_coupling_rows(x, fc.mean, fc.modes, fc.ci, fc.cj, fc.cv, fc.cm, np.empty_like(x))
+    assert np.allclose(fc(x), ref, rtol=1e-13, atol=1e-13)
