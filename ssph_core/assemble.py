@@ -20,8 +20,15 @@ from .terms import FieldFactor, Laplacian
 from .walls import WallOperator
 
 
-def build_rhs(problem: Problem, algebra):
+PARTS = ("all", "diffusion", "rest")
+
+
+def build_rhs(problem: Problem, algebra, part: str = "all"):
     """Return ``rhs(t, U)`` for a state ``U`` of shape (fields, particles, columns).
+
+    ``part``: all terms (and the forcing); only the diffusion terms ``a·Δu``
+    (:attr:`~ssph_core.terms.Term.is_diffusion`); or the rest and the forcing
+    — the two halves of a split step (``time.splitting = "diffusion"``).
 
     A term's constant is folded into its first coefficient's coupling (so
     ``−c ∂u/∂x`` costs one matrix product, not two); the quadratic terms of a
@@ -33,9 +40,13 @@ def build_rhs(problem: Problem, algebra):
     index = {f: k for k, f in enumerate(problem.fields)}
     plan = []
     uses = {}
+    if part not in PARTS:
+        raise ValueError(f"part = {part!r}: allowed: {', '.join(PARTS)}")
     for f in problem.fields:
         quadratic, others = [], []
         for term in problem.terms[f]:
+            if part != "all" and term.is_diffusion != (part == "diffusion"):
+                continue
             factors = list(term.factors)
             lead = []
             while factors and isinstance(factors[0], FieldFactor):
@@ -81,7 +92,7 @@ def build_rhs(problem: Problem, algebra):
     one = algebra.one() if any(not lead and not derivs for _, others in plan for _, _, lead, derivs in others) \
         else None
     shared = {factor for factor, n in uses.items() if n > 1}
-    forced = [f in problem.forcing_exprs for f in problem.fields]
+    forced = [f in problem.forcing_exprs and part != "diffusion" for f in problem.fields]
     ghosts = problem.ghosts()
 
     def rhs(t, U):

@@ -64,7 +64,7 @@ def cmd_run(args) -> int:
     print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
           f"total {t['total_s']:.3f} s; peak memory {_peak_memory_mib():.0f} MiB")
     stepping = sol.meta.get("time_stepping", {})
-    if stepping.get("substeps", 1) > 1:
+    if stepping.get("substeps", 1) > 1 or stepping.get("splitting"):
         print(f"time stepping: {stepping['reason']}")
     if "stability" in sol.meta:
         st_ = sol.meta["stability"]

@@ -17,14 +17,45 @@ import sys
 import time as _time
 from typing import Callable
 
+import numba
 import numpy as np
 
 from .errors import Interrupted, StabilityError
 
 
+PARALLEL_MIN_SIZE = 1 << 17     # state entries above which Heun's updates run as parallel numba loops
+
+
+@numba.njit(cache=True, parallel=True)
+def _euler_predictor(u, r, dt, out):
+    """``out = r·dt + u`` (flat arrays), in numpy's operation order."""
+    for n in numba.prange(u.size):
+        out[n] = r[n] * dt + u[n]
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _trapezoidal_corrector(u, r0, r1, half_dt):
+    """``r0 ← (r0 + r1)·Δt/2 + u`` (flat arrays), in numpy's operation order."""
+    for n in numba.prange(u.size):
+        r0[n] = (r0[n] + r1[n]) * half_dt + u[n]
+    return r0
+
+
 def heun(rhs, t, u, dt):
-    """Alg. 3: Euler predictor, trapezoidal corrector."""
+    """Alg. 3: Euler predictor, trapezoidal corrector.
+
+    Large states (2-D Burgers: 1.8 M entries) are updated in two parallel
+    passes instead of five numpy passes on one core; the arithmetic is the
+    same, so both paths give identical results.
+    """
     r0 = rhs(t, u)
+    if u.size >= PARALLEL_MIN_SIZE and u.dtype == r0.dtype == np.float64 and u.flags.c_contiguous \
+            and r0.flags.c_contiguous:
+        predictor = _euler_predictor(u.reshape(-1), r0.reshape(-1), float(dt), np.empty(u.size)).reshape(u.shape)
+        r1 = np.ascontiguousarray(rhs(t + dt, predictor), np.float64)
+        _trapezoidal_corrector(u.reshape(-1), r0.reshape(-1), r1.reshape(-1), 0.5 * dt)
+        return r0
     predictor = r0 * dt
     predictor += u
     r0 += rhs(t + dt, predictor)
@@ -47,6 +78,30 @@ def rk4(rhs, t, u, dt):
     k3 = rhs(t + 0.5 * dt, u + 0.5 * dt * k2)
     k4 = rhs(t + dt, u + dt * k3)
     return u + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def strang_split(step, rhs_rest, rhs_diffusion, substeps: int):
+    """One step of Strang splitting, ``D(Δt/2) ∘ A(Δt) ∘ D(Δt/2)``, as an integrator step.
+
+    ``D`` marches the diffusion terms alone in ``substeps`` steps of
+    ``Δt / (2 substeps)`` each (they set the stable step); ``A`` is one step
+    of the rest (advection, forcing) over the whole ``Δt``.  Both use the
+    scene's integrator ``step``; second order in Δt like Heun itself, with a
+    splitting error from the commutator of the two parts.  The returned
+    function ignores the ``rhs`` it is called with.
+    """
+    k = int(substeps)
+
+    def split_step(_rhs, t, u, dt):
+        h = 0.5 * dt / k
+        for s in range(k):
+            u = step(rhs_diffusion, t + s * h, u, h)
+        u = step(rhs_rest, t, u, dt)
+        for s in range(k):
+            u = step(rhs_diffusion, t + 0.5 * dt + s * h, u, h)
+        return u
+
+    return split_step
 
 
 BUILTIN_INTEGRATORS = {"heun": heun, "ssprk3": ssprk3, "rk4": rk4}

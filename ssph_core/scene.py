@@ -76,6 +76,11 @@ SCHEMA: dict[str, Any] = {
         "snapshots": Key("int", 11, _at_least(2)),
         "substeps": Key("substeps", "auto", doc='steps per dt (an integer ≥ 1), or "auto": as many as the '
                         'diffusion terms need for stability (recorded in the metadata)'),
+        "splitting": Key("str", "none", lambda v: None if v in ("none", "diffusion") else
+                         "allowed: none, diffusion",
+                         "'none': one integrator step of the whole right-hand side per substep; 'diffusion': "
+                         "Strang splitting, the diffusion terms a·Δu alone in time.substeps substeps of each "
+                         "half step, the rest once per dt"),
     },
     "stochastic": {
         "order": Key("int", REQUIRED, _at_least(0), "maximum total degree q (Eq. 11)"),

@@ -19,7 +19,7 @@ import numpy as np
 from .algebra import GalerkinAlgebra, SampleAlgebra
 from .assemble import build_rhs
 from .basis import tensor_grid
-from .integrate import Progress, integrate, time_grid
+from .integrate import Progress, integrate, strang_split, time_grid
 from .errors import Interrupted, SSPHError, StabilityError
 from .problem import Problem
 from .resources import check_memory, state_bytes
@@ -92,6 +92,19 @@ def _substeps_for(problem: Problem, dt: float, limit: dict | None) -> tuple[int,
 SUBSTEP_SAFETY = 0.9
 
 
+def _splits(problem: Problem) -> bool:
+    """``time.splitting = "diffusion"`` and both parts (diffusion terms, the rest) are present."""
+    if problem.scene.data["time"]["splitting"] != "diffusion":
+        return False
+    kinds = {term.is_diffusion for terms in problem.terms.values() for term in terms}
+    return kinds == {True, False}
+
+
+def _diffusion_step(problem: Problem, dt: float) -> float:
+    """The step the diffusion terms take before substepping: dt, or dt/2 in a Strang-split step."""
+    return 0.5 * dt if _splits(problem) else dt
+
+
 def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, checkpoint=None,
          resume: bool = False):
     """Integrate one state; returns (snapshot states, times, dt used, solve seconds).
@@ -103,23 +116,35 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, 
     """
     tim = problem.scene.data["time"]
     n_steps, dt, snaps = _grid(problem)
-    k, info = _substeps(problem, algebra, dt)
-    problem.stepping = info
-    rhs = build_rhs(problem, algebra)
+    split = _splits(problem)
+    k, info = _substeps(problem, algebra, _diffusion_step(problem, dt))
+    if split:
+        problem.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,
+                                reason=f"Strang splitting: the diffusion terms in {k} substep{'s' * (k > 1)} of "
+                                       f"{dt / (2 * k):.3g} per half step, the rest once per dt = {dt:g}"
+                                       + (f" (diffusion limit {info['dt_max']:.3g} of the {tim['integrator']} "
+                                          f"integrator)" if info else ""))
+        rhs = build_rhs(problem, algebra, "rest")
+        step = strang_split(problem.integrator, rhs, build_rhs(problem, algebra, "diffusion"), k)
+        k_march = 1
+    else:
+        problem.stepping = info
+        rhs, step, k_march = build_rhs(problem, algebra), problem.integrator, k
     start, state, stored = 0, u0, None
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
         found = checkpoint.load(k) if resume else None
         if found is not None:
             start, state, stored = found
-    bar = Progress(label, n_steps * k, enabled=progress, first=start)
+    bar = Progress(label, n_steps * k_march, enabled=progress, first=start)
     t0 = time.perf_counter()
     try:
-        states = integrate(rhs, state, problem.integrator, dt / k, n_steps * k, snaps * k, problem.fields,
+        states = integrate(rhs, state, step, dt / k_march, n_steps * k_march, snaps * k_march, problem.fields,
                            tim["integrator"], progress=bar, start_step=start, stored=stored,
-                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0, substeps=k)
+                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0,
+                           substeps=k_march)
     except StabilityError as exc:
-        raise _with_prediction(exc, problem, algebra, u0, dt / k) from None
+        raise _with_prediction(exc, problem, algebra, u0, dt / k_march) from None
     finally:
         bar.close()
     return states, snaps * dt, dt, time.perf_counter() - t0
@@ -268,7 +293,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         first_batch = SampleAlgebra(problem, xi[:batch])
         _resolve_dt(problem, first_batch, np.stack([first_batch.initial(f) for f in problem.fields]))
     _, dt, snaps = _grid(problem)
-    problem.fixed_substeps = _sample_substeps(problem, xi, batch, dt)
+    problem.fixed_substeps = _sample_substeps(problem, xi, batch, _diffusion_step(problem, dt))
     t_setup = time.perf_counter()
     meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)

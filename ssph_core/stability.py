@@ -160,13 +160,11 @@ def diffusion_limit(problem, algebra) -> dict | None:
     samples: the largest value), so the integrator must be stable at
     ``z = −ρ(L) a_max dt`` (Heun: ``dt ≤ 2 / (ρ a_max)``).
     """
-    from .terms import Laplacian
     rates = []
     for f, terms in problem.terms.items():
         rate = 0.0
         for term in terms:
-            if len(term.factors) == 1 and isinstance(term.factors[0], Laplacian) and \
-                    len(term.factors[0].fields) == 1:
+            if term.is_diffusion:
                 a = abs(term.constant)
                 for name in term.params:
                     a *= algebra.coefficient_bound(name)

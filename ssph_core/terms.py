@@ -113,6 +113,11 @@ class Term(_Expr):
         return Term(self.constant * other.constant, self.params + other.params,
                     self.factors + other.factors)
 
+    @property
+    def is_diffusion(self) -> bool:
+        """``a · Δ(field)``: linear in one field through the Laplacian (the stiff part of the right-hand side)."""
+        return len(self.factors) == 1 and isinstance(self.factors[0], Laplacian) and len(self.factors[0].fields) == 1
+
     def __str__(self):
         parts = [f"{self.constant:g}"] if self.constant != 1 or not (self.params or self.factors) else []
         return " * ".join(parts + list(self.params) + [str(f) for f in self.factors])
