@@ -16,6 +16,8 @@ import itertools
 import numpy as np
 
 from .problem import Problem
+from .products import FieldCoupling
+from .spmm import SparseOperator
 from .terms import FieldFactor, Laplacian
 from .walls import WallOperator
 
@@ -146,7 +148,16 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
                 derived[factor] = arr
             return arr
 
-        def term_value(constant, fns, lead, derivs):
+        def term_value(constant, fns, lead, derivs, into=None):
+            """A term's array; ``into``: an output the simplest terms (``D u``, ``a(x, ξ) · D u``) write into."""
+            if into is not None and not lead and len(derivs) == 1 and constant == 1.0 and len(fns) <= 1 and \
+                    (not fns or isinstance(fns[0], FieldCoupling)):
+                factor, idx, mat = derivs[0]
+                if fns:
+                    return fns[0](operand(factor, idx, mat), out=into)
+                plain = mat.interior if isinstance(mat, WallOperator) and wall_data(idx[0]) is None else mat
+                if len(idx) == 1 and isinstance(plain, SparseOperator) and factor not in shared:
+                    return plain.apply(U[idx[0]], out=into)
             value = field_product(lead) if lead else None
             for factor, idx, mat in derivs:
                 arr = operand(factor, idx, mat)
@@ -167,14 +178,15 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
             if quadratic and k not in joint:
                 pairs = [(operand(*a), operand(*b)) for _, (a, b) in quadratic]
                 algebra.product_sum(pairs, [c for c, _ in quadratic], out=dest)
-            values = (term_value(*term) for term in others)
+            values = (term_value(*term, into=None if started or n else dest) for n, term in enumerate(others))
             if forced[k]:
                 values = itertools.chain(values, [algebra.forcing(problem.fields[k], t)])
-            for value in values:             # the first one is copied in, the rest added: one pass each
+            for value in values:             # the first one is written or copied in, the rest added: one pass each
                 if started:
                     dest += value
                 else:
-                    dest[...] = value
+                    if value is not dest:
+                        dest[...] = value
                     started = True
             if not started:
                 dest[...] = 0.0

@@ -226,6 +226,11 @@ class FieldCoupling:
         self.ci, self.cj, self.cm = cat(rows, np.int64), cat(cols, np.int64), cat(which, np.int64)
         self.cv = cat(vals, np.float64)
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``a · x``; ``out`` (C-contiguous float64, the shape of x) is written when given."""
         x = np.ascontiguousarray(x, np.float64)
-        return _field_coupling(x, self.mean, self.modes, self.ci, self.cj, self.cv, self.cm, np.empty_like(x))
+        if out is None:
+            out = np.empty_like(x)
+        elif out.shape != x.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {x.shape}")
+        return _field_coupling(x, self.mean, self.modes, self.ci, self.cj, self.cv, self.cm, out)
