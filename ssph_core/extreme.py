@@ -67,7 +67,7 @@ def run_case(case: Case, bisect: bool = True) -> dict:
     """Predict, bisect and run one case: first with one step per dt (the bare integrator), and
     where that blows up, with the remedies — ``time.dt = "auto"`` and ``time.substeps = "auto"``."""
     chosen = load_scene(case.scene, case.overrides)
-    scene = chosen.with_overrides({"time.substeps": 1})
+    scene = chosen.with_overrides({"time.substeps": 1, "time.splitting": "none"})
     out = {"case": case.name, "note": case.note, "dt_scene": scene.data["time"]["dt"]}
     try:
         est = stability_report(scene)
@@ -113,9 +113,14 @@ def run_case(case: Case, bisect: bool = True) -> dict:
         if chosen.data["time"]["substeps"] == "auto":
             try:
                 sol = solve(chosen)
-                k = sol.meta["time_stepping"]["substeps"]
-                out["outcome"] += (f"; with time.substeps = auto it runs ({k} substeps)" if k > 1 else
+                stepping = sol.meta["time_stepping"]
+                k = stepping.get("diffusion_substeps", stepping["substeps"])
+                how = (f"the diffusion split off, {k} substep{'s' * (k > 1)} per half step"
+                       if stepping.get("splitting") else f"{k} substeps")
+                out["outcome"] += (f"; with time.substeps = auto it runs ({how})"
+                                   if k > 1 or stepping.get("splitting") else
                                    "; time.substeps = auto sees no diffusion limit and does not help")
+                out["solve_s_remedy"] = sol.timings["solve_s"]
             except StabilityError:
                 out["outcome"] += "; time.substeps = auto does not help (the limit is not diffusive)"
     return out

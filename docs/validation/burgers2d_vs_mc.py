@@ -1,6 +1,6 @@
 """S-SPH vs Monte Carlo for the 2-D Burgers scenes at the paper's parameters (issue 7).
 
-Usage: python docs/validation/burgers2d_vs_mc.py [--budget SECONDS] [--scenes ...]
+Usage: python docs/validation/burgers2d_vs_mc.py [--budget SECONDS] [--scenes ...] [--skip-full]
 
 For each scene: the S-SPH run (wall time, peak memory), a pilot Monte Carlo
 batch that measures the time per sample, then as many samples as fit in the
@@ -40,6 +40,7 @@ def main():
     ap.add_argument("--budget", type=float, default=1200.0, help="Monte Carlo seconds per scene")
     ap.add_argument("--batch", type=int, default=200)
     ap.add_argument("--scenes", nargs="*", default=["burgers2d-fourier-ic", "burgers2d-random-viscosity"])
+    ap.add_argument("--skip-full", action="store_true", help="skip Monte Carlo of the full Fourier model")
     args = ap.parse_args()
     for name in args.scenes:
         sol = ssph_core.solve(name, progress=True)
@@ -53,7 +54,7 @@ def main():
                           "ssph_vs_mc": e, "mc_band": band,
                           "speedup_at_5000_extrapolated": 5000 * per_sample / sol.timings["solve_s"],
                           "speedup_measured_samples": mc.timings["solve_s"] / sol.timings["solve_s"]}), flush=True)
-        if name == "burgers2d-fourier-ic":
+        if name == "burgers2d-fourier-ic" and not args.skip_full:
             full, per_full, n_full, _ = budgeted_mc("burgers2d-fourier-ic-full", args.budget / 2, args.batch)
             print(json.dumps({"scene": name, "method": "full-model-mc", "samples": n_full,
                               "seconds_per_sample": per_full,
