@@ -33,16 +33,21 @@ class Case:
     exact_applies: bool = True     # False where the operator's exact solution is of another problem
 
 
+MAX_LADDER_STEPS = 20_000     # the bisection does not try steps that need more time steps than this
+
+
 def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, growth: float = 10.0) -> float | None:
     """Largest dt on a geometric ladder (from ``start``) whose run stays within ``growth``.
 
     The same criterion as the prediction: the run completes and its largest
     coefficient at t_end is at most ``growth`` times the largest at t = 0.
+    Steps that would need more than ``MAX_LADDER_STEPS`` time steps are not
+    run (None: no runnable step found on the ladder).
     """
     t_end = scene.data["time"]["t_end"]
 
     def runs(dt):
-        if dt > t_end:
+        if dt > t_end or t_end / dt > MAX_LADDER_STEPS:
             return False
         try:
             sol = solve(scene.with_overrides({"time.dt": dt, "time.substeps": 1}))
@@ -58,6 +63,8 @@ def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, g
         return dt
     for _ in range(tries):
         dt /= factor
+        if t_end / dt > MAX_LADDER_STEPS:
+            break
         if runs(dt):
             return dt
     return None
@@ -80,7 +87,13 @@ def run_case(case: Case, bisect: bool = True) -> dict:
         out["dt_predicted"] = None
         out["outcome"] = f"no estimate: {exc}"
         return out
-    out["dt_observed"] = observed_max_dt(scene, max(est["dt_max"], 1e-7)) if bisect else None
+    growing = est["dt_max"] < 1e-6 * out["dt_scene"]
+    if growing:      # the linearised operator itself has growing modes: no step meets the growth criterion
+        out["note_prediction"] = (f"the linearised operator at t = 0 has growing modes (largest Re λ = "
+                                  f"{est.get('max_real_part', float('nan')):.3g}): no step is stable by the "
+                                  f"growth criterion")
+    start = out["dt_scene"] if growing else est["dt_max"]
+    out["dt_observed"] = observed_max_dt(scene, start) if bisect else None
     t0 = time.perf_counter()
     try:
         sol = solve(scene)
@@ -95,7 +108,9 @@ def run_case(case: Case, bisect: bool = True) -> dict:
     except StabilityError as exc:
         out["outcome"] = f"unstable at the scene's dt: {str(exc).split(':')[0]}"
         out["solve_s"] = time.perf_counter() - t0
-        if out["dt_predicted"]:
+        if growing:
+            out["outcome"] += f"; {out['note_prediction']}, so time.dt = auto does not apply"
+        elif out["dt_predicted"]:
             auto = scene.with_overrides({"time.dt": "auto"})
             steps = scene.data["time"]["t_end"] / (0.8 * out["dt_predicted"])
             if steps <= 2e5:
@@ -132,7 +147,8 @@ def table(rows: list[dict]) -> str:
     lines = ["| case | scene dt | predicted stable dt | observed largest dt | outcome | mean error | std error | solve s |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['case']} ({r['note']}) | {f(r['dt_scene'])} | {f(r.get('dt_predicted'))} | "
+        predicted = "none (growing modes)" if r.get("note_prediction") else f(r.get("dt_predicted"))
+        lines.append(f"| {r['case']} ({r['note']}) | {f(r['dt_scene'])} | {predicted} | "
                      f"{f(r.get('dt_observed'))} | {r.get('outcome', '')} | {f(r.get('error_mean'))} | "
                      f"{f(r.get('error_std'))} | {f(r.get('solve_s_auto', r.get('solve_s')), '{:.3f}')} |")
     return "\n".join(lines)

@@ -17,8 +17,10 @@ CASES = [
     Case("many inputs: 15 KL modes at order 2", "advection-random-field",
          {"stochastic.fields.u0.modes": 15, "stochastic.order": 2}, "degree ≤ 1 per mode"),
     Case("near-inviscid 2-D Burgers, nu = 1e-4", "burgers2d-fourier-ic",
-         {"parameters.nu": 1e-4, "particles.n": [16, 16], "stochastic.order": 2, "time.t_end": 0.25},
-         "16², q = 2, T = 0.25; no exact reference", exact_applies=False),
+         {"parameters.nu": 1e-4, "particles.n": [16, 16], "stochastic.order": 2, "time.t_end": 0.25,
+          "initial.u": "10 * w / 28.7", "initial.v": "10 * w / 28.7"},
+         "16², q = 2, T = 0.25, u0 = v0 = 10 w / 28.7: 5× the scene's, max|u0| ≈ 2 as Eq. 43 normalises; "
+         "no exact reference", exact_applies=False),
     Case("stiff 2-D viscosity nu = 1 at dt = 1e-3", "burgers2d-fourier-ic",
          {"parameters.nu": 1.0, "particles.n": [16, 16], "stochastic.order": 2, "time.t_end": 0.05},
          "16², q = 2", exact_applies=False),

@@ -1,8 +1,4 @@
 """2-D viscous Burgers with walls (paper §4.3) at small resolution: walls, positivity, resume, forcing."""
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -10,7 +6,6 @@ import ssph_core
 from ssph_core import reference
 from ssph_core.cli import main
 from ssph_core.problem import Problem
-from ssph_core.walls import ghost_layer
 
 
 def small(name, **over):
