@@ -98,6 +98,8 @@ def run_case(case: Case, bisect: bool = True) -> dict:
     try:
         sol = solve(scene)
         out["outcome"] = "stable at the scene's dt"
+        if growing:
+            out["outcome"] += f" ({out['note_prediction']}, but the growth stayed within the bound)"
         out["solve_s"] = sol.timings["solve_s"]
         if case.exact_applies:
             try:
@@ -114,7 +116,16 @@ def run_case(case: Case, bisect: bool = True) -> dict:
             auto = scene.with_overrides({"time.dt": "auto"})
             steps = scene.data["time"]["t_end"] / (0.8 * out["dt_predicted"])
             if steps <= 2e5:
-                sol = solve(auto)
+                try:
+                    sol = solve(auto)
+                except StabilityError as again:
+                    sol = None
+                    out["outcome"] += (f"; with time.dt = auto ({0.8 * out['dt_predicted']:.3g}) it fails too: "
+                                       f"{str(again).split(':')[0]}")
+            else:
+                sol = None
+                out["outcome"] += f"; time.dt = auto would need {steps:.3g} steps (not run)"
+            if sol is not None:
                 out["outcome"] += f"; with time.dt = auto ({0.8 * out['dt_predicted']:.3g}) it runs"
                 out["solve_s_auto"] = sol.timings["solve_s"]
                 if case.exact_applies:
@@ -123,8 +134,6 @@ def run_case(case: Case, bisect: bool = True) -> dict:
                         out["error_mean"], out["error_std"] = e["mean"], e["std"]
                     except SSPHError as exc:
                         out["error_note"] = str(exc)
-            else:
-                out["outcome"] += f"; time.dt = auto would need {steps:.3g} steps (not run)"
         if chosen.data["time"]["substeps"] == "auto":
             try:
                 sol = solve(chosen)

@@ -60,7 +60,15 @@ def jacobian_spectrum(rhs, u0: np.ndarray, k: int = 8, seed: int = 0) -> np.ndar
 
 
 def max_stable_dt(eigenvalues: np.ndarray, step, t_end: float, growth: float = 10.0) -> float:
-    """Largest dt with ``max_k |R(λ_k dt)|^(t_end/dt) ≤ growth`` (0 if none)."""
+    """Largest dt of the stable interval ``(0, dt]`` of ``max_k |R(λ_k dt)|^(t_end/dt) ≤ growth`` (0 if none).
+
+    The search climbs from a tiny step by doubling and then bisects, so it
+    returns the first stability boundary: a huge step that happens to damp
+    everything (the set of passing steps need not be an interval) is not
+    taken.  0 means that even tiny steps fail, i.e. the linearised problem
+    itself grows more than ``growth``× over the run (``Re λ · t_end >
+    log growth``: a steepening inviscid profile).
+    """
     lam = np.asarray(eigenvalues, complex)
     if lam.size == 0 or np.abs(lam).max() == 0:
         return float(t_end)
@@ -69,16 +77,17 @@ def max_stable_dt(eigenvalues: np.ndarray, step, t_end: float, growth: float = 1
         r = np.abs(amplification(step, lam * dt))
         return float(np.ceil(t_end / dt - 1e-9) * np.log(max(float(r.max()), 1e-300))) <= np.log(growth)
 
-    hi = float(t_end)
-    if ok(hi):
-        return hi
-    lo = hi
-    for _ in range(60):
-        lo /= 2
-        if ok(lo):
-            break
-    else:
+    dt = float(t_end) * 2.0 ** -40
+    if not ok(dt):
         return 0.0
+    while True:
+        nxt = min(2.0 * dt, float(t_end))
+        if nxt == dt:
+            return float(t_end)
+        if not ok(nxt):
+            lo, hi = dt, nxt
+            break
+        dt = nxt
     for _ in range(40):             # bisection in log space
         mid = np.sqrt(lo * hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)

@@ -97,3 +97,16 @@ def test_automatic_substeps_keep_a_stiff_diffusion_stable_and_say_so():
     k = stepping["substeps"]
     fine = ssph_core.solve(scene.with_overrides({"time.dt": 1e-3 / k, "time.substeps": 1}))
     np.testing.assert_allclose(sol.mean[-1], fine.mean[-1], rtol=1e-10, atol=1e-12)
+
+
+def test_extreme_runner_reports_growing_modes_instead_of_bisecting_towards_zero():
+    """Near-inviscid 2-D Burgers at a shock-forming amplitude: the linearised operator has Re λ > 0."""
+    from ssph_core.extreme import Case, run_case, table
+    case = Case("near-inviscid, tiny", "burgers2d-fourier-ic",
+                {"parameters.nu": 1e-4, "particles.n": [16, 16], "stochastic.order": 1, "time.t_end": 0.25,
+                 "initial.u": "10 * w / 28.7", "initial.v": "10 * w / 28.7"}, "16², q = 1", exact_applies=False)
+    r = run_case(case)
+    assert "growing modes" in r["outcome"] and r["dt_predicted"] < 1e-9
+    if r["outcome"].startswith("unstable"):
+        assert "time.dt = auto does not apply" in r["outcome"]
+    assert "none (growing modes)" in table([r])
