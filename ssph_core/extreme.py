@@ -144,7 +144,6 @@ def run_case(case: Case, bisect: bool = True) -> dict:
                 out["outcome"] += (f"; with time.substeps = auto it runs ({how})"
                                    if k > 1 or stepping.get("splitting") else
                                    "; time.substeps = auto sees no diffusion limit and does not help")
-                out["solve_s_remedy"] = sol.timings["solve_s"]
             except StabilityError:
                 out["outcome"] += "; time.substeps = auto does not help (the limit is not diffusive)"
     return out

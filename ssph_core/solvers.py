@@ -117,7 +117,7 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, 
     tim = problem.scene.data["time"]
     n_steps, dt, snaps = _grid(problem)
     split = _splits(problem)
-    k, info = _substeps(problem, algebra, _diffusion_step(problem, dt))
+    k, info = _substeps(problem, algebra, 0.5 * dt if split else dt)
     if split:
         problem.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,
                                 reason=f"Strang splitting: the diffusion terms in {k} substep{'s' * (k > 1)} of "

@@ -64,11 +64,12 @@ def test_fused_sums_refuse_mismatched_operands():
 @settings(max_examples=8, deadline=None)
 @given(n=st.sampled_from([3, 64, 200]), modes=st.integers(1, 4), seed=st.integers(0, 1000))
 def test_blocked_field_coupling_equals_the_row_by_row_form(n, modes, seed):
-    from ssph_core.products import FieldCoupling, _field_coupling_rows
+    from ssph_core.products import FieldCoupling
     b = PolynomialBasis([normal(f"g{i}") for i in range(modes)], multi_indices(modes, 2))
     rng = np.random.default_rng(seed)
-    fc = FieldCoupling(rng.normal(size=n), rng.normal(size=(n, modes)),
-                       [b.linear_coupling(d) for d in range(modes)])
+    couplings = [b.linear_coupling(d) for d in range(modes)]
+    fc = FieldCoupling(rng.normal(size=n), rng.normal(size=(n, modes)), couplings)
     x = rng.normal(size=(n, b.size))
-    ref = _field_coupling_rows(x, fc.mean, fc.modes, fc.ci, fc.cj, fc.cv, fc.cm, np.empty_like(x))
+    # row by row: (a x)_n = ā_n x_n + Σ_m c_nm E[ξ_m Φ Φ] x_n
+    ref = fc.mean[:, None] * x + sum(fc.modes[:, m:m + 1] * (x @ c.toarray().T) for m, c in enumerate(couplings))
     assert np.allclose(fc(x), ref, rtol=1e-13, atol=1e-13)
