@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from .basis import PolynomialBasis
 from .errors import SceneError
 from .problem import Coefficient, Problem
-from .products import FieldCoupling, TripleProduct
+from .products import FieldCoupling, RandomCoupling, TripleProduct
 
 
 class _BoundaryAndForcing:
@@ -73,7 +73,7 @@ class GalerkinAlgebra(_BoundaryAndForcing):
             if np.count_nonzero(big) < 0.25 * mat.size:
                 mat = sp.csr_matrix(np.where(big, mat, 0.0)).T.tocsr()
                 return lambda X, m=mat: (m @ X.T).T
-            return lambda X, m=mat: X @ m
+            return RandomCoupling(mat)
         if c.kind == "field":
             key = ("linear", c.name)
             if key not in self._apply:
@@ -229,6 +229,8 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         return b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
 
     def compile(self) -> None:
+        from .spmm import compile_narrow
+        compile_narrow(self.columns)
         if self.triple is not None:
             # build_rhs fuses a field's quadratic terms (two factors, no coefficient) into one call
             counts = [sum(1 for t in terms if not t.params and len(t.factors) == 2)
@@ -318,4 +320,5 @@ class SampleAlgebra(_BoundaryAndForcing):
         return out
 
     def compile(self) -> None:
-        pass
+        from .spmm import compile_narrow
+        compile_narrow(self.columns)

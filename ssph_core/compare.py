@@ -1,6 +1,8 @@
 """S-SPH against Monte Carlo and collocation in one process (``ssph compare``)."""
 from __future__ import annotations
 
+import numpy as np
+
 from .errors import SSPHError
 from .reference import errors, exact, mc_band
 from .solvers import collocation, monte_carlo, solve
@@ -13,22 +15,44 @@ def _try_exact(scene):
         return None
 
 
+#: S-SPH solves shorter than this are repeated and their median solve time is reported.
+REPEAT_BELOW_S = 1.0
+
+
+def _timed_solve(scene, order: int):
+    """``solve(scene, order)``; a short solve is repeated (up to 5 times, ~1 s in all) and
+    ``timings["solve_s"]`` becomes the median, ``timings["solve_s_runs"]`` lists every run.
+
+    A 10 ms solve on a shared machine is easily doubled by one scheduler hiccup,
+    while the Monte Carlo run it is set against lasts seconds and averages
+    such noise out; the median of a few repeats is the fair figure.
+    """
+    sol = solve(scene, order=order)
+    runs = [sol.timings["solve_s"]]
+    while sum(runs) < REPEAT_BELOW_S and len(runs) < 5:
+        runs.append(solve(scene, order=order).timings["solve_s"])
+    sol.timings["solve_s_runs"] = runs
+    sol.timings["solve_s"] = float(np.median(runs))
+    return sol
+
+
 def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
     """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
 
     The reference is the exact solution where the operator has one, else the
     Monte Carlo run itself (then S-SPH's difference is set against the MC
     standard-error band).  ``matched`` is the lowest order whose mean and std
-    errors are both no worse than Monte Carlo's.
+    errors are both no worse than Monte Carlo's.  Solve times of S-SPH runs
+    under ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
+    the Monte Carlo and collocation runs are timed once.
     """
     q = scene.data["stochastic"]["order"]
     ref = _try_exact(scene)
     mc = monte_carlo(scene, samples=samples, seed=seed)
     sweep = {}
     for order in (orders or range(1, q + 1)):
-        sol = solve(scene, order=order)
-        sweep[order] = sol
-    main = sweep.get(q) or solve(scene)
+        sweep[order] = _timed_solve(scene, order)
+    main = sweep.get(q) or _timed_solve(scene, q)
     col = collocation(scene)
     out = {"scene": scene.name, "reference": "exact" if ref is not None else f"monte-carlo ({samples} samples)",
            "samples": samples, "seed": seed, "kl": main.meta["problem"]["kl"]}
@@ -38,6 +62,8 @@ def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
     def entry(sol, method):
         e = errors(sol, base) if sol is not mc or ref is not None else None
         d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
+        if "solve_s_runs" in sol.timings:
+            d["solve_s_runs"] = sol.timings["solve_s_runs"]
         if e is not None:
             d["error_mean"], d["error_std"] = e["mean"], e["std"]
         return d

@@ -222,3 +222,22 @@ class FieldCoupling:
         elif out.shape != x.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {x.shape}")
         return _field_coupling(x, self.mean, self.modes, self.ci, self.cj, self.cv, self.cm, out)
+
+
+class RandomCoupling:
+    """``X ↦ X · M`` for a random coefficient's dense Galerkin matrix ``M = E[a Φ_i Φ_l]`` (Eq. 23).
+
+    ``matrix`` is M (P × P, already scaled by the term's constant).  A term
+    ``a(ξ) · D u`` whose derivative is a :class:`~ssph_core.spmm.SparseOperator`
+    is applied as one fused pass, ``D.apply_right(u, matrix)`` (see
+    :func:`ssph_core.assemble.build_rhs`).
+    """
+
+    def __init__(self, matrix: np.ndarray):
+        self.matrix = np.ascontiguousarray(matrix, np.float64)
+
+    def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        if out is None:
+            return x @ self.matrix
+        out[...] = x @ self.matrix
+        return out

@@ -350,6 +350,7 @@ def _sample_batch(problem: Problem, xi: np.ndarray, progress: bool, label: str):
     """One batch of samples through the pointwise engine: (n_t, N, F, S) and solve seconds."""
     algebra = SampleAlgebra(problem, xi)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    algebra.compile()
     states, _, _, seconds = _run(problem, algebra, u0, progress, label)
     return np.stack(states).transpose(0, 2, 1, 3), seconds
 
@@ -458,6 +459,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         part = slice(start, start + batch)
         algebra = SampleAlgebra(problem, nodes[part])
         u0 = np.stack([algebra.initial(f) for f in problem.fields])
+        algebra.compile()
         _resolve_dt(problem, algebra, u0)
         states, times, dt, s = _run(problem, algebra, u0, progress, f"{scene.name} collocation")
         solve_s += s

@@ -172,6 +172,69 @@ def _spmm_parallel(indptr, indices, data, x, out):
     return out
 
 
+#: Column counts up to this go to :func:`_spmm_narrow` (serial calls only).
+NARROW_MAX_COLUMNS = 8
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _spmm_narrow(indptr, indices, data, x, out, width):
+    """``out = A @ x`` for few columns P, with P known at compile time.
+
+    ``width`` is a tuple of P zeros: numba compiles one specialisation per
+    tuple length (each cached on disk), so the column loops have a constant
+    trip count and LLVM unrolls them and keeps the P accumulators in
+    registers.  The generic kernel's run-time column loop costs ~4x at
+    P = 3 (1-D advection at order 2: 512 rows, 2048 non-zeros: 12.4 µs a
+    call against 2.8 µs).  Sums run in storage order, as in the other kernels.
+    """
+    p = len(width)
+    acc = np.zeros(p)
+    for i in range(out.shape[0]):
+        for c in range(p):
+            acc[c] = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            a = data[e]
+            xr = x[indices[e]]
+            for c in range(p):
+                acc[c] += a * xr[c]
+        o = out[i]
+        for c in range(p):
+            o[c] = acc[c]
+    return out
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _spmm_narrow_right(indptr, indices, data, x, right, out, width):
+    """``out = (A @ x) @ right`` for few columns (``right`` P × P), one row at a time.
+
+    A random coefficient's Galerkin coupling ``E[c Φ_i Φ_l]`` (Eq. 23) on
+    the right of a derivative: the P-vector of a row is multiplied while it is
+    still in registers, so ``c · ∂x u`` is one pass instead of a product, a
+    matrix product and a copy.
+    """
+    p = len(width)
+    acc = np.zeros(p)
+    for i in range(out.shape[0]):
+        for c in range(p):
+            acc[c] = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            a = data[e]
+            xr = x[indices[e]]
+            for c in range(p):
+                acc[c] += a * xr[c]
+        o = out[i]
+        for c in range(p):
+            o[c] = 0.0
+        for k in range(p):
+            rk = right[k]
+            for c in range(p):
+                o[c] += acc[k] * rk[c]
+    return out
+
+
+_WIDTHS = tuple((0.0,) * p for p in range(NARROW_MAX_COLUMNS + 1))
+
+
 @numba.njit(cache=True, inline="always")
 def _row_dot(indptr, indices, data, x, out, i):
     """``out[i] = Σ_e data[e] · x[indices[e]]``: one row times a vector (P = 1).
@@ -269,7 +332,7 @@ def _index_arrays(indptr, indices, n_cols: int):
 
 
 def _is_real(dtype) -> bool:
-    return np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer) or dtype == np.bool_
+    return np.dtype(dtype).kind in "fiub"      # float, signed / unsigned integer, bool
 
 
 def _as_columns(X, n_rows: int):
@@ -327,6 +390,13 @@ class SparseOperator:
         ``parallel`` forces the kernel; by default the threaded one runs from
         ``PARALLEL_MIN_WORK`` multiply-adds up.
         """
+        if type(X) is np.ndarray and X.ndim == 2 and X.dtype == np.float64 and X.flags.c_contiguous \
+                and self._real and X.shape[0] == self.shape[1] and 1 < X.shape[1] <= NARROW_MAX_COLUMNS \
+                and (parallel is None or not parallel) and self.nnz * X.shape[1] < PARALLEL_MIN_WORK:
+            # the common small case (a few PC coefficients) without the general path's checks: ~2 µs less a call
+            shape = (self.shape[0], X.shape[1])
+            out = _check_out(out, shape)
+            return _spmm_narrow(self._indptr, self._indices, self._data, X, out, _WIDTHS[X.shape[1]])
         if sp.issparse(X) or not self._real or not _is_real(np.asarray(X).dtype):
             result = self.matrix @ X
             if out is not None:
@@ -342,8 +412,31 @@ class SparseOperator:
             kernel = _spmv_parallel if parallel else _spmv_serial
             kernel(self._indptr, self._indices, self._data, X2.reshape(-1), out.reshape(-1))
         else:
-            kernel = _spmm_parallel if parallel else _spmm_serial
-            kernel(self._indptr, self._indices, self._data, X2, out.reshape(shape))
+            if not parallel and X2.shape[1] <= NARROW_MAX_COLUMNS:
+                _spmm_narrow(self._indptr, self._indices, self._data, X2, out.reshape(shape), _WIDTHS[X2.shape[1]])
+            else:
+                kernel = _spmm_parallel if parallel else _spmm_serial
+                kernel(self._indptr, self._indices, self._data, X2, out.reshape(shape))
+        return out
+
+    def apply_right(self, X, right: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``(matrix @ X) @ right`` for a dense square ``right`` (P × P, X of P columns).
+
+        One fused pass for few columns (up to ``NARROW_MAX_COLUMNS``, serial
+        work sizes); otherwise the product and then the matrix product.
+        """
+        right = np.asarray(right)
+        if type(X) is np.ndarray and X.ndim == 2 and X.dtype == right.dtype == np.float64 and self._real \
+                and X.flags.c_contiguous and right.flags.c_contiguous and X.shape[0] == self.shape[1] \
+                and right.shape == (X.shape[1], X.shape[1]) and 1 < X.shape[1] <= NARROW_MAX_COLUMNS \
+                and self.nnz * X.shape[1] < PARALLEL_MIN_WORK:
+            out = _check_out(out, (self.shape[0], X.shape[1]))
+            return _spmm_narrow_right(self._indptr, self._indices, self._data, X, right, out,
+                                      _WIDTHS[X.shape[1]])
+        result = self.apply(X) @ right
+        if out is None:
+            return result
+        out[...] = result
         return out
 
     def __matmul__(self, X):
@@ -468,6 +561,22 @@ def compile() -> None:
     _spmv_parallel(indptr, indices, np.ones(1), np.ones(1), np.empty(1))
     _spmm_many_serial(indptr, indices, np.ones((1, 1)), x, np.empty((1, 1, 1)))
     _spmm_many_parallel(indptr, indices, np.ones((1, 1)), x, np.empty((1, 1, 1)))
+    for p in range(2, NARROW_MAX_COLUMNS + 1):
+        compile_narrow(p)
+
+
+def compile_narrow(columns: int) -> None:
+    """Compile (or load from the disk cache) the narrow kernels for ``columns`` columns, if they apply.
+
+    Each column count is its own specialisation; a solver calls this before
+    its timer starts, so the first step does not pay for it.
+    """
+    if not 1 < columns <= NARROW_MAX_COLUMNS:
+        return
+    indptr, indices = _index_arrays(np.array([0, 1]), np.zeros(1), 1)
+    x = np.ones((1, columns))
+    _spmm_narrow(indptr, indices, np.ones(1), x, np.empty((1, columns)), _WIDTHS[columns])
+    _spmm_narrow_right(indptr, indices, np.ones(1), x, np.eye(columns), np.empty((1, columns)), _WIDTHS[columns])
 
 
 # ---------------------------------------------------------------------------

@@ -116,3 +116,46 @@ def test_sparse_grid_collocation_agrees_with_tensor_grid(small):
     assert sparse.meta["sparse"] and sparse.meta["nodes"] != tensor.meta["nodes"]
     e = errors(sparse, tensor)
     assert e["mean"] < 1e-3 and e["std"] < 2e-2
+
+
+@pytest.mark.parametrize("order", [2, 5, 9])
+def test_single_term_right_hand_side_is_the_galerkin_product(small, order):
+    """``u_t = c ∂x u`` with random c: the one-kernel path of build_rhs (P ≤ 8 fused, else the
+    general path) gives ``(D U) E[c Φ Φ]`` (Eq. 23) with the scene's SPH gradient D."""
+    from ssph_core.algebra import GalerkinAlgebra
+    from ssph_core.assemble import build_rhs
+    from ssph_core.problem import Problem
+    from ssph_core.terms import Derivative
+    problem = Problem(small("advection-gaussian", particles__n=[128]))
+    algebra = GalerkinAlgebra(problem, problem.basis(order))
+    algebra.compile()
+    rhs = build_rhs(problem, algebra)
+    U = np.random.default_rng(order).standard_normal((1, 128, problem.basis(order).size))
+    coupling = problem.basis(order).coupling_matrix(lambda v: v["c"], (0,))
+    d = problem.derivative_matrix(Derivative(("u",), 0))
+    ref = (d @ U[0]) @ coupling
+    got = rhs(0.0, U)
+    assert got.shape == U.shape
+    assert np.allclose(got[0], ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_compare_cli_reports_matched_order_and_median_times(capsys):
+    """``ssph compare --json``: errors against the exact solution, the matched order and its ratio;
+    short S-SPH solves are repeated and their median is the reported time."""
+    import json
+    from ssph_core.cli import main
+    assert main(["compare", "advection-gaussian", "--samples", "40", "--json",
+                 "--set", "particles.n=[64]", "--set", "stochastic.order=3", "--set", "time.t_end=0.1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reference"] == "exact" and out["samples"] == 40
+    assert [o["order"] for o in out["orders"]] == [1, 2, 3]
+    for o in out["orders"]:
+        runs = o["solve_s_runs"]
+        assert 1 <= len(runs) <= 5 and o["solve_s"] == pytest.approx(float(np.median(runs)))
+        assert o["error_mean"] >= 0 and o["error_std"] >= 0
+    mc = out["monte_carlo"]
+    matched = out["matched"]
+    assert matched is not None              # 40 samples are inaccurate: a low order already matches
+    assert matched["error_mean"] <= mc["error_mean"] and matched["error_std"] <= mc["error_std"]
+    assert matched["ratio_mc_over_ssph"] == pytest.approx(mc["solve_s"] / matched["solve_s"])
+    assert out["ratio_mc_over_ssph"] == pytest.approx(mc["solve_s"] / out["ssph"]["solve_s"])

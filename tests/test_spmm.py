@@ -210,3 +210,34 @@ def test_operator_is_a_snapshot_of_the_matrix():
     a.data *= 2.0
     x = rng.standard_normal((30, 5))
     assert_close(op @ x, ref @ x, sp.csr_matrix(ref), x)
+
+
+@settings(max_examples=60, deadline=None)
+@given(shape=shapes, p=st.integers(1, 12), density=st.floats(0.0, 1.0), canonical=st.booleans(),
+       seed=st.integers(0, 2**32 - 1))
+def test_apply_right_is_the_product_then_the_matrix(shape, p, density, canonical, seed):
+    """``(A @ X) @ M``: the fused narrow kernel (P ≤ NARROW_MAX_COLUMNS) and the fallback."""
+    rng = np.random.default_rng(seed)
+    a = random_csr(rng, *shape, density, 0.2, canonical)
+    x = rng.standard_normal((shape[1], p))
+    m = rng.standard_normal((p, p))
+    op = SparseOperator(a)
+    ref = (a @ x) @ m
+    y = op.apply_right(x, m)
+    assert y.shape == ref.shape
+    assert np.allclose(y, ref, rtol=1e-12, atol=1e-12 * (1 + (abs(a) @ np.abs(x)).max(initial=0) * np.abs(m).max()))
+    out = np.full(ref.shape, np.nan)
+    assert op.apply_right(x, m, out=out) is out and np.allclose(out, y, rtol=1e-13, atol=1e-13)
+
+
+def test_narrow_kernel_agrees_with_the_generic_one():
+    """Few columns go to the compile-time-width kernel; it agrees with the generic kernel and scipy."""
+    rng = np.random.default_rng(3)
+    a = random_csr(rng, 300, 300, 0.02)
+    op = SparseOperator(a)
+    for p in range(2, spmm.NARROW_MAX_COLUMNS + 1):
+        x = rng.standard_normal((300, p))
+        generic = spmm._spmm_serial(op._indptr, op._indices, op._data, x, np.empty((300, p)))
+        narrow = spmm._spmm_narrow(op._indptr, op._indices, op._data, x, np.empty((300, p)), spmm._WIDTHS[p])
+        assert_close(narrow, generic, a, x)
+        assert_close(op.apply(x), a @ x, a, x)
