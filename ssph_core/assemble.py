@@ -100,8 +100,9 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
     if lean is not None:
         def rhs_lean(t, U):
             out = np.empty_like(U)
+            checked = U.dtype == np.float64 and U.flags.c_contiguous
             for k, apply in enumerate(lean):
-                apply(U, out[k])
+                apply(U, out[k], checked)
             return out
         return rhs_lean
 
@@ -214,6 +215,7 @@ def _single_terms(plan, forced, shared):
     Such a right-hand side is evaluated without the general machinery: one
     kernel call per field (~3 µs at 512 particles and P = 3 instead of ~10 µs).
     """
+    from .spmm import NARROW_MAX_COLUMNS, narrow_right_kernel
     appliers = []
     for k, (quadratic, others) in enumerate(plan):
         if quadratic or forced[k] or len(others) != 1:
@@ -226,11 +228,18 @@ def _single_terms(plan, forced, shared):
             return None
         i = idx[0]
         if not fns:
-            appliers.append(lambda U, into, op=mat, i=i: op.apply(U[i], out=into))
+            appliers.append(lambda U, into, checked, op=mat, i=i: op.apply(U[i], out=into))
         elif isinstance(fns[0], RandomCoupling):
-            appliers.append(lambda U, into, op=mat, i=i, m=fns[0].matrix: op.apply_right(U[i], m, out=into))
+            m = fns[0].matrix
+            kernel = narrow_right_kernel(mat, m.shape[0]) if m.shape[0] <= NARROW_MAX_COLUMNS else None
+            if kernel is not None:     # a C-contiguous float64 state needs none of apply_right's checks
+                appliers.append(lambda U, into, checked, op=mat, i=i, m=m, kernel=kernel:
+                                kernel(U[i], m, into) if checked and U.shape[2] == m.shape[0]
+                                else op.apply_right(U[i], m, out=into))
+            else:
+                appliers.append(lambda U, into, checked, op=mat, i=i, m=m: op.apply_right(U[i], m, out=into))
         elif isinstance(fns[0], FieldCoupling):
-            appliers.append(lambda U, into, op=mat, i=i, fn=fns[0]: fn(op.apply(U[i]), out=into))
+            appliers.append(lambda U, into, checked, op=mat, i=i, fn=fns[0]: fn(op.apply(U[i]), out=into))
         else:
             return None
     return appliers

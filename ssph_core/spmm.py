@@ -565,6 +565,18 @@ def compile() -> None:
         compile_narrow(p)
 
 
+def narrow_right_kernel(op: "SparseOperator", columns: int):
+    """``kernel(X, right, out)``: :meth:`SparseOperator.apply_right` for C-contiguous float64
+    X of ``columns`` columns without its checks (None where the narrow kernel does not apply)."""
+    if not (op._real and 1 < columns <= NARROW_MAX_COLUMNS and op.nnz * columns < PARALLEL_MIN_WORK):
+        return None
+    indptr, indices, data, width = op._indptr, op._indices, op._data, _WIDTHS[columns]
+
+    def kernel(X, right, out):
+        return _spmm_narrow_right(indptr, indices, data, X, right, out, width)
+    return kernel
+
+
 def compile_narrow(columns: int) -> None:
     """Compile (or load from the disk cache) the narrow kernels for ``columns`` columns, if they apply.
 
