@@ -229,13 +229,9 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         return b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
 
     def compile(self) -> None:
-        from .spmm import compile_narrow
-        compile_narrow(self.columns)
-        if self.triple is not None:
-            # build_rhs fuses a field's quadratic terms (two factors, no coefficient) into one call
-            counts = [sum(1 for t in terms if not t.params and len(t.factors) == 2)
-                      for terms in self.problem.terms.values()]
-            self.triple.compile(max(1, max(counts)), max(1, sum(1 for c in counts if c)))
+        """Compile (or load from cache) every kernel this problem's right-hand side uses."""
+        from .assemble import warm_up
+        warm_up(self.problem, self)
 
 
 class SampleAlgebra(_BoundaryAndForcing):
@@ -320,5 +316,6 @@ class SampleAlgebra(_BoundaryAndForcing):
         return out
 
     def compile(self) -> None:
-        from .spmm import compile_narrow
-        compile_narrow(self.columns)
+        """Compile (or load from cache) every kernel this problem's right-hand side uses."""
+        from .assemble import warm_up
+        warm_up(self.problem, self)

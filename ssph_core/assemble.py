@@ -54,8 +54,8 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
             while factors and isinstance(factors[0], FieldFactor):
                 lead.append(index[factors.pop(0).field])
             params, constant = list(term.params), term.constant
-            fold = not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor) and \
-                all(problem.coefficients[p].kind == "constant" for p in params)
+            constant_params = all(problem.coefficients[p].kind == "constant" for p in params)
+            fold = not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor) and constant_params
             if fold:          # c · D(u) with constant c: one pre-scaled operator, no extra pass
                 for p in params:
                     algebra.coefficient_fn(p)          # its checks (e.g. positivity) still apply
@@ -78,16 +78,27 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
                 uses[derivs[-1][0]] = uses.get(derivs[-1][0], 0) + 1
             if fold:
                 constant = 1.0
-            if not term.params and len(term.factors) == 2:      # (GalerkinAlgebra.compile counts these too)
-                operands = [(None, (k,), None) for k in lead] + derivs
-                quadratic.append((constant, operands))
+            elif params and constant_params:      # a constant coefficient of a product: a scalar factor
+                for p in params:
+                    algebra.coefficient_fn(p)
+                    constant *= problem.coefficients[p].value
+                params = []
+            pair = None if params else _as_pair(lead, derivs)
+            if pair is not None:
+                left, right = pair
+                for group in quadratic:          # bilinearity: c1 x⊛y1 + c2 x⊛y2 = x⊛(c1 y1 + c2 y2)
+                    if group[0] == left:
+                        group[1].append((constant, right))
+                        break
+                else:
+                    quadratic.append((left, [(constant, right)]))
                 continue
             fns = [algebra.coefficient_fn(p, constant if n == 0 else 1.0) for n, p in enumerate(params)]
             leftover = 1.0 if params else constant
             others.append((leftover, fns, tuple(lead), derivs))
         plan.append((quadratic, others))
     # fields whose quadratic terms share their left operands (u, v in −u ∂x f − v ∂y f): one kernel pass
-    lefts = [[a for _, (a, _) in quadratic] for quadratic, _ in plan]
+    lefts = [[left for left, _ in quadratic] for quadratic, _ in plan]
     joint = [k for k, left in enumerate(lefts) if left]
     if len(joint) < 2 or any(lefts[k] != lefts[joint[0]] for k in joint):
         joint = []
@@ -180,16 +191,27 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
                 value = fn(value)
             return constant * value if constant != 1.0 else value
 
+        def right_sum(rights):
+            """``Σ c_q y_q`` of the right operands sharing one left operand, and the scale to apply."""
+            (c0, r0), rest = rights[0], rights[1:]
+            if not rest:
+                return operand(*r0), c0
+            y = c0 * operand(*r0)
+            for c, r in rest:
+                y += c * operand(*r)
+            return y, 1.0
+
         out = np.empty_like(U)
         if joint:
-            algebra.product_sums([operand(*a) for _, (a, _) in plan[joint[0]][0]],
-                                 [[operand(*b) for _, (_, b) in plan[k][0]] for k in joint],
-                                 [[c for c, _ in plan[k][0]] for k in joint], [out[k] for k in joint])
+            sums = [[right_sum(rights) for _, rights in plan[k][0]] for k in joint]
+            algebra.product_sums([operand(*left) for left, _ in plan[joint[0]][0]],
+                                 [[y for y, _ in row] for row in sums], [[c for _, c in row] for row in sums],
+                                 [out[k] for k in joint])
         for k, (quadratic, others) in enumerate(plan):
             dest, started = out[k], bool(quadratic)
             if quadratic and k not in joint:
-                pairs = [(operand(*a), operand(*b)) for _, (a, b) in quadratic]
-                algebra.product_sum(pairs, [c for c, _ in quadratic], out=dest)
+                sums = [(operand(*left), right_sum(rights)) for left, rights in quadratic]
+                algebra.product_sum([(x, y) for x, (y, _) in sums], [c for _, (_, c) in sums], out=dest)
             values = (term_value(*term, into=None if started or n else dest) for n, term in enumerate(others))
             if forced[k]:
                 values = itertools.chain(values, [algebra.forcing(problem.fields[k], t)])
@@ -205,6 +227,37 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
         return out
 
     return rhs
+
+
+def _as_pair(lead, derivs):
+    """A product term as (left, right) operand descriptors for one Galerkin product, or None.
+
+    ``u·v`` → (u, v); ``u·u·u`` → (u·u, u); ``u·D w`` → (u, D w); ``u·u·D w``
+    → (u·u, D w); ``D a · D b`` → (D a, D b).  The left operand of a longer
+    product is its (cached) Galerkin product prefix, evaluated in the same
+    left-to-right order as the general path.
+    """
+    if not derivs and len(lead) >= 2:
+        return (None, tuple(lead[:-1]), None), (None, (lead[-1],), None)
+    if len(derivs) == 1 and lead:
+        return (None, tuple(lead), None), derivs[0]
+    if len(derivs) == 2 and not lead:
+        return derivs[0], derivs[1]
+    return None
+
+
+def warm_up(problem: Problem, algebra) -> None:
+    """Evaluate each right-hand side part once on a zero state.
+
+    numba compiles (or loads from its disk cache) one specialisation per
+    kernel signature — e.g. per number of products a triple-product call
+    sums, per narrow column count — so this runs every kernel a run will
+    call before its solve timer starts.
+    """
+    zero = np.zeros((len(problem.fields), problem.particles.n, algebra.columns))
+    split = problem.scene.data["time"].get("splitting") == "diffusion"
+    for part in PARTS if split else ("all",):
+        build_rhs(problem, algebra, part)(0.0, zero)
 
 
 def _single_terms(plan, forced, shared):

@@ -159,3 +159,38 @@ def test_compare_cli_reports_matched_order_and_median_times(capsys):
     assert matched["error_mean"] <= mc["error_mean"] and matched["error_std"] <= mc["error_std"]
     assert matched["ratio_mc_over_ssph"] == pytest.approx(mc["solve_s"] / matched["solve_s"])
     assert out["ratio_mc_over_ssph"] == pytest.approx(mc["solve_s"] / out["ssph"]["solve_s"])
+
+
+def test_lognormal_with_a_light_tail_meets_1e_3():
+    """The lognormal path (Hermite germ of the underlying normal, dense E[c Φ_i Φ_l]) converges where
+    the expansion does: chaospy's LogNormal(mu=0.06, sigma=0.1) literally (c has mean 1.07, std 0.107;
+    the other reading of the paper's LN(0.06, 0.1)) at the paper's discretisation, q = 5."""
+    scene = ssph_core.load_scene("advection-lognormal", {"stochastic.inputs.c.mu": 0.06,
+                                                         "stochastic.inputs.c.sigma": 0.1})
+    e = errors(ssph_core.solve(scene), ssph_core.exact(scene, last_only=True))
+    assert e["mean"] <= 1e-3 and e["std"] <= 1e-3
+
+
+def test_polynomials_in_the_heavy_tailed_lognormal_itself_stall():
+    """Why the scene keeps the Hermite germ (DESIGN.md §2): the lognormal (underlying σ = 1.153) is
+    moment-indeterminate, and the L2 projection of the exact solution onto orthonormal polynomials
+    in c itself stops improving (std error ≈ 0.22 from q = 3 on), while the Hermite projection in
+    the underlying normal keeps falling (5.6e-2 at q = 5, 2.4e-2 at q = 9)."""
+    from scipy.special import roots_hermitenorm
+    mu, sigma = -3.4779786904000076, 1.152881584240091
+    xi, w = roots_hermitenorm(300)
+    w = w / w.sum()
+    c = np.exp(mu + sigma * xi)
+    x = np.linspace(0, 1, 256, endpoint=False)
+    u = np.sin(2 * np.pi * (x[None, :] + 0.5 * c[:, None]))
+    mean = w @ u
+    std = np.sqrt(w @ u ** 2 - mean ** 2)
+
+    def std_error(vander):
+        q, _ = np.linalg.qr(np.sqrt(w)[:, None] * vander)       # orthonormal in the discrete measure
+        coef = q.T @ (np.sqrt(w)[:, None] * u)
+        return ssph_core.relative_l2(np.sqrt((coef[1:] ** 2).sum(axis=0)), std)
+    own = [std_error(np.vander(c / c.mean(), q + 1, increasing=True)) for q in (3, 5, 7)]
+    hermite = [std_error(np.polynomial.hermite_e.hermevander(xi, q)) for q in (3, 5, 9)]
+    assert min(own) > 0.2 and max(own) - min(own) < 0.02
+    assert hermite[0] > hermite[1] > hermite[2] and hermite[1] < 0.06
