@@ -76,6 +76,18 @@ What did: four non-zeros per output-row update (1.5x over one at a time),
 FMA contraction (10–15 %), unsigned indices (15–20 %, see the kernels).
 Compilation of the six kernels takes ~3.5 s once, then ~0.15 s from the
 on-disk cache (:func:`compile`).
+
+Few columns (a low-order PC state, P ≤ ``NARROW_MAX_COLUMNS`` = 8) are a
+different regime: the generic kernel's run-time column loop is scalar code
+there, ~12 µs for the 512-particle 1-D gradient (2048 non-zeros) at P = 3,
+scipy 7.3 µs.  :func:`_spmm_narrow` gets P at compile time (the length of a
+tuple argument; one cached specialisation per P), so its column loops are
+unrolled with the accumulators in registers: 2.8 µs at P = 3, 4.9 µs at P = 6,
+6.3 vs 7.3 µs at P = 8; at P = 10–16 it was no faster and at 12–16 slower, so
+it stops at 8.  (A ``numba.literally`` column count compiles the same code but
+costs ~12 ms a call in dispatch.)  :func:`_spmm_narrow_right` also multiplies
+each finished row by a small dense matrix: a random coefficient's Galerkin
+coupling, ``(D X) M`` in one pass.
 """
 from __future__ import annotations
 
