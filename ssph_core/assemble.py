@@ -255,8 +255,9 @@ def warm_up(problem: Problem, algebra) -> None:
     call before its solve timer starts.
     """
     zero = np.zeros((len(problem.fields), problem.particles.n, algebra.columns))
-    split = problem.scene.data["time"].get("splitting") == "diffusion"
-    for part in PARTS if split else ("all",):
+    kinds = {term.is_diffusion for terms in problem.terms.values() for term in terms}
+    split = problem.scene.data["time"].get("splitting") == "diffusion" and kinds == {True, False}
+    for part in ("diffusion", "rest") if split else ("all",):      # the parts solvers._run will build
         build_rhs(problem, algebra, part)(0.0, zero)
 
 
