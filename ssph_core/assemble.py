@@ -34,8 +34,10 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
 
     A term's constant is folded into its first coefficient's coupling (so
     ``−c ∂u/∂x`` costs one matrix product, not two); the quadratic terms of a
-    field without coefficients (``−u ∂x u − v ∂y u``) are summed in one fused
-    product call; within one call every product of plain fields (``u·u``,
+    field (products of two operands, constant coefficients folded into
+    scalars) are summed in one fused product call, those sharing a left
+    operand summed on the right first (``−u ∂x u − ½ν u Δ(u²)`` is one
+    Galerkin product); within one call every product of plain fields (``u·u``,
     ``u·u·u``) and every derivative used by several terms is computed once.
     The result is always a new array (integrators update it in place).
     """
@@ -110,7 +112,7 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
     lean = _single_terms(plan, forced, shared)
     if lean is not None:
         def rhs_lean(t, U):
-            out = np.empty_like(U)
+            out = np.empty(U.shape)               # C-contiguous float64, whatever U's layout
             checked = U.dtype == np.float64 and U.flags.c_contiguous
             for k, apply in enumerate(lean):
                 apply(U, out[k], checked)
@@ -269,7 +271,7 @@ def _single_terms(plan, forced, shared):
     Such a right-hand side is evaluated without the general machinery: one
     kernel call per field (~3 µs at 512 particles and P = 3 instead of ~10 µs).
     """
-    from .spmm import NARROW_MAX_COLUMNS, narrow_right_kernel
+    from .spmm import narrow_right_kernel
     appliers = []
     for k, (quadratic, others) in enumerate(plan):
         if quadratic or forced[k] or len(others) != 1:
@@ -285,7 +287,7 @@ def _single_terms(plan, forced, shared):
             appliers.append(lambda U, into, checked, op=mat, i=i: op.apply(U[i], out=into))
         elif isinstance(fns[0], RandomCoupling):
             m = fns[0].matrix
-            kernel = narrow_right_kernel(mat, m.shape[0]) if m.shape[0] <= NARROW_MAX_COLUMNS else None
+            kernel = narrow_right_kernel(mat, m.shape[0])
             if kernel is not None:     # a C-contiguous float64 state needs none of apply_right's checks
                 appliers.append(lambda U, into, checked, op=mat, i=i, m=m, kernel=kernel:
                                 kernel(U[i], m, into) if checked and U.shape[2] == m.shape[0]

@@ -1,6 +1,8 @@
 """S-SPH against Monte Carlo and collocation in one process (``ssph compare``)."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .errors import SSPHError
@@ -20,17 +22,21 @@ REPEAT_BELOW_S = 1.0
 
 
 def _timed_solve(scene, order: int):
-    """``solve(scene, order)``; a short solve is repeated (up to 5 times, ~1 s in all) and
-    ``timings["solve_s"]`` becomes the median, ``timings["solve_s_runs"]`` lists every run.
+    """``solve(scene, order)``; a short solve is repeated (up to 5 runs in all, for at most ~2 s of
+    wall time including their set-up) and ``timings["solve_s"]`` becomes the median solve time,
+    ``timings["solve_s_runs"]`` lists every run's; the other timings are the first run's.
 
     A 10 ms solve on a shared machine is easily doubled by one scheduler hiccup,
     while the Monte Carlo run it is set against lasts seconds and averages
-    such noise out; the median of a few repeats is the fair figure.
+    such noise out; the median of a few repeats is the fair figure.  (Monte
+    Carlo and collocation are timed once.)
     """
     sol = solve(scene, order=order)
     runs = [sol.timings["solve_s"]]
-    while sum(runs) < REPEAT_BELOW_S and len(runs) < 5:
-        runs.append(solve(scene, order=order).timings["solve_s"])
+    if runs[0] < REPEAT_BELOW_S:
+        start = time.perf_counter()
+        while len(runs) < 5 and time.perf_counter() - start < 2 * REPEAT_BELOW_S:
+            runs.append(solve(scene, order=order).timings["solve_s"])
     sol.timings["solve_s_runs"] = runs
     sol.timings["solve_s"] = float(np.median(runs))
     return sol

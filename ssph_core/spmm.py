@@ -404,7 +404,7 @@ class SparseOperator:
         """
         if type(X) is np.ndarray and X.ndim == 2 and X.dtype == np.float64 and X.flags.c_contiguous \
                 and self._real and X.shape[0] == self.shape[1] and 1 < X.shape[1] <= NARROW_MAX_COLUMNS \
-                and (parallel is None or not parallel) and self.nnz * X.shape[1] < PARALLEL_MIN_WORK:
+                and not parallel and self.nnz * X.shape[1] < PARALLEL_MIN_WORK:
             # the common small case (a few PC coefficients) without the general path's checks: ~2 µs less a call
             shape = (self.shape[0], X.shape[1])
             out = _check_out(out, shape)
@@ -592,8 +592,8 @@ def narrow_right_kernel(op: "SparseOperator", columns: int):
 def compile_narrow(columns: int) -> None:
     """Compile (or load from the disk cache) the narrow kernels for ``columns`` columns, if they apply.
 
-    Each column count is its own specialisation; a solver calls this before
-    its timer starts, so the first step does not pay for it.
+    Each column count is its own specialisation (:func:`compile` warms all of
+    them; a solver's :func:`ssph_core.assemble.warm_up` warms what it uses).
     """
     if not 1 < columns <= NARROW_MAX_COLUMNS:
         return
