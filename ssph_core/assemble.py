@@ -56,13 +56,13 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
             while factors and isinstance(factors[0], FieldFactor):
                 lead.append(index[factors.pop(0).field])
             params, constant = list(term.params), term.constant
-            constant_params = all(problem.coefficients[p].kind == "constant" for p in params)
-            fold = not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor) and constant_params
-            if fold:          # c · D(u) with constant c: one pre-scaled operator, no extra pass
-                for p in params:
-                    algebra.coefficient_fn(p)          # its checks (e.g. positivity) still apply
+            if all(problem.coefficients[p].kind == "constant" for p in params):
+                for p in params:                       # constant coefficients become a scalar factor
+                    algebra.coefficient_fn(p)          # their checks (e.g. positivity) still apply
                     constant *= problem.coefficients[p].value
                 params = []
+            # c · D(u) with constant c: one pre-scaled operator, no extra pass
+            fold = not params and not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor)
             derivs = []
             for factor in factors:
                 scale = constant if fold else 1.0
@@ -80,11 +80,6 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
                 uses[derivs[-1][0]] = uses.get(derivs[-1][0], 0) + 1
             if fold:
                 constant = 1.0
-            elif params and constant_params:      # a constant coefficient of a product: a scalar factor
-                for p in params:
-                    algebra.coefficient_fn(p)
-                    constant *= problem.coefficients[p].value
-                params = []
             pair = None if params else _as_pair(lead, derivs)
             if pair is not None:
                 left, right = pair
@@ -248,6 +243,14 @@ def _as_pair(lead, derivs):
     return None
 
 
+def splits(problem: Problem) -> bool:
+    """``time.splitting = "diffusion"`` and both parts (diffusion terms, the rest) are present."""
+    if problem.scene.data["time"]["splitting"] != "diffusion":
+        return False
+    kinds = {term.is_diffusion for terms in problem.terms.values() for term in terms}
+    return kinds == {True, False}
+
+
 def warm_up(problem: Problem, algebra) -> None:
     """Evaluate each right-hand side part once on a zero state.
 
@@ -257,9 +260,7 @@ def warm_up(problem: Problem, algebra) -> None:
     call before its solve timer starts.
     """
     zero = np.zeros((len(problem.fields), problem.particles.n, algebra.columns))
-    kinds = {term.is_diffusion for terms in problem.terms.values() for term in terms}
-    split = problem.scene.data["time"].get("splitting") == "diffusion" and kinds == {True, False}
-    for part in ("diffusion", "rest") if split else ("all",):      # the parts solvers._run will build
+    for part in ("diffusion", "rest") if splits(problem) else ("all",):      # the parts solvers._run builds
         build_rhs(problem, algebra, part)(0.0, zero)
 
 

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from .algebra import GalerkinAlgebra, SampleAlgebra
-from .assemble import build_rhs
+from .assemble import build_rhs, splits
 from .basis import tensor_grid
 from .integrate import Progress, integrate, strang_split, time_grid
 from .errors import Interrupted, SSPHError, StabilityError
@@ -92,17 +92,9 @@ def _substeps_for(problem: Problem, dt: float, limit: dict | None) -> tuple[int,
 SUBSTEP_SAFETY = 0.9
 
 
-def _splits(problem: Problem) -> bool:
-    """``time.splitting = "diffusion"`` and both parts (diffusion terms, the rest) are present."""
-    if problem.scene.data["time"]["splitting"] != "diffusion":
-        return False
-    kinds = {term.is_diffusion for terms in problem.terms.values() for term in terms}
-    return kinds == {True, False}
-
-
 def _diffusion_step(problem: Problem, dt: float) -> float:
     """The step the diffusion terms take before substepping: dt, or dt/2 in a Strang-split step."""
-    return 0.5 * dt if _splits(problem) else dt
+    return 0.5 * dt if splits(problem) else dt
 
 
 def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, checkpoint=None,
@@ -116,7 +108,7 @@ def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, 
     """
     tim = problem.scene.data["time"]
     n_steps, dt, snaps = _grid(problem)
-    split = _splits(problem)
+    split = splits(problem)
     k, info = _substeps(problem, algebra, 0.5 * dt if split else dt)
     if split:
         problem.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,

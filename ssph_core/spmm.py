@@ -188,6 +188,18 @@ def _spmm_parallel(indptr, indices, data, x, out):
 NARROW_MAX_COLUMNS = 8
 
 
+@numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _narrow_row(indptr, indices, data, x, acc, i, p):
+    """``acc[:p] = Σ_e data[e] · x[indices[e], :p]`` over the non-zeros of row i, in storage order."""
+    for c in range(p):
+        acc[c] = 0.0
+    for e in range(indptr[i], indptr[i + 1]):
+        a = data[e]
+        xr = x[indices[e]]
+        for c in range(p):
+            acc[c] += a * xr[c]
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _spmm_narrow(indptr, indices, data, x, out, width):
     """``out = A @ x`` for few columns P, with P known at compile time.
@@ -202,13 +214,7 @@ def _spmm_narrow(indptr, indices, data, x, out, width):
     p = len(width)
     acc = np.zeros(p)
     for i in range(out.shape[0]):
-        for c in range(p):
-            acc[c] = 0.0
-        for e in range(indptr[i], indptr[i + 1]):
-            a = data[e]
-            xr = x[indices[e]]
-            for c in range(p):
-                acc[c] += a * xr[c]
+        _narrow_row(indptr, indices, data, x, acc, i, p)
         o = out[i]
         for c in range(p):
             o[c] = acc[c]
@@ -227,13 +233,7 @@ def _spmm_narrow_right(indptr, indices, data, x, right, out, width):
     p = len(width)
     acc = np.zeros(p)
     for i in range(out.shape[0]):
-        for c in range(p):
-            acc[c] = 0.0
-        for e in range(indptr[i], indptr[i + 1]):
-            a = data[e]
-            xr = x[indices[e]]
-            for c in range(p):
-                acc[c] += a * xr[c]
+        _narrow_row(indptr, indices, data, x, acc, i, p)
         o = out[i]
         for c in range(p):
             o[c] = 0.0
@@ -402,13 +402,11 @@ class SparseOperator:
         ``parallel`` forces the kernel; by default the threaded one runs from
         ``PARALLEL_MIN_WORK`` multiply-adds up.
         """
-        if type(X) is np.ndarray and X.ndim == 2 and X.dtype == np.float64 and X.flags.c_contiguous \
-                and self._real and X.shape[0] == self.shape[1] and 1 < X.shape[1] <= NARROW_MAX_COLUMNS \
-                and not parallel and self.nnz * X.shape[1] < PARALLEL_MIN_WORK:
+        width = None if parallel else self._narrow_width(X)
+        if width is not None:
             # the common small case (a few PC coefficients) without the general path's checks: ~2 µs less a call
-            shape = (self.shape[0], X.shape[1])
-            out = _check_out(out, shape)
-            return _spmm_narrow(self._indptr, self._indices, self._data, X, out, _WIDTHS[X.shape[1]])
+            out = _check_out(out, (self.shape[0], X.shape[1]))
+            return _spmm_narrow(self._indptr, self._indices, self._data, X, out, width)
         if sp.issparse(X) or not self._real or not _is_real(np.asarray(X).dtype):
             result = self.matrix @ X
             if out is not None:
@@ -438,18 +436,33 @@ class SparseOperator:
         work sizes); otherwise the product and then the matrix product.
         """
         right = np.asarray(right)
-        if type(X) is np.ndarray and X.ndim == 2 and X.dtype == right.dtype == np.float64 and self._real \
-                and X.flags.c_contiguous and right.flags.c_contiguous and X.shape[0] == self.shape[1] \
-                and right.shape == (X.shape[1], X.shape[1]) and 1 < X.shape[1] <= NARROW_MAX_COLUMNS \
-                and self.nnz * X.shape[1] < PARALLEL_MIN_WORK:
+        width = self._narrow_width(X)
+        if width is not None and right.dtype == np.float64 and right.flags.c_contiguous \
+                and right.shape == (X.shape[1], X.shape[1]):
             out = _check_out(out, (self.shape[0], X.shape[1]))
-            return _spmm_narrow_right(self._indptr, self._indices, self._data, X, right, out,
-                                      _WIDTHS[X.shape[1]])
+            return _spmm_narrow_right(self._indptr, self._indices, self._data, X, right, out, width)
         result = self.apply(X) @ right
         if out is None:
             return result
         out[...] = result
         return out
+
+    def _narrow_width(self, X):
+        """The narrow kernels' width tuple for X, or None where they do not apply.
+
+        They take a C-contiguous float64 (M, P) ndarray with 1 < P ≤
+        ``NARROW_MAX_COLUMNS`` and serial work sizes (below ``PARALLEL_MIN_WORK``).
+        """
+        if type(X) is np.ndarray and X.ndim == 2 and X.dtype == np.float64 and X.flags.c_contiguous \
+                and X.shape[0] == self.shape[1]:
+            return self._narrow_columns(X.shape[1])
+        return None
+
+    def _narrow_columns(self, columns: int):
+        """The width tuple for ``columns`` columns if the narrow kernels apply to this matrix, else None."""
+        if self._real and 1 < columns <= NARROW_MAX_COLUMNS and self.nnz * columns < PARALLEL_MIN_WORK:
+            return _WIDTHS[columns]
+        return None
 
     def __matmul__(self, X):
         return self.apply(X)
@@ -580,9 +593,10 @@ def compile() -> None:
 def narrow_right_kernel(op: "SparseOperator", columns: int):
     """``kernel(X, right, out)``: :meth:`SparseOperator.apply_right` for C-contiguous float64
     X of ``columns`` columns without its checks (None where the narrow kernel does not apply)."""
-    if not (op._real and 1 < columns <= NARROW_MAX_COLUMNS and op.nnz * columns < PARALLEL_MIN_WORK):
+    width = op._narrow_columns(columns)
+    if width is None:
         return None
-    indptr, indices, data, width = op._indptr, op._indices, op._data, _WIDTHS[columns]
+    indptr, indices, data = op._indptr, op._indices, op._data
 
     def kernel(X, right, out):
         return _spmm_narrow_right(indptr, indices, data, X, right, out, width)
