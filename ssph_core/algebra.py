@@ -13,13 +13,21 @@ The same assembled right-hand side runs on a state of shape
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 
+from . import generated
 from .basis import PolynomialBasis
-from .errors import SceneError
+from .errors import SceneError, SSPHError
 from .problem import Coefficient, Problem
 from .products import FieldCoupling, RandomCoupling, TripleProduct
+
+
+#: Steps × particles × triple-tensor non-zeros from which a run generates its product kernels
+#: (1-D Burgers, J = 512, 500 steps: 3.1e7 at order 3, 8.7e7 at order 4, 2.1e8 at order 5).
+GENERATED_MIN_WORK = 5e7
 
 
 class _BoundaryAndForcing:
@@ -228,9 +236,38 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         nodes, weights = b.tensor_rule(dims, self._apply[rule])
         return b.project(p.evaluate(expr, nodes, dims, x=x, t=t), dims, nodes, weights)
 
+    def generated_products(self) -> bool:
+        """Whether this run's Galerkin products use kernels generated for its tensor (:mod:`.generated`).
+
+        ``$SSPH_GENERATED_KERNELS``: ``0`` never, ``1`` whenever the basis is
+        small enough (P ≤ ``generated.MAX_SIZE``), ``auto`` (default) when the run's product work —
+        steps × particles × tensor non-zeros ≥ :data:`GENERATED_MIN_WORK` —
+        repays a first compile of a few seconds (cached on disk after it):
+        e.g. 1-D Burgers at the paper's discretisation from order 4 on.
+        """
+        if self.triple is None:
+            return False
+        mode = os.environ.get("SSPH_GENERATED_KERNELS", "auto").strip().lower() or "auto"
+        if mode not in ("auto", "0", "1"):
+            raise SSPHError(f"SSPH_GENERATED_KERNELS = {mode!r}: allowed: auto (the default), 0 (never), 1 (always "
+                            f"for bases up to {generated.MAX_SIZE} functions); unset it or pick one")
+        if mode == "0":
+            return False
+        if mode == "auto":
+            tim = self.problem.scene.data["time"]
+            steps = tim["t_end"] / tim["dt"] if isinstance(tim["dt"], (int, float)) else float("inf")
+            if steps * self.problem.particles.n * self.triple.nnz < GENERATED_MIN_WORK:
+                return False
+        if self.triple.specialise():
+            if "generated_products" not in self.problem.built:
+                self.problem.built.append("generated_products")
+            return True
+        return False
+
     def compile(self) -> None:
         """Compile (or load from cache) every kernel this problem's right-hand side uses."""
         from .assemble import warm_up
+        self.generated_products()
         warm_up(self.problem, self)
 
 

@@ -5,6 +5,8 @@
 * the Galerkin triple-product kernel's throughput in multiply-adds per second
   (non-zeros of E[Φ_i Φ_j Φ_k] × particles per call) for the shapes of the
   built-in scenes, next to
+  — the generic kernel and, for bases up to ``generated.MAX_SIZE``, the
+  kernels generated for the tensor (:mod:`ssph_core.generated`) — next to
 * numpy's dgemm rate on the same machine (a square matrix product), so the
   kernel's efficiency reads as a fraction of the BLAS peak.
 """
@@ -56,9 +58,17 @@ def product_rates(repeat: int = 3) -> list[dict]:
         tp.compile()
         rng = np.random.default_rng(2)
         x, y = rng.random((n, basis.size)), rng.random((n, basis.size))
-        sec = _best(lambda: tp(x, y), repeat)
-        rows.append({"case": label, "particles": n, "P": basis.size, "nnz": tp.nnz, "seconds": sec,
-                     "fma_per_s": tp.nnz * n / sec})
+        out = np.empty_like(x)
+        row = {"case": label, "particles": n, "P": basis.size, "nnz": tp.nnz}
+        special = TripleProduct(tp.i, tp.j, tp.k, tp.v, tp.size)
+        kernels = {"generic": lambda: tp(x, y)}
+        if special.specialise():         # kernels unrolled for this tensor (compiled once, then cached)
+            kernels["generated"] = lambda: special.generated.product(x, y, 1.0, out, False)
+            kernels["generated_square"] = lambda: special.generated.square(x, 1.0, out, False)
+        for name, fn in kernels.items():
+            sec = _best(fn, repeat)
+            row[name] = {"seconds": sec, "fma_per_s": tp.nnz * n / sec}
+        rows.append(row)
     return rows
 
 
@@ -66,7 +76,12 @@ def main() -> int:
     gemm = dgemm_rate()
     print(f"numpy dgemm (1500 x 1500): {gemm / 1e9:.2f} G multiply-adds/s")
     for r in product_rates():
-        print(f"triple product, {r['case']}: N = {r['particles']}, P = {r['P']}, nnz = {r['nnz']}: "
-              f"{r['seconds'] * 1e3:.3f} ms/call, {r['fma_per_s'] / 1e9:.2f} G multiply-adds/s "
-              f"({100 * r['fma_per_s'] / gemm:.1f} % of dgemm)")
+        print(f"triple product, {r['case']}: N = {r['particles']}, P = {r['P']}, nnz = {r['nnz']}:")
+        for name in ("generic", "generated", "generated_square"):
+            if name in r:
+                k = r[name]
+                print(f"  {name + ' kernel':<24} {k['seconds'] * 1e3:8.3f} ms/call, {k['fma_per_s'] / 1e9:6.2f} G "
+                      f"multiply-adds/s ({100 * k['fma_per_s'] / gemm:.1f} % of dgemm)")
+    print("(multiply-adds: tensor non-zeros x particles per call; the square kernel, x * x, does about half "
+          "of them and is counted at the full number)")
     return 0

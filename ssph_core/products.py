@@ -88,6 +88,11 @@ def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, outs):
     return outs
 
 
+def _same(x: np.ndarray, y: np.ndarray) -> bool:
+    """Whether two arrays are views of the same data (``x ⊛ x``), e.g. two ``U[0]``."""
+    return x is y or (x.shape == y.shape and x.strides == y.strides and x.ctypes.data == y.ctypes.data)
+
+
 class TripleProduct:
     """Apply the sparse triple tensor to pairs of (N, P) coefficient arrays."""
 
@@ -97,6 +102,20 @@ class TripleProduct:
         self.k = np.ascontiguousarray(k, np.int64)
         self.v = np.ascontiguousarray(v, np.float64)
         self.size = size
+        self.generated = None      # kernels unrolled for this tensor (:meth:`specialise`)
+
+    def specialise(self) -> bool:
+        """Use kernels generated for this tensor (:mod:`ssph_core.generated`) for serial-sized calls.
+
+        Worth it for small bases (P ≤ ``generated.MAX_SIZE``): 1.9–3.5x faster
+        than the generic kernel; the first use per tensor compiles for a few
+        seconds, later processes load it from the disk cache.  Returns whether
+        the generated kernels are in use.
+        """
+        from . import generated
+        if self.generated is None and 0 < self.size <= generated.MAX_SIZE and self.nnz:
+            self.generated = generated.load(self.i, self.j, self.k, self.v, self.size)
+        return self.generated is not None
 
     @property
     def nnz(self) -> int:
@@ -133,6 +152,16 @@ class TripleProduct:
                 raise ValueError("sums: outputs must be C-contiguous float64 arrays")
         n = xs[0].shape[0]
         parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(flat_y) >= PARALLEL_MIN_WORK
+        if self.generated is not None and not parallel:
+            gen = self.generated
+            for f, out in enumerate(outs):
+                for q, x in enumerate(xs):
+                    y, s = flat_y[f * len(xs) + q], float(flat_s[f * len(xs) + q])
+                    if _same(x, y):
+                        gen.square(x, s, out, q > 0)
+                    else:
+                        gen.product(x, y, s, out, q > 0)
+            return list(outs)
         kernel = _galerkin_product_parallel if parallel else _galerkin_product
         kernel(xs, flat_y, flat_s, self.i, self.j, self.k, self.v, outs)
         return list(outs)

@@ -34,7 +34,7 @@ def test_derivative_matches_finite_difference_and_support(name, dim, q, h):
     assert float(k.dW(r, h, dim)) == pytest.approx(float(fd), rel=1e-4, abs=1e-5 / h ** (dim + 1))
     assert float(k.dW(0.0, h, dim)) == 0.0
     assert float(k.W(r, h, dim)) >= 0.0
-    if q >= k.support:
+    if r / h >= k.support:       # as the kernel sees it (q * h / h can round to just below q)
         assert float(k.W(r, h, dim)) == 0.0 and float(k.dW(r, h, dim)) == 0.0
 
 
