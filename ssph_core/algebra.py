@@ -27,7 +27,7 @@ from .products import FieldCoupling, RandomCoupling, TripleProduct
 
 #: Steps × particles × triple-tensor non-zeros from which a run generates its product kernels
 #: (1-D Burgers, J = 512, 500 steps: 3.1e7 at order 3, 8.7e7 at order 4, 2.1e8 at order 5).
-GENERATED_MIN_WORK = 5e7
+GENERATED_MIN_WORK = 2e7
 
 
 class _BoundaryAndForcing:
@@ -243,7 +243,7 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         small enough (P ≤ ``generated.MAX_SIZE``), ``auto`` (default) when the run's product work —
         steps × particles × tensor non-zeros ≥ :data:`GENERATED_MIN_WORK` —
         repays a first compile of a few seconds (cached on disk after it):
-        e.g. 1-D Burgers at the paper's discretisation from order 4 on.
+        e.g. 1-D Burgers at the paper's discretisation from order 3 on.
         """
         if self.triple is None:
             return False

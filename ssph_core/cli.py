@@ -145,11 +145,15 @@ def cmd_mc(args) -> int:
 def cmd_compare(args) -> int:
     from .compare import compare
     scene = _load(args)
-    out = compare(scene, args.samples, args.seed)
+    out = compare(scene, args.samples, args.seed, reference=args.reference,
+                  reference_samples=args.reference_samples, workers=args.workers)
     if args.json:
         print(json.dumps(out, indent=2, default=float))
         return 0
     print(f"{out['scene']}: reference = {out['reference']}")
+    if "reference_band" in out:
+        print(f"  reference's own standard-error band: mean {out['reference_band']['mean']:.3e}, "
+              f"std {out['reference_band']['std']:.3e}")
     for key in ("ssph", "monte_carlo", "collocation"):
         d = out[key]
         errs = f"mean {d['error_mean']:.3e}, std {d['error_std']:.3e}" if "error_mean" in d else "(reference)"
@@ -158,10 +162,18 @@ def cmd_compare(args) -> int:
     v = out["ssph_vs_mc"]
     print(f"  S-SPH vs MC: mean {v['mean']:.3e} (band {v['band_mean']:.3e}), std {v['std']:.3e} (band {v['band_std']:.3e})")
     print(f"  solve-time ratio MC / S-SPH (order {out['ssph']['order']}): {out['ratio_mc_over_ssph']:.1f}x")
+    if "exact_errors" in out:
+        e = out["exact_errors"]
+        rows = [f"MC {e['monte_carlo']['mean']:.3e}/{e['monte_carlo']['std']:.3e}"] + \
+            [f"order {k.rsplit('_', 1)[1]} {v['mean']:.3e}/{v['std']:.3e}" for k, v in e.items()
+             if k.startswith("ssph_order_")]
+        print(f"  against the exact solution too (mean/std): {', '.join(rows)}")
     if out.get("matched"):
         m = out["matched"]
         print(f"  matched accuracy: order {m['order']} (mean {m['error_mean']:.3e}, std {m['error_std']:.3e}), "
               f"ratio {m['ratio_mc_over_ssph']:.1f}x")
+    elif "matched" in out:
+        print("  matched accuracy: no order of the sweep is no worse than Monte Carlo in both mean and std")
     return 0
 
 
@@ -304,6 +316,12 @@ def build_parser() -> argparse.ArgumentParser:
     c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
     c.add_argument("--samples", type=int, required=True)
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--reference", choices=("exact", "monte-carlo"), default=None,
+                   help="what errors are measured against (default: the scene's compare.reference)")
+    c.add_argument("--reference-samples", type=int, default=None, metavar="N",
+                   help="samples of a monte-carlo reference (default: the scene's compare.reference_samples)")
+    c.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="processes for the reference Monte Carlo run (the timed runs stay in this process)")
     c.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p
 

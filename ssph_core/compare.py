@@ -42,26 +42,77 @@ def _timed_solve(scene, order: int):
     return sol
 
 
-def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
+#: The reference Monte Carlo run draws from seed ``REFERENCE_SEED + seed``: independent of the run it judges.
+REFERENCE_SEED = 1_000_000
+
+
+def _reference(scene, samples: int, seed: int, kind: str | None, reference_samples: int | None, workers: int):
+    """(the kind used, the reference solution or None, its label, its own standard-error band or None)."""
+    if workers < 1:
+        raise SSPHError(f"workers = {workers}: need at least 1 process for the reference Monte Carlo run")
+    cmp_ = scene.data["compare"]
+    kind = kind or cmp_["reference"]
+    if kind not in ("exact", "monte-carlo"):
+        raise SSPHError(f"reference = {kind!r}: allowed: exact, monte-carlo")
+    if kind == "exact":
+        ref = _try_exact(scene)
+        return kind, ref, ("exact" if ref is not None else f"monte-carlo ({samples} samples)"), None
+    n = int(reference_samples or cmp_["reference_samples"])
+    if n < 2:
+        raise SSPHError(f"reference_samples = {n}: a Monte Carlo reference needs at least 2 samples")
+    executor = None
+    if workers > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        # fresh interpreters: this process may already run OpenMP threads, which fork() cannot copy
+        executor = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        ref = monte_carlo(scene, samples=n, seed=REFERENCE_SEED + seed, executor=executor)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    label = f"monte-carlo ({n} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
+    return kind, ref, label, mc_band(ref)
+
+
+def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | None = None,
+            reference_samples: int | None = None, workers: int = 1) -> dict:
     """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
 
-    The reference is the exact solution where the operator has one, else the
-    Monte Carlo run itself (then S-SPH's difference is set against the MC
-    standard-error band).  ``matched`` is the lowest order whose mean and std
-    errors are both no worse than Monte Carlo's.  Solve times of S-SPH runs
-    under ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
+    The reference every error is measured against (``reference``, else the
+    scene's ``compare.reference``):
+
+    * ``"exact"`` — the operator's exact solution; without one, the Monte
+      Carlo run itself (then S-SPH's difference is set against the MC
+      standard-error band);
+    * ``"monte-carlo"`` — an independent Monte Carlo run of the same
+      discretisation with ``reference_samples`` samples (seed
+      ``REFERENCE_SEED + seed``, on ``workers`` processes; not timed against
+      anything).  Through shocks the exact entropy solution differs from
+      every method's discretisation by the shock smearing they share, so
+      errors against it mostly measure that; the statistics of the
+      discretisation itself are what the stochastic methods approximate.
+      Where an exact solution exists too, the errors against it are listed
+      under ``exact_errors``.
+
+    ``matched`` is the lowest order whose mean and std errors are both no
+    worse than Monte Carlo's.  Solve times of S-SPH runs under
+    ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
     the Monte Carlo and collocation runs are timed once.
     """
     q = scene.data["stochastic"]["order"]
-    ref = _try_exact(scene)
+    kind, ref, label, ref_band = _reference(scene, samples, seed, reference, reference_samples, workers)
+    exact_too = _try_exact(scene) if kind == "monte-carlo" else None
     mc = monte_carlo(scene, samples=samples, seed=seed)
     sweep = {}
     for order in (orders or range(1, q + 1)):
         sweep[order] = _timed_solve(scene, order)
     main = sweep.get(q) or _timed_solve(scene, q)
     col = collocation(scene)
-    out = {"scene": scene.name, "reference": "exact" if ref is not None else f"monte-carlo ({samples} samples)",
-           "samples": samples, "seed": seed, "kl": main.meta["problem"]["kl"]}
+    out = {"scene": scene.name, "reference": label, "samples": samples, "seed": seed,
+           "kl": main.meta["problem"]["kl"]}
+    if ref_band is not None:
+        out["reference_band"] = ref_band
     base = ref if ref is not None else mc
     band = mc_band(mc, base)
 
@@ -79,6 +130,10 @@ def compare(scene, samples: int, seed: int = 0, orders=None) -> dict:
     out["collocation"] = dict(entry(col, "collocation"), nodes=col.meta["nodes"])
     out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
     out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
+    if exact_too is not None:
+        out["exact_errors"] = {name: errors(sol, exact_too) for name, sol in
+                               [("monte_carlo", mc), ("collocation", col)] +
+                               [(f"ssph_order_{o}", s) for o, s in sweep.items()]}
     if ref is not None:
         emc = errors(mc, ref)
         ok = [o for o, s in sweep.items()

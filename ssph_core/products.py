@@ -11,8 +11,10 @@ spread over the cores for large particle counts.  Measured here (2 cores)
 against a naive particle-by-particle loop (~0.9 GFMA/s) and a pseudo-spectral
 product through tensor Gauss nodes: P = 10, N = 512: 0.021 ms blocked vs
 0.073 naive vs 0.035 pseudo-spectral; P = 56, N = 16384: 9.1 ms (serial) vs
-35.5 vs 370.  The blocked triple-tensor kernel is used everywhere.  Compiled
-once and cached on disk (``cache=True``).
+35.5 vs 370.  The blocked triple-tensor kernel is the generic one, used
+everywhere; for small bases a run may instead use kernels generated for its
+tensor (:mod:`ssph_core.generated`, :meth:`TripleProduct.specialise`; 1.9x
+faster at P = 21).  Compiled once and cached on disk (``cache=True``).
 """
 from __future__ import annotations
 

@@ -89,6 +89,14 @@ SCHEMA: dict[str, Any] = {
         "inputs": FREE,
         "fields": FREE,
     },
+    "compare": {
+        "reference": Key("str", "exact", lambda v: None if v in ("exact", "monte-carlo") else
+                         "allowed: exact, monte-carlo",
+                         "what `ssph compare` measures every method's error against: 'exact' (the operator's "
+                         "exact solution; without one, the Monte Carlo run itself) or 'monte-carlo' (an "
+                         "independent, larger Monte Carlo run of the same discretisation)"),
+        "reference_samples": Key("int", 40000, _at_least(2), "samples of a 'monte-carlo' reference"),
+    },
     "parameters": FREE,
     "initial": FREE,
     "boundary": FREE,   # Dirichlet data per field on the walls: expressions of x, y, z, t and inputs (Eq. 26)

@@ -95,3 +95,38 @@ def test_random_field_scene_runs_and_builds_the_triple_tensor():
     sol = ssph_core.solve(scene)
     assert "triple_tensor" in sol.meta["problem"]["built"] and "kl:u0" in sol.meta["problem"]["built"]
     assert sol.meta["basis_size"] == 21 and np.all(np.isfinite(sol.std))
+
+
+def test_compare_against_a_monte_carlo_reference_of_the_same_discretisation(capsys):
+    """The scene's compare.reference = "monte-carlo": every error is measured against an independent,
+    larger Monte Carlo run (its own band reported), the entropy-solution errors are listed beside."""
+    import json
+    from ssph_core.cli import main
+    from ssph_core.compare import REFERENCE_SEED
+    from ssph_core.reference import errors
+    overrides = ["--set", "particles.n=[64]", "--set", "stochastic.order=2", "--set", "time.t_end=0.3"]
+    assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--reference-samples", "90", "--json",
+                 *overrides]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reference"].startswith("monte-carlo (90 samples, seed %d)" % REFERENCE_SEED)
+    assert 0 < out["reference_band"]["std"] < out["monte_carlo"]["band_std"]     # 3x the samples: a tighter band
+    assert set(out["exact_errors"]) == {"monte_carlo", "collocation", "ssph_order_1", "ssph_order_2"}
+    # the errors are against the reference run, recomputed here from the same seeds
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [64], "stochastic.order": 2,
+                                                         "time.t_end": 0.3})
+    ref = ssph_core.monte_carlo(scene, samples=90, seed=REFERENCE_SEED)
+    mc = errors(ssph_core.monte_carlo(scene, samples=30, seed=0), ref)
+    assert out["monte_carlo"]["error_std"] == pytest.approx(mc["std"], rel=1e-9)
+    assert out["monte_carlo"]["error_mean"] == pytest.approx(mc["mean"], rel=1e-9)
+    ok = [o["order"] for o in out["orders"] if o["error_mean"] <= mc["mean"] and o["error_std"] <= mc["std"]]
+    assert (out["matched"] or {}).get("order") == (min(ok) if ok else None)
+
+
+def test_compare_refuses_a_bad_reference_setting():
+    from ssph_core.compare import compare
+    from ssph_core.errors import SceneError, SSPHError
+    with pytest.raises(SceneError, match="compare.reference"):
+        ssph_core.load_scene("burgers1d-random-ic", {"compare.reference": "entropy"})
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [32]})
+    with pytest.raises(SSPHError, match="workers"):
+        compare(scene, samples=4, workers=0)
