@@ -239,8 +239,11 @@ class GalerkinAlgebra(_BoundaryAndForcing):
     def generated_products(self) -> bool:
         """Whether this run's Galerkin products use kernels generated for its tensor (:mod:`.generated`).
 
-        ``$SSPH_GENERATED_KERNELS``: ``0`` never, ``1`` whenever the basis is
-        small enough (P ≤ ``generated.MAX_SIZE``), ``auto`` (default) when the run's product work —
+        Only for serial-sized products (fewer particles than
+        ``products.PARALLEL_MIN_PARTICLES``).  ``$SSPH_GENERATED_KERNELS``:
+        ``0`` never, ``1`` whenever the basis is small enough (P ≤
+        ``generated.MAX_SIZE``), ``auto`` (default; not with ``time.dt =
+        "auto"``, whose step count is not known yet) when the run's product work —
         steps × particles × tensor non-zeros ≥ :data:`GENERATED_MIN_WORK` —
         repays a first compile of a few seconds (cached on disk after it):
         e.g. 1-D Burgers at the paper's discretisation from order 3 on.
@@ -253,10 +256,14 @@ class GalerkinAlgebra(_BoundaryAndForcing):
                             f"for bases up to {generated.MAX_SIZE} functions); unset it or pick one")
         if mode == "0":
             return False
+        from .products import PARALLEL_MIN_PARTICLES
+        if self.problem.particles.n >= PARALLEL_MIN_PARTICLES:
+            return False                  # such calls take the generic kernel's parallel form
         if mode == "auto":
             tim = self.problem.scene.data["time"]
-            steps = tim["t_end"] / tim["dt"] if isinstance(tim["dt"], (int, float)) else float("inf")
-            if steps * self.problem.particles.n * self.triple.nnz < GENERATED_MIN_WORK:
+            if not isinstance(tim["dt"], (int, float)):       # "auto": the step count is not known yet
+                return False
+            if tim["t_end"] / tim["dt"] * self.problem.particles.n * self.triple.nnz < GENERATED_MIN_WORK:
                 return False
         if self.triple.specialise():
             if "generated_products" not in self.problem.built:

@@ -23,9 +23,18 @@ from .solution import _atomic
 FILE = "checkpoint.npz"
 
 
+#: Scene tables that do not change a run's result.
+RUN_NEUTRAL_KEYS = ("compare",)
+
+
 def fingerprint(scene_data: dict, basis_size: int, dt: float | None = None, n_steps: int | None = None) -> str:
-    """The resolved scene, the basis size and the step actually used (``time.dt = "auto"`` resolves per run)."""
-    text = json.dumps(scene_data, sort_keys=True, default=str) + f"|P={basis_size}|dt={dt!r}|n={n_steps}"
+    """The resolved scene, the basis size and the step actually used (``time.dt = "auto"`` resolves per run).
+
+    The ``compare`` table (what ``ssph compare`` measures against) does not
+    change a run, so it is left out: editing it keeps checkpoints resumable.
+    """
+    data = {k: v for k, v in scene_data.items() if k not in RUN_NEUTRAL_KEYS}
+    text = json.dumps(data, sort_keys=True, default=str) + f"|P={basis_size}|dt={dt!r}|n={n_steps}"
     return hashlib.sha256(text.encode()).hexdigest()
 
 

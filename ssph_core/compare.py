@@ -55,9 +55,12 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
     if kind not in ("exact", "monte-carlo"):
         raise SSPHError(f"reference = {kind!r}: allowed: exact, monte-carlo")
     if kind == "exact":
+        if reference_samples is not None or workers > 1:
+            raise SSPHError("reference_samples and workers apply to a monte-carlo reference, and this comparison's "
+                            "reference is exact: pass reference='monte-carlo' (--reference monte-carlo) or drop them")
         ref = _try_exact(scene)
         return kind, ref, ("exact" if ref is not None else f"monte-carlo ({samples} samples)"), None
-    n = int(reference_samples or cmp_["reference_samples"])
+    n = int(cmp_["reference_samples"] if reference_samples is None else reference_samples)
     if n < 2:
         raise SSPHError(f"reference_samples = {n}: a Monte Carlo reference needs at least 2 samples")
     executor = None
@@ -70,7 +73,7 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
         ref = monte_carlo(scene, samples=n, seed=REFERENCE_SEED + seed, executor=executor)
     finally:
         if executor is not None:
-            executor.shutdown()
+            executor.shutdown(cancel_futures=True)      # an error or Ctrl-C does not wait for queued batches
     label = f"monte-carlo ({n} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
     return kind, ref, label, mc_band(ref)
 

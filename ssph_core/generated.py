@@ -43,7 +43,7 @@ MAX_SIZE = 35
 #: Bump when the generated source changes, so stale cached modules are not reused.
 _VERSION = 1
 
-_LOADED: dict[str, object] = {}
+_LOADED: dict[tuple, object] = {}       # (folder, tensor key) → module, per process
 
 
 def cache_dir() -> Path:
@@ -123,29 +123,35 @@ def _key(i, j, k, v, size: int) -> str:
 def load(i, j, k, v, size: int):
     """The generated module for this tensor (written and compiled on first use, then loaded from disk)."""
     key = _key(i, j, k, v, size)
-    if key in _LOADED:
-        return _LOADED[key]
+    folder = cache_dir()
+    if (folder, key) in _LOADED:
+        return _LOADED[(folder, key)]
     text = source(i, j, k, v, size)
     name = f"ssph_triple_{key}"
     module = None
     try:
-        folder = cache_dir()
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"{name}.py"
         if not path.exists() or path.read_text() != text:
             fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)            # atomic: concurrent processes see a whole file or none
+            try:
+                with os.fdopen(fd, "w") as fh:
+                    fh.write(text)
+                os.chmod(tmp, 0o644)             # readable by others sharing the folder (mkstemp makes 0600)
+                os.replace(tmp, path)            # atomic: concurrent processes see a whole file or none
+            finally:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
-    except OSError:
+    except (OSError, RuntimeError):              # RuntimeError: numba finds nowhere to write its cache
+        sys.modules.pop(name, None)
         module = None
     if module is None:                       # nowhere to write: compile in memory (no disk cache)
         import types
         module = types.ModuleType(name)
         exec(compile(text.replace("cache=True", "cache=False"), f"<{name}>", "exec"), module.__dict__)
-    _LOADED[key] = module
+    _LOADED[(folder, key)] = module
     return module

@@ -95,6 +95,11 @@ def _same(x: np.ndarray, y: np.ndarray) -> bool:
     return x is y or (x.shape == y.shape and x.strides == y.strides and x.ctypes.data == y.ctypes.data)
 
 
+def _overlaps(outs, inputs) -> bool:
+    """Whether an output may share memory with an input (the generic kernel copes: it reads a block first)."""
+    return any(np.may_share_memory(o, a) for o in outs for a in inputs)
+
+
 class TripleProduct:
     """Apply the sparse triple tensor to pairs of (N, P) coefficient arrays."""
 
@@ -154,8 +159,8 @@ class TripleProduct:
                 raise ValueError("sums: outputs must be C-contiguous float64 arrays")
         n = xs[0].shape[0]
         parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(flat_y) >= PARALLEL_MIN_WORK
-        if self.generated is not None and not parallel:
-            gen = self.generated
+        if self.generated is not None and not parallel and not _overlaps(outs, xs + flat_y):
+            gen = self.generated       # (it writes each output before reading the later operands)
             for f, out in enumerate(outs):
                 for q, x in enumerate(xs):
                     y, s = flat_y[f * len(xs) + q], float(flat_s[f * len(xs) + q])

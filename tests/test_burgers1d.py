@@ -130,3 +130,15 @@ def test_compare_refuses_a_bad_reference_setting():
     scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [32]})
     with pytest.raises(SSPHError, match="workers"):
         compare(scene, samples=4, workers=0)
+    with pytest.raises(SSPHError, match="at least 2 samples"):
+        compare(scene, samples=4, reference_samples=0)
+    with pytest.raises(SSPHError, match="apply to a monte-carlo reference"):
+        compare(scene, samples=4, reference="exact", reference_samples=100)
+
+
+def test_the_compare_table_does_not_change_a_checkpoint_fingerprint():
+    from ssph_core.checkpoint import fingerprint
+    a = ssph_core.load_scene("burgers1d-random-ic")
+    b = ssph_core.load_scene("burgers1d-random-ic", {"compare.reference_samples": 10})
+    c = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 4})
+    assert fingerprint(a.data, 21) == fingerprint(b.data, 21) != fingerprint(c.data, 21)

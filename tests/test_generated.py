@@ -71,13 +71,43 @@ def test_sums_through_generated_kernels_equal_the_generic_sums(pairs, n, fields,
           for f in range(fields)]
     scales = [list(rng.normal(size=terms)) for _ in range(fields)]
     ref = generic.sums(xs, ys, scales, [np.empty((n, generic.size)) for _ in range(fields)])
-    got = special.sums(xs, ys, scales, [np.empty((n, generic.size)) for _ in range(fields)])
+    calls = {"product": 0, "square": 0}
+    kernels = special.generated
+
+    class Spy:                       # count which generated kernel each (output, pair) went through
+        def __getattr__(self, name):
+            def call(*args):
+                calls[name] += 1
+                return getattr(kernels, name)(*args)
+            return call
+
+    special.generated = Spy()
+    try:
+        got = special.sums(xs, ys, scales, [np.empty((n, generic.size)) for _ in range(fields)])
+    finally:
+        special.generated = kernels
     for a, b in zip(got, ref):
         assert np.allclose(a, b, rtol=1e-13, atol=1e-13)
+    squares = sum(1 for f in range(fields) for q in range(terms) if q == 0 and (f + q) % 2 == 0)
+    assert calls == {"square": squares, "product": fields * terms - squares}
+
+
+def test_an_output_that_is_also_an_input_takes_the_generic_kernel(pairs):
+    """The generated path writes an output before reading later operands; overlapping arrays go generic."""
+    generic, special = pairs[0]
+    rng = np.random.default_rng(3)
+    x1, y1, x2, y2 = (rng.normal(size=(70, generic.size)) for _ in range(4))
+    ref = generic.sum([(x1, y1), (x2, y2)], [1.0, -2.0])
+    for alias in (y2, x2, y1):
+        a = alias.copy()
+        ops = [(x1, a if alias is y1 else y1), (a if alias is x2 else x2, a if alias is y2 else y2)]
+        assert np.allclose(special.sum(ops, [1.0, -2.0], out=a), ref, rtol=1e-13, atol=1e-13)
 
 
 def test_generated_source_is_cached_under_the_kernel_directory(pairs, kernel_dir):
     _, special = pairs[0]
+    x = np.ones((3, special.size))
+    special.generated.product(x, x, 1.0, np.empty_like(x), False)      # numba compiles on first call
     files = list(kernel_dir.glob("ssph_triple_*.py"))
     assert len(files) == 2
     texts = {f.read_text() for f in files}
@@ -121,6 +151,13 @@ def test_policy_follows_the_environment_and_refuses_unknown_values(monkeypatch, 
     assert not algebra.generated_products() and algebra.triple.generated is None
     monkeypatch.setenv("SSPH_GENERATED_KERNELS", "0")
     assert not algebra.generated_products()
+    monkeypatch.setenv("SSPH_GENERATED_KERNELS", "1")
+    assert algebra.generated_products()
+    many = Problem(_scene(small("burgers1d-random-ic", particles__n=[4096])))
+    assert not GalerkinAlgebra(many, many.basis(2)).generated_products()     # the parallel kernel's regime
+    monkeypatch.setenv("SSPH_GENERATED_KERNELS", "auto")
+    auto = Problem(_scene(small("burgers1d-random-ic", particles__n=[512], time__dt="auto", time__t_end=5.0)))
+    assert not GalerkinAlgebra(auto, auto.basis(5)).generated_products()     # step count unknown yet
     monkeypatch.setenv("SSPH_GENERATED_KERNELS", "sometimes")
     with pytest.raises(SSPHError, match="SSPH_GENERATED_KERNELS"):
         algebra.generated_products()
