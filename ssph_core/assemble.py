@@ -193,10 +193,17 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
             (c0, r0), rest = rights[0], rights[1:]
             if not rest:
                 return operand(*r0), c0
-            y = c0 * operand(*r0)
+            if c0 == 0.0:
+                y = c0 * operand(*r0)
+                for c, r in rest:
+                    y += c * operand(*r)
+                return y, 1.0
+            y = None                    # c0 · (y0 + Σ (c/c0) y): one scaling fewer
             for c, r in rest:
-                y += c * operand(*r)
-            return y, 1.0
+                term = operand(*r) * (c / c0)
+                y = term if y is None else y.__iadd__(term)
+            y += operand(*r0)
+            return y, c0
 
         out = np.empty_like(U)
         if joint:

@@ -92,7 +92,10 @@ def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, outs):
 
 def _same(x: np.ndarray, y: np.ndarray) -> bool:
     """Whether two arrays are views of the same data (``x ⊛ x``), e.g. two ``U[0]``."""
-    return x is y or (x.shape == y.shape and x.strides == y.strides and x.ctypes.data == y.ctypes.data)
+    if x is y:
+        return True
+    return (x.base is not None and x.base is y.base and x.shape == y.shape and x.strides == y.strides
+            and x.__array_interface__["data"][0] == y.__array_interface__["data"][0])
 
 
 def _overlaps(outs, inputs) -> bool:
@@ -133,11 +136,37 @@ class TripleProduct:
 
     def sum(self, pairs, scales, out: np.ndarray | None = None) -> np.ndarray:
         """``Σ_q scales[q] · (x_q ⊛ y_q)`` in one pass (a sum of quadratic terms, e.g. ``−u ∂x u − v ∂y u``)."""
+        if self.generated is not None:
+            done = self._generated_sum(pairs, scales, out)
+            if done is not None:
+                return done
         xs = [x for x, _ in pairs]
         n = np.shape(xs[0])[0]
         if out is None:
             out = np.empty((n, self.size))
         self.sums(xs, [[y for _, y in pairs]], [scales], [out])
+        return out
+
+    def _generated_sum(self, pairs, scales, out):
+        """:meth:`sum` through the generated kernels, with the fewest checks; None where they do not
+        apply (other dtypes or layouts, a parallel-sized call, an output overlapping an input)."""
+        arrays = [a for pair in pairs for a in pair]
+        n = arrays[0].shape[0]
+        if n >= PARALLEL_MIN_PARTICLES or len(scales) != len(pairs):
+            return None
+        for a in arrays:
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                return None
+        if out is None:
+            out = np.empty((n, self.size))
+        elif out.dtype != np.float64 or not out.flags.c_contiguous or _overlaps((out,), arrays):
+            return None
+        gen = self.generated
+        for q, (x, y) in enumerate(pairs):
+            if _same(x, y):
+                gen.square(x, float(scales[q]), out, q > 0)
+            else:
+                gen.product(x, y, float(scales[q]), out, q > 0)
         return out
 
     def sums(self, xs, ys, scales, outs) -> list:

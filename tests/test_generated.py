@@ -102,6 +102,12 @@ def test_an_output_that_is_also_an_input_takes_the_generic_kernel(pairs):
         a = alias.copy()
         ops = [(x1, a if alias is y1 else y1), (a if alias is x2 else x2, a if alias is y2 else y2)]
         assert np.allclose(special.sum(ops, [1.0, -2.0], out=a), ref, rtol=1e-13, atol=1e-13)
+    # the plain fast path, a Fortran-ordered operand (taken by the generic kernel) and x ⊛ x through two views
+    assert np.allclose(special.sum([(x1, y1), (x2, y2)], [1.0, -2.0]), ref, rtol=1e-13, atol=1e-13)
+    assert np.allclose(special.sum([(x1, y1), (np.asfortranarray(x2), y2)], [1.0, -2.0]), ref,
+                       rtol=1e-13, atol=1e-13)
+    state = np.stack([x1, y1])
+    assert np.allclose(special.sum([(state[0], state[0])], [0.5]), 0.5 * generic(x1, x1), rtol=1e-13, atol=1e-13)
 
 
 def test_generated_source_is_cached_under_the_kernel_directory(pairs, kernel_dir):
