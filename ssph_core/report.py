@@ -3,8 +3,10 @@
 For each scene, S-SPH is swept over orders, Monte Carlo over sample counts
 (several seeds, so its error has a band) and stochastic collocation over
 levels.  Every run's error is measured against the best reference the scene
-has — the exact solution where the operator provides one, else the
-highest-fidelity run of the sweep (named in the output) — and its wall time
+has — the scene's ``compare.reference`` (an independent Monte Carlo run of
+``compare.reference_samples`` where it says ``"monte-carlo"``, as for
+``ssph compare``), else the exact solution where the operator provides one,
+else the highest-fidelity run of the sweep (named in the output) — and its wall time
 is split into set-up, compilation and solve.  Written: ``report.csv`` (one
 row per run), ``report.md`` (tables and the speed-ups at matched accuracy) and
 ``error_vs_time.png`` (log-log, one line per method, mean and std errors;
@@ -66,11 +68,18 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
         for seed in plan["seeds"]:
             runs[("monte-carlo", f"{n} samples, seed {seed}")] = monte_carlo(scene, samples=n, seed=seed,
                                                                              executor=executor)
-    try:
-        ref, ref_name = exact(scene, times=next(iter(runs.values())).t[-1:]), "exact"
-    except SSPHError:
-        key = ("s-sph", f"order {max(plan['orders'])}")
-        ref, ref_name = runs[key], f"S-SPH {key[1]} (highest-fidelity run of the sweep)"
+    ref = None
+    if scene.data["compare"]["reference"] == "monte-carlo":      # as ``ssph compare`` (see compare._reference)
+        from .compare import REFERENCE_SEED
+        n = scene.data["compare"]["reference_samples"]
+        ref = monte_carlo(scene, samples=n, seed=REFERENCE_SEED, executor=executor)
+        ref_name = f"monte-carlo ({n} samples, seed {REFERENCE_SEED}) of the same discretisation"
+    if ref is None:
+        try:
+            ref, ref_name = exact(scene, times=next(iter(runs.values())).t[-1:]), "exact"
+        except SSPHError:
+            key = ("s-sph", f"order {max(plan['orders'])}")
+            ref, ref_name = runs[key], f"S-SPH {key[1]} (highest-fidelity run of the sweep)"
     rows = [_row(scene.name, m, s, sol, ref) for (m, s), sol in runs.items()]
     return rows, ref_name
 

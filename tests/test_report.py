@@ -17,3 +17,11 @@ def test_quick_report_writes_csv_markdown_and_png(tmp_path, capsys):
     assert "Speed-up at matched accuracy" in md and "advection-gaussian" in md
     pytest.importorskip("matplotlib")
     assert (tmp_path / "error_vs_time.png").stat().st_size > 10_000
+
+
+def test_report_takes_the_scenes_monte_carlo_reference(tmp_path):
+    assert main(["report", "burgers1d-random-ic", "--quick", "--out", str(tmp_path), *TINY,
+                 "--set", "compare.reference_samples=60"]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "report.csv")))
+    assert rows[0]["reference"].startswith("monte-carlo (60 samples, seed 1000000)")
+    assert all(float(r["error_std"]) > 0 for r in rows)      # no run is the reference itself
