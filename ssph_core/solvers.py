@@ -289,11 +289,11 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     t_setup = time.perf_counter()
     meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
-    state = {"sums": None, "done": 0, "solve_s": 0.0}
+    state = {"sums": None, "done": 0, "solve_s": 0.0, "compile_s": 0.0}
 
     def finish(partial=None):
         stats = _sample_statistics(state["sums"], shift, state["done"])
-        timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": state["solve_s"],
+        timings = {"setup_s": t_setup - t_start, "compile_s": state["compile_s"], "solve_s": state["solve_s"],
                    "total_s": time.perf_counter() - t_start}
         extra = {"partial": partial, "samples_completed": state["done"]} if partial else {}
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
@@ -303,7 +303,8 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
 
     def add(sums, seconds, count):
         state["sums"] = sums if state["sums"] is None else [a + b for a, b in zip(state["sums"], sums)]
-        state["solve_s"] += seconds
+        state["solve_s"] += seconds[0]          # (solve, kernel warm-up) seconds of the batch
+        state["compile_s"] += seconds[1]
         state["done"] += count
 
     starts = list(range(0, samples, batch))
@@ -339,12 +340,18 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
 
 
 def _sample_batch(problem: Problem, xi: np.ndarray, progress: bool, label: str):
-    """One batch of samples through the pointwise engine: (n_t, N, F, S) and solve seconds."""
+    """One batch of samples through the pointwise engine: (n_t, N, F, S) and (solve, compile) seconds.
+
+    "Compile" is the kernel warm-up (:func:`~ssph_core.assemble.warm_up`): numba
+    compiling or loading each signature, and one right-hand side evaluation.
+    """
     algebra = SampleAlgebra(problem, xi)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    t_compile = time.perf_counter()
     algebra.compile()
+    compile_s = time.perf_counter() - t_compile
     states, _, _, seconds = _run(problem, algebra, u0, progress, label)
-    return np.stack(states).transpose(0, 2, 1, 3), seconds
+    return np.stack(states).transpose(0, 2, 1, 3), (seconds, compile_s)
 
 
 def _power_sums(arr: np.ndarray, shift: np.ndarray) -> list[np.ndarray]:
@@ -447,11 +454,14 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
                  "the level, stochastic.order, time.snapshots or particles.n")
     t_setup = time.perf_counter()
     coeffs, first, second, solve_s, times, dt = None, 0.0, 0.0, 0.0, None, None
+    compile_s = 0.0
     for start in range(0, nodes.shape[0], batch):
         part = slice(start, start + batch)
         algebra = SampleAlgebra(problem, nodes[part])
         u0 = np.stack([algebra.initial(f) for f in problem.fields])
+        t_compile = time.perf_counter()
         algebra.compile()
+        compile_s += time.perf_counter() - t_compile
         _resolve_dt(problem, algebra, u0)
         states, times, dt, s = _run(problem, algebra, u0, progress, f"{scene.name} collocation")
         solve_s += s
@@ -461,7 +471,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         coeffs = c if coeffs is None else coeffs + c
         first = first + arr @ weights[part]
         second = second + (arr * arr) @ weights[part]
-    timings = {"setup_s": t_setup - t_start, "compile_s": 0.0, "solve_s": solve_s,
+    timings = {"setup_s": t_setup - t_start, "compile_s": compile_s, "solve_s": solve_s,
                "total_s": time.perf_counter() - t_start}
     meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,  # after the runs
                  basis_size=basis.size, dt=dt, moments="quadrature",

@@ -25,3 +25,12 @@ def test_report_takes_the_scenes_monte_carlo_reference(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "report.csv")))
     assert rows[0]["reference"].startswith("monte-carlo (60 samples, seed 1000000)")
     assert all(float(r["error_std"]) > 0 for r in rows)      # no run is the reference itself
+
+
+def test_monte_carlo_and_collocation_report_their_kernel_warm_up_as_compile_time():
+    import ssph_core
+    scene = ssph_core.load_scene("advection-gaussian", {"particles.n": [32], "time.dt": 0.01, "time.t_end": 0.2})
+    for sol in (ssph_core.monte_carlo(scene, samples=30, batch=10), ssph_core.collocation(scene, level=2)):
+        t = sol.timings
+        assert t["compile_s"] > 0
+        assert t["setup_s"] + t["compile_s"] + t["solve_s"] <= t["total_s"] * (1 + 1e-9)
