@@ -16,11 +16,12 @@ product, summed in another order: results agree to rounding).  For ``x ⊛ x``
 
 Measured here (serial, N = 512, min of interleaved repeats), generic vs
 generated: P = 10: 27.1 vs 7.8 µs; P = 15: 48.5 vs 17.9 µs; P = 21: 88.9 vs
-46.6 µs (x ⊛ x: 29.8 µs); P = 56 (N = 16384): 4.15 vs 4.15 ms, no gain —
-hence :data:`MAX_SIZE`.
+46.6 µs (x ⊛ x: 29.8 µs); P = 28 and 35 (while another process ran): 174
+vs 111 µs and 172 vs 106 µs; P = 56 (N = 16384): 4.15 vs 4.15 ms, no gain.
+:data:`MAX_SIZE` stops at 35, where a first compile already takes ~8 s.
 
-Compiling the unrolled source takes a few seconds (~1 s at P = 10, ~3.4 s at
-P = 21), so the source is written to a file under :func:`cache_dir` (named
+Compiling the unrolled source takes seconds (~1 s at P = 10, ~3.4 s at P =
+21, ~8 s at P = 28–35, per kernel), so the source is written to a file under :func:`cache_dir` (named
 by a hash of the tensor) and compiled with numba's on-disk cache: later
 processes load it in milliseconds.  Where nothing can be written the kernel
 is compiled in memory for the process.
