@@ -22,7 +22,7 @@ from . import generated
 from .basis import PolynomialBasis
 from .errors import SceneError, SSPHError
 from .problem import Coefficient, Problem
-from .products import FieldCoupling, RandomCoupling, TripleProduct
+from .products import PARALLEL_MIN_PARTICLES, FieldCoupling, RandomCoupling, TripleProduct
 
 
 #: Steps × particles × triple-tensor non-zeros from which a run generates its product kernels
@@ -256,7 +256,6 @@ class GalerkinAlgebra(_BoundaryAndForcing):
                             f"for bases up to {generated.MAX_SIZE} functions); unset it or pick one")
         if mode == "0":
             return False
-        from .products import PARALLEL_MIN_PARTICLES
         if self.problem.particles.n >= PARALLEL_MIN_PARTICLES:
             return False                  # such calls take the generic kernel's parallel form
         if mode == "auto":

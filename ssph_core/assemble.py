@@ -193,17 +193,13 @@ def build_rhs(problem: Problem, algebra, part: str = "all"):
             (c0, r0), rest = rights[0], rights[1:]
             if not rest:
                 return operand(*r0), c0
-            if c0 == 0.0:
-                y = c0 * operand(*r0)
-                for c, r in rest:
-                    y += c * operand(*r)
-                return y, 1.0
-            y = None                    # c0 · (y0 + Σ (c/c0) y): one scaling fewer
+            scale = c0 if c0 != 0.0 else 1.0        # c0 · (y0 + Σ (c/c0) y): one scaling fewer
+            y = None
             for c, r in rest:
-                term = operand(*r) * (c / c0)
+                term = operand(*r) * (c / scale)
                 y = term if y is None else y.__iadd__(term)
-            y += operand(*r0)
-            return y, c0
+            y += operand(*r0) if c0 != 0.0 else c0 * operand(*r0)
+            return y, scale
 
         out = np.empty_like(U)
         if joint:

@@ -70,12 +70,18 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
         # fresh interpreters: this process may already run OpenMP threads, which fork() cannot copy
         executor = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     try:
-        ref = monte_carlo(scene, samples=n, seed=REFERENCE_SEED + seed, executor=executor)
+        ref, label = monte_carlo_reference(scene, n, seed, executor)
     finally:
         if executor is not None:
             executor.shutdown(cancel_futures=True)      # an error or Ctrl-C does not wait for queued batches
-    label = f"monte-carlo ({n} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
     return kind, ref, label, mc_band(ref)
+
+
+def monte_carlo_reference(scene, samples: int, seed: int = 0, executor=None):
+    """An independent Monte Carlo run of the scene's own discretisation (seed ``REFERENCE_SEED + seed``)
+    and its label: the ``compare.reference = "monte-carlo"`` of ``ssph compare`` and ``ssph report``."""
+    ref = monte_carlo(scene, samples=samples, seed=REFERENCE_SEED + seed, executor=executor)
+    return ref, f"monte-carlo ({samples} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
 
 
 def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | None = None,

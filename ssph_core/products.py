@@ -21,6 +21,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from . import generated
+
 BLOCK = 64
 PARALLEL_MIN_PARTICLES = 4096
 PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads cost more than they save
@@ -103,6 +105,15 @@ def _overlaps(outs, inputs) -> bool:
     return any(np.may_share_memory(o, a) for o in outs for a in inputs)
 
 
+def _generated_pairs(gen, pairs, scales, out) -> None:
+    """``out = Σ_q scales[q] · (x_q ⊛ y_q)`` through a generated module (``x ⊛ x`` by its square kernel)."""
+    for q, (x, y) in enumerate(pairs):
+        if _same(x, y):
+            gen.square(x, float(scales[q]), out, q > 0)
+        else:
+            gen.product(x, y, float(scales[q]), out, q > 0)
+
+
 class TripleProduct:
     """Apply the sparse triple tensor to pairs of (N, P) coefficient arrays."""
 
@@ -122,7 +133,6 @@ class TripleProduct:
         seconds, later processes load it from the disk cache.  Returns whether
         the generated kernels are in use.
         """
-        from . import generated
         if self.generated is None and 0 < self.size <= generated.MAX_SIZE and self.nnz:
             self.generated = generated.load(self.i, self.j, self.k, self.v, self.size)
         return self.generated is not None
@@ -161,12 +171,7 @@ class TripleProduct:
             out = np.empty((n, self.size))
         elif out.dtype != np.float64 or not out.flags.c_contiguous or _overlaps((out,), arrays):
             return None
-        gen = self.generated
-        for q, (x, y) in enumerate(pairs):
-            if _same(x, y):
-                gen.square(x, float(scales[q]), out, q > 0)
-            else:
-                gen.product(x, y, float(scales[q]), out, q > 0)
+        _generated_pairs(self.generated, pairs, scales, out)
         return out
 
     def sums(self, xs, ys, scales, outs) -> list:
@@ -189,14 +194,10 @@ class TripleProduct:
         n = xs[0].shape[0]
         parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(flat_y) >= PARALLEL_MIN_WORK
         if self.generated is not None and not parallel and not _overlaps(outs, xs + flat_y):
-            gen = self.generated       # (it writes each output before reading the later operands)
-            for f, out in enumerate(outs):
-                for q, x in enumerate(xs):
-                    y, s = flat_y[f * len(xs) + q], float(flat_s[f * len(xs) + q])
-                    if _same(x, y):
-                        gen.square(x, s, out, q > 0)
-                    else:
-                        gen.product(x, y, s, out, q > 0)
+            for f, out in enumerate(outs):   # (the generated kernel writes before reading later operands)
+                q = len(xs)
+                _generated_pairs(self.generated, list(zip(xs, flat_y[f * q:(f + 1) * q])), flat_s[f * q:(f + 1) * q],
+                                 out)
             return list(outs)
         kernel = _galerkin_product_parallel if parallel else _galerkin_product
         kernel(xs, flat_y, flat_s, self.i, self.j, self.k, self.v, outs)

@@ -69,11 +69,9 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
             runs[("monte-carlo", f"{n} samples, seed {seed}")] = monte_carlo(scene, samples=n, seed=seed,
                                                                              executor=executor)
     ref = None
-    if scene.data["compare"]["reference"] == "monte-carlo":      # as ``ssph compare`` (see compare._reference)
-        from .compare import REFERENCE_SEED
-        n = scene.data["compare"]["reference_samples"]
-        ref = monte_carlo(scene, samples=n, seed=REFERENCE_SEED, executor=executor)
-        ref_name = f"monte-carlo ({n} samples, seed {REFERENCE_SEED}) of the same discretisation"
+    if scene.data["compare"]["reference"] == "monte-carlo":      # as ``ssph compare``
+        from .compare import monte_carlo_reference
+        ref, ref_name = monte_carlo_reference(scene, scene.data["compare"]["reference_samples"], executor=executor)
     if ref is None:
         try:
             ref, ref_name = exact(scene, times=next(iter(runs.values())).t[-1:]), "exact"
