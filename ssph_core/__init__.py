@@ -7,6 +7,17 @@ Carlo and stochastic collocation through the same engine::
     scene = ssph_core.load_scene("advection-gaussian", overrides={"stochastic.order": 3})
     sol = ssph_core.solve(scene)
     ref = ssph_core.monte_carlo(scene, samples=5000, seed=0)
+
+A PDE plugin imports its whole API from here::
+
+    from ssph_core import Field, Operator, Param, dx, hookimpl, laplacian
+
+The package's layers (see docs/architecture.md), each a subpackage whose
+docstring says what it may import: :mod:`.contract` (the plugin contract),
+:mod:`.particles` and :mod:`.stochastic` (the two discretisations),
+:mod:`.scene` (scene files), :mod:`.engine` (terms → plan → right-hand side →
+integrator), :mod:`.methods` (S-SPH, Monte Carlo, collocation, references),
+:mod:`.output` (Solution, plots, files) and :mod:`.cli` (the ``ssph`` command).
 """
 __version__ = "0.1.0"
 
@@ -18,10 +29,15 @@ import os as _os
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .errors import Interrupted, PluginError, SceneError, SSPHError, StabilityError  # noqa: E402
-from .reference import errors, exact, relative_l2  # noqa: E402
-from .scene import Scene, load_scene  # noqa: E402
-from .solution import Solution  # noqa: E402
-from .solvers import collocation, monte_carlo, solve  # noqa: E402
+from .contract.cases import ExtremeCase  # noqa: E402
+from .contract.hookspecs import hookimpl  # noqa: E402
+from .contract.terms import Field, Operator, Param, Term, dx, dy, dz, laplacian  # noqa: E402
+from .methods.reference import errors, exact, relative_l2  # noqa: E402
+from .scene.loading import Scene, load_scene  # noqa: E402
+from .output.solution import Solution  # noqa: E402
+from .methods.solvers import collocation, monte_carlo, solve  # noqa: E402
 
 __all__ = ["load_scene", "solve", "monte_carlo", "collocation", "exact", "errors", "relative_l2",
-           "Scene", "Solution", "SSPHError", "SceneError", "PluginError", "StabilityError", "Interrupted"]
+           "Scene", "Solution", "SSPHError", "SceneError", "PluginError", "StabilityError", "Interrupted",
+           # the plugin author's API
+           "Operator", "Field", "Param", "Term", "dx", "dy", "dz", "laplacian", "hookimpl", "ExtremeCase"]

@@ -1,8 +1,8 @@
 """The core's own kernels, stochastic bases and integrators, registered as a plugin."""
-from .basis import askey_germ
-from .hookspecs import hookimpl
-from .integrate import BUILTIN_INTEGRATORS
-from .kernels import BUILTIN_KERNELS
+from .stochastic.basis import askey_germ
+from .contract.hookspecs import hookimpl
+from .engine.integrate import BUILTIN_INTEGRATORS
+from .particles.kernels import BUILTIN_KERNELS
 
 
 @hookimpl

@@ -38,13 +38,13 @@ import copy
 import numpy as np
 from hypothesis import strategies as st
 
-from . import sph
-from .algebra import GalerkinAlgebra, SampleAlgebra
-from .assemble import build_rhs
-from .problem import Problem
-from .reference import errors, exact
-from .scene import Scene, load_scene, validate
-from .terms import Derivative, Laplacian
+from .particles import sph
+from .engine.algebra import GalerkinAlgebra, SampleAlgebra
+from .engine.rhs import build_rhs
+from .engine.problem import Problem
+from .methods.reference import errors, exact
+from .scene.loading import Scene, load_scene, validate
+from .contract.terms import Derivative, Laplacian
 
 # ---------------------------------------------------------------------- strategies
 INPUT_FAMILIES = {
@@ -111,7 +111,7 @@ def check_deterministic_reduction(scene, steps: int = 5, rtol: float = 1e-12) ->
     data = copy.deepcopy(scene.data)
     sto = data["stochastic"]
     means = {}
-    from .basis import make_distribution
+    from .stochastic.basis import make_distribution
     for name, table in sto["inputs"].items():
         means[name] = float(np.asarray(make_distribution(f"stochastic.inputs.{name}", table).mom(1)).ravel()[0])
     for group in ("parameters", "initial"):
@@ -239,7 +239,7 @@ def _permuted(c, perm):
 
 def check_exact(scene, mean_tol: float = 1e-3, std_tol: float = 1e-2) -> dict:
     """S-SPH at the scene's order against the operator's exact solution at t_end."""
-    from .solvers import solve
+    from .methods.solvers import solve
     scene = _scene(scene)
     e = errors(solve(scene), exact(scene, last_only=True))
     assert e["mean"] <= mean_tol and e["std"] <= std_tol, (

@@ -7,8 +7,7 @@ With this sign u0 is transported to the left: ``u(x, t) = u0(x + c t)``.
 """
 from pathlib import Path
 
-from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Operator, Param, dx
+from ssph_core import dx, Field, hookimpl, Operator, Param
 
 SCENES = Path(__file__).parent / "scenes"
 

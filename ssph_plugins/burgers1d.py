@@ -36,8 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Operator, Param, dx, laplacian
+from ssph_core import dx, Field, hookimpl, laplacian, Operator, Param
 
 SCENES = Path(__file__).parent / "scenes"
 

@@ -16,8 +16,7 @@ particles (``domain.walls = "dirichlet"``), with any ``[boundary]`` data and
 """
 from pathlib import Path
 
-from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Operator, Param, dx, dy, laplacian
+from ssph_core import dx, dy, Field, hookimpl, laplacian, Operator, Param
 
 SCENES = Path(__file__).parent / "scenes"
 

@@ -1,5 +1,9 @@
-"""The built-in extreme-case suite run by ``ssph extreme`` (see docs/stability.md)."""
-from ssph_core.extreme import Case
+"""The built-in extreme-case suite run by ``ssph extreme`` (see docs/stability.md).
+
+Registered through the ``ssph_extreme_cases`` hook, as a third-party plugin adds its own cases.
+"""
+from ssph_core import ExtremeCase as Case
+from ssph_core import hookimpl
 
 CASES = [
     Case("lognormal speed, large sigma, high order", "advection-lognormal",
@@ -28,3 +32,8 @@ CASES = [
          {"stochastic.fields.nu.variance": 1e-3, "particles.n": [16, 16]},
          "σ = 0.032: ν̄ − 2.33 σ < 0", exact_applies=False),
 ]
+
+
+@hookimpl
+def ssph_extreme_cases():
+    return list(CASES)

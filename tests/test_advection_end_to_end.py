@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core.reference import errors, mc_band
+from ssph_core.methods.reference import errors, mc_band
 
 
 def closed_form(x, t, mu=0.06, sigma=0.1, k=2 * np.pi):
@@ -101,7 +101,7 @@ def test_solution_save_load_roundtrip(small, tmp_path):
 
 
 def test_unstable_run_stops_with_error_not_nans(small, tmp_path):
-    from ssph_core.cli import main
+    from ssph_core.cli.commands import main
     scene = "advection-lognormal"
     code = main(["run", scene, "--quiet", "--set", "time.integrator='heun'", "--set", "particles.n=[128]",
                  "--set", "time.dt=0.01", "--out", str(tmp_path / "o")])
@@ -122,10 +122,10 @@ def test_sparse_grid_collocation_agrees_with_tensor_grid(small):
 def test_single_term_right_hand_side_is_the_galerkin_product(small, order):
     """``u_t = c ∂x u`` with random c: the one-kernel path of build_rhs (P ≤ 8 fused, else the
     general path) gives ``(D U) E[c Φ Φ]`` (Eq. 23) with the scene's SPH gradient D."""
-    from ssph_core.algebra import GalerkinAlgebra
-    from ssph_core.assemble import build_rhs
-    from ssph_core.problem import Problem
-    from ssph_core.terms import Derivative
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.rhs import build_rhs
+    from ssph_core.engine.problem import Problem
+    from ssph_core.contract.terms import Derivative
     problem = Problem(small("advection-gaussian", particles__n=[128]))
     algebra = GalerkinAlgebra(problem, problem.basis(order))
     algebra.compile()
@@ -143,7 +143,7 @@ def test_compare_cli_reports_matched_order_and_median_times(capsys):
     """``ssph compare --json``: errors against the exact solution, the matched order and its ratio;
     short S-SPH solves are repeated and their median is the reported time."""
     import json
-    from ssph_core.cli import main
+    from ssph_core.cli.commands import main
     assert main(["compare", "advection-gaussian", "--samples", "40", "--json",
                  "--set", "particles.n=[64]", "--set", "stochastic.order=3", "--set", "time.t_end=0.1"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from ssph_core.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
+from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
 from ssph_core.errors import SceneError
 
 DISTS = {

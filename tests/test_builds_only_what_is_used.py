@@ -1,7 +1,7 @@
 import ssph_core
-from ssph_core.algebra import GalerkinAlgebra
-from ssph_core.assemble import build_rhs
-from ssph_core.problem import Problem
+from ssph_core.engine.algebra import GalerkinAlgebra
+from ssph_core.engine.rhs import build_rhs
+from ssph_core.engine.problem import Problem
 
 
 def built(scene):

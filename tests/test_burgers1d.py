@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core import sph
-from ssph_core.integrate import heun
-from ssph_core.kernels import BUILTIN_KERNELS
+from ssph_core.particles import sph
+from ssph_core.engine.integrate import heun
+from ssph_core.particles.kernels import BUILTIN_KERNELS
 from ssph_plugins.burgers1d import hopf_lax
 
 DET = {"stochastic.inputs": {}, "particles.n": [128], "time.dt": 2e-3}
@@ -84,7 +84,7 @@ def test_monte_carlo_and_collocation_run_the_same_term_pointwise():
     col = ssph_core.collocation(scene, level=4)
     mc = ssph_core.monte_carlo(scene, samples=300, seed=0)
     assert ssph_core.errors(col, sol)["mean"] < 1e-3
-    band = ssph_core.reference.mc_band(mc, sol)
+    band = ssph_core.methods.reference.mc_band(mc, sol)
     e = ssph_core.errors(mc, sol)
     assert e["mean"] < 3 * band["mean"] and e["std"] < 3 * band["std"]
 
@@ -101,9 +101,9 @@ def test_compare_against_a_monte_carlo_reference_of_the_same_discretisation(caps
     """The scene's compare.reference = "monte-carlo": every error is measured against an independent,
     larger Monte Carlo run (its own band reported), the entropy-solution errors are listed beside."""
     import json
-    from ssph_core.cli import main
-    from ssph_core.compare import REFERENCE_SEED
-    from ssph_core.reference import errors
+    from ssph_core.cli.commands import main
+    from ssph_core.methods.compare import REFERENCE_SEED
+    from ssph_core.methods.reference import errors
     overrides = ["--set", "particles.n=[64]", "--set", "stochastic.order=2", "--set", "time.t_end=0.3"]
     assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--reference-samples", "90", "--json",
                  *overrides]) == 0
@@ -123,7 +123,7 @@ def test_compare_against_a_monte_carlo_reference_of_the_same_discretisation(caps
 
 
 def test_compare_refuses_a_bad_reference_setting():
-    from ssph_core.compare import compare
+    from ssph_core.methods.compare import compare
     from ssph_core.errors import SceneError, SSPHError
     with pytest.raises(SceneError, match="compare.reference"):
         ssph_core.load_scene("burgers1d-random-ic", {"compare.reference": "entropy"})
@@ -137,7 +137,7 @@ def test_compare_refuses_a_bad_reference_setting():
 
 
 def test_the_compare_table_does_not_change_a_checkpoint_fingerprint():
-    from ssph_core.checkpoint import fingerprint
+    from ssph_core.engine.checkpoint import fingerprint
     a = ssph_core.load_scene("burgers1d-random-ic")
     b = ssph_core.load_scene("burgers1d-random-ic", {"compare.reference_samples": 10})
     c = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 4})

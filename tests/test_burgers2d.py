@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core import reference
-from ssph_core.cli import main
-from ssph_core.problem import Problem
+from ssph_core.methods import reference
+from ssph_core.cli.commands import main
+from ssph_core.engine.problem import Problem
 
 
 def small(name, **over):
@@ -39,7 +39,7 @@ def test_ghost_values_extend_bilinear_fields_exactly_edges_and_corners():
 def test_corners_do_not_spoil_the_laplacian():
     """Brookshaw Laplacian of sin πx sin πy (zero on the walls) with ghosts: corners as good as edges."""
     problem = Problem(small("burgers2d-fourier-ic", **{"particles.n": [32, 32]}))
-    from ssph_core.terms import Laplacian
+    from ssph_core.contract.terms import Laplacian
     lap = problem.derivative_matrix(Laplacian(("u",)))
     x = problem.particles.x
     u = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
@@ -86,7 +86,7 @@ def test_wrong_wall_data_is_seen():
     good = reference.errors(ssph_core.solve(scene), reference.exact(scene))
     data = dict(scene.data)
     data["boundary"] = {}
-    bad_scene = ssph_core.scene.validate(data, scene.source)
+    bad_scene = ssph_core.scene.loading.validate(data, scene.source)
     bad = reference.errors(ssph_core.solve(bad_scene), reference.exact(bad_scene))
     assert bad["mean"] > 10 * good["mean"]
 
@@ -118,7 +118,7 @@ def test_resume_reproduces_an_uninterrupted_run(tmp_path):
     scene = small("burgers2d-fourier-ic", **{"time.t_end": 0.03})
     whole = ssph_core.solve(scene)
     # a run that checkpoints every 7 steps, interrupted after step 17 (the checkpoint at 14 stays)
-    from ssph_core import integrate
+    from ssph_core.engine import integrate
     original = integrate._march
 
     def interrupted(*args, **kw):
@@ -167,7 +167,7 @@ def test_full_fourier_model_is_for_monte_carlo():
     mc = ssph_core.monte_carlo(scene, samples=20, batch=20)
     assert np.all(np.isfinite(mc.mean)) and mc.meta["problem"]["kl"]["w"]["modes"] == 81
     # every sample starts at max |u0| = 2 (Eq. 43)
-    from ssph_core.algebra import SampleAlgebra
+    from ssph_core.engine.algebra import SampleAlgebra
     problem = Problem(scene)
     xi = np.random.default_rng(0).standard_normal((7, len(problem.germs)))
     u0 = SampleAlgebra(problem, xi).initial("u")
@@ -177,7 +177,7 @@ def test_full_fourier_model_is_for_monte_carlo():
 
 
 def test_extreme_runner_reports_a_refused_viscosity_instead_of_running():
-    from ssph_core.extreme import Case, run_case
+    from ssph_core.cli.extreme import Case, run_case
     r = run_case(Case("indefinite viscosity", "burgers2d-random-viscosity",
                       {"stochastic.fields.nu.variance": 1e-3, "particles.n": [16, 16]}, "test",
                       exact_applies=False))

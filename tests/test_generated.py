@@ -1,12 +1,12 @@
-"""Triple-product kernels generated for one tensor (ssph_core.generated) against the generic kernel."""
+"""Triple-product kernels generated for one tensor (ssph_core.stochastic.generated) against the generic kernel."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from ssph_core import generated
-from ssph_core.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
+from ssph_core.stochastic import generated
+from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
 from ssph_core.errors import SSPHError
-from ssph_core.products import TripleProduct
+from ssph_core.stochastic.products import TripleProduct
 
 
 def germ(name, dist="Normal"):
@@ -147,9 +147,9 @@ def test_large_bases_keep_the_generic_kernel():
 
 
 def test_policy_follows_the_environment_and_refuses_unknown_values(monkeypatch, small):
-    from ssph_core.algebra import GalerkinAlgebra
-    from ssph_core.problem import Problem
-    from ssph_core.solvers import _scene
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.problem import Problem
+    from ssph_core.methods.solvers import _scene
     scene = small("burgers1d-random-ic")        # a reduced scene: little product work
     problem = Problem(_scene(scene))
     algebra = GalerkinAlgebra(problem, problem.basis(2))
@@ -171,7 +171,7 @@ def test_policy_follows_the_environment_and_refuses_unknown_values(monkeypatch, 
 
 def test_a_solve_with_generated_kernels_equals_the_generic_one(monkeypatch, small, tmp_path):
     """Order 3 Burgers through the shocks: the same statistics to rounding, and the metadata says so."""
-    from ssph_core.solvers import solve
+    from ssph_core.methods.solvers import solve
     scene = small("burgers1d-random-ic")
     monkeypatch.setenv("SSPH_KERNEL_DIR", str(tmp_path))
     monkeypatch.setenv("SSPH_GENERATED_KERNELS", "0")

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ssph_core.errors import StabilityError
-from ssph_core.integrate import BUILTIN_INTEGRATORS, ORDER, integrate, time_grid
+from ssph_core.engine.integrate import BUILTIN_INTEGRATORS, ORDER, integrate, time_grid
 
 
 @pytest.mark.parametrize("name", sorted(BUILTIN_INTEGRATORS))

@@ -11,7 +11,7 @@ import ssph_core
 
 
 def run_and_kill(args, out, wait_for):
-    proc = subprocess.Popen([sys.executable, "-m", "ssph_core.cli", *args, "--quiet", "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "ssph_core.cli.commands", *args, "--quiet", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(wait_for)
     proc.send_signal(signal.SIGTERM)
@@ -36,8 +36,8 @@ def test_sigterm_leaves_a_readable_partial_result(tmp_path, cmd):
 
 
 def test_keyboard_interrupt_in_the_library_carries_the_partial_solution():
-    from ssph_core.hookspecs import hookimpl
-    from ssph_core.integrate import heun
+    from ssph_core import hookimpl
+    from ssph_core.engine.integrate import heun
     calls = {"n": 0}
 
     def interrupting(rhs, t, u, dt):          # a user pressing Ctrl-C during step 200
@@ -46,7 +46,7 @@ def test_keyboard_interrupt_in_the_library_carries_the_partial_solution():
             raise KeyboardInterrupt
         return heun(rhs, t, u, dt)
     mod = type("m", (), {"ssph_integrators": staticmethod(hookimpl(lambda: {"interrupting": interrupting}))})
-    with ssph_core.plugins.activate(mod):
+    with ssph_core.contract.registry.activate(mod):
         scene = ssph_core.load_scene("advection-gaussian", {"particles.n": [64], "stochastic.order": 1,
                                                            "time.dt": 1e-3, "time.snapshots": 5,
                                                            "time.integrator": "interrupting"})

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.integrate import quad
 
-from ssph_core.kernels import BUILTIN_KERNELS
+from ssph_core.particles.kernels import BUILTIN_KERNELS
 
 KERNELS = sorted(BUILTIN_KERNELS)
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from ssph_core import sph
+from ssph_core.particles import sph
 from ssph_core.errors import SceneError
-from ssph_core.kl import COVARIANCES, karhunen_loeve
+from ssph_core.stochastic.kl import COVARIANCES, karhunen_loeve
 
 
 @pytest.mark.parametrize("cov", sorted(COVARIANCES))

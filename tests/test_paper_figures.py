@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core.reference import errors, mc_band
+from ssph_core.methods.reference import errors, mc_band
 
 pytestmark = pytest.mark.slow
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core.cli import main
-from ssph_core.solution import Solution
-from ssph_core.vtk import export_vtk
+from ssph_core.cli.commands import main
+from ssph_core.output.solution import Solution
+from ssph_core.output.vtk import export_vtk
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TINY = {"particles.n": [64], "time.t_end": 0.05, "stochastic.order": 2}
@@ -79,7 +79,7 @@ def read_vtk(path):
 
 
 def test_1d_profiles_with_reference(run1d, tmp_path):
-    from ssph_core.plotting import plot_solution
+    from ssph_core.output.plotting import plot_solution
     sol, ref = run1d
     paths = plot_solution(sol, tmp_path, reference=ref)
     assert paths == [tmp_path / "u_profiles.png"]
@@ -88,7 +88,7 @@ def test_1d_profiles_with_reference(run1d, tmp_path):
 
 
 def test_2d_contours_default_and_requested_times(tmp_path):
-    from ssph_core.plotting import plot_solution
+    from ssph_core.output.plotting import plot_solution
     sol = lattice2d()
     paths = plot_solution(sol, tmp_path)
     assert sorted(p.name for p in paths) == sorted(f"{f}_t{t:.3f}.png" for f in ("u", "v") for t in (0, .25, .5))
@@ -101,7 +101,7 @@ def test_2d_contours_default_and_requested_times(tmp_path):
 
 
 def test_2d_shuffled_and_scattered_points(tmp_path):
-    from ssph_core.plotting import plot_solution
+    from ssph_core.output.plotting import plot_solution
     shuffled = plot_solution(lattice2d(shuffle=True), tmp_path / "a", times=[0.5], fields=["u"])
     assert_png(shuffled[0])
     rng = np.random.default_rng(1)
@@ -116,7 +116,7 @@ def test_2d_shuffled_and_scattered_points(tmp_path):
 
 
 def test_plot_errors(tmp_path, monkeypatch):
-    from ssph_core.plotting import plot_solution
+    from ssph_core.output.plotting import plot_solution
     sol = lattice2d()
     with pytest.raises(ssph_core.SSPHError, match="no field 'w'.*u, v"):
         plot_solution(sol, tmp_path, fields=["w"])
@@ -204,7 +204,7 @@ def test_cli_missing_run_dir_and_bad_field(tmp_path, capsys):
     lattice2d().save(tmp_path / "two")
     assert main(["plot", str(tmp_path / "two"), "--field", "w"]) == 2
     assert "no field 'w'" in capsys.readouterr().err
-    proc = subprocess.run([sys.executable, "-m", "ssph_core.cli", "plot", str(tmp_path / "nope")],
+    proc = subprocess.run([sys.executable, "-m", "ssph_core.cli.commands", "plot", str(tmp_path / "nope")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "no solution.npz" in proc.stderr
 

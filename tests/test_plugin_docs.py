@@ -2,7 +2,7 @@ import inspect
 import re
 from pathlib import Path
 
-from ssph_core import hookspecs
+from ssph_core.contract import hookspecs
 
 DOC = (Path(__file__).parents[1] / "docs" / "plugins.md").read_text()
 

@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core import plugins
+from ssph_core.contract import registry as plugins
 from ssph_core.errors import PluginError
-from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Operator, Param
+from ssph_core import Field, hookimpl, Operator, Param
 
 
 class Decay(Operator):
@@ -51,7 +50,7 @@ def run_decay(tmp_path):
     ref = ssph_core.exact(s)
     e = ssph_core.errors(sol, ref)
     assert e["mean"] < 1e-4 and e["std"] < 1e-3     # Heun at dt = 0.01: O(dt²) in time
-    p = ssph_core.problem.Problem(s)
+    p = ssph_core.engine.problem.Problem(s)
     assert p.germs[0].family == "Legendre"
 
 
@@ -70,7 +69,7 @@ def test_duplicate_operator_names_are_an_error_naming_both():
 
 
 def test_a_third_party_basis_is_used_by_name():
-    from ssph_core.basis import Germ
+    from ssph_core.stochastic.basis import Germ
     import chaospy
     calls = []
 
@@ -90,15 +89,15 @@ def test_a_third_party_basis_is_used_by_name():
 
 
 def test_list_shows_origins(capsys):
-    from ssph_core.cli import main
+    from ssph_core.cli.commands import main
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "advection" in out and "built-in ssph_plugins.advection" in out and "advection-random-field" in out
 
 
 def test_third_party_kernel_integrator_and_scene_hooks(tmp_path):
-    from ssph_core.integrate import heun
-    from ssph_core.kernels import Kernel, WENDLAND_C2
+    from ssph_core.engine.integrate import heun
+    from ssph_core.particles.kernels import Kernel, WENDLAND_C2
     calls = []
 
     def counting_heun(rhs, t, u, dt):
@@ -106,7 +105,7 @@ def test_third_party_kernel_integrator_and_scene_hooks(tmp_path):
         return heun(rhs, t, u, dt)
     wide = Kernel("my_kernel", WENDLAND_C2.support, WENDLAND_C2.shape, WENDLAND_C2.dshape, WENDLAND_C2.sigma)
     scene = tmp_path / "mine.toml"
-    scene.write_text(open(ssph_core.plugins.registry().entries["scenes"]["advection-gaussian"].obj).read()
+    scene.write_text(open(ssph_core.contract.registry.registry().entries["scenes"]["advection-gaussian"].obj).read()
                      .replace('name = "advection-gaussian"', 'name = "mine"'))
     mod = third_party(ssph_kernels=lambda: [wide], ssph_integrators=lambda: {"counting": counting_heun},
                       ssph_scenes=lambda: {"mine": str(scene)})
@@ -116,6 +115,27 @@ def test_third_party_kernel_integrator_and_scene_hooks(tmp_path):
                                           "particles.n": [64], "time.dt": 0.05, "stochastic.order": 1})
         sol = ssph_core.solve(s)
     assert len(calls) == 10 and np.all(np.isfinite(sol.mean))
+
+
+def test_a_third_party_extreme_case_is_run_by_ssph_extreme(capsys):
+    from ssph_core.cli.commands import main
+    case = ssph_core.ExtremeCase("my tiny case", "advection-gaussian",
+                                 {"particles.n": [32], "stochastic.order": 1, "time.t_end": 0.01}, "mine")
+    mod = third_party(ssph_extreme_cases=lambda: [case])
+    with plugins.activate(mod) as reg:
+        assert reg.entries["extreme_cases"]["my tiny case"].origin.startswith("inline plugin")
+        builtin = [name for name, e in reg.entries["extreme_cases"].items() if e.origin.startswith("built-in")]
+        assert len(builtin) >= 10
+        from ssph_core.cli.extreme import run_case
+        row = run_case(reg.entries["extreme_cases"]["my tiny case"].obj, bisect=False)
+    assert row["outcome"].startswith("stable") and row["error_mean"] < 1e-2
+
+
+def test_two_extreme_cases_of_one_name_are_an_error():
+    case = ssph_core.ExtremeCase("high order q = 10", "advection-gaussian")
+    with pytest.raises(PluginError, match="registered twice"):
+        with plugins.activate(third_party(ssph_extreme_cases=lambda: [case])):
+            pass
 
 
 def fake_entry_points(monkeypatch, *eps):
@@ -158,7 +178,7 @@ def test_hook_with_wrong_arguments_names_the_plugin():
 
 def test_an_entry_point_with_a_misspelt_hook_is_skipped_with_a_message(monkeypatch, tmp_path):
     (tmp_path / "ssph_typo_plugin.py").write_text(
-        "from ssph_core.hookspecs import hookimpl\n\n@hookimpl\ndef ssph_operater():\n    return []\n")
+        "from ssph_core import hookimpl\n\n@hookimpl\ndef ssph_operater():\n    return []\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     fake_entry_points(monkeypatch, ("typo", "ssph_typo_plugin"))
     monkeypatch.delenv("SSPH_STRICT_PLUGINS", raising=False)

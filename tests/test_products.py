@@ -4,8 +4,8 @@ import sys
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from ssph_core.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
-from ssph_core.products import TripleProduct
+from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
+from ssph_core.stochastic.products import TripleProduct
 
 
 def normal(name):
@@ -27,7 +27,7 @@ def test_galerkin_product_is_the_projection_of_the_pointwise_product(p, q, seed)
 
 
 def test_numba_kernel_is_cached_on_disk():
-    code = ("from ssph_core.products import TripleProduct, _galerkin_product\n"
+    code = ("from ssph_core.stochastic.products import TripleProduct, _galerkin_product\n"
             "import numpy as np\n"
             "TripleProduct(np.array([0]), np.array([0]), np.array([0]), np.array([1.0]), 1).compile()\n"
             "print(sum(_galerkin_product.stats.cache_hits.values()))\n")
@@ -64,7 +64,7 @@ def test_fused_sums_refuse_mismatched_operands():
 @settings(max_examples=8, deadline=None)
 @given(n=st.sampled_from([3, 64, 200]), modes=st.integers(1, 4), seed=st.integers(0, 1000))
 def test_blocked_field_coupling_equals_the_row_by_row_form(n, modes, seed):
-    from ssph_core.products import FieldCoupling
+    from ssph_core.stochastic.products import FieldCoupling
     b = PolynomialBasis([normal(f"g{i}") for i in range(modes)], multi_indices(modes, 2))
     rng = np.random.default_rng(seed)
     couplings = [b.linear_coupling(d) for d in range(modes)]

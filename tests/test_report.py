@@ -2,7 +2,7 @@ import csv
 
 import pytest
 
-from ssph_core.cli import main
+from ssph_core.cli.commands import main
 
 TINY = ["--set", "particles.n=[32]", "--set", "time.dt=0.01", "--set", "time.t_end=0.2"]
 

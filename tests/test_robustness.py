@@ -7,10 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import ssph_core
-from ssph_core import resources
+from ssph_core.engine import resources
 from ssph_core.errors import SceneError, SSPHError
-from ssph_core.plugins import registry
-from ssph_core.scene import validate
+from ssph_core.contract.registry import registry
+from ssph_core.scene.loading import validate
 
 SCENES = {name: tomllib.loads(Path(e.obj).read_text()) for name, e in registry().entries["scenes"].items()
           if not name.startswith("heat")}

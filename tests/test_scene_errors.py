@@ -4,7 +4,7 @@ import sys
 import pytest
 
 import ssph_core
-from ssph_core.cli import main
+from ssph_core.cli.commands import main
 from ssph_core.errors import SceneError
 
 BAD = {
@@ -45,7 +45,7 @@ def test_cli_subprocess_no_traceback(tmp_path):
     bad.write_text('name = "x"\noperator = "advection"\n[domain]\nlower = [0.0]\nupper = [1.0]\n'
                    'periodic = [true]\n[particles]\nn = [32]\nh_factor = -1.0\n[time]\ndt = 0.01\nt_end = 0.1\n'
                    '[stochastic]\norder = 1\n[initial]\nu = "sin(2*pi*x)"\n[parameters]\nc = 1.0\n')
-    proc = subprocess.run([sys.executable, "-m", "ssph_core.cli", "run", str(bad)], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "ssph_core.cli.commands", "run", str(bad)], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "particles.h_factor" in proc.stderr and "Traceback" not in proc.stderr
 

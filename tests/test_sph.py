@@ -1,8 +1,8 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from ssph_core import sph
-from ssph_core.kernels import BUILTIN_KERNELS
+from ssph_core.particles import sph
+from ssph_core.particles.kernels import BUILTIN_KERNELS
 
 
 def jittered(dim, n, jitter, seed, periodic):

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 import ssph_core
-from ssph_core.assemble import build_rhs
-from ssph_core.algebra import GalerkinAlgebra
-from ssph_core.integrate import heun, strang_split
-from ssph_core.problem import Problem
+from ssph_core.engine.rhs import build_rhs
+from ssph_core.engine.algebra import GalerkinAlgebra
+from ssph_core.engine.integrate import heun, strang_split
+from ssph_core.engine.problem import Problem
 
 STIFF = {"stochastic.order": 1, "parameters.nu_linear": 1.0, "particles.n": [64], "time.t_end": 0.02}
 

@@ -1,11 +1,11 @@
-"""The numba sparse × dense products (ssph_core.spmm) against scipy."""
+"""The numba sparse × dense products (ssph_core.particles.spmm) against scipy."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings, strategies as st
 
-from ssph_core import spmm
-from ssph_core.spmm import FusedOperator, SparseOperator, apply_many
+from ssph_core.particles import spmm
+from ssph_core.particles.spmm import FusedOperator, SparseOperator, apply_many
 
 
 def random_csr(rng, n, m, density, empty_rows=0.0, canonical=True):

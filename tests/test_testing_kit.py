@@ -3,10 +3,10 @@ import pytest
 from hypothesis import given, settings
 
 import ssph_core
-from ssph_core import plugins, testing
-from ssph_core.basis import make_distribution
-from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Param, dx
+from ssph_core.contract import registry as plugins
+from ssph_core import testing
+from ssph_core.stochastic.basis import make_distribution
+from ssph_core import dx, Field, hookimpl, Param
 from ssph_plugins.advection import Advection
 
 SMALL = {"particles.n": [64], "time.dt": 4e-3, "stochastic.order": 3}
@@ -71,7 +71,7 @@ def test_particle_set_strategy(p):
 
 def test_coefficient_field_strategy_decays_with_degree():
     from hypothesis import given as given_
-    from ssph_core.basis import PolynomialBasis, askey_germ, multi_indices
+    from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, multi_indices
     germ = askey_germ("a", make_distribution("a", {"dist": "Uniform", "lower": 0.0, "upper": 1.0}),
                       {"lower": 0.0, "upper": 1.0})
     basis = PolynomialBasis([germ], multi_indices(1, 4))

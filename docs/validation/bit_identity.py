@@ -23,7 +23,10 @@ from pathlib import Path
 import numpy as np
 
 import ssph_core
-from ssph_core.plugins import registry
+try:                                   # the layout after the redesign, and before it
+    from ssph_core.contract.registry import registry
+except ImportError:
+    from ssph_core.plugins import registry
 
 SMALL = {1: {"particles.n": [48]}, 2: {"particles.n": [10, 10]}}
 STEPS = 12

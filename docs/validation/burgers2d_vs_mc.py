@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 import ssph_core
-from ssph_core.reference import errors, mc_band
+from ssph_core.methods.reference import errors, mc_band
 
 
 def peak_mib():

@@ -12,8 +12,8 @@ import copy
 import math
 
 import ssph_core
-from ssph_core import reference
-from ssph_core.scene import validate
+from ssph_core.methods import reference
+from ssph_core.scene.loading import validate
 
 
 def deterministic(scene):

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssph_core.hookspecs import hookimpl
-from ssph_core.terms import Field, Operator, Param, laplacian
+from ssph_core import Field, hookimpl, laplacian, Operator, Param
 
 
 class Heat(Operator):

@@ -1,6 +1,6 @@
 """The example plugin's own tests, written with ssph's testing kit."""
 from ssph_core import testing
-from ssph_core.plugins import registry
+from ssph_core.contract.registry import registry
 
 
 def test_registered_through_the_entry_point():

@@ -1,0 +1,372 @@
+"""The ``ssph`` command: list, run, mc, compare, stability, report, plot, export, bench.
+
+Errors the user can cause are printed as one line, ``ssph: error: ...``,
+without a traceback, and the exit code is 2 (1 for an unstable run).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..errors import Interrupted, SSPHError, StabilityError
+
+
+def _overrides(pairs) -> dict:
+    from ..scene.loading import parse_value
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise SSPHError(f"--set {item!r}: expected KEY=VALUE, e.g. --set stochastic.order=3")
+        key, value = item.split("=", 1)
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _load(args):
+    from ..scene.loading import load_scene
+    return load_scene(args.scene, _overrides(args.set))
+
+
+def _kl_lines(sol) -> list[str]:
+    return [f"KL field {name}: {info['modes']} modes capture {100 * info['captured_energy']:.2f} % of the variance"
+            for name, info in sol.meta.get("problem", {}).get("kl", {}).items()]
+
+
+def cmd_list(args) -> int:
+    from ..contract.registry import registry
+    reg = registry()
+    for kind in reg.KINDS:
+        print(f"{kind}:")
+        for name, entry in sorted(reg.entries[kind].items()):
+            desc = getattr(entry.obj, "description", "") if kind == "operators" else ""
+            print(f"  {name:<28} {entry.origin}" + (f"  — {desc}" if desc else ""))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from ..methods.compare import _try_exact
+    from ..methods.reference import errors
+    from ..methods.solvers import solve
+    if args.plot:
+        if not args.out:
+            raise SSPHError("--plot writes the pictures to OUT/plots: give --out OUT as well")
+        from ..output.plotting import require_matplotlib
+        require_matplotlib()                       # fail now, not after the run
+    scene = _load(args)
+    if args.resume and not args.out:
+        raise SSPHError("--resume continues from OUT/checkpoint.npz: give --out OUT as well")
+    sol = solve(scene, progress=not args.quiet, checkpoint_dir=args.out, checkpoint_every=args.checkpoint_every,
+                resume=args.resume)
+    t = sol.timings
+    print(f"{scene.name}: S-SPH, order {sol.meta['order']}, P = {sol.meta['basis_size']} basis functions, "
+          f"{sol.x.shape[0]} particles, t_end = {sol.t[-1]:g}")
+    print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
+          f"total {t['total_s']:.3f} s; peak memory {_peak_memory_mib():.0f} MiB")
+    stepping = sol.meta.get("time_stepping", {})
+    if stepping.get("substeps", 1) > 1 or stepping.get("splitting"):
+        print(f"time stepping: {stepping['reason']}")
+    if "stability" in sol.meta:
+        st_ = sol.meta["stability"]
+        print(f"time.dt = auto: predicted stable limit {st_['dt_max']:.4g}, used {st_['dt_used']:.4g} "
+              f"({st_['integrator']})")
+    for line in _kl_lines(sol):
+        print(line)
+    ref = _try_exact(scene)
+    if ref is not None:
+        e = errors(sol, ref)
+        print(f"relative L2 error vs exact at t = {sol.t[-1]:g}: mean {e['mean']:.3e}, std {e['std']:.3e}")
+    if args.out:
+        sol.save(args.out)
+        print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+        from pathlib import Path
+        from ..engine.checkpoint import FILE
+        (Path(args.out) / FILE).unlink(missing_ok=True)      # the run is complete: its checkpoint is spent
+        if args.plot:
+            from ..output.plotting import plot_solution
+            for path in plot_solution(sol, Path(args.out) / "plots"):
+                print(f"wrote {path}")
+    return 0
+
+
+def _peak_memory_mib() -> float:
+    """Peak resident memory of this process (ru_maxrss, KiB on Linux)."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _executor(workers: int, scheduler: str | None = None):
+    """The executor for Monte Carlo batches.
+
+    ``--scheduler ADDRESS`` (a running dask.distributed scheduler, the
+    ``dask`` extra) gives that cluster's ``concurrent.futures`` executor;
+    ``--workers N`` (N > 1) a local process pool; otherwise None (in-process).
+    """
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise SSPHError("--scheduler needs dask.distributed: pip install 'ssph[dask]'") from None
+        return Client(scheduler).get_executor()
+    if workers is None or workers <= 1:
+        return None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+
+
+def _shutdown(pool) -> None:
+    """Shut down a pool made by :func:`_executor` (a dask client executor is left to its cluster)."""
+    if pool is not None and hasattr(pool, "_max_workers"):
+        pool.shutdown(cancel_futures=True)
+
+
+def cmd_mc(args) -> int:
+    from ..methods.solvers import monte_carlo
+    scene = _load(args)
+    pool = _executor(args.workers, args.scheduler)
+    try:
+        sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch,
+                          progress=not args.quiet, executor=pool)
+    finally:
+        _shutdown(pool)
+    t = sol.timings
+    print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s, "
+          f"total {t['total_s']:.3f} s")
+    for line in _kl_lines(sol):
+        print(line)
+    print(f"max standard error at t = {sol.t[-1]:g}: mean {sol.mean_se[-1].max():.3e}, std {sol.std_se[-1].max():.3e}")
+    if args.out:
+        sol.save(args.out)
+        print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from ..methods.compare import compare
+    scene = _load(args)
+    out = compare(scene, args.samples, args.seed, reference=args.reference,
+                  reference_samples=args.reference_samples, workers=args.workers)
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+        return 0
+    print(f"{out['scene']}: reference = {out['reference']}")
+    if "reference_band" in out:
+        print(f"  reference's own standard-error band: mean {out['reference_band']['mean']:.3e}, "
+              f"std {out['reference_band']['std']:.3e}")
+    for key in ("ssph", "monte_carlo", "collocation"):
+        d = out[key]
+        errs = f"mean {d['error_mean']:.3e}, std {d['error_std']:.3e}" if "error_mean" in d else "(reference)"
+        print(f"  {key:<12} solve {d['solve_s']:9.4f} s   error {errs}")
+    print(f"  MC standard-error band: mean {out['monte_carlo']['band_mean']:.3e}, std {out['monte_carlo']['band_std']:.3e}")
+    v = out["ssph_vs_mc"]
+    print(f"  S-SPH vs MC: mean {v['mean']:.3e} (band {v['band_mean']:.3e}), std {v['std']:.3e} (band {v['band_std']:.3e})")
+    print(f"  solve-time ratio MC / S-SPH (order {out['ssph']['order']}): {out['ratio_mc_over_ssph']:.1f}x")
+    if "exact_errors" in out:
+        e = out["exact_errors"]
+        rows = [f"MC {e['monte_carlo']['mean']:.3e}/{e['monte_carlo']['std']:.3e}"] + \
+            [f"order {k.rsplit('_', 1)[1]} {v['mean']:.3e}/{v['std']:.3e}" for k, v in e.items()
+             if k.startswith("ssph_order_")]
+        print(f"  against the exact solution too (mean/std): {', '.join(rows)}")
+    if out.get("matched"):
+        m = out["matched"]
+        print(f"  matched accuracy: order {m['order']} (mean {m['error_mean']:.3e}, std {m['error_std']:.3e}), "
+              f"ratio {m['ratio_mc_over_ssph']:.1f}x")
+    elif "matched" in out:
+        print("  matched accuracy: no order of the sweep is no worse than Monte Carlo in both mean and std")
+    return 0
+
+
+def cmd_stability(args) -> int:
+    from ..engine.stability import stability_report
+    scene = _load(args)
+    r = stability_report(scene)
+    if args.json:
+        print(json.dumps(r, indent=2, default=float))
+        return 0
+    lam = complex(*r["largest_eigenvalue"])
+    print(f"{r['scene']}: {r['integrator']} integrator, P = {r['basis_size']}")
+    for name, v in r["coupling_speeds"].items():
+        print(f"  coupling E[{name} Φ_i Φ_l]: eigenvalues in [{v['min']:.4g}, {v['max']:.4g}]")
+    print(f"  largest Jacobian eigenvalue |λ| = {abs(lam):.4g} ({lam.real:.4g} {lam.imag:+.4g}i)")
+    print(f"  predicted largest stable dt (growth ≤ {r['growth_allowed']:g} over the run): {r['dt_max']:.4g}")
+    if r["stable_at_scene_dt"] is None:
+        print(f"  time.dt = auto → {0.8 * r['dt_max']:.4g}")
+    else:
+        verdict = "stable" if r["stable_at_scene_dt"] else "UNSTABLE: lower time.dt or use time.dt = 'auto'"
+        print(f"  scene dt = {r['dt_scene']:g}: {verdict}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from pathlib import Path
+    from ..methods.report import sweep, write
+    pool = _executor(args.workers, args.scheduler)
+    results = {}
+    try:
+        for name in args.scenes:
+            rows, ref = sweep(name, quick=args.quick, overrides=_overrides(args.set), executor=pool)
+            results[rows[0].scene if rows else name] = (rows, ref)
+            print(f"{name}: {len(rows)} runs, reference = {ref}")
+    finally:
+        _shutdown(pool)
+    for path in write(Path(args.out), results):
+        print(f"wrote {path}")
+    return 0
+
+
+def _load_run(path: str):
+    """The Solution saved in a run directory (``--out`` of run / mc), or an SSPHError saying what is missing."""
+    import zipfile
+    from pathlib import Path
+    from ..output.solution import Solution
+    p = Path(path)
+    npz = p if p.is_file() else p / "solution.npz"
+    if not npz.is_file():
+        raise SSPHError(f"{path}: no run here (no solution.npz); write one with `ssph run SCENE --out DIR`")
+    try:
+        return Solution.load(p)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise SSPHError(f"{npz}: cannot read the saved run ({exc})") from None
+
+
+def cmd_plot(args) -> int:
+    from pathlib import Path
+    from ..output.plotting import plot_solution
+    sol = _load_run(args.run_dir)
+    ref = _load_run(args.reference) if args.reference else None
+    out = Path(args.out) if args.out else Path(args.run_dir) / "plots"
+    for path in plot_solution(sol, out, times=args.times, fields=args.field, reference=ref):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from pathlib import Path
+    from ..output.vtk import export_vtk
+    sol = _load_run(args.run_dir)
+    out = Path(args.out) if args.out else Path(args.run_dir) / "vtk"
+    written = export_vtk(sol, out)
+    print(f"wrote {len(written) - 1} VTK files and {written[-1]} (open it in ParaView)")
+    return 0
+
+
+def cmd_extreme(args) -> int:
+    from .extreme import main as extreme
+    return extreme(bisect=not args.no_bisect)
+
+
+def cmd_bench(args) -> int:
+    from .bench import main as bench
+    return bench()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ssph", description="Stochastic SPH: intrusive polynomial chaos on SPH operators")
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
+    sub.add_parser("bench", help="Galerkin product kernel throughput next to numpy's dgemm rate")
+    ex = sub.add_parser("extreme", help="the extreme-case suite: predicted vs observed stable dt, outcome, error")
+    ex.add_argument("--no-bisect", action="store_true", help="skip the observed-dt bisection (faster)")
+    rp = sub.add_parser("report", help="error against run time: S-SPH orders, MC sample counts, collocation levels")
+    rp.add_argument("scenes", nargs="+", metavar="SCENE")
+    rp.add_argument("--out", required=True, metavar="DIR", help="write DIR/report.csv, report.md, error_vs_time.png")
+    rp.add_argument("--quick", action="store_true", help="a reduced sweep (about a minute for the 1-D scenes)")
+    rp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override scene keys (all scenes)")
+    rp.add_argument("--workers", type=int, default=1, help="local worker processes for Monte Carlo batches")
+    rp.add_argument("--scheduler", metavar="ADDRESS", help="run Monte Carlo batches on a dask.distributed cluster")
+
+    pl = sub.add_parser("plot", help="PNG plots of a saved run: 1-D profiles, 2-D mean/std contours")
+    pl.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
+    pl.add_argument("--times", nargs="+", action="extend", type=float, metavar="T",
+                    help="snapshot times to draw (nearest stored snapshot; default first, middle, last)")
+    pl.add_argument("--field", nargs="+", action="extend", metavar="F", help="fields to draw (default all)")
+    pl.add_argument("--reference", metavar="RUN_DIR2", help="a second saved run (e.g. Monte Carlo) drawn alongside")
+    pl.add_argument("--out", metavar="DIR", help="where the PNGs go (default RUN_DIR/plots)")
+    xp = sub.add_parser("export", help="export a saved run for ParaView (legacy VTK files + .vtk.series)")
+    xp.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
+    xp.add_argument("--format", choices=["vtk"], default="vtk", help="output format (vtk)")
+    xp.add_argument("--out", metavar="DIR", help="where the files go (default RUN_DIR/vtk)")
+
+    def scene_cmd(name, help):
+        c = sub.add_parser(name, help=help)
+        c.add_argument("scene", help="a built-in scene name or a path to a TOML scene file")
+        c.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a dotted scene key, e.g. --set stochastic.order=3 (repeatable)")
+        return c
+
+    r = scene_cmd("run", "intrusive S-SPH run")
+    r.add_argument("--out", metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--plot", action="store_true", help="after saving, write PNG plots to OUT/plots (needs --out)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.npz (written during runs with --out) where it exists")
+    r.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+                   help="with --out, write OUT/checkpoint.npz atomically this often (default 30 s)")
+    m = scene_cmd("mc", "Monte Carlo run through the same engine")
+    m.add_argument("--samples", type=int, required=True)
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--batch", type=int, default=1000, help="samples per batch")
+    m.add_argument("--workers", type=int, default=1, help="local worker processes for the batches")
+    m.add_argument("--scheduler", metavar="ADDRESS", help="run the batches on a dask.distributed cluster")
+    m.add_argument("--out", metavar="DIR")
+    m.add_argument("--quiet", action="store_true")
+    st_ = scene_cmd("stability", "predicted largest stable time step vs the scene's")
+    st_.add_argument("--json", action="store_true")
+    c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
+    c.add_argument("--samples", type=int, required=True)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--reference", choices=("exact", "monte-carlo"), default=None,
+                   help="what errors are measured against (default: the scene's compare.reference)")
+    c.add_argument("--reference-samples", type=int, default=None, metavar="N",
+                   help="samples of a monte-carlo reference (default: the scene's compare.reference_samples)")
+    c.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="processes for the reference Monte Carlo run (the timed runs stay in this process)")
+    c.add_argument("--json", action="store_true", help="print the figures as JSON")
+    return p
+
+
+def _on_sigterm(signum, frame):
+    raise KeyboardInterrupt("SIGTERM")
+
+
+def main(argv=None) -> int:
+    import signal
+    import warnings
+    warnings.formatwarning = lambda message, *a, **k: f"{message}\n"
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
+               "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,
+               "extreme": cmd_extreme, "plot": cmd_plot, "export": cmd_export}[args.command]
+    try:
+        return handler(args)
+    except Interrupted as exc:
+        out = getattr(args, "out", None)
+        if exc.partial is not None and out:
+            exc.partial.save(out)
+            resume = " (continue with the same command and --resume)" if args.command == "run" else ""
+            print(f"ssph: {exc}; wrote the completed part to {out} (meta.json: partial){resume}", file=sys.stderr)
+        else:
+            print(f"ssph: {exc}; nothing complete to write", file=sys.stderr)
+        return 130
+    except StabilityError as exc:
+        print(f"ssph: error: {exc}", file=sys.stderr)
+        return 1
+    except SSPHError as exc:
+        print(f"ssph: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ssph: interrupted before the run started; nothing written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""The plugin manager: hook specs first, then built-ins, then entry points.
+
+Built-in plugins (``ssph_plugins.*`` and the core's own kernels, bases and
+integrators) are registered exactly like third-party ones; third-party
+packages register modules under the entry-point group ``ssph``.  A third-party
+plugin that fails to import, has a misspelt ``ssph_*`` hook or a hook with
+wrong arguments is reported (a warning naming it) and unregistered while the
+rest load; ``SSPH_STRICT_PLUGINS=1`` makes that a PluginError.  After loading,
+``check_pending()`` makes the same mistakes in built-in or inline plugins
+fatal.  ``SSPH_DISABLE_PLUGINS=a,b`` blocks plugins by entry-point name.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import warnings
+from dataclasses import dataclass
+from contextlib import contextmanager
+from functools import lru_cache
+
+import pluggy
+
+from . import hookspecs
+from ..errors import PluginError
+
+BUILTIN_MODULES = (
+    "ssph_core.builtins",
+    "ssph_plugins.advection",
+    "ssph_plugins.burgers1d",
+    "ssph_plugins.burgers2d",
+    "ssph_plugins.extreme_cases",
+)
+
+
+ORIGINS: dict[str, str] = {}
+"""Where each entry-point plugin came from, by plugin name."""
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A registered thing and the plugin that registered it."""
+    name: str
+    obj: object
+    origin: str
+
+
+class Registry:
+    """What all plugins registered, by kind, with each entry's origin."""
+
+    KINDS = ("operators", "bases", "kernels", "integrators", "scenes", "extreme_cases")
+
+    def __init__(self, pm: pluggy.PluginManager):
+        self.pm = pm
+        self.entries: dict[str, dict[str, Entry]] = {k: {} for k in self.KINDS}
+        for kind in self.KINDS:
+            hook = getattr(pm.hook, f"ssph_{kind}")
+            for impl in hook.get_hookimpls():
+                origin = self.origin(impl.plugin_name)
+                try:
+                    result = impl.function()
+                except Exception as exc:
+                    raise PluginError(f"plugin {origin}: hook ssph_{kind} raised {exc!r}") from exc
+                for name, obj in self._named(kind, result, origin):
+                    if name in self.entries[kind]:
+                        other = self.entries[kind][name].origin
+                        raise PluginError(f"{kind[:-1]} {name!r} is registered twice: by {other} and by {origin}; "
+                                          f"disable one with SSPH_DISABLE_PLUGINS")
+                    self.entries[kind][name] = Entry(name, obj, origin)
+
+    def origin(self, plugin_name: str) -> str:
+        return ORIGINS.get(plugin_name, f"built-in {plugin_name}")
+
+    @staticmethod
+    def _named(kind, result, origin):
+        if result is None:
+            return []
+        if kind in ("operators", "kernels", "extreme_cases"):
+            items = []
+            for obj in result:
+                name = getattr(obj, "name", None)
+                if not isinstance(name, str):
+                    raise PluginError(f"plugin {origin}: ssph_{kind} returned {obj!r} without a string 'name'")
+                items.append((name, obj))
+            return items
+        if not isinstance(result, dict):
+            raise PluginError(f"plugin {origin}: ssph_{kind} must return a dict, got {type(result).__name__}")
+        return list(result.items())
+
+    def get(self, kind: str, name: str, key: str):
+        """Look up ``name``; unknown names raise a SceneError naming ``key`` and the choices."""
+        from ..errors import SceneError
+        entries = self.entries[kind]
+        if name not in entries:
+            import difflib
+            near = difflib.get_close_matches(str(name), entries, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise SceneError(f"{key} = {name!r}: unknown {kind[:-1]}{hint}; allowed: {', '.join(sorted(entries))}")
+        return entries[name].obj
+
+
+def make_plugin_manager(extra_plugins=(), load_entry_points: bool = True,
+                        strict: bool | None = None) -> pluggy.PluginManager:
+    """Create a PluginManager with the specs, the built-ins and the entry points."""
+    strict = os.environ.get("SSPH_STRICT_PLUGINS", "") not in ("", "0") if strict is None else strict
+    pm = pluggy.PluginManager("ssph")
+    pm.add_hookspecs(hookspecs)
+    for modname in BUILTIN_MODULES:
+        pm.register(importlib.import_module(modname), name=modname)
+    for plugin in extra_plugins:
+        name = getattr(plugin, "__name__", None) or repr(plugin)
+        try:
+            pm.register(plugin, name=name)
+        except pluggy.PluginValidationError as exc:
+            raise PluginError(f"plugin {name!r}: {exc}") from exc
+        ORIGINS.setdefault(name, f"inline plugin {name}")
+    if load_entry_points:
+        for name in os.environ.get("SSPH_DISABLE_PLUGINS", "").split(","):
+            if name.strip():
+                pm.set_blocked(name.strip())
+        _load_entry_points(pm, strict)
+    try:
+        pm.check_pending()
+    except pluggy.PluginValidationError as exc:
+        name = pm.get_name(exc.plugin) or repr(exc.plugin)
+        raise PluginError(f"plugin {name!r}: {exc}; hooks must be named "
+                          f"{', '.join(n for n in dir(hookspecs) if n.startswith('ssph_'))}") from exc
+    return pm
+
+
+def _load_entry_points(pm: pluggy.PluginManager, strict: bool) -> None:
+    from importlib.metadata import entry_points
+    for ep in entry_points(group="ssph"):
+        if pm.get_plugin(ep.name) is not None or pm.is_blocked(ep.name):
+            continue
+        try:
+            plugin = ep.load()
+        except Exception as exc:
+            if strict:
+                raise PluginError(f"plugin {ep.name!r} ({ep.value}) failed to import: {exc!r}") from exc
+            warnings.warn(f"ssph: skipping plugin {ep.name!r} ({ep.value}): import failed: {exc!r}", stacklevel=2)
+            continue
+        if pm.is_registered(plugin):      # the same module under another entry-point name
+            continue
+        try:
+            pm.register(plugin, name=ep.name)
+            unknown = [h.name for h in pm.get_hookcallers(plugin) or [] if not h.has_spec()]
+            if unknown:
+                raise pluggy.PluginValidationError(plugin, f"unknown hook(s) {', '.join(unknown)}")
+        except pluggy.PluginValidationError as exc:
+            if pm.is_registered(plugin):
+                pm.unregister(plugin)
+            message = (f"plugin {ep.name!r} ({ep.value}): {exc}; hooks must be named "
+                       f"{', '.join(n for n in dir(hookspecs) if n.startswith('ssph_'))}")
+            if strict:
+                raise PluginError(message) from exc
+            warnings.warn(f"ssph: skipping {message}", stacklevel=2)
+            continue
+        dist = f"{ep.dist.name} {ep.dist.version}" if ep.dist is not None else "unknown distribution"
+        ORIGINS[ep.name] = f"{dist} (entry point {ep.name} = {ep.value})"
+
+
+_ACTIVE: list[Registry] = []
+
+
+@lru_cache(maxsize=1)
+def _default_registry() -> Registry:
+    return Registry(make_plugin_manager())
+
+
+def registry() -> Registry:
+    """The registry in use: the innermost :func:`activate`d one, else the process-wide default."""
+    return _ACTIVE[-1] if _ACTIVE else _default_registry()
+
+
+@contextmanager
+def activate(*extra_plugins, load_entry_points: bool = False):
+    """Run with a registry that also holds ``extra_plugins`` (for plugin authors' tests)::
+
+        with ssph_core.contract.registry.activate(my_plugin_module):
+            sol = ssph_core.solve(ssph_core.load_scene("my-scene.toml"))
+    """
+    reg = Registry(make_plugin_manager(extra_plugins, load_entry_points=load_entry_points))
+    _ACTIVE.append(reg)
+    try:
+        yield reg
+    finally:
+        _ACTIVE.remove(reg)

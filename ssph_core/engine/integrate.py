@@ -1,0 +1,229 @@
+"""Time integrators for the coupled coefficient ODEs (paper Eq. 23, Alg. 3).
+
+An integrator is a function ``step(rhs, t, u, dt) -> u_new``; ``rhs(t, u)``
+returns ``du/dt`` for the whole state (fields × particles × columns, where the
+columns are PC coefficients, Monte Carlo samples or collocation nodes).
+
+* ``heun`` — the predictor–corrector of Alg. 3 (lines 7–22, particles fixed):
+  ``ũ = u + Δt R(u)``, ``u⁺ = u + Δt/2 (R(u) + R(ũ))``.  Second order.  Not
+  stable on the imaginary axis (``|1 + z + z²/2| > 1`` for ``z = iy``), so
+  central SPH advection grows slowly under it.
+* ``ssprk3`` — Shu–Osher strong-stability-preserving RK3.
+* ``rk4`` — classical fourth-order Runge–Kutta.
+"""
+from __future__ import annotations
+
+import sys
+import time as _time
+from typing import Callable
+
+import numba
+import numpy as np
+
+from ..errors import Interrupted, StabilityError
+
+
+PARALLEL_MIN_SIZE = 1 << 17     # state entries above which Heun's updates run as parallel numba loops
+
+
+@numba.njit(cache=True, parallel=True)
+def _euler_predictor(u, r, dt, out):
+    """``out = r·dt + u`` (flat arrays), in numpy's operation order."""
+    for n in numba.prange(u.size):
+        out[n] = r[n] * dt + u[n]
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _trapezoidal_corrector(u, r0, r1, half_dt):
+    """``r0 ← (r0 + r1)·Δt/2 + u`` (flat arrays), in numpy's operation order."""
+    for n in numba.prange(u.size):
+        r0[n] = (r0[n] + r1[n]) * half_dt + u[n]
+    return r0
+
+
+def heun(rhs, t, u, dt):
+    """Alg. 3: Euler predictor, trapezoidal corrector.
+
+    Large states (2-D Burgers: 1.8 M entries) are updated in two parallel
+    passes instead of five numpy passes on one core; the arithmetic is the
+    same, so both paths give identical results.
+    """
+    r0 = rhs(t, u)
+    if u.size >= PARALLEL_MIN_SIZE and u.dtype == r0.dtype == np.float64 and u.flags.c_contiguous \
+            and r0.flags.c_contiguous:
+        predictor = _euler_predictor(u.reshape(-1), r0.reshape(-1), float(dt), np.empty(u.size)).reshape(u.shape)
+        r1 = np.ascontiguousarray(rhs(t + dt, predictor), np.float64)
+        _trapezoidal_corrector(u.reshape(-1), r0.reshape(-1), r1.reshape(-1), 0.5 * dt)
+        return r0
+    predictor = r0 * dt
+    predictor += u
+    r0 += rhs(t + dt, predictor)
+    r0 *= 0.5 * dt
+    r0 += u
+    return r0
+
+
+def ssprk3(rhs, t, u, dt):
+    """Shu–Osher SSP-RK3."""
+    u1 = u + dt * rhs(t, u)
+    u2 = 0.75 * u + 0.25 * (u1 + dt * rhs(t + dt, u1))
+    return u / 3.0 + 2.0 / 3.0 * (u2 + dt * rhs(t + 0.5 * dt, u2))
+
+
+def rk4(rhs, t, u, dt):
+    """Classical RK4."""
+    k1 = rhs(t, u)
+    k2 = rhs(t + 0.5 * dt, u + 0.5 * dt * k1)
+    k3 = rhs(t + 0.5 * dt, u + 0.5 * dt * k2)
+    k4 = rhs(t + dt, u + dt * k3)
+    return u + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def strang_split(step, rhs_rest, rhs_diffusion, substeps: int):
+    """One step of Strang splitting, ``D(Δt/2) ∘ A(Δt) ∘ D(Δt/2)``, as an integrator step.
+
+    ``D`` marches the diffusion terms alone in ``substeps`` steps of
+    ``Δt / (2 substeps)`` each (they set the stable step); ``A`` is one step
+    of the rest (advection, forcing) over the whole ``Δt``.  Both use the
+    scene's integrator ``step``; second order in Δt like Heun itself, with a
+    splitting error from the commutator of the two parts.  The returned
+    function ignores the ``rhs`` it is called with.
+    """
+    k = int(substeps)
+
+    def split_step(_rhs, t, u, dt):
+        h = 0.5 * dt / k
+        for s in range(k):
+            u = step(rhs_diffusion, t + s * h, u, h)
+        u = step(rhs_rest, t, u, dt)
+        for s in range(k):
+            u = step(rhs_diffusion, t + 0.5 * dt + s * h, u, h)
+        return u
+
+    return split_step
+
+
+BUILTIN_INTEGRATORS = {"heun": heun, "ssprk3": ssprk3, "rk4": rk4}
+ORDER = {"heun": 2, "ssprk3": 3, "rk4": 4}
+
+
+def time_grid(dt: float, t_end: float, snapshots: int) -> tuple[int, float, np.ndarray]:
+    """Number of steps, the step actually used (t_end / n_steps) and the snapshot steps."""
+    n_steps = max(1, int(np.ceil(t_end / dt - 1e-9)))
+    snap = np.unique(np.round(np.linspace(0, n_steps, max(2, int(snapshots)))).astype(int))
+    return n_steps, t_end / n_steps, snap
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown once a run has lasted ``delay`` seconds."""
+
+    def __init__(self, label: str, total: int, enabled: bool = True, delay: float = 2.0, first: int = 0):
+        self.label, self.total, self.enabled, self.delay = label, total, enabled, delay
+        self.first = first          # steps already done before this run (a resumed run)
+        self.start = _time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def __call__(self, done: int):
+        if not self.enabled:
+            return
+        now = _time.perf_counter()
+        elapsed = now - self.start
+        if elapsed < self.delay or (now - self.last < 0.25 and done < self.total):
+            return
+        self.last = now
+        frac = done / self.total
+        ran = (done - self.first) / max(self.total - self.first, 1)
+        left = elapsed * (1 - ran) / ran if ran > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {elapsed:6.1f}s elapsed, {left:6.1f}s left")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self):
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps: int,
+              snapshot_steps: np.ndarray, fields: tuple, integrator: str = "",
+              progress: Callable[[int], None] | None = None, growth_limit: float = 1e6,
+              start_step: int = 0, stored: list | None = None,
+              checkpoint=None,
+              scale: float | None = None, substeps: int = 1) -> list[np.ndarray]:
+    """March ``u0`` for ``n_steps`` steps; return copies of the state at ``snapshot_steps``.
+
+    Resuming: ``u0`` is the state after ``start_step`` steps and ``stored``
+    the snapshots taken so far; the march then continues exactly as the
+    uninterrupted one would have (same steps, same times, same arithmetic).
+    ``checkpoint(n, u, snapshots)`` is offered the state after every step
+    (it decides itself whether to write); on an interruption its
+    ``write(n, u, snapshots)`` saves the last completed step.  ``scale``: max|u0| of the original
+    initial state, for the growth limit (default: this u0's).  ``substeps``:
+    how many of these steps make one ``time.dt`` (for the messages only).
+
+    The state is checked after every step: a non-finite value, or an RMS past
+    ``growth_limit × max(1, max|u0|)``, stops the run with a StabilityError that
+    names the step, the time, the field and a smaller step to try.  A
+    KeyboardInterrupt (Ctrl-C, or SIGTERM in the CLI) becomes
+    :class:`~ssph_core.errors.Interrupted` carrying the snapshots stored so far.
+    """
+    u = np.array(u0, dtype=float)
+    flat = u.size
+    # one pass per step: ‖u‖² is non-finite iff some entry is, and bounds every |u_i|
+    if scale is None:
+        scale = float(np.abs(u).max()) if flat else 1.0
+    limit2 = (growth_limit * max(1.0, scale)) ** 2 * max(flat, 1)
+    if stored is not None:
+        out = list(stored)
+    else:
+        out = [u.copy()] if 0 in snapshot_steps else []
+    wanted = set(int(s) for s in snapshot_steps)
+    last = {"done": (start_step, u)}       # the last completed step, for a checkpoint on interruption
+    try:
+        _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
+               checkpoint, last, substeps)
+    except (KeyboardInterrupt, SystemError) as exc:
+        # a signal that lands inside a threaded numba kernel surfaces as a SystemError caused by it
+        if isinstance(exc, SystemError) and not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            raise
+        n_last, u_last = last["done"]
+        if checkpoint is not None and n_last > start_step:
+            taken = sum(1 for w in wanted if w <= n_last)   # snapshots up to that step, exactly
+            checkpoint.write(n_last, u_last, out[:taken])
+        done = len(out)
+        raise Interrupted(f"interrupted after {done} of {len(wanted)} snapshots", states=out,
+                          step=int(sorted(wanted)[done - 1]) if done else 0) from None
+    return out
+
+
+def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start=0,
+           checkpoint=None, last=None, substeps=1):
+    t = start * dt
+    for n in range(start + 1, n_steps + 1):
+        previous = u               # steps return new arrays: the last accepted state stays intact
+        u = step(rhs, t, u, dt)
+        t = n * dt
+        v = u.reshape(-1)
+        if not float(np.einsum("i,i->", v, v)) <= limit2:    # not BLAS: its spinning threads slow the kernels
+            per_field = [np.abs(u[f]).max() for f in range(u.shape[0])]
+            bad = int(np.argmax(np.nan_to_num(per_field, nan=np.inf)))
+            peak = per_field[bad]
+            what = "became non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"
+            scene_dt = dt * substeps
+            how = f" in {substeps} substeps of {dt:g}" if substeps > 1 else ""
+            raise StabilityError(
+                f"time integration became unstable at step {n} of {n_steps} (t = {t:.6g}): field "
+                f"{fields[bad]!r} {what} with time.dt = {scene_dt:g}{how} and the {integrator or 'chosen'} "
+                f"integrator (try time.dt = {scene_dt / 2:g}, or time.dt = 'auto')", step=n, time=t,
+                last_state=previous)
+        if n in wanted:
+            out.append(u.copy())
+        if last is not None:
+            last["done"] = (n, u)          # one store: never a step paired with another step's state
+        if checkpoint is not None:
+            checkpoint(n, u, out)
+        if progress is not None:
+            progress(n)

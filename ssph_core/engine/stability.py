@@ -1,0 +1,188 @@
+"""Stable time steps from the spectrum of the Galerkin-coupled operator.
+
+The semi-discrete system ``dU/dt = R(U)`` is linearised at the initial state:
+``J v ≈ (R(U0 + ε v) − R(U0)) / ε`` (exact for linear terms).  Its
+largest-magnitude, largest-imaginary and largest-real eigenvalues λ_k
+(ARPACK; all of them for small systems) carry what limits the step: the advective speeds (for a random speed, the Gauss nodes of the
+coupling matrix times the SPH derivative's spectrum — they grow with the
+order), the viscous limit (the Laplacian times the viscosity coupling) and,
+for nonlinear terms, the Jacobian of the products.
+
+An integrator is judged by its amplification ``R(z)`` on ``u' = λu``
+(measured by calling its step function, so plugin integrators work too).  A
+step dt is accepted when the fastest modes grow by at most ``growth`` over the
+whole run, ``max_k |R(λ_k dt)|^(T/dt) ≤ growth``; this also covers Heun's
+weak instability on the imaginary axis (``|1 + iy + (iy)²/2| > 1``).  The
+largest accepted dt is found by bisection.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .rhs import build_rhs
+
+
+def amplification(step, z: np.ndarray) -> np.ndarray:
+    """``R(z)``: one step of size 1 of the integrator on ``u' = z u`` from u = 1."""
+    z = np.asarray(z, complex)
+    return step(lambda t, u: z * u, 0.0, np.ones_like(z), 1.0)
+
+
+def jacobian_spectrum(rhs, u0: np.ndarray, k: int = 8, seed: int = 0) -> np.ndarray:
+    """Largest-magnitude eigenvalues of the Jacobian of ``rhs`` at ``u0`` (finite differences)."""
+    shape, n = u0.shape, u0.size
+    r0 = rhs(0.0, u0)
+    scale = max(1.0, float(np.abs(u0).max()))
+
+    def matvec(v):
+        v = np.real(np.asarray(v)).reshape(shape)
+        norm = float(np.linalg.norm(v))
+        if norm == 0.0:
+            return np.zeros(n)
+        eps = 1e-7 * scale / norm
+        return ((rhs(0.0, u0 + eps * v) - r0) / eps).ravel()
+
+    if n <= 400:       # small systems: the dense Jacobian, all eigenvalues
+        jac = np.column_stack([matvec(e) for e in np.eye(n)])
+        return np.linalg.eigvals(jac)
+    op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
+    v0 = np.random.default_rng(seed).normal(size=n)
+    k = min(k, n - 2)
+    found = []
+    for which in ("LM", "LI", "LR"):   # fastest modes, most oscillatory, least damped
+        try:
+            found.append(spla.eigs(op, k=k, which=which, v0=v0, tol=1e-4, maxiter=max(300, 20 * k),
+                                   return_eigenvectors=False))
+        except spla.ArpackNoConvergence as exc:
+            found.append(exc.eigenvalues)
+    return np.concatenate(found)
+
+
+def max_stable_dt(eigenvalues: np.ndarray, step, t_end: float, growth: float = 10.0) -> float:
+    """Largest dt of the stable interval ``(0, dt]`` of ``max_k |R(λ_k dt)|^(t_end/dt) ≤ growth`` (0 if none).
+
+    The search climbs from a tiny step by doubling and then bisects, so it
+    returns the first stability boundary: a huge step that happens to damp
+    everything (the set of passing steps need not be an interval) is not
+    taken.  0 means that even tiny steps fail, i.e. the linearised problem
+    itself grows more than ``growth``× over the run (``Re λ · t_end >
+    log growth``: a steepening inviscid profile).
+    """
+    lam = np.asarray(eigenvalues, complex)
+    if lam.size == 0 or np.abs(lam).max() == 0:
+        return float(t_end)
+
+    def ok(dt):
+        r = np.abs(amplification(step, lam * dt))
+        return float(np.ceil(t_end / dt - 1e-9) * np.log(max(float(r.max()), 1e-300))) <= np.log(growth)
+
+    dt = float(t_end) * 2.0 ** -40
+    if not ok(dt):
+        return 0.0
+    while True:
+        nxt = min(2.0 * dt, float(t_end))
+        if nxt == dt:
+            return float(t_end)
+        if not ok(nxt):
+            lo, hi = dt, nxt
+            break
+        dt = nxt
+    for _ in range(40):             # bisection in log space
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return float(lo)
+
+
+def estimate(problem, algebra, u0: np.ndarray, growth: float = 10.0) -> dict:
+    """Stability figures for a problem, an algebra and its initial state."""
+    tim = problem.scene.data["time"]
+    rhs = build_rhs(problem, algebra)
+    lam = jacobian_spectrum(rhs, u0)
+    dt_max = max_stable_dt(lam, problem.integrator, tim["t_end"], growth)
+    limiting = complex(lam[np.argmax(np.abs(lam))]) if lam.size else 0j
+    return {"integrator": tim["integrator"], "dt_max": dt_max, "growth_allowed": growth,
+            "largest_eigenvalue": [limiting.real, limiting.imag],
+            "max_real_part": float(np.max(lam.real)) if lam.size else 0.0,   # of the computed ones
+            "eigenvalues_computed": int(lam.size)}
+
+
+def coupling_speeds(problem, basis) -> dict:
+    """Largest |eigenvalue| of each random coefficient's Galerkin matrix (e.g. the Gauss nodes of c)."""
+    out = {}
+    for name, c in problem.coefficients.items():
+        if c.kind == "random":
+            mat = basis.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims)
+            eig = np.linalg.eigvalsh(0.5 * (mat + mat.T))
+            out[name] = {"min": float(eig.min()), "max": float(eig.max())}
+    return out
+
+
+def stability_report(scene) -> dict:
+    """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum."""
+    from .algebra import GalerkinAlgebra
+    from .problem import Problem
+    problem = Problem(scene)
+    basis = problem.basis()
+    algebra = GalerkinAlgebra(problem, basis)
+    algebra.compile()
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    est = estimate(problem, algebra, u0)
+    dt = scene.data["time"]["dt"]
+    est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
+               stable_at_scene_dt=None if dt == "auto" else bool(dt <= est["dt_max"]))
+    return est
+
+
+def laplacian_radius(problem) -> float:
+    """Spectral radius of the scene's SPH Laplacian (ARPACK, cached on the problem)."""
+    key = "laplacian_radius"
+    if key not in problem._cache:
+        from ..contract.terms import Laplacian
+        factor = Laplacian(problem.fields[:1])
+        parts = problem.laplacian_parts(factor)
+        if parts is None:
+            mat = getattr(problem.derivative_matrix(factor), "interior", problem.derivative_matrix(factor))
+        else:            # gradient twice as the two steps the right-hand side applies, no product matrix
+            inner = [getattr(g, "interior", g) for g in problem.gradient()]
+            outer = [op.matrix for _, op in parts]
+            n = problem.particles.n
+            mat = spla.LinearOperator((n, n), dtype=float,
+                                      matvec=lambda v: sum(o @ (g @ v) for o, g in zip(outer, inner)))
+            if n <= 400:
+                mat = sum((o @ g for o, g in zip(outer, inner))).tocsr()
+        if mat.shape[0] <= 400:
+            lam = np.linalg.eigvals(mat.toarray())
+        else:
+            v0 = np.random.default_rng(0).standard_normal(mat.shape[0])     # deterministic across processes
+            lam = spla.eigs(mat, k=1, which="LM", v0=v0, return_eigenvectors=False, tol=1e-3, maxiter=5000)
+        problem._cache[key] = float(np.abs(lam).max())
+    return problem._cache[key]
+
+
+def diffusion_limit(problem, algebra) -> dict | None:
+    """The largest stable step the diffusion terms allow, from bounds (cheap; None if no such term).
+
+    A diffusion term is ``a · Δ(field)``; its Galerkin-coupled eigenvalues lie
+    in ``[−ρ(L) a_max, 0]`` with ρ(L) the Laplacian's spectral radius and
+    a_max the largest eigenvalue of ``E[a Φ_i Φ_j]`` over the particles (for
+    samples: the largest value), so the integrator must be stable at
+    ``z = −ρ(L) a_max dt`` (Heun: ``dt ≤ 2 / (ρ a_max)``).
+    """
+    rates = []
+    for f, terms in problem.terms.items():
+        rate = 0.0
+        for term in terms:
+            if term.is_diffusion:
+                a = abs(term.constant)
+                for name in term.params:
+                    a *= algebra.coefficient_bound(name)
+                rate += a
+        if rate > 0:
+            rates.append(rate)
+    if not rates:
+        return None
+    rho = laplacian_radius(problem) * max(rates)
+    dt_max = max_stable_dt(np.array([-rho]), problem.integrator, problem.scene.data["time"]["t_end"])
+    return {"dt_max": dt_max, "rate": rho, "laplacian_radius": laplacian_radius(problem),
+            "largest_diffusivity": max(rates)}

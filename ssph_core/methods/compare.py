@@ -1,0 +1,164 @@
+"""S-SPH against Monte Carlo and collocation in one process (``ssph compare``)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import SSPHError
+from .reference import errors, exact, mc_band
+from .solvers import collocation, monte_carlo, solve
+
+
+def _try_exact(scene):
+    try:
+        return exact(scene, last_only=True)
+    except SSPHError:
+        return None
+
+
+#: S-SPH solves shorter than this are repeated and their median solve time is reported.
+REPEAT_BELOW_S = 1.0
+
+
+def _timed_solve(scene, order: int):
+    """``solve(scene, order)``; a short solve is repeated (up to 5 runs in all, for at most ~2 s of
+    wall time including their set-up) and ``timings["solve_s"]`` becomes the median solve time,
+    ``timings["solve_s_runs"]`` lists every run's; the other timings are the first run's.
+
+    A 10 ms solve on a shared machine is easily doubled by one scheduler hiccup,
+    while the Monte Carlo run it is set against lasts seconds and averages
+    such noise out; the median of a few repeats is the fair figure.  (Monte
+    Carlo and collocation are timed once.)
+    """
+    sol = solve(scene, order=order)
+    runs = [sol.timings["solve_s"]]
+    if runs[0] < REPEAT_BELOW_S:
+        start = time.perf_counter()
+        while len(runs) < 5 and time.perf_counter() - start < 2 * REPEAT_BELOW_S:
+            runs.append(solve(scene, order=order).timings["solve_s"])
+    sol.timings["solve_s_runs"] = runs
+    sol.timings["solve_s"] = float(np.median(runs))
+    return sol
+
+
+#: The reference Monte Carlo run draws from seed ``REFERENCE_SEED + seed``: independent of the run it judges.
+REFERENCE_SEED = 1_000_000
+
+
+def _reference(scene, samples: int, seed: int, kind: str | None, reference_samples: int | None, workers: int):
+    """(the kind used, the reference solution or None, its label, its own standard-error band or None)."""
+    if workers < 1:
+        raise SSPHError(f"workers = {workers}: need at least 1 process for the reference Monte Carlo run")
+    cmp_ = scene.data["compare"]
+    kind = kind or cmp_["reference"]
+    if kind not in ("exact", "monte-carlo"):
+        raise SSPHError(f"reference = {kind!r}: allowed: exact, monte-carlo")
+    if kind == "exact":
+        if reference_samples is not None or workers > 1:
+            raise SSPHError("reference_samples and workers apply to a monte-carlo reference, and this comparison's "
+                            "reference is exact: pass reference='monte-carlo' (--reference monte-carlo) or drop them")
+        ref = _try_exact(scene)
+        return kind, ref, ("exact" if ref is not None else f"monte-carlo ({samples} samples)"), None
+    n = int(cmp_["reference_samples"] if reference_samples is None else reference_samples)
+    if n < 2:
+        raise SSPHError(f"reference_samples = {n}: a Monte Carlo reference needs at least 2 samples")
+    executor = None
+    if workers > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        # fresh interpreters: this process may already run OpenMP threads, which fork() cannot copy
+        executor = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        ref, label = monte_carlo_reference(scene, n, seed, executor)
+    finally:
+        if executor is not None:
+            executor.shutdown(cancel_futures=True)      # an error or Ctrl-C does not wait for queued batches
+    return kind, ref, label, mc_band(ref)
+
+
+def monte_carlo_reference(scene, samples: int, seed: int = 0, executor=None):
+    """An independent Monte Carlo run of the scene's own discretisation (seed ``REFERENCE_SEED + seed``)
+    and its label: the ``compare.reference = "monte-carlo"`` of ``ssph compare`` and ``ssph report``."""
+    ref = monte_carlo(scene, samples=samples, seed=REFERENCE_SEED + seed, executor=executor)
+    return ref, f"monte-carlo ({samples} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
+
+
+def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | None = None,
+            reference_samples: int | None = None, workers: int = 1) -> dict:
+    """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
+
+    The reference every error is measured against (``reference``, else the
+    scene's ``compare.reference``):
+
+    * ``"exact"`` — the operator's exact solution; without one, the Monte
+      Carlo run itself (then S-SPH's difference is set against the MC
+      standard-error band);
+    * ``"monte-carlo"`` — an independent Monte Carlo run of the same
+      discretisation with ``reference_samples`` samples (seed
+      ``REFERENCE_SEED + seed``, on ``workers`` processes; not timed against
+      anything).  Through shocks the exact entropy solution differs from
+      every method's discretisation by the shock smearing they share, so
+      errors against it mostly measure that; the statistics of the
+      discretisation itself are what the stochastic methods approximate.
+      Where an exact solution exists too, the errors against it are listed
+      under ``exact_errors``.
+
+    ``matched`` is the lowest order whose mean and std errors are both no
+    worse than Monte Carlo's.  Solve times of S-SPH runs under
+    ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
+    the Monte Carlo and collocation runs are timed once.
+    """
+    q = scene.data["stochastic"]["order"]
+    kind, ref, label, ref_band = _reference(scene, samples, seed, reference, reference_samples, workers)
+    exact_too = _try_exact(scene) if kind == "monte-carlo" else None
+    mc = monte_carlo(scene, samples=samples, seed=seed)
+    sweep = {}
+    for order in (orders or range(1, q + 1)):
+        sweep[order] = _timed_solve(scene, order)
+    main = sweep.get(q) or _timed_solve(scene, q)
+    col = collocation(scene)
+    out = {"scene": scene.name, "reference": label, "samples": samples, "seed": seed,
+           "kl": main.meta["problem"]["kl"]}
+    if ref_band is not None:
+        out["reference_band"] = ref_band
+    base = ref if ref is not None else mc
+    band = mc_band(mc, base)
+
+    def entry(sol, method):
+        e = errors(sol, base) if sol is not mc or ref is not None else None
+        d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
+        if "solve_s_runs" in sol.timings:
+            d["solve_s_runs"] = sol.timings["solve_s_runs"]
+        if e is not None:
+            d["error_mean"], d["error_std"] = e["mean"], e["std"]
+        return d
+
+    out["ssph"] = dict(entry(main, "s-sph"), order=q, basis_size=main.meta["basis_size"])
+    out["monte_carlo"] = dict(entry(mc, "monte-carlo"), band_mean=band["mean"], band_std=band["std"])
+    out["collocation"] = dict(entry(col, "collocation"), nodes=col.meta["nodes"])
+    out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
+    out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
+    if exact_too is not None:
+        out["exact_errors"] = {name: errors(sol, exact_too) for name, sol in
+                               [("monte_carlo", mc), ("collocation", col)] +
+                               [(f"ssph_order_{o}", s) for o, s in sweep.items()]}
+    if ref is not None:
+        emc = errors(mc, ref)
+        ok = [o for o, s in sweep.items()
+              if errors(s, ref)["mean"] <= emc["mean"] and errors(s, ref)["std"] <= emc["std"]]
+        if ok:
+            o = min(ok)
+            out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,
+                                  ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
+        else:
+            out["matched"] = None
+    vs_mc = errors(main, mc)
+    mc_band_own = mc_band(mc)
+    out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],
+                         "band_mean": mc_band_own["mean"], "band_std": mc_band_own["std"],
+                         "within_band": {"mean": vs_mc["mean"] <= mc_band_own["mean"],
+                                         "std": vs_mc["std"] <= mc_band_own["std"]},
+                         "within_2x_band": {"mean": vs_mc["mean"] <= 2 * mc_band_own["mean"],
+                                            "std": vs_mc["std"] <= 2 * mc_band_own["std"]}}
+    return out

@@ -1,0 +1,181 @@
+"""Reference statistics and error measures.
+
+:func:`exact` integrates a plugin's exact per-sample solution (``Operator.exact``)
+over the germs by tensor Gauss quadrature, giving mean and std at the scene's
+snapshot times — e.g. for advection ``u(x, t; ξ) = u0(x + c t)`` with a
+Gaussian or lognormal ``c`` (1-D Gauss–Hermite over the underlying normal).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SSPHError
+from ..engine.integrate import time_grid
+from ..stochastic.basis import tensor_grid
+from ..engine.problem import Problem
+from ..scene.loading import Scene
+from ..output.solution import Solution
+
+
+def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool = False,
+          times=None) -> Solution:
+    """Exact mean and std of a scene whose operator provides ``exact``.
+
+    Quadrature: see :func:`_reference_rule`.  A KL random field in an initial
+    condition is evaluated off the particles by Nyström interpolation of its
+    modes, so the reference is exact for the truncated field.  Raises
+    SSPHError when the operator has no exact solution for the scene, or a KL
+    field is a coefficient.  ``times`` overrides the scene's snapshot times;
+    ``last_only`` computes the final one only.
+    """
+    from .solvers import _scene
+    scene = _scene(scene)
+    problem = Problem(scene, include_unused=True)
+    op = problem.operator
+    if problem.exact_exprs:
+        return _scene_exact(problem, points, budget, times, last_only)
+    if any(c.kind == "field" for c in problem.coefficients.values()):
+        raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
+    points = min(points, getattr(op, "exact_points", None) or points)
+    nodes, weights = _reference_rule(problem, points, budget)
+    limit = getattr(op, "exact_max_nodes", None)
+    if limit is not None and nodes.shape[0] > limit:
+        raise SSPHError(f"scene {scene.name!r}: the exact reference would need {nodes.shape[0]} quadrature nodes "
+                        f"(operator {scene.data['operator']!r} allows {limit}); compare against Monte Carlo")
+    dims = tuple(range(len(problem.germs)))
+    values = {}
+    for pname, expr in problem.param_exprs.items():
+        value = problem.evaluate(expr, nodes, dims)                     # (N, Q)
+        values[pname] = value if expr.names & set(problem.coords) else value[:1]
+    for name in problem.input_names:
+        if name in problem.germ_dims:
+            d = problem.germ_dims[name][0]
+            values[name] = problem.germs[d].to_value(nodes[:, d])[None, :]
+
+    dom = scene.data["domain"]
+    x = problem.particles.x
+
+    def wrap(coords):
+        env = dict(problem.discretisation_names())
+        for a, c in enumerate(problem.coords):
+            xa = np.asarray(coords[c], float)
+            if dom["periodic"][a]:
+                lo, length = dom["lower"][a], dom["upper"][a] - dom["lower"][a]
+                xa = lo + np.mod(xa - lo, length)
+            env[c] = xa
+        return env
+
+    def field_at(name, env):
+        """A KL field at arbitrary coordinates (Nyström interpolation of its modes)."""
+        kl = problem.kl_expansion(name)
+        arrs = np.broadcast_arrays(*[np.atleast_2d(env[c]) for c in problem.coords])
+        n, qc = arrs[0].shape
+        pts = np.stack(arrs, axis=-1)                                  # (N, Qc, d)
+        cols = pts.transpose(1, 0, 2).reshape(qc, -1)
+        uniq, inv = np.unique(cols, axis=0, return_inverse=True)
+        g = kl.modes_at(uniq.reshape(-1, len(problem.coords))).reshape(len(uniq), n, -1)
+        mean = np.asarray(problem.field_mean_expr(name)(**env), float)
+        val = np.broadcast_to(mean, (n, nodes.shape[0])).copy()
+        xi = nodes[:, list(problem.germ_dims[name])]                    # (Q, M)
+        inv = np.broadcast_to(inv.reshape(-1), (nodes.shape[0],)) if qc == 1 else inv.reshape(-1)
+        for m in range(xi.shape[1]):
+            val += g[inv, :, m].T * xi[None, :, m]
+        return val
+
+    def initial_for(field):
+        expr = problem.initial_exprs[field]
+
+        def u0(**coords):
+            """u0 at coordinates (arrays of shape (K, Q) or (K, 1)), wrapped into periodic axes."""
+            env = wrap(coords)
+            values_here = dict(env)
+            for n in expr.names:
+                if n in problem.field_names:
+                    values_here[n] = field_at(n, env)
+                elif n in values:
+                    values_here[n] = values[n]
+            rows = max(np.shape(env[c])[0] for c in problem.coords)
+            return np.broadcast_to(np.asarray(expr(**values_here), float), (rows, nodes.shape[0]))
+        return u0
+
+    initial = {f: initial_for(f) for f in problem.fields}
+    times = _snapshot_times(scene, times, last_only)
+    means, stds = [], []
+    for t in times:
+        sol = op.exact(x, float(t), values, initial)
+        if sol is None:
+            raise SSPHError(f"operator {scene.data['operator']!r} has no exact solution for scene {scene.name!r}")
+        m = np.stack([sol[f] @ weights for f in problem.fields], axis=-1)
+        v = np.stack([((sol[f] - (sol[f] @ weights)[:, None]) ** 2) @ weights for f in problem.fields], axis=-1)
+        means.append(m)
+        stds.append(np.sqrt(np.clip(v, 0, None)))
+    return Solution(x, times, np.stack(means), np.stack(stds), problem.fields,
+                    meta={"method": "exact", "quadrature_points": int(nodes.shape[0])})
+
+
+def _snapshot_times(scene: Scene, times, last_only: bool) -> np.ndarray:
+    tim = scene.data["time"]
+    if times is not None:
+        times = np.asarray(times, float)
+    elif tim["dt"] == "auto":
+        times = np.linspace(0.0, tim["t_end"], tim["snapshots"])
+    else:
+        n_steps, dt, snaps = time_grid(tim["dt"], tim["t_end"], tim["snapshots"])
+        times = snaps * dt
+    return times[-1:] if last_only else times
+
+
+def _scene_exact(problem: Problem, points: int, budget: int, times, last_only: bool) -> Solution:
+    """Mean and std of the scene's own ``[exact]`` expressions (e.g. a manufactured solution)."""
+    scene = problem.scene
+    missing = [f for f in problem.fields if f not in problem.exact_exprs]
+    if missing:
+        raise SSPHError(f"scene {scene.name!r}: [exact] gives no expression for field(s) {missing}")
+    nodes, weights = _reference_rule(problem, points, budget)
+    dims = tuple(range(len(problem.germs)))
+    means, stds = [], []
+    for t in _snapshot_times(scene, times, last_only):
+        vals = [problem.evaluate(problem.exact_exprs[f], nodes, dims, t=float(t)) for f in problem.fields]
+        m = np.stack([v @ weights for v in vals], axis=-1)
+        var = np.stack([((v - (v @ weights)[:, None]) ** 2) @ weights for v in vals], axis=-1)
+        means.append(m)
+        stds.append(np.sqrt(np.clip(var, 0, None)))
+    return Solution(problem.particles.x, _snapshot_times(scene, times, last_only), np.stack(means),
+                    np.stack(stds), problem.fields,
+                    meta={"method": "exact", "source": "scene [exact]", "quadrature_points": int(nodes.shape[0])})
+
+
+def _reference_rule(problem: Problem, points: int, budget: int):
+    """Tensor Gauss rule for the exact reference.
+
+    A germ with a declared degree cap (``stochastic.max_degree``) gets cap + 1
+    points, which integrates the square of a solution of that degree exactly;
+    the other germs share the rest of the ``budget``, up to ``points`` each.
+    """
+    from ..engine.problem import UNCAPPED
+    fixed = {d: problem.caps[d] + 1 for d in range(len(problem.germs)) if problem.caps[d] < UNCAPPED}
+    free = [d for d in range(len(problem.germs)) if d not in fixed]
+    room = budget / max(1, int(np.prod(list(fixed.values()), dtype=float)))
+    n_free = points
+    while free and n_free > 2 and n_free ** len(free) > room:
+        n_free -= 1
+    return tensor_grid([problem.germs[d].gauss(fixed.get(d, n_free)) for d in range(len(problem.germs))])
+
+
+def relative_l2(a: np.ndarray, b: np.ndarray) -> float:
+    """``‖a − b‖₂ / ‖b‖₂`` over all particles (and fields)."""
+    den = float(np.linalg.norm(b))
+    return float(np.linalg.norm(a - b)) / (den if den > 0 else 1.0)
+
+
+def errors(sol: Solution, ref: Solution, index: int = -1) -> dict:
+    """Relative L2 errors of mean and std at snapshot ``index`` (default: the last)."""
+    return {"mean": relative_l2(sol.mean[index], ref.mean[index]),
+            "std": relative_l2(sol.std[index], ref.std[index])}
+
+
+def mc_band(mc: Solution, ref: Solution | None = None, index: int = -1) -> dict:
+    """The Monte Carlo standard-error band, relative: ``‖se‖₂ / ‖statistic‖₂``."""
+    base = ref if ref is not None else mc
+    return {"mean": float(np.linalg.norm(mc.mean_se[index]) / max(np.linalg.norm(base.mean[index]), 1e-300)),
+            "std": float(np.linalg.norm(mc.std_se[index]) / max(np.linalg.norm(base.std[index]), 1e-300))}

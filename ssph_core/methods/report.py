@@ -1,0 +1,188 @@
+"""Error against run time: ``ssph report SCENE... --out DIR``.
+
+For each scene, S-SPH is swept over orders, Monte Carlo over sample counts
+(several seeds, so its error has a band) and stochastic collocation over
+levels.  Every run's error is measured against the best reference the scene
+has — the scene's ``compare.reference`` (an independent Monte Carlo run of
+``compare.reference_samples`` where it says ``"monte-carlo"``, as for
+``ssph compare``), else the exact solution where the operator provides one,
+else the highest-fidelity run of the sweep (named in the output) — and its wall time
+is split into set-up, compilation and solve.  Written: ``report.csv`` (one
+row per run), ``report.md`` (tables and the speed-ups at matched accuracy) and
+``error_vs_time.png`` (log-log, one line per method, mean and std errors;
+needs matplotlib, the ``plot`` extra).
+
+Speed-up at matched accuracy: for each Monte Carlo sample count (median error
+over the seeds) the cheapest S-SPH run (resp. collocation run) whose mean and
+std errors are both no worse, and the ratio of solve times.
+"""
+from __future__ import annotations
+
+import csv
+import statistics
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import SSPHError
+from .reference import errors, exact
+from ..scene.loading import load_scene
+from .solvers import collocation, monte_carlo, solve
+
+FULL = {"orders": (1, 2, 3, 4, 5), "samples": (10, 50, 200, 1000, 5000), "seeds": (0, 1, 2),
+        "levels": (1, 2, 3, 4, 5)}
+QUICK = {"orders": (1, 2, 3), "samples": (10, 100), "seeds": (0, 1), "levels": (1, 2, 3)}
+
+
+@dataclass
+class Row:
+    scene: str
+    method: str
+    setting: str
+    error_mean: float
+    error_std: float
+    setup_s: float
+    compile_s: float
+    solve_s: float
+    total_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def _row(scene, method, setting, sol, ref) -> Row:
+    e = errors(sol, ref)
+    t = sol.timings
+    return Row(scene, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
+               t["solve_s"], t["total_s"])
+
+
+def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, executor=None) -> tuple[list[Row], str]:
+    """Run the sweep for one scene; returns its rows and the name of the reference used."""
+    plan = QUICK if quick else FULL
+    scene = load_scene(name_or_scene, overrides) if not hasattr(name_or_scene, "data") else name_or_scene
+    runs = {}
+    solve(scene, order=min(plan["orders"]))          # warm-up: first-call costs stay out of the timings
+    for q in plan["orders"]:
+        runs[("s-sph", f"order {q}")] = solve(scene, order=q)
+    for level in plan["levels"]:
+        runs[("collocation", f"level {level}")] = collocation(scene, level=level)
+    for n in plan["samples"]:
+        for seed in plan["seeds"]:
+            runs[("monte-carlo", f"{n} samples, seed {seed}")] = monte_carlo(scene, samples=n, seed=seed,
+                                                                             executor=executor)
+    ref = None
+    if scene.data["compare"]["reference"] == "monte-carlo":      # as ``ssph compare``
+        from .compare import monte_carlo_reference
+        ref, ref_name = monte_carlo_reference(scene, scene.data["compare"]["reference_samples"], executor=executor)
+    if ref is None:
+        try:
+            ref, ref_name = exact(scene, times=next(iter(runs.values())).t[-1:]), "exact"
+        except SSPHError:
+            key = ("s-sph", f"order {max(plan['orders'])}")
+            ref, ref_name = runs[key], f"S-SPH {key[1]} (highest-fidelity run of the sweep)"
+    rows = [_row(scene.name, m, s, sol, ref) for (m, s), sol in runs.items()]
+    return rows, ref_name
+
+
+def matched_speedups(rows: list[Row]) -> list[dict]:
+    """For each MC sample count: the cheapest S-SPH / collocation run at least as accurate, and the ratio."""
+    out = []
+    mc = {}
+    for r in rows:
+        if r.method == "monte-carlo":
+            mc.setdefault(int(r.setting.split()[0]), []).append(r)
+    for n, group in sorted(mc.items()):
+        em = statistics.median(r.error_mean for r in group)
+        es = statistics.median(r.error_std for r in group)
+        ts = statistics.median(r.solve_s for r in group)
+        entry = {"samples": n, "mc_error_mean": em, "mc_error_std": es, "mc_solve_s": ts}
+        for method in ("s-sph", "collocation"):
+            ok = [r for r in rows if r.method == method and r.error_mean <= em and r.error_std <= es]
+            if ok:
+                best = min(ok, key=lambda r: r.solve_s)
+                entry[method] = {"setting": best.setting, "solve_s": best.solve_s,
+                                 "speedup": ts / best.solve_s if best.solve_s > 0 else float("inf")}
+            else:
+                entry[method] = None
+        out.append(entry)
+    return out
+
+
+def write(out: Path, results: dict) -> list[Path]:
+    """Write report.csv, report.md and (with matplotlib) error_vs_time.png."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    with open(out / "report.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["scene", "reference", "method", "setting", "error_mean", "error_std", "setup_s", "compile_s",
+                    "solve_s", "total_s"])
+        for name, (rows, ref) in results.items():
+            for r in rows:
+                w.writerow([r.scene, ref, r.method, r.setting, f"{r.error_mean:.6e}", f"{r.error_std:.6e}",
+                            f"{r.setup_s:.6f}", f"{r.compile_s:.6f}", f"{r.solve_s:.6f}", f"{r.total_s:.6f}"])
+    written.append(out / "report.csv")
+    lines = ["# ssph report: error against run time", ""]
+    for name, (rows, ref) in results.items():
+        lines += [f"## {name}", "", f"Reference: {ref}.  Errors: relative L2 at t_end.", "",
+                  "| method | setting | mean error | std error | set-up s | compile s | solve s |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in rows:
+            lines.append(f"| {r.method} | {r.setting} | {r.error_mean:.3e} | {r.error_std:.3e} | {r.setup_s:.4f} | "
+                         f"{r.compile_s:.4f} | {r.solve_s:.4f} |")
+        lines += ["", "Speed-up at matched accuracy (median over the Monte Carlo seeds):", "",
+                  "| MC samples | MC mean / std error | MC solve s | S-SPH match | S-SPH speed-up | "
+                  "collocation match | collocation speed-up |", "|---|---|---|---|---|---|---|"]
+        for m in matched_speedups(rows):
+            def cell(x):
+                return ("—", "not reached") if x is None else (f"{x['setting']} ({x['solve_s']:.4f} s)",
+                                                               f"{x['speedup']:.1f}×")
+            s, c = cell(m["s-sph"]), cell(m["collocation"])
+            lines.append(f"| {m['samples']} | {m['mc_error_mean']:.2e} / {m['mc_error_std']:.2e} | "
+                         f"{m['mc_solve_s']:.3f} | {s[0]} | {s[1]} | {c[0]} | {c[1]} |")
+        lines.append("")
+    (out / "report.md").write_text("\n".join(lines))
+    written.append(out / "report.md")
+    png = _plot(out / "error_vs_time.png", results)
+    if png:
+        written.append(png)
+    return written
+
+
+def _plot(path: Path, results: dict) -> Path | None:
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    n = len(results)
+    fig, axes = plt.subplots(n, 2, figsize=(10, 3.6 * n), squeeze=False)
+    style = {"s-sph": ("o-", "C0"), "collocation": ("s--", "C2"), "monte-carlo": ("^:", "C3")}
+    for row_axes, (name, (rows, ref)) in zip(axes, results.items()):
+        for ax, stat in zip(row_axes, ("mean", "std")):
+            for method, (marker, colour) in style.items():
+                pts = [(r.solve_s, getattr(r, f"error_{stat}")) for r in rows if r.method == method]
+                if method == "monte-carlo":
+                    by_n = {}
+                    for r in rows:
+                        if r.method == method:
+                            by_n.setdefault(int(r.setting.split()[0]), []).append(r)
+                    pts = [(statistics.median(x.solve_s for x in g),
+                            statistics.median(getattr(x, f"error_{stat}") for x in g)) for _, g in sorted(by_n.items())]
+                    ax.scatter([r.solve_s for r in rows if r.method == method],
+                               [getattr(r, f"error_{stat}") for r in rows if r.method == method],
+                               color=colour, alpha=0.35, s=12)
+                pts = [(t, e) for t, e in pts if t > 0 and e > 0]     # in sweep order: order, level, samples
+                if pts:
+                    ax.plot(*zip(*pts), marker, color=colour, label=method)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            from matplotlib.ticker import NullFormatter
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.set_xlabel("solve time [s]")
+            ax.set_ylabel(f"relative L2 error of the {stat}")
+            ax.set_title(f"{name}: {stat} (vs {ref.split(' (')[0]})", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,10 @@
+"""Results: the :class:`~.solution.Solution` container and what is written from it.
+
+:mod:`.solution` (arrays, timings, metadata; save and load), :mod:`.files`
+(atomic writes), :mod:`.plotting` (PNG line and contour plots, optional
+matplotlib) and :mod:`.vtk` (legacy VTK for ParaView).  New statistics of a
+finished run and new file formats go here.
+
+May import: :mod:`ssph_core.errors`, numpy (matplotlib where installed).
+Nothing that runs a solver.
+"""

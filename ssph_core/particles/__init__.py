@@ -1,0 +1,12 @@
+"""Particles and the SPH operators on them: the spatial discretisation.
+
+Kernels ``W`` and ``dW/dr`` (:mod:`.kernels`), neighbour pairs (:mod:`.neighbors`,
+scipy's cKDTree), particle lattices and the derivative operators as sparse
+matrices (:mod:`.sph`: gradient Eq. 47, corrected gradient Eq. 27–28,
+Laplacians), ghost particles at Dirichlet walls (:mod:`.walls`, Eq. 26) and the
+numba sparse-times-dense kernels that apply them to all PC columns at once
+(:mod:`.spmm`).  Moving particles, new kernels and irregular domains go here.
+
+May import: :mod:`ssph_core.errors`, numpy, scipy, numba.  Knows nothing of
+polynomial chaos, scenes or PDEs.
+"""

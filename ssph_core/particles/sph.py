@@ -1,0 +1,183 @@
+"""Discrete SPH derivative operators for fixed particles, as sparse matrices.
+
+For Eulerian (fixed) particles every SPH derivative is a linear map that is
+the same at every step, so it is built once as a CSR matrix and applied to all
+expansion coefficients (or all Monte Carlo samples) in one sparse-times-dense
+product.
+
+* :func:`laplacian_brookshaw` — the direct SPH Laplacian (Brookshaw 1985)
+  ``Δu_i ≈ 2 Σ_j V_j (u_i − u_j) (x_ij · ∇_i W_ij) / |x_ij|²``; a compact
+  stencil that damps the grid-scale (odd–even) mode.
+* :func:`laplacian_gradient_twice` — the paper's second derivative, the
+  (corrected) gradient applied twice (App. B): wider stencil, blind to the
+  odd–even mode.
+* :func:`gradient` — the symmetric SPH gradient (paper Eq. 14, 47, Alg. 2)
+  ``∇u_i ≈ Σ_j (u_j − u_i) ∇_i W_ij V_j``, which maps constants to zero, and
+  with ``correction=True`` the corrected gradient of Eq. 27–28,
+  ``∇u_i ≈ B_i Σ_j (u_j − u_i) ∇_i W_ij V_j``,
+  ``B_i = (Σ_j V_j ∇_i W_ij ⊗ (x_j − x_i))⁻¹``, which also differentiates
+  linear fields exactly.
+
+(The paper writes Eq. 47 as ``(u_i − u_j) ∇W_ij`` with ``∇W_ij`` the derivative
+with respect to ``x_j`` as in Alg. 2; both read the same.)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SceneError
+from .kernels import Kernel
+from .neighbors import Pairs, neighbor_pairs
+
+
+@dataclass
+class ParticleSet:
+    """Fixed particles: positions, volumes V_j = m_j / rho_j, smoothing length."""
+
+    x: np.ndarray           # (N, d)
+    volume: np.ndarray      # (N,)
+    h: float
+    lower: np.ndarray
+    upper: np.ndarray
+    periodic: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.x.shape[1]
+
+
+def lattice(n_per_axis, lower, upper, periodic, h_factor: float) -> ParticleSet:
+    """Regular particles at cell centres, ``h = h_factor * dx`` (dx of axis 0)."""
+    n_per_axis = [int(n) for n in n_per_axis]
+    lower = np.asarray(lower, float)
+    upper = np.asarray(upper, float)
+    spacing = (upper - lower) / np.asarray(n_per_axis, float)
+    axes = [lower[a] + (np.arange(n) + 0.5) * spacing[a] for a, n in enumerate(n_per_axis)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    x = np.stack([m.ravel() for m in mesh], axis=1)
+    volume = np.full(x.shape[0], float(np.prod(spacing)))
+    return ParticleSet(x, volume, float(h_factor * spacing[0]), lower, upper,
+                       np.asarray(periodic, bool))
+
+
+def pairs_for(particles: ParticleSet, kernel: Kernel) -> Pairs:
+    """Neighbour pairs inside the kernel support."""
+    return neighbor_pairs(particles.x, kernel.support * particles.h,
+                          particles.lower, particles.upper, particles.periodic)
+
+
+def kernel_gradients(particles: ParticleSet, kernel: Kernel, pairs: Pairs) -> np.ndarray:
+    """``∇_i W(x_i − x_j)`` for every pair, shape (n_pairs, d)."""
+    dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
+    return (dwdr / np.where(pairs.r > 0, pairs.r, 1.0))[:, None] * pairs.dx
+
+
+def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray,
+                        n_rows: int | None = None) -> np.ndarray:
+    """The gradient-correction matrices B_i of Eq. 28, shape (n_rows, d, d).
+
+    ``M_i[a, b] = Σ_j V_j ∂_a W_ij (x_j − x_i)_b`` and ``B_i = M_i⁻¹``; a
+    particle whose neighbours do not span the space (singular M_i) is refused.
+    ``n_rows``: only the first n_rows particles (the real ones, when ghost
+    particles follow them) get a matrix.
+    """
+    d = particles.dim
+    n = particles.n if n_rows is None else n_rows
+    vj = particles.volume[pairs.j]
+    xji = -pairs.dx  # x_j - x_i
+    m = np.zeros((n, d, d))
+    for a in range(d):
+        for b in range(d):
+            m[:, a, b] = np.bincount(pairs.i, vj * gradw[:, a] * xji[:, b], minlength=n)
+    det = np.linalg.det(m)
+    scale = np.abs(np.einsum("nii->n", m)) ** d + 1e-300
+    bad = np.abs(det) < 1e-10 * scale
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise SceneError(
+            f"gradient correction: particle {k} at {particles.x[k].tolist()} has too few "
+            f"neighbours for the correction matrix (Eq. 28) to be invertible; "
+            f"increase particles.h_factor or set particles.correction = false")
+    return np.linalg.inv(m)
+
+
+def rows_of(pairs: Pairs, n_rows: int | None) -> Pairs:
+    """The pairs whose first particle is among the first ``n_rows`` (all if None)."""
+    if n_rows is None:
+        return pairs
+    keep = pairs.i < n_rows
+    return Pairs(pairs.i[keep], pairs.j[keep], pairs.dx[keep], pairs.r[keep])
+
+
+def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
+             pairs: Pairs | None = None, n_rows: int | None = None) -> list[sp.csr_matrix]:
+    """The SPH gradient as one CSR matrix per axis (Eq. 47, or Eq. 27–28 corrected).
+
+    Returns
+    -------
+    list of (n_rows, N) CSR matrices ``G_a`` with ``(∂u/∂x_a)_i ≈ (G_a u)_i``;
+    ``n_rows`` (default N) limits the rows to the first particles — the real
+    ones, when ghost particles are appended after them (:mod:`ssph_core.particles.walls`).
+    """
+    if pairs is None:
+        pairs = pairs_for(particles, kernel)
+    pairs = rows_of(pairs, n_rows)
+    n, d = particles.n, particles.dim
+    rows = n if n_rows is None else n_rows
+    gradw = kernel_gradients(particles, kernel, pairs)
+    weights = particles.volume[pairs.j][:, None] * gradw          # V_j ∇_i W_ij
+    if correction:
+        binv = correction_matrices(particles, pairs, gradw, rows)
+        weights = np.einsum("kab,kb->ka", binv[pairs.i], weights)
+    mats = []
+    for a in range(d):
+        off = sp.coo_matrix((weights[:, a], (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
+        diag = -np.asarray(off.sum(axis=1)).ravel()
+        # on symmetric stencils the diagonal cancels to round-off: store no such entries
+        scale = np.asarray(abs(off).max(axis=1).todense()).ravel()
+        diag[np.abs(diag) <= 1e-13 * scale] = 0.0
+        mat = (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
+        mat.eliminate_zeros()
+        mats.append(mat)
+    return mats
+
+
+def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | None = None,
+                        normalise: bool = True, n_rows: int | None = None) -> sp.csr_matrix:
+    """The Brookshaw SPH Laplacian as a CSR matrix.
+
+    With ``normalise`` (the default) each row is rescaled so that the operator
+    is exact on ``|x − x_i|²`` (Laplacian 2d) — the analogue of the gradient
+    correction.  Unnormalised, the lattice sum of the cubic spline at
+    h = 1.2 dx is 2.2 % off and the error does not fall with resolution
+    (measured on sin 2πx: 2.2e-2 at every J); normalised it converges at second
+    order (2.9e-4 at J = 128, 1.8e-5 at J = 512; the gradient applied twice
+    gives 1.2e-3 and 7.3e-5).
+    """
+    if pairs is None:
+        pairs = pairs_for(particles, kernel)
+    pairs = rows_of(pairs, n_rows)
+    n = particles.n
+    rows = n if n_rows is None else n_rows
+    dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
+    # x_ij · ∇_i W_ij / r² = W'(r) / r
+    w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
+    if normalise:
+        second_moment = np.bincount(pairs.i, -w * pairs.r ** 2, minlength=rows)   # L applied to |x − x_i|²
+        w = w * (2.0 * particles.dim / second_moment)[pairs.i]
+    off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
+    diag = -np.asarray(off.sum(axis=1)).ravel()
+    return (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
+
+
+def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:
+    """``Σ_a G_a G_a`` from the per-axis gradient matrices (paper App. B)."""
+    return sum((g @ g for g in grads[1:]), grads[0] @ grads[0]).tocsr()
+

@@ -1,0 +1,171 @@
+"""Dirichlet walls through ghost particles (paper §3.3–3.4).
+
+A wall axis (non-periodic, ``domain.walls = "dirichlet"``) gets layers of
+ghost particles outside the domain, as deep as the kernel's support.  Each
+ghost g is the mirror image of a real particle m(g) through the walls of the
+axes M(g) it lies beyond, and carries the odd extension of the field about
+each of those walls,
+
+    u_g = 2 ĝ(w_g, t) − u_m(g)                       (one wall, w_g on it)
+    u_g = Σ_{∅≠S⊆M} (−1)^{|M|−|S|} 2^{|S|} ĝ(P_S m, t) + (−1)^{|M|} u_m   (corners)
+
+with ``P_S m`` the mirror projected onto the walls of the axes in S (in 2-D
+corners: ``u_g = u_m − 2ĝ(P_x m) − 2ĝ(P_y m) + 4ĝ(corner)``, exact for
+bilinear fields), so that the field interpolated between ghost and mirror
+equals the Dirichlet data ĝ on the walls; its PC coefficients come from
+Eq. 26 (``ĝ_l = E[g Φ_l]``).  Real particles near a wall then see a full
+kernel support; the gradient-correction matrix of Eq. 27–28 is computed over it.
+
+A derivative operator D over real + ghost particles splits into
+``D = [D_rr  D_rg]``.  With ``S`` the (ghost × real) mirror selection carrying
+the signs ``(−1)^{|M|}`` and ``d(t)`` the data terms above,
+
+    D [u; S u + d] = (D_rr + D_rg S) u + D_rg d,
+
+so for a derivative of a plain field the walls fold into one (N × N) sparse
+matrix (:attr:`WallOperator.interior`) plus an affine part that exists only
+where the data are non-zero.  A derivative of a product of fields (``∂x(u²)``)
+takes the product of the ghost values instead (:meth:`WallOperator.apply_product`).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SceneError
+from .sph import ParticleSet
+
+
+@dataclass(frozen=True)
+class GhostLayer:
+    """Ghost particles: positions, the real particle each mirrors, and where their wall data come from.
+
+    ``u_g = sign_g u_mirror(g) + Σ_s coef[g, s] ĝ(points[s, g])``.
+    """
+
+    x: np.ndarray          # (G, d)
+    mirror: np.ndarray     # (G,) indices of real particles
+    wall: np.ndarray       # (G, d) midpoint of ghost and mirror (on the wall, or the corner)
+    sign: np.ndarray       # (G,) (−1)^{number of mirrored axes}
+    points: np.ndarray     # (n_subsets, G, d) wall points P_S m for every non-empty subset S of the axes
+    coef: np.ndarray       # (G, n_subsets) (−1)^{|M|−|S|} 2^{|S|} where S ⊆ M, else 0
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+
+def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) -> GhostLayer:
+    """Mirror ghosts for a cell-centred lattice (:func:`ssph_core.particles.sph.lattice`).
+
+    ``wall_axes`` flags the axes with walls at both ends; every ghost lies
+    within ``radius`` (the kernel support) of the domain along each wall axis.
+    """
+    n_per_axis = [int(n) for n in n_per_axis]
+    spacing = (particles.upper - particles.lower) / np.asarray(n_per_axis, float)
+    ranges = []
+    for a, n in enumerate(n_per_axis):
+        if wall_axes[a]:
+            layers = int(math.ceil(radius / spacing[a] - 0.5 + 1e-12))
+            if layers > n:
+                raise SceneError(f"particles.n[{a}] = {n}: a wall needs at least {layers} particles across "
+                                 f"(the kernel support is {layers} particle spacings); use more particles")
+            ranges.append(np.arange(-layers, n + layers))
+        else:
+            ranges.append(np.arange(n))
+    mesh = np.meshgrid(*ranges, indexing="ij")
+    idx = np.stack([m.ravel() for m in mesh], axis=1)                       # lattice indices
+    outside = np.any((idx < 0) | (idx >= np.asarray(n_per_axis)), axis=1)
+    idx = idx[outside]
+    n_arr = np.asarray(n_per_axis)
+    d = particles.dim
+    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
+    if idx.size == 0:
+        z = np.zeros((0, d))
+        return GhostLayer(z, np.zeros(0, int), z, np.zeros(0), np.zeros((len(subsets), 0, d)),
+                          np.zeros((0, len(subsets))))
+    mirror_idx = np.where(idx < 0, -1 - idx, np.where(idx >= n_arr, 2 * n_arr - 1 - idx, idx))
+    x = particles.lower + (idx + 0.5) * spacing
+    mirror = np.ravel_multi_index(tuple(mirror_idx.T), tuple(n_per_axis))
+    # keep only the ghosts some real particle can see
+    lo, hi = particles.lower, particles.upper
+    gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    near = np.sqrt(np.sum(gap * gap, axis=1)) < radius
+    x, mirror, idx = x[near], mirror[near], idx[near]
+    beyond = (idx < 0) | (idx >= n_arr)                            # (G, d): the mirrored axes M
+    wall_coord = np.where(idx < 0, lo, hi)                         # the wall on the ghost's side, per axis
+    m_count = beyond.sum(axis=1)
+    points = np.empty((len(subsets), x.shape[0], d))
+    coef = np.zeros((x.shape[0], len(subsets)))
+    for s, subset in enumerate(subsets):
+        sub = np.asarray(subset)
+        points[s] = np.where(sub, wall_coord, particles.x[mirror])
+        inside = np.all(beyond | ~sub, axis=1)                     # S ⊆ M
+        size = int(sub.sum())
+        coef[:, s] = np.where(inside, (-1.0) ** (m_count - size) * 2.0 ** size, 0.0)
+    return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]), (-1.0) ** m_count, points, coef)
+
+
+def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
+    """Real particles followed by the ghosts (same volumes, same h)."""
+    vol = np.full(ghosts.n, particles.volume[0]) if particles.n else np.zeros(ghosts.n)
+    return ParticleSet(np.concatenate([particles.x, ghosts.x]), np.concatenate([particles.volume, vol]),
+                       particles.h, particles.lower, particles.upper, particles.periodic)
+
+
+@dataclass
+class WallOperator:
+    """A derivative operator with ghost particles, applied to real-particle arrays.
+
+    ``interior`` = D_rr + D_rg S (walls with zero data folded in), ``raw`` =
+    D_rr, ``ghost`` = D_rg restricted to ``rows`` (the real particles that see
+    a ghost), ``mirror`` the ghosts' real particles.
+    """
+
+    interior: sp.csr_matrix
+    raw: sp.csr_matrix
+    ghost: sp.csr_matrix
+    rows: np.ndarray
+    mirror: np.ndarray
+
+    @classmethod
+    def split(cls, full: sp.csr_matrix, n_real: int, mirror: np.ndarray, sign: np.ndarray) -> "WallOperator":
+        """From a (N, N + G) operator over real and ghost particles."""
+        full = sp.csr_matrix(full)
+        raw = full[:, :n_real].tocsr()
+        dg = full[:, n_real:].tocsr()
+        select = sp.csr_matrix((np.asarray(sign, float), (np.arange(mirror.size), mirror)),
+                               shape=(mirror.size, n_real))
+        interior = (raw + dg @ select).tocsr()
+        interior.eliminate_zeros()
+        rows = np.flatnonzero(np.diff(dg.indptr))
+        return cls(interior, raw, dg[rows].tocsr(), rows, np.asarray(mirror))
+
+    def scaled(self, scale: float) -> "WallOperator":
+        return WallOperator((scale * self.interior).tocsr(), (scale * self.raw).tocsr(), (scale * self.ghost).tocsr(),
+                            self.rows, self.mirror)
+
+    @property
+    def shape(self):
+        return self.interior.shape
+
+    def __matmul__(self, u: np.ndarray) -> np.ndarray:
+        """Zero wall data: the folded operator."""
+        return self.interior @ u
+
+    def apply(self, u: np.ndarray, data: np.ndarray | None) -> np.ndarray:
+        """``D [u; S u + d]`` for a plain field, ``data`` = d, the ghosts' data terms (None: zero)."""
+        out = self.interior @ u
+        if data is not None:
+            out[self.rows] += self.ghost @ data
+        return out
+
+    def apply_product(self, product: np.ndarray, ghost_product: np.ndarray) -> np.ndarray:
+        """``D [p; p_g]`` for a product field p whose ghost values ``p_g`` are given."""
+        out = self.raw @ product
+        out[self.rows] += self.ghost @ ghost_product
+        return out

@@ -1,0 +1,10 @@
+"""Scene files: TOML → validated :class:`~.loading.Scene`, and the safe expression language.
+
+:mod:`.loading` reads, defaults, validates and overrides scene files (every
+error names its key); :mod:`.expressions` parses the whitelisted expressions a
+scene may hold (never executed as Python).  New scene keys go here.
+
+May import: :mod:`ssph_core.errors`, :mod:`ssph_core.contract` (the registry, to
+look up operators and scenes by name), :mod:`ssph_core.stochastic` (to check
+distributions).
+"""

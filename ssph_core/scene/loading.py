@@ -1,0 +1,366 @@
+"""Scene files (TOML) → validated :class:`Scene` objects.
+
+A scene file is data, never executed: it is read with :mod:`tomllib`, every
+key is checked against :data:`SCHEMA` (type, range, allowed values, with a
+"did you mean" for near misses), and cross-checked against the chosen
+operator, kernel, integrator and basis.  Overrides use the file's dotted keys
+(``{"stochastic.order": 3}``, or ``--set stochastic.order=3`` on the CLI).
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from ..errors import SceneError
+from .expressions import CONSTANTS, FUNCTIONS, parse
+
+COORDS = ("x", "y", "z")
+DISCRETISATION = ("h", "dx")   # names expressions may use: smoothing length, particle spacing
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scene key: its type, default (``REQUIRED`` if none) and a check."""
+    kind: str
+    default: Any = None
+    check: Callable[[Any], str | None] | None = None
+    doc: str = ""
+
+
+REQUIRED = object()
+FREE = "free"  # a table whose keys are names chosen by the user
+
+
+def _positive(v):
+    return None if v > 0 and math.isfinite(v) else "must be a positive finite number"
+
+
+def _at_least(m):
+    return lambda v: None if v >= m else f"must be ≥ {m}"
+
+
+def _fraction(v):
+    return None if 0 < v <= 1 else "must be in (0, 1]"
+
+
+SCHEMA: dict[str, Any] = {
+    "name": Key("str", REQUIRED),
+    "operator": Key("str", REQUIRED, doc="a registered PDE plugin"),
+    "description": Key("str", ""),
+    "readings": Key("str", "", doc="how the scene reads what the paper leaves open"),
+    "domain": {
+        "lower": Key("floats", REQUIRED),
+        "upper": Key("floats", REQUIRED),
+        "periodic": Key("bools", REQUIRED),
+        "walls": Key("str", "none", lambda v: None if v in ("none", "dirichlet") else "allowed: none, dirichlet",
+                     "non-periodic axes: 'none' (the particles just end; the corrected gradient copes) or "
+                     "'dirichlet' (ghost particles carrying the [boundary] data, paper §3.3)"),
+    },
+    "particles": {
+        "n": Key("ints", REQUIRED, lambda v: None if all(n >= 2 for n in v) else "needs ≥ 2 particles per axis"),
+        "h_factor": Key("float", 1.2, _positive, "smoothing length h = h_factor · dx"),
+        "kernel": Key("str", "cubic_spline"),
+        "correction": Key("bool", True, doc="gradient correction B of Eq. 27-28"),
+        "laplacian": Key("str", "brookshaw", lambda v: None if v in ("brookshaw", "gradient_twice")
+                         else "allowed: brookshaw, gradient_twice"),
+    },
+    "time": {
+        "dt": Key("dt", REQUIRED, _positive, 'a step > 0, or "auto" (from the operator\'s spectrum)'),
+        "t_end": Key("float", REQUIRED, _positive),
+        "integrator": Key("str", "heun"),
+        "snapshots": Key("int", 11, _at_least(2)),
+        "substeps": Key("substeps", "auto", doc='steps per dt (an integer ≥ 1), or "auto": as many as the '
+                        'diffusion terms need for stability (recorded in the metadata)'),
+        "splitting": Key("str", "none", lambda v: None if v in ("none", "diffusion") else
+                         "allowed: none, diffusion",
+                         "'none': one integrator step of the whole right-hand side per substep; 'diffusion': "
+                         "Strang splitting, the diffusion terms a·Δu alone in time.substeps substeps of each "
+                         "half step, the rest once per dt"),
+    },
+    "stochastic": {
+        "order": Key("int", REQUIRED, _at_least(0), "maximum total degree q (Eq. 11)"),
+        "basis": Key("str", "askey"),
+        "max_degree": FREE,
+        "inputs": FREE,
+        "fields": FREE,
+    },
+    "compare": {
+        "reference": Key("str", "exact", lambda v: None if v in ("exact", "monte-carlo") else
+                         "allowed: exact, monte-carlo",
+                         "what `ssph compare` measures every method's error against: 'exact' (the operator's "
+                         "exact solution; without one, the Monte Carlo run itself) or 'monte-carlo' (an "
+                         "independent, larger Monte Carlo run of the same discretisation)"),
+        "reference_samples": Key("int", 40000, _at_least(2), "samples of a 'monte-carlo' reference"),
+    },
+    "parameters": FREE,
+    "initial": FREE,
+    "boundary": FREE,   # Dirichlet data per field on the walls: expressions of x, y, z, t and inputs (Eq. 26)
+    "forcing": FREE,    # a source term per field f(x, t; ξ) (Eq. 1), projected as E[f Φ_l] (Eq. 23's right-hand side)
+    "exact": FREE,      # an exact solution per field (e.g. a manufactured one), for validation
+}
+
+FIELD_SCHEMA = {
+    "mean": Key("expr", 0.0),
+    "covariance": Key("str", "squared_exponential"),
+    "variance": Key("float", REQUIRED, _positive),
+    "length": Key("float", None, _positive, "correlation length ℓ (KL covariances)"),
+    "wavenumbers": Key("int", 4, _at_least(0), "covariance = 'fourier': |k_a| ≤ wavenumbers (Eq. 44)"),
+    "modes": Key("int", None, _at_least(1)),
+    "energy": Key("float", None, _fraction),
+}
+
+
+@dataclass
+class Scene:
+    """A validated scene: ``data`` holds every key with defaults filled in."""
+
+    data: dict
+    source: str
+
+    def get(self, dotted: str):
+        node = self.data
+        for part in dotted.split("."):
+            node = node[part]
+        return node
+
+    @property
+    def name(self) -> str:
+        return self.data["name"]
+
+    @property
+    def dim(self) -> int:
+        return len(self.data["domain"]["lower"])
+
+    def with_overrides(self, overrides: dict) -> "Scene":
+        """A new validated scene with dotted-key overrides applied."""
+        return validate(apply_overrides(copy.deepcopy(self.data), overrides), self.source)
+
+
+# ----------------------------------------------------------------------- loading
+def load_scene(scene: str | Path, overrides: dict | None = None) -> Scene:
+    """Load a built-in scene by name, or a TOML file by path, and validate it."""
+    from ..contract.registry import registry
+    scenes = registry().entries["scenes"]
+    path = Path(str(scene))
+    if str(scene) in scenes:
+        path = Path(scenes[str(scene)].obj)
+    elif not path.is_file():
+        near = difflib.get_close_matches(str(scene), scenes, n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise SceneError(f"scene {str(scene)!r} is neither a built-in scene{hint} nor a file; "
+                         f"built-in scenes: {', '.join(sorted(scenes))}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: not a valid TOML file: {exc}") from None
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read the scene file: {exc}") from None
+    return validate(apply_overrides(data, overrides or {}), str(path))
+
+
+def parse_value(text: str):
+    """Parse a ``--set`` value as a TOML value; fall back to a plain string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides: dict) -> dict:
+    """Set dotted keys in a nested dict (creating tables as needed)."""
+    for dotted, value in overrides.items():
+        parts = str(dotted).split(".")
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            nxt = node.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                raise SceneError(f"--set {dotted}: {'.'.join(parts[:i + 1])} is not a table")
+            node = nxt
+        node[parts[-1]] = value
+    return data
+
+
+# -------------------------------------------------------------------- validation
+def _check_type(key: str, spec: Key, value):
+    kind = spec.kind
+    if value is None and spec.default is None:      # an optional key left unset (resolved scenes carry None)
+        return None
+
+    def fail(what):
+        raise SceneError(f"{key} = {value!r}: expected {what}")
+
+    if kind == "str":
+        if not isinstance(value, str):
+            fail("a string")
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            fail("true or false")
+    elif kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            fail("an integer")
+    elif kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            fail("a number")
+        value = float(value)
+    elif kind == "dt":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            fail('a number or "auto"')
+        value = float(value)
+    elif kind == "substeps":
+        if value != "auto" and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            fail('an integer ≥ 1 or "auto"')
+    elif kind == "expr":
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            fail("a number or an expression string")
+    elif kind in ("floats", "ints", "bools"):
+        if not isinstance(value, list) or not value:
+            fail("a non-empty list")
+        elem = {"floats": (int, float), "ints": int, "bools": bool}[kind]
+        for v in value:
+            if (kind != "bools" and isinstance(v, bool)) or not isinstance(v, elem):
+                fail(f"a list of {kind[:-1]}s")
+        if kind == "floats":
+            value = [float(v) for v in value]
+    if spec.check is not None and value is not None:
+        problem = spec.check(value)
+        if problem:
+            raise SceneError(f"{key} = {value!r}: {problem}")
+    return value
+
+
+def _validate_table(prefix: str, table: Any, schema: dict) -> dict:
+    if not isinstance(table, dict):
+        raise SceneError(f"{prefix or 'scene'}: expected a table, got {table!r}")
+    out = {}
+    for k in table:
+        if k not in schema:
+            near = difflib.get_close_matches(k, schema, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            where = f"[{prefix}]" if prefix else "the top level"
+            raise SceneError(f"{prefix + '.' if prefix else ''}{k}: unknown key{hint}; "
+                             f"allowed in {where}: {', '.join(schema)}")
+    for k, spec in schema.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if spec is FREE:
+            value = table.get(k, {})
+            if not isinstance(value, dict):
+                raise SceneError(f"{key}: expected a table, got {value!r}")
+            out[k] = copy.deepcopy(value)
+        elif isinstance(spec, dict):
+            out[k] = _validate_table(key, table.get(k, {}), spec)
+        elif k in table:
+            out[k] = _check_type(key, spec, table[k])
+        elif spec.default is REQUIRED:
+            raise SceneError(f"{key}: required key is missing" + (f" ({spec.doc})" if spec.doc else ""))
+        else:
+            out[k] = spec.default
+    return out
+
+
+def validate(data: dict, source: str = "<scene>") -> Scene:
+    """Check a raw scene dict against the schema and the registered plugins."""
+    from ..stochastic.basis import make_distribution
+    from ..contract.registry import registry
+    try:
+        reg = registry()
+        if isinstance(data, dict) and isinstance(data.get("operator"), str):
+            reg.get("operators", data["operator"], "operator")   # an unknown operator is the first thing to say
+        out = _validate_table("", data, SCHEMA)
+        dom, part, tim, sto = out["domain"], out["particles"], out["time"], out["stochastic"]
+        dim = len(dom["lower"])
+        for key in ("upper", "periodic"):
+            if len(dom[key]) != dim:
+                raise SceneError(f"domain.{key} has {len(dom[key])} entries but domain.lower has {dim}")
+        if len(part["n"]) != dim:
+            raise SceneError(f"particles.n has {len(part['n'])} entries for a {dim}-D domain")
+        if dim > 3:
+            raise SceneError(f"domain: {dim}-D domains are not supported (1, 2 or 3)")
+        for a, (lo, hi) in enumerate(zip(dom["lower"], dom["upper"])):
+            if not hi > lo:
+                raise SceneError(f"domain.upper[{a}] = {hi} must exceed domain.lower[{a}] = {lo}")
+        op_cls = reg.get("operators", out["operator"], "operator")
+        if dim not in op_cls.dims:
+            raise SceneError(f"operator {out['operator']!r} is defined in {op_cls.dims}-D, not {dim}-D")
+        reg.get("kernels", part["kernel"], "particles.kernel")
+        reg.get("integrators", tim["integrator"], "time.integrator")
+        reg.get("bases", sto["basis"], "stochastic.basis")
+        if tim["dt"] != "auto" and tim["dt"] > tim["t_end"]:
+            raise SceneError(f"time.dt = {tim['dt']} exceeds time.t_end = {tim['t_end']}")
+        reserved = set(COORDS) | set(DISCRETISATION) | {"t"} | set(FUNCTIONS) | set(CONSTANTS)
+        for group in ("inputs", "fields"):
+            for name, table in sto[group].items():
+                key = f"stochastic.{group}.{name}"
+                if not name.isidentifier() or name in reserved:
+                    raise SceneError(f"{key}: {name!r} cannot be used as a name (reserved or not an identifier)")
+                if not isinstance(table, dict):
+                    raise SceneError(f"{key}: expected a table")
+                if group == "inputs":
+                    make_distribution(key, table)
+                else:
+                    sto[group][name] = _validate_table(key, table, FIELD_SCHEMA)
+                    f = sto[group][name]
+                    if f["covariance"] != "fourier" and f["length"] is None:
+                        raise SceneError(f"{key}.length: required key is missing (the correlation length ℓ)")
+                    if (f["modes"] is None) == (f["energy"] is None):
+                        raise SceneError(f"{key}: give exactly one of 'modes' (a count) or 'energy' (a fraction)")
+                    if f["modes"] is not None and f["modes"] > math.prod(part["n"]):
+                        raise SceneError(f"{key}.modes = {f['modes']} exceeds the particle count {math.prod(part['n'])}")
+        clash = set(sto["inputs"]) & set(sto["fields"])
+        if clash:
+            raise SceneError(f"stochastic: {sorted(clash)} named both as an input and as a field")
+        random_names = set(sto["inputs"]) | set(sto["fields"])
+        for name, cap in sto["max_degree"].items():
+            if name not in random_names:
+                raise SceneError(f"stochastic.max_degree.{name}: no input or field of that name; "
+                                 f"known: {', '.join(sorted(random_names)) or 'none'}")
+            _check_type(f"stochastic.max_degree.{name}", Key("int", check=_at_least(0)), cap)
+        for name, value in out["parameters"].items():
+            if name not in op_cls.parameters:
+                near = difflib.get_close_matches(name, op_cls.parameters, n=1)
+                hint = f" (did you mean {near[0]!r}?)" if near else ""
+                raise SceneError(f"parameters.{name}: operator {out['operator']!r} has no such parameter{hint}; "
+                                 f"its parameters: {', '.join(op_cls.parameters) or 'none'}")
+            _check_type(f"parameters.{name}", Key("expr"), value)
+        for name, default in op_cls.parameters.items():
+            if default is None and name not in out["parameters"] and name not in random_names:
+                raise SceneError(f"parameters.{name}: operator {out['operator']!r} needs this parameter")
+        for name, value in out["initial"].items():
+            if name not in op_cls.fields:
+                raise SceneError(f"initial.{name}: operator {out['operator']!r} has no field {name!r}; "
+                                 f"its fields: {', '.join(op_cls.fields)}")
+            _check_type(f"initial.{name}", Key("expr"), value)
+        coords = COORDS[:dim]
+        names = coords + DISCRETISATION + tuple(random_names)
+        for name, f in sto["fields"].items():
+            parse(f["mean"], f"stochastic.fields.{name}.mean", coords)
+        for name, value in out["parameters"].items():
+            parse(value, f"parameters.{name}", names)
+        for name, value in out["initial"].items():
+            parse(value, f"initial.{name}", names)
+        timed = names + ("t",)
+        for table in ("boundary", "forcing", "exact"):
+            for name, value in out[table].items():
+                if name not in op_cls.fields:
+                    raise SceneError(f"{table}.{name}: operator {out['operator']!r} has no field {name!r}; "
+                                     f"its fields: {', '.join(op_cls.fields)}")
+                _check_type(f"{table}.{name}", Key("expr"), value)
+                allowed = timed if table == "forcing" else tuple(n for n in timed if n not in sto["fields"])
+                parse(value, f"{table}.{name}", allowed)
+        if out["boundary"] and (dom["walls"] != "dirichlet" or all(dom["periodic"])):
+            raise SceneError("boundary: Dirichlet data needs walls: set domain.walls = 'dirichlet' and at least "
+                             "one non-periodic axis in domain.periodic")
+        for name in op_cls.fields:
+            if name not in out["initial"]:
+                raise SceneError(f"initial.{name}: the initial condition of field {name!r} is missing")
+        return Scene(out, source)
+    except SceneError as exc:
+        if source not in str(exc):
+            raise SceneError(f"{source}: {exc}") from None
+        raise

@@ -1,0 +1,360 @@
+"""Stochastic bases: orthonormal polynomial chaos over independent germs.
+
+A *germ* is one standardised random variable ξ_d with an orthonormal 1-D
+polynomial family ``φ_n`` for its law (paper Eq. 10, 20).  The families come
+from chaospy's three-term recurrence coefficients (``Distribution.ttr``, or
+chaospy's discretised Stieltjes procedure where no closed form exists); their
+Gauss rules follow from the same recurrence (Golub–Welsch).
+
+A :class:`PolynomialBasis` is the product basis ``Φ_α = Π_d φ_{α_d}(ξ_d)``
+over a multi-index set (total degree ≤ q, Eq. 11, optionally capped per germ).
+Because the basis is a product, every Galerkin tensor factorises into 1-D
+Gauss sums that are exact for polynomial integrands:
+
+* ``E[Φ_i Φ_j] = δ_ij``                         (Eq. 20)
+* ``E[a(ξ) Φ_i Φ_j]``  for a coefficient of a few germs, by tensor Gauss rules
+  (Alg. 4)
+* ``E[ξ_m Φ_i Φ_j]``   (sparse; one per KL germ)
+* ``E[Φ_i Φ_j Φ_k]``   (sparse triple tensor, quadratic nonlinearities)
+
+Projections ``û_l = E[f(ξ) Φ_l]`` (Eq. 25, 26; Alg. 3 line 3) use the same
+tensor Gauss rules over the germs ``f`` depends on.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Callable, Sequence
+
+import chaospy
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import eigh_tridiagonal
+
+from ..errors import SceneError
+
+
+# --------------------------------------------------------------------------- germs
+@dataclass(eq=False)
+class Germ:
+    """One standardised random variable and its orthonormal polynomial family.
+
+    Attributes
+    ----------
+    name : str
+        Germ name (an input's name, or ``field[k]`` for the k-th KL variable).
+    dist : chaospy.Distribution
+        The law of the germ ξ (e.g. ``Normal(0, 1)`` for a Hermite germ).
+    to_value : callable
+        Maps germ values ξ to the physical input's values.
+    family : str
+        Human-readable name of the family ("Hermite", "Legendre", ...).
+    """
+
+    name: str
+    dist: object
+    to_value: Callable[[np.ndarray], np.ndarray]
+    family: str
+    _rec: tuple = field(default=None, repr=False)
+
+    def recurrence(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Monic recurrence coefficients ``alpha_k, beta_k`` for k = 0..n (beta_0 = 1)."""
+        if self._rec is None or len(self._rec[0]) < n + 1:
+            m = max(n + 1, 16)
+            try:
+                ab = np.asarray(self.dist.ttr(np.arange(m)), float)
+                alpha, beta = ab[0].ravel(), ab[1].ravel()
+            except chaospy.UnsupportedFeature:
+                coeffs = chaospy.stieltjes(m - 1, self.dist)[0]
+                alpha, beta = coeffs[0, 0].astype(float), coeffs[1, 0].astype(float)
+            beta = beta.copy()
+            beta[0] = 1.0  # probability measure
+            self._rec = (alpha, beta)
+        return self._rec[0][: n + 1], self._rec[1][: n + 1]
+
+    def evaluate(self, xi: np.ndarray, degree: int) -> np.ndarray:
+        """Orthonormal polynomials ``φ_0..φ_degree`` at ``xi``: shape (len(xi), degree+1)."""
+        xi = np.asarray(xi, float).ravel()
+        alpha, beta = self.recurrence(degree + 1)
+        out = np.empty((xi.size, degree + 1))
+        out[:, 0] = 1.0
+        if degree >= 1:
+            out[:, 1] = (xi - alpha[0]) / np.sqrt(beta[1])
+        for k in range(1, degree):
+            out[:, k + 1] = ((xi - alpha[k]) * out[:, k] - np.sqrt(beta[k]) * out[:, k - 1]) / np.sqrt(beta[k + 1])
+        return out
+
+    def gauss(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n-point Gauss rule for the germ's law (exact to degree 2n − 1)."""
+        return _gauss_cached(self, int(n))
+
+
+@lru_cache(maxsize=512)
+def _gauss_cached(germ: Germ, n: int):
+    alpha, beta = germ.recurrence(n)
+    if n == 1:
+        return np.array([alpha[0]]), np.array([1.0])
+    nodes, vecs = eigh_tridiagonal(alpha[:n], np.sqrt(beta[1:n]))
+    weights = vecs[0] ** 2
+    return nodes, weights / weights.sum()
+
+
+def make_distribution(key: str, table: dict):
+    """Build a chaospy distribution from a scene table ``{dist = NAME, **params}``."""
+    table = dict(table)
+    name = table.pop("dist", None)
+    if not isinstance(name, str):
+        raise SceneError(f"{key}.dist: missing or not a string; give a chaospy distribution "
+                         f"name such as 'Normal', 'LogNormal' or 'Uniform'")
+    known = sorted(n for n in dir(chaospy.distributions.collection)
+                   if n[0].isupper() and not n.startswith("Mv") and n != "DiscreteUniform")
+    if name not in known:
+        import difflib
+        near = difflib.get_close_matches(name, known, n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise SceneError(f"{key}.dist = {name!r}: not a univariate chaospy distribution{hint}; "
+                         f"allowed: {', '.join(known)}")
+    cls = getattr(chaospy, name)
+    try:
+        return cls(**table)
+    except Exception as exc:  # chaospy raises TypeError / ValueError / its own errors
+        import inspect
+        try:
+            sig = str(inspect.signature(cls))
+        except (TypeError, ValueError):
+            sig = "(...)"
+        raise SceneError(f"{key}: chaospy.{name}{sig} does not accept {table}: {exc}") from None
+
+
+def askey_germ(name: str, dist, params: dict) -> Germ:
+    """The default ("askey") germ for a chaospy distribution.
+
+    Normal → Hermite in ξ ~ N(0, 1) with value ``mu + sigma ξ``;
+    LogNormal → Hermite of the underlying normal, value ``shift + scale·exp(mu + sigma ξ)``
+    (the lognormal law itself is moment-indeterminate);
+    Uniform → Legendre in ξ ~ U(−1, 1);
+    anything else → the distribution's own orthonormal family (Stieltjes).
+    """
+    kind = type(dist).__name__
+    if kind == "Normal":
+        mu, sigma = params.get("mu", 0.0), params.get("sigma", 1.0)
+        return Germ(name, chaospy.Normal(0, 1), lambda xi: mu + sigma * xi, "Hermite")
+    if kind == "LogNormal":
+        mu, sigma = params.get("mu", 0.0), params.get("sigma", 1.0)
+        shift, scale = params.get("shift", 0.0), params.get("scale", 1.0)
+        return Germ(name, chaospy.Normal(0, 1),
+                    lambda xi: shift + scale * np.exp(mu + sigma * xi), "Hermite (underlying normal)")
+    if kind == "Uniform":
+        lo, hi = params.get("lower", 0.0), params.get("upper", 1.0)
+        return Germ(name, chaospy.Uniform(-1, 1), lambda xi: lo + (hi - lo) * (xi + 1.0) / 2.0, "Legendre")
+    return Germ(name, dist, lambda xi: xi, f"orthonormal for {kind} (Stieltjes)")
+
+
+def standard_normal_germ(name: str) -> Germ:
+    """A Hermite germ ξ ~ N(0, 1) whose value is ξ itself (KL variables, Eq. 29)."""
+    return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite")
+
+
+def tensor_grid(rules) -> tuple[np.ndarray, np.ndarray]:
+    """Tensor product of 1-D rules [(nodes, weights), ...] → (nodes (Q, d), weights (Q,))."""
+    if not rules:
+        return np.zeros((1, 0)), np.ones(1)
+    nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(rules))
+    weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)
+    return nodes, weights
+
+
+# --------------------------------------------------------------------- index sets
+def multi_indices(n_germs: int, order: int, caps: Sequence[int] | None = None) -> np.ndarray:
+    """Multi-indices with total degree ≤ ``order`` (Eq. 11) and ``α_d ≤ caps[d]``.
+
+    Ordered by total degree, then with earlier germs first; the first row is 0.
+    """
+    caps = [order] * n_germs if caps is None else [min(int(c), order) for c in caps]
+    rows: list[tuple[int, ...]] = []
+
+    def rec(prefix, d, left):
+        if d == n_germs:
+            rows.append(tuple(prefix))
+            return
+        for a in range(min(caps[d], left) + 1):
+            rec(prefix + [a], d + 1, left - a)
+
+    rec([], 0, order)
+    rows.sort(key=lambda a: (sum(a), tuple(-v for v in a)))
+    return np.array(rows, dtype=np.int64).reshape(len(rows), n_germs)  # no germs: one row, the constant
+
+
+# -------------------------------------------------------------------------- basis
+class PolynomialBasis:
+    """Orthonormal product basis over a multi-index set.
+
+    Parameters
+    ----------
+    germs : list of Germ
+    indices : (P, p) int array of multi-indices (row 0 must be the zero index).
+    """
+
+    def __init__(self, germs: Sequence[Germ], indices: np.ndarray):
+        self.germs = list(germs)
+        indices = np.asarray(indices, dtype=np.int64)
+        self.indices = indices.reshape(max(1, indices.shape[0]) if indices.ndim else 1, len(self.germs))
+        if self.indices.shape[0] == 0 or self.indices[0].any():
+            raise ValueError("the first multi-index must be the zero index")
+        self.degree = self.indices.max(axis=0) if self.indices.size else np.zeros(0, int)
+
+    @property
+    def size(self) -> int:
+        """Number of basis functions P."""
+        return self.indices.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """Number of germs p."""
+        return len(self.germs)
+
+    # ---------------------------------------------------------------- evaluation
+    def evaluate(self, xi: np.ndarray, dims: Sequence[int] | None = None) -> np.ndarray:
+        """``Φ_α(ξ)`` at samples ``xi`` of shape (S, len(dims)) → (S, P).
+
+        With ``dims`` given, ``xi`` holds only those germs; basis functions with
+        a non-zero degree in any other germ are returned as 0, which is what a
+        projection of a function of ``dims`` alone needs (E[φ_n] = 0 for n ≥ 1).
+        """
+        dims = list(range(self.dim)) if dims is None else list(dims)
+        xi = np.asarray(xi, float)
+        if xi.ndim != 2:
+            xi = xi.reshape(-1, len(dims))
+        out = np.ones((xi.shape[0], self.size))
+        for col, d in enumerate(dims):
+            table = self.germs[d].evaluate(xi[:, col], int(self.degree[d]))
+            out *= table[:, self.indices[:, d]]
+        others = [d for d in range(self.dim) if d not in dims]
+        if others:
+            out[:, self.indices[:, others].any(axis=1)] = 0.0
+        return out
+
+    # ---------------------------------------------------------------- quadrature
+    def tensor_rule(self, dims: Sequence[int], extra: int = 8, budget: int = 100_000):
+        """Tensor Gauss rule over germs ``dims``: (nodes (Q, len(dims)), weights (Q,)).
+
+        Each germ gets ``degree_d + 1 + extra`` points (exact for products of
+        two basis functions times a polynomial of degree ≤ 2·extra + 1); extra
+        is lowered until the grid holds at most ``budget`` points.
+        """
+        dims = list(dims)
+        if not dims:
+            return np.zeros((1, 0)), np.ones(1)
+        extra = int(extra)
+        while True:
+            npts = [int(self.degree[d]) + 1 + extra for d in dims]
+            if int(np.prod(npts, dtype=float)) <= budget or extra == 0:
+                break
+            extra -= 1
+        return tensor_grid([self.germs[d].gauss(n) for d, n in zip(dims, npts)])
+
+    def project_adaptive(self, func: Callable[[np.ndarray], np.ndarray], dims: Sequence[int],
+                         extras: Sequence[int] = (0, 1, 2, 4, 8), tol: float = 1e-10) -> tuple[np.ndarray, int]:
+        """``E[f Φ_l]`` with as few Gauss nodes as ``f`` needs: (coefficients, extra used).
+
+        ``func(nodes)`` returns f at germ nodes (Q, len(dims)) as (K, Q).  The
+        rule grows through ``extras`` (see :meth:`tensor_rule`) until two
+        successive projections agree to ``tol`` (relative): a polynomial f of
+        degree ≤ q + 1 stops at the second rule (for 5 germs at q = 3: 4⁵ and
+        5⁵ nodes instead of 10⁵), a non-polynomial one goes on to the largest.
+        """
+        previous, used = None, None
+        for extra in extras:
+            nodes, weights = self.tensor_rule(dims, extra)
+            coeffs = self.project(func(nodes), dims, nodes, weights)
+            if previous is not None:
+                scale = max(float(np.abs(coeffs).max()), 1e-300)
+                if float(np.abs(coeffs - previous).max()) <= tol * scale:
+                    return coeffs, used
+            previous, used = coeffs, extra
+            if nodes.shape[0] >= np.prod([int(self.degree[d]) + 1 + extras[-1] for d in dims], dtype=float):
+                break                     # the budget capped the rule: no larger one exists
+        return previous, used
+
+    def project(self, values: np.ndarray, dims: Sequence[int], nodes: np.ndarray,
+                weights: np.ndarray) -> np.ndarray:
+        """Galerkin projection ``û_l = E[f Φ_l]`` (Eq. 25–26) from ``values`` (..., Q)."""
+        phi = self.evaluate(nodes, dims)                 # (Q, P)
+        return np.asarray(values) @ (weights[:, None] * phi)
+
+    def germ_values(self, dims: Sequence[int], nodes: np.ndarray) -> dict[str, np.ndarray]:
+        """Physical input values at germ nodes, keyed by germ name."""
+        return {self.germs[d].name: self.germs[d].to_value(nodes[:, c]) for c, d in enumerate(dims)}
+
+    # ---------------------------------------------------------- Galerkin tensors
+    def mass_matrix(self) -> np.ndarray:
+        """``E[Φ_i Φ_j]`` by quadrature (the identity for an orthonormal basis, Eq. 20)."""
+        return self.coupling_matrix(lambda values: 1.0, list(range(self.dim)), extra=0)
+
+    def coupling_matrix(self, func: Callable[[dict], np.ndarray], dims: Sequence[int],
+                        extra: int = 32, physical: bool = True) -> np.ndarray:
+        """``C_ij = E[a(ξ) Φ_i Φ_j]`` for a coefficient ``a`` of the germs ``dims`` (Alg. 4).
+
+        ``func`` receives the physical values of the germs in ``dims`` at the
+        quadrature nodes (a dict keyed by germ name; the germ values themselves
+        when ``physical`` is false) and returns ``a`` there.  Germs outside
+        ``dims`` contribute ``δ_{α_i,d α_j,d}``.
+        """
+        dims = list(dims)
+        nodes, weights = self.tensor_rule(dims, extra=extra)
+        values = self.germ_values(dims, nodes) if physical else \
+            {self.germs[d].name: nodes[:, c] for c, d in enumerate(dims)}
+        a = np.broadcast_to(np.asarray(func(values), float), weights.shape)
+        phi = np.ones((weights.size, self.size))
+        for col, d in enumerate(dims):
+            table = self.germs[d].evaluate(nodes[:, col], int(self.degree[d]))
+            phi *= table[:, self.indices[:, d]]
+        mat = phi.T @ ((weights * a)[:, None] * phi)
+        others = [d for d in range(self.dim) if d not in dims]
+        if others:
+            same = np.all(self.indices[:, None, others] == self.indices[None, :, others], axis=2)
+            mat = np.where(same, mat, 0.0)
+        return mat
+
+    def linear_coupling(self, germ: int) -> sp.csr_matrix:
+        """``E[ξ_m Φ_i Φ_j]`` for germ ``m`` as a sparse matrix (KL coefficients, Eq. 29)."""
+        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=1, physical=False)
+        mat[np.abs(mat) < 1e-13] = 0.0
+        return sp.csr_matrix(mat)
+
+    def triple_tensor(self, tol: float = 1e-13) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Non-zeros of ``E[Φ_i Φ_j Φ_k]`` as (i, j, k, value) arrays.
+
+        Factorised: ``Π_d t_d[α_i,d, α_j,d, α_k,d]`` with ``t_d`` the 1-D triple
+        products from a Gauss rule exact for degree 3·deg_d.
+        """
+        tables = []
+        for d, g in enumerate(self.germs):
+            q = int(self.degree[d])
+            nodes, weights = g.gauss((3 * q) // 2 + 1)
+            phi = g.evaluate(nodes, q)
+            tables.append(np.einsum("n,na,nb,nc->abc", weights, phi, phi, phi))
+        ii, jj, kk, vv = [], [], [], []
+        idx = self.indices
+        for i in range(self.size):
+            block = np.ones((self.size, self.size))
+            for d, t in enumerate(tables):
+                block *= t[idx[i, d]][idx[:, d][:, None], idx[:, d][None, :]]
+            j, k = np.nonzero(np.abs(block) > tol)
+            ii.append(np.full(j.size, i))
+            jj.append(j)
+            kk.append(k)
+            vv.append(block[j, k])
+        return (np.concatenate(ii), np.concatenate(jj), np.concatenate(kk), np.concatenate(vv))
+
+    # ---------------------------------------------------------------- statistics
+    @staticmethod
+    def mean(coeffs: np.ndarray) -> np.ndarray:
+        """Mean from coefficients (last axis = basis): ``û_0``."""
+        return coeffs[..., 0]
+
+    @staticmethod
+    def variance(coeffs: np.ndarray) -> np.ndarray:
+        """Variance from coefficients: ``Σ_{l≥1} û_l²`` (orthonormality, Eq. 20)."""
+        return np.sum(coeffs[..., 1:] ** 2, axis=-1)
