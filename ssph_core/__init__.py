@@ -19,8 +19,6 @@ docstring says what it may import: :mod:`.contract` (the plugin contract),
 integrator), :mod:`.methods` (S-SPH, Monte Carlo, collocation, references),
 :mod:`.output` (Solution, plots, files) and :mod:`.cli` (the ``ssph`` command).
 """
-__version__ = "0.1.0"
-
 import os as _os
 
 # numba's OpenMP threads spin after each parallel kernel by default; between kernels the
@@ -28,6 +26,7 @@ import os as _os
 # of 200 samples took 18.4 s instead of 3.0 s).  Passive waiting, unless the user chose.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from .version import __version__  # noqa: E402
 from .errors import Interrupted, PluginError, SceneError, SSPHError, StabilityError  # noqa: E402
 from .contract.cases import ExtremeCase  # noqa: E402
 from .contract.hookspecs import hookimpl  # noqa: E402

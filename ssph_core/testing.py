@@ -100,7 +100,7 @@ def _random_state(problem: Problem, basis, seed: int) -> np.ndarray:
 
 
 def _term_degree(problem: Problem, term) -> int:
-    random = sum(1 for p in term.params if problem.coefficients[p].kind in ("random", "field"))
+    random = sum(1 for p in term.params if problem.coefficients[p].random)
     return sum(len(f.fields) for f in term.factors) + random
 
 
@@ -167,13 +167,12 @@ def check_galerkin_projection(scene, order: int = 2, seed: int = 0, rtol: float 
         for term in terms:
             (keep[f].append(term), report["checked"].append(f"{f}: {term}")) if _term_degree(problem, term) <= 2 \
                 else report["skipped"].append(f"{f}: {term}")
-    problem.terms = keep
     U = _random_state(problem, basis, seed)
-    galerkin = build_rhs(problem, GalerkinAlgebra(problem, basis))(0.0, U)
+    galerkin = build_rhs(problem, GalerkinAlgebra(problem, basis), terms=keep)(0.0, U)
     nodes, weights = basis.tensor_rule(list(range(basis.dim)), extra=extra, budget=20_000)
     phi = basis.evaluate(nodes)
     samples = U @ phi.T                                      # (F, N, Q)
-    sampled = build_rhs(problem, SampleAlgebra(problem, nodes))(0.0, samples)
+    sampled = build_rhs(problem, SampleAlgebra(problem, nodes), terms=keep)(0.0, samples)
     projected = sampled @ (weights[:, None] * phi)
     scale = max(float(np.abs(projected).max()), 1e-300)
     diff = float(np.abs(galerkin - projected).max())
@@ -216,25 +215,17 @@ def check_particle_order(scene, order: int = 1, seed: int = 0) -> None:
     U = _random_state(problem, basis, seed)
     ref = build_rhs(problem, GalerkinAlgebra(problem, basis))(0.0, U)
     perm = np.random.default_rng(seed + 1).permutation(problem.particles.n)
-    shuffled = Problem(scene)
-    p = shuffled.particles
-    shuffled.particles = sph.ParticleSet(p.x[perm], p.volume[perm], p.h, p.lower, p.upper, p.periodic)
-    shuffled._cache = {k: v for k, v in shuffled._cache.items() if k[0] != "mean"}   # per-particle caches
-    shuffled.coefficients = {k: _permuted(c, perm) for k, c in problem.coefficients.items()}
-    for name, kl in problem.kl.items():
-        shuffled.kl[name] = copy.copy(kl)
-        shuffled.kl[name].modes = kl.modes[perm]
+    p = problem.particles
+    kl = {}
+    for name, expansion in problem.operators.kl.items():
+        kl[name] = copy.copy(expansion)
+        kl[name].modes = expansion.modes[perm]
+    shuffled = Problem(scene, particles=sph.ParticleSet(p.x[perm], p.volume[perm], p.h, p.lower, p.upper,
+                                                         p.periodic), kl_expansions=kl)
     out = build_rhs(shuffled, GalerkinAlgebra(shuffled, shuffled.basis(order)))(0.0, U[:, perm])
     diff = float(np.abs(out - ref[:, perm]).max())
     assert diff <= 1e-9 * max(1.0, float(np.abs(ref).max())), f"right-hand side changes by {diff:.3g} " \
                                                               f"when the particles are reordered"
-
-
-def _permuted(c, perm):
-    if c.kind == "spatial":
-        import dataclasses
-        return dataclasses.replace(c, value=c.value[perm])
-    return c
 
 
 def check_exact(scene, mean_tol: float = 1e-3, std_tol: float = 1e-2) -> dict:

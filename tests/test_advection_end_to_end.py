@@ -123,16 +123,16 @@ def test_single_term_right_hand_side_is_the_galerkin_product(small, order):
     """``u_t = c ∂x u`` with random c: the one-kernel path of build_rhs (P ≤ 8 fused, else the
     general path) gives ``(D U) E[c Φ Φ]`` (Eq. 23) with the scene's SPH gradient D."""
     from ssph_core.engine.algebra import GalerkinAlgebra
-    from ssph_core.engine.rhs import build_rhs
+    from ssph_core.engine.rhs import build_rhs, warm_up
     from ssph_core.engine.problem import Problem
     from ssph_core.contract.terms import Derivative
     problem = Problem(small("advection-gaussian", particles__n=[128]))
     algebra = GalerkinAlgebra(problem, problem.basis(order))
-    algebra.compile()
+    warm_up(problem, algebra)
     rhs = build_rhs(problem, algebra)
     U = np.random.default_rng(order).standard_normal((1, 128, problem.basis(order).size))
     coupling = problem.basis(order).coupling_matrix(lambda v: v["c"], (0,))
-    d = problem.derivative_matrix(Derivative(("u",), 0))
+    d = problem.operators.derivative_matrix(Derivative(("u",), 0))
     ref = (d @ U[0]) @ coupling
     got = rhs(0.0, U)
     assert got.shape == U.shape

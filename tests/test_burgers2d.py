@@ -5,6 +5,7 @@ import pytest
 import ssph_core
 from ssph_core.methods import reference
 from ssph_core.cli.commands import main
+from ssph_core.engine.operators import OperatorCache
 from ssph_core.engine.problem import Problem
 
 
@@ -16,7 +17,7 @@ def small(name, **over):
 
 def test_ghosts_mirror_the_lattice_through_the_walls():
     problem = Problem(small("burgers2d-fourier-ic"))
-    g = problem.ghosts()
+    g = problem.operators.ghosts()
     x = problem.particles.x
     # every ghost is the reflection of its mirror particle through the wall point
     np.testing.assert_allclose(g.x + x[g.mirror], 2 * g.wall, atol=1e-14)
@@ -28,7 +29,7 @@ def test_ghosts_mirror_the_lattice_through_the_walls():
 def test_ghost_values_extend_bilinear_fields_exactly_edges_and_corners():
     """u_g = sign u_mirror + Σ coef ĝ(points): the odd extension, exact for a + bx + cy + dxy."""
     problem = Problem(small("burgers2d-manufactured", **{"particles.n": [8, 8]}))
-    g = problem.ghosts()
+    g = problem.operators.ghosts()
     f = lambda p: 0.3 + 1.7 * p[..., 0] - 0.9 * p[..., 1] + 2.3 * p[..., 0] * p[..., 1]
     ghost = g.sign * f(problem.particles.x[g.mirror]) + np.einsum("gs,sg->g", g.coef, f(g.points))
     np.testing.assert_allclose(ghost, f(g.x), atol=1e-12)
@@ -40,7 +41,7 @@ def test_corners_do_not_spoil_the_laplacian():
     """Brookshaw Laplacian of sin πx sin πy (zero on the walls) with ghosts: corners as good as edges."""
     problem = Problem(small("burgers2d-fourier-ic", **{"particles.n": [32, 32]}))
     from ssph_core.contract.terms import Laplacian
-    lap = problem.derivative_matrix(Laplacian(("u",)))
+    lap = problem.operators.derivative_matrix(Laplacian(("u",)))
     x = problem.particles.x
     u = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
     err = np.abs(lap @ u + 2 * np.pi ** 2 * u)
@@ -51,7 +52,7 @@ def test_corners_do_not_spoil_the_laplacian():
 def test_walls_hold_zero_and_the_flow_decays():
     sol = ssph_core.solve(small("burgers2d-fourier-ic"))
     problem = Problem(small("burgers2d-fourier-ic"))
-    g = problem.ghosts()
+    g = problem.operators.ghosts()
     kernel, h = problem.kernel, problem.particles.h
     # the SPH interpolant at wall points (real + ghost particles, ghost values 2g - u_mirror = -u_mirror)
     walls = np.array([[0.0, 0.37], [1.0, 0.61], [0.53, 0.0], [0.29, 1.0]])
@@ -205,6 +206,6 @@ def test_ssph_agrees_with_monte_carlo_at_32(name):
 def test_gradient_twice_in_two_steps_equals_the_product_matrix(name, over, monkeypatch):
     scene = ssph_core.load_scene(name, dict(over, **{"particles.laplacian": "gradient_twice"}))
     two_step = ssph_core.solve(scene)
-    monkeypatch.setattr(Problem, "laplacian_parts", lambda self, factor, scale=1.0: None)
+    monkeypatch.setattr(OperatorCache, "laplacian_parts", lambda self, factor, scale=1.0: None)
     matrix = ssph_core.solve(scene)
     np.testing.assert_allclose(two_step.coeffs, matrix.coeffs, rtol=0, atol=1e-13 * np.abs(matrix.coeffs).max())

@@ -149,7 +149,7 @@ def test_large_bases_keep_the_generic_kernel():
 def test_policy_follows_the_environment_and_refuses_unknown_values(monkeypatch, small):
     from ssph_core.engine.algebra import GalerkinAlgebra
     from ssph_core.engine.problem import Problem
-    from ssph_core.methods.solvers import _scene
+    from ssph_core.scene.loading import as_scene as _scene
     scene = small("burgers1d-random-ic")        # a reduced scene: little product work
     problem = Problem(_scene(scene))
     algebra = GalerkinAlgebra(problem, problem.basis(2))

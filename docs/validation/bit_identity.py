@@ -1,14 +1,15 @@
 """Bit-identity check across a refactoring: save every built-in scene's arrays, compare later.
 
 Runs each registered scene at a small resolution through the three methods
-(S-SPH, Monte Carlo with a fixed seed in two batches, collocation), plus the
+(S-SPH, Monte Carlo with a fixed seed in two batches, collocation; the
+unreduced ``-full`` Fourier scene by Monte Carlo only, as it is meant), plus the
 code paths the defaults do not reach (generated product kernels, the
 gradient-twice Laplacian, ``time.dt = "auto"``, substeps), and stores
 ``mean``, ``std`` and ``coeffs`` of each run.
 
 Usage (from the repository root)::
 
-    python docs/validation/bit_identity.py save DIR       # on the old tree
+    python docs/validation/bit_identity.py save DIR       # on the old tree (its ssph-heat first on PYTHONPATH)
     python docs/validation/bit_identity.py compare DIR    # on the new tree: exits 1 on any difference
 
 Only the public API is used (``ssph_core.load_scene``, ``solve``,
@@ -40,9 +41,9 @@ def cases():
         dt = scene.data["time"]["dt"]
         dt = 1e-3 if dt == "auto" else float(dt)
         base = dict(SMALL[scene.dim], **{"time.t_end": STEPS * dt, "time.dt": dt, "time.snapshots": 3})
-        full = name.endswith("-full")          # 81 KL germs: order 1, and no collocation grid
+        full = name.endswith("-full")    # 81 germs and a per-sample normalisation: a Monte Carlo scene
         base["stochastic.order"] = 1 if full else 2
-        out.append((name, name, base, ("s-sph", "mc") if full else ("s-sph", "mc", "collocation"), {}))
+        out.append((name, name, base, ("mc",) if full else ("s-sph", "mc", "collocation"), {}))
     more = [
         ("burgers1d-generated", "burgers1d-random-ic", {"particles.n": [48], "time.t_end": 0.012,
                                                          "stochastic.order": 3}, ("s-sph",),
@@ -102,6 +103,10 @@ def main(argv) -> int:
         if mode == "save":
             np.savez(path, **{k.replace("/", "|"): v for k, v in arrays.items()})
             print(f"saved {label}: {len(arrays)} arrays", flush=True)
+            continue
+        if not path.exists():
+            bad += 1
+            print(f"{label}: MISSING from the saved run ({path})", flush=True)
             continue
         saved = {k.replace("|", "/"): v for k, v in np.load(path).items()}
         diff = []

@@ -27,6 +27,7 @@ CASES = [
 
 
 def _best(fn, repeat: int, min_time: float = 0.2) -> float:
+    """Best of ``repeat`` mean times per call of ``fn()``, each over at least ``min_time`` seconds."""
     fn()
     best = float("inf")
     for _ in range(repeat):
@@ -42,13 +43,39 @@ def _best(fn, repeat: int, min_time: float = 0.2) -> float:
 
 
 def dgemm_rate(n: int = 1500, repeat: int = 3) -> float:
-    """Multiply-adds per second of numpy's matrix product (n × n)."""
+    """Multiply-adds per second of numpy's matrix product (n × n).
+
+    Parameters
+    ----------
+    n : int
+        Matrix size.
+    repeat : int
+        Timings taken; the best counts.
+
+    Returns
+    -------
+    float
+        ``n**3`` divided by the best time of one product.
+    """
     a = np.random.default_rng(0).random((n, n))
     b = np.random.default_rng(1).random((n, n))
     return n ** 3 / _best(lambda: a @ b, repeat)
 
 
 def product_rates(repeat: int = 3) -> list[dict]:
+    """Time the triple-product kernels for each shape of :data:`CASES`.
+
+    Parameters
+    ----------
+    repeat : int
+        Best of this many timings per kernel.
+
+    Returns
+    -------
+    list of dict
+        Per case: ``case``, ``particles``, ``P``, ``nnz`` and, per kernel (``generic``, and ``generated`` and
+        ``generated_square`` where the tensor is small enough), ``{"seconds", "fma_per_s"}``.
+    """
     rows = []
     for label, p, q, n in CASES:
         germs = [askey_germ(f"g{d}", make_distribution("g", {"dist": "Normal", "mu": 0.0, "sigma": 1.0}),
@@ -73,6 +100,13 @@ def product_rates(repeat: int = 3) -> list[dict]:
 
 
 def main() -> int:
+    """Print the dgemm rate and every kernel's throughput (``ssph bench``).
+
+    Returns
+    -------
+    int
+        Exit code 0.
+    """
     gemm = dgemm_rate()
     print(f"numpy dgemm (1500 x 1500): {gemm / 1e9:.2f} G multiply-adds/s")
     for r in product_rates():

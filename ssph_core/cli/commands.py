@@ -13,6 +13,7 @@ from ..errors import Interrupted, SSPHError, StabilityError
 
 
 def _overrides(pairs) -> dict:
+    """``--set KEY=VALUE`` items as ``{key: value}``; an SSPHError for an item without ``=``."""
     from ..scene.loading import parse_value
     out = {}
     for item in pairs or []:
@@ -24,16 +25,30 @@ def _overrides(pairs) -> dict:
 
 
 def _load(args):
+    """The scene of ``args.scene`` with the ``--set`` overrides applied."""
     from ..scene.loading import load_scene
     return load_scene(args.scene, _overrides(args.set))
 
 
 def _kl_lines(sol) -> list[str]:
+    """One line per KL field: its mode count and the variance it captures."""
     return [f"KL field {name}: {info['modes']} modes capture {100 * info['captured_energy']:.2f} % of the variance"
             for name, info in sol.meta.get("problem", {}).get("kl", {}).items()]
 
 
 def cmd_list(args) -> int:
+    """``ssph list``: print every registered operator, basis, kernel, integrator and scene with its origin.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Not used.
+
+    Returns
+    -------
+    int
+        0.
+    """
     from ..contract.registry import registry
     reg = registry()
     for kind in reg.KINDS:
@@ -45,7 +60,24 @@ def cmd_list(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from ..methods.compare import _try_exact
+    """``ssph run SCENE``: an S-SPH run, its timings and its error against the exact solution where known.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``scene``, ``set``, ``out``, ``quiet``, ``plot``, ``resume`` and ``checkpoint_every``.
+
+    Returns
+    -------
+    int
+        0 after a complete run (saved to ``out`` if given).
+
+    Raises
+    ------
+    SSPHError
+        If ``--plot`` or ``--resume`` is given without ``--out``.
+    """
+    from ..methods.compare import try_exact
     from ..methods.reference import errors
     from ..methods.solvers import solve
     if args.plot:
@@ -72,7 +104,7 @@ def cmd_run(args) -> int:
               f"({st_['integrator']})")
     for line in _kl_lines(sol):
         print(line)
-    ref = _try_exact(scene)
+    ref = try_exact(scene)
     if ref is not None:
         e = errors(sol, ref)
         print(f"relative L2 error vs exact at t = {sol.t[-1]:g}: mean {e['mean']:.3e}, std {e['std']:.3e}")
@@ -122,6 +154,18 @@ def _shutdown(pool) -> None:
 
 
 def cmd_mc(args) -> int:
+    """``ssph mc SCENE``: a Monte Carlo run, locally or on a dask cluster.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Scene options plus samples, seed, batch, workers, scheduler, out and quiet.
+
+    Returns
+    -------
+    int
+        Exit code 0.
+    """
     from ..methods.solvers import monte_carlo
     scene = _load(args)
     pool = _executor(args.workers, args.scheduler)
@@ -143,6 +187,18 @@ def cmd_mc(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo and collocation.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The scene, its overrides and the options of the ``compare`` subcommand (``--json`` among them).
+
+    Returns
+    -------
+    int
+        Always 0; a failure raises instead.
+    """
     from ..methods.compare import compare
     scene = _load(args)
     out = compare(scene, args.samples, args.seed, reference=args.reference,
@@ -178,6 +234,18 @@ def cmd_compare(args) -> int:
 
 
 def cmd_stability(args) -> int:
+    """``ssph stability SCENE``: the predicted largest stable dt against the scene's.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``scene``, ``set``, ``json``.
+
+    Returns
+    -------
+    int
+        0, whether or not the scene's dt is stable.
+    """
     from ..engine.stability import stability_report
     scene = _load(args)
     r = stability_report(scene)
@@ -199,6 +267,18 @@ def cmd_stability(args) -> int:
 
 
 def cmd_report(args) -> int:
+    """``ssph report SCENE...``: the error-against-time sweep of every scene, written to ``args.out``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Holds scenes, out, quick, set, workers and scheduler.
+
+    Returns
+    -------
+    int
+        0 once every file is written.
+    """
     from pathlib import Path
     from ..methods.report import sweep, write
     pool = _executor(args.workers, args.scheduler)
@@ -231,6 +311,18 @@ def _load_run(path: str):
 
 
 def cmd_plot(args) -> int:
+    """``ssph plot RUN_DIR``: PNG plots of a saved run (see :func:`~ssph_core.output.plotting.plot_solution`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        With run_dir, times, field, reference, out.
+
+    Returns
+    -------
+    int
+        Zero.
+    """
     from pathlib import Path
     from ..output.plotting import plot_solution
     sol = _load_run(args.run_dir)
@@ -242,6 +334,18 @@ def cmd_plot(args) -> int:
 
 
 def cmd_export(args) -> int:
+    """``ssph export RUN_DIR``: legacy VTK files and a ``.vtk.series`` for ParaView.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The run directory ``run_dir`` and the optional ``out`` folder (default RUN_DIR/vtk).
+
+    Returns
+    -------
+    int
+        0 when the files are written.
+    """
     from pathlib import Path
     from ..output.vtk import export_vtk
     sol = _load_run(args.run_dir)
@@ -252,16 +356,46 @@ def cmd_export(args) -> int:
 
 
 def cmd_extreme(args) -> int:
+    """``ssph extreme``: the extreme-case suite (see :mod:`ssph_core.cli.extreme`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``no_bisect`` skips the observed-dt bisection.
+
+    Returns
+    -------
+    int
+        The suite's exit code.
+    """
     from .extreme import main as extreme
     return extreme(bisect=not args.no_bisect)
 
 
 def cmd_bench(args) -> int:
+    """``ssph bench``: kernel throughput next to numpy's dgemm rate.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Unused (the subcommand takes no options).
+
+    Returns
+    -------
+    int
+        What :func:`ssph_core.cli.bench.main` returns.
+    """
     from .bench import main as bench
     return bench()
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``ssph`` argument parser with one subcommand per ``cmd_*`` function.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
     p = argparse.ArgumentParser(prog="ssph", description="Stochastic SPH: intrusive polynomial chaos on SPH operators")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
@@ -289,6 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
     xp.add_argument("--out", metavar="DIR", help="where the files go (default RUN_DIR/vtk)")
 
     def scene_cmd(name, help):
+        """A subcommand taking a SCENE and ``--set`` overrides."""
         c = sub.add_parser(name, help=help)
         c.add_argument("scene", help="a built-in scene name or a path to a TOML scene file")
         c.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -327,10 +462,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _on_sigterm(signum, frame):
+    """Turn SIGTERM into a KeyboardInterrupt, so it ends a run like Ctrl-C."""
     raise KeyboardInterrupt("SIGTERM")
 
 
 def main(argv=None) -> int:
+    """Run the ``ssph`` command line, with SIGTERM handled like Ctrl-C.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments after the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 on success, 1 for an unstable run, 2 for another SSPHError, 130 when interrupted.
+    """
     import signal
     import warnings
     warnings.formatwarning = lambda message, *a, **k: f"{message}\n"
@@ -342,6 +490,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
+    """Parse ``argv``, run the subcommand and turn ssph errors into a message and an exit code."""
     args = build_parser().parse_args(argv)
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
                "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,

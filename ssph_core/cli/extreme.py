@@ -38,10 +38,29 @@ def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, g
     coefficient at t_end is at most ``growth`` times the largest at t = 0.
     Steps that would need more than ``MAX_LADDER_STEPS`` time steps are not
     run (None: no runnable step found on the ladder).
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene; each try overrides ``time.dt`` and sets ``time.substeps = 1``.
+    start : float
+        First step tried; the ladder goes up from it if it runs, else down.
+    factor : float
+        Ratio of neighbouring steps on the ladder.
+    tries : int
+        Most steps tried in either direction.
+    growth : float
+        Allowed ratio of the largest coefficient at t_end to that at t = 0.
+
+    Returns
+    -------
+    float or None
+        The largest step that ran within ``growth``.
     """
     t_end = scene.data["time"]["t_end"]
 
     def runs(dt):
+        """Whether a run with step ``dt`` completes within ``growth``."""
         if dt > t_end or t_end / dt > MAX_LADDER_STEPS:
             return False
         try:
@@ -67,7 +86,26 @@ def observed_max_dt(scene, start: float, factor: float = 1.5, tries: int = 12, g
 
 def run_case(case: ExtremeCase, bisect: bool = True) -> dict:
     """Predict, bisect and run one case: first with one step per dt (the bare integrator), and
-    where that blows up, with the remedies — ``time.dt = "auto"`` and ``time.substeps = "auto"``."""
+    where that blows up, with the remedies — ``time.dt = "auto"`` and ``time.substeps = "auto"``.
+
+    Parameters
+    ----------
+    case : ExtremeCase
+        The scene and overrides to run.
+    bisect : bool
+        Also search for the largest observed stable step (:func:`observed_max_dt`).
+
+    Returns
+    -------
+    dict
+        ``case``, ``note``, ``dt_scene``, ``dt_predicted``, ``dt_observed``, ``outcome`` and, where they apply,
+        ``solve_s``, ``solve_s_auto``, ``error_mean``, ``error_std``, ``error_note`` and ``note_prediction``.
+
+    Raises
+    ------
+    SceneError
+        If the case's scene or overrides are invalid (a refused stability estimate is reported instead).
+    """
     chosen = load_scene(case.scene, case.overrides)
     scene = chosen.with_overrides({"time.substeps": 1, "time.splitting": "none"})
     out = {"case": case.name, "note": case.note, "dt_scene": scene.data["time"]["dt"]}
@@ -145,7 +183,20 @@ def run_case(case: ExtremeCase, bisect: bool = True) -> dict:
 
 
 def table(rows: list[dict]) -> str:
+    """A Markdown table of :func:`run_case` results, one row per case.
+
+    Parameters
+    ----------
+    rows : list of dict
+        What :func:`run_case` returned.
+
+    Returns
+    -------
+    str
+        The table; missing or NaN figures are shown as ``—``.
+    """
     def f(x, fmt="{:.3g}"):
+        """``x`` formatted, or ``—`` where it is missing or NaN."""
         return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
     lines = ["| case | scene dt | predicted stable dt | observed largest dt | outcome | mean error | std error | solve s |",
              "|---|---|---|---|---|---|---|---|"]
@@ -158,7 +209,22 @@ def table(rows: list[dict]) -> str:
 
 
 def main(bisect: bool = True, cases=None) -> int:
-    """Run ``cases`` (default: every case the plugins register through ``ssph_extreme_cases``)."""
+    """Run ``cases`` (default: every case the plugins register through ``ssph_extreme_cases``).
+
+    Prints each outcome as it comes, then the :func:`table` of all.
+
+    Parameters
+    ----------
+    bisect : bool
+        Bisect for the observed largest stable step of each case.
+    cases : list of ExtremeCase, optional
+        The cases to run.
+
+    Returns
+    -------
+    int
+        0; a case that fails is reported in the table, not as an error.
+    """
     if cases is None:
         cases = [entry.obj for entry in registry().entries["extreme_cases"].values()]
     rows = []

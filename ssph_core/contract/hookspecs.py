@@ -14,32 +14,67 @@ hookimpl = pluggy.HookimplMarker("ssph")
 
 @hookspec
 def ssph_operators():
-    """Return a list of :class:`ssph_core.contract.terms.Operator` subclasses (PDE plugins)."""
+    """Return a list of :class:`ssph_core.contract.terms.Operator` subclasses (PDE plugins).
+
+    Returns
+    -------
+    list of type
+        Operator subclasses, registered under their ``name``.
+    """
 
 
 @hookspec
 def ssph_bases():
     """Return ``{name: builder}``; ``builder(name, dist, params) -> Germ`` maps a
     chaospy distribution (and its scene parameters) to a standardised germ with
-    its orthonormal family (see :func:`ssph_core.stochastic.basis.askey_germ`)."""
+    its orthonormal family (see :func:`ssph_core.stochastic.basis.askey_germ`).
+
+    Returns
+    -------
+    dict
+        Basis name (the scene's ``stochastic.basis``) to its germ builder.
+    """
 
 
 @hookspec
 def ssph_kernels():
-    """Return a list of :class:`ssph_core.particles.kernels.Kernel` instances."""
+    """Return a list of :class:`ssph_core.particles.kernels.Kernel` instances.
+
+    Returns
+    -------
+    list of Kernel
+        Each is chosen by ``particles.kernel = "<its name>"``.
+    """
 
 
 @hookspec
 def ssph_integrators():
-    """Return ``{name: step}``; ``step(rhs, t, u, dt) -> u_new`` advances one step."""
+    """Return ``{name: step}``; ``step(rhs, t, u, dt) -> u_new`` advances one step.
+
+    Returns
+    -------
+    dict
+        Integrator name (``time.integrator``) to its step function.
+    """
 
 
 @hookspec
 def ssph_scenes():
-    """Return ``{name: path}`` of TOML scene files addressable by name."""
+    """Return ``{name: path}`` of TOML scene files addressable by name.
+
+    Returns
+    -------
+    dict of str to str or Path
+    """
 
 
 @hookspec
 def ssph_extreme_cases():
     """Return a list of :class:`ssph_core.ExtremeCase` for ``ssph extreme`` (stiff, long, wide
-    or high-order variants of registered scenes; see docs/stability.md)."""
+    or high-order variants of registered scenes; see docs/stability.md).
+
+    Returns
+    -------
+    list of ExtremeCase
+        Cases with distinct names.
+    """

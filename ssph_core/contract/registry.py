@@ -38,14 +38,38 @@ ORIGINS: dict[str, str] = {}
 
 @dataclass(frozen=True)
 class Entry:
-    """A registered thing and the plugin that registered it."""
+    """A registered thing and the plugin that registered it.
+
+    Parameters
+    ----------
+    name : str
+        Its registry name.
+    obj : object
+        The operator class, kernel, builder, step function, scene path or extreme case.
+    origin : str
+        Which plugin registered it, as :meth:`Registry.origin` words it.
+    """
     name: str
     obj: object
     origin: str
 
 
 class Registry:
-    """What all plugins registered, by kind, with each entry's origin."""
+    """What all plugins registered, by kind, with each entry's origin.
+
+    Calls every ``ssph_*`` hook implementation once; ``entries[kind][name]`` is an :class:`Entry`.
+
+    Parameters
+    ----------
+    pm : pluggy.PluginManager
+        A manager from :func:`make_plugin_manager`.
+
+    Raises
+    ------
+    PluginError
+        If a hook raises, returns the wrong type or an object without a string ``name``, or two plugins
+        register the same name.
+    """
 
     KINDS = ("operators", "bases", "kernels", "integrators", "scenes", "extreme_cases")
 
@@ -68,10 +92,23 @@ class Registry:
                     self.entries[kind][name] = Entry(name, obj, origin)
 
     def origin(self, plugin_name: str) -> str:
+        """Where a plugin came from, for messages and ``ssph list``.
+
+        Parameters
+        ----------
+        plugin_name : str
+            The name it is registered under in the plugin manager.
+
+        Returns
+        -------
+        str
+            Its distribution and entry point, or ``built-in <name>``.
+        """
         return ORIGINS.get(plugin_name, f"built-in {plugin_name}")
 
     @staticmethod
     def _named(kind, result, origin):
+        """``(name, obj)`` pairs of one hook's result (a list of named objects or a dict)."""
         if result is None:
             return []
         if kind in ("operators", "kernels", "extreme_cases"):
@@ -87,7 +124,27 @@ class Registry:
         return list(result.items())
 
     def get(self, kind: str, name: str, key: str):
-        """Look up ``name``; unknown names raise a SceneError naming ``key`` and the choices."""
+        """Look up ``name``; unknown names raise a SceneError naming ``key`` and the choices.
+
+        Parameters
+        ----------
+        kind : str
+            One of :attr:`KINDS`.
+        name : str
+            The registry name.
+        key : str
+            The scene key that asked for it, e.g. ``particles.kernel``.
+
+        Returns
+        -------
+        object
+            The registered object.
+
+        Raises
+        ------
+        SceneError
+            If ``name`` is not registered for ``kind``.
+        """
         from ..errors import SceneError
         entries = self.entries[kind]
         if name not in entries:
@@ -100,7 +157,27 @@ class Registry:
 
 def make_plugin_manager(extra_plugins=(), load_entry_points: bool = True,
                         strict: bool | None = None) -> pluggy.PluginManager:
-    """Create a PluginManager with the specs, the built-ins and the entry points."""
+    """Create a PluginManager with the specs, the built-ins and the entry points.
+
+    Parameters
+    ----------
+    extra_plugins : iterable of module or object
+        Inline plugins registered after the built-ins.
+    load_entry_points : bool
+        Also load the ``ssph`` entry-point group (minus ``SSPH_DISABLE_PLUGINS``).
+    strict : bool, optional
+        Make a broken entry-point plugin an error, not a warning; default from ``SSPH_STRICT_PLUGINS``.
+
+    Returns
+    -------
+    pluggy.PluginManager
+
+    Raises
+    ------
+    PluginError
+        If an inline or built-in plugin has an unknown hook or wrong hook arguments, or (strict) an
+        entry-point plugin fails to import or validate.
+    """
     strict = os.environ.get("SSPH_STRICT_PLUGINS", "") not in ("", "0") if strict is None else strict
     pm = pluggy.PluginManager("ssph")
     pm.add_hookspecs(hookspecs)
@@ -128,6 +205,7 @@ def make_plugin_manager(extra_plugins=(), load_entry_points: bool = True,
 
 
 def _load_entry_points(pm: pluggy.PluginManager, strict: bool) -> None:
+    """Register the ``ssph`` entry points; a broken one is skipped with a warning, or a PluginError if strict."""
     from importlib.metadata import entry_points
     for ep in entry_points(group="ssph"):
         if pm.get_plugin(ep.name) is not None or pm.is_blocked(ep.name):
@@ -164,11 +242,22 @@ _ACTIVE: list[Registry] = []
 
 @lru_cache(maxsize=1)
 def _default_registry() -> Registry:
+    """The process-wide registry, built once."""
     return Registry(make_plugin_manager())
 
 
 def registry() -> Registry:
-    """The registry in use: the innermost :func:`activate`d one, else the process-wide default."""
+    """The registry in use: the innermost :func:`activate`d one, else the process-wide default.
+
+    Returns
+    -------
+    Registry
+
+    Raises
+    ------
+    PluginError
+        If building the default registry fails (see :class:`Registry`).
+    """
     return _ACTIVE[-1] if _ACTIVE else _default_registry()
 
 
@@ -178,6 +267,23 @@ def activate(*extra_plugins, load_entry_points: bool = False):
 
         with ssph_core.contract.registry.activate(my_plugin_module):
             sol = ssph_core.solve(ssph_core.load_scene("my-scene.toml"))
+
+    Parameters
+    ----------
+    *extra_plugins : module or object
+        Plugins registered after the built-ins.
+    load_entry_points : bool
+        Also load the installed entry-point plugins.
+
+    Yields
+    ------
+    Registry
+        The registry in use until the ``with`` block ends.
+
+    Raises
+    ------
+    PluginError
+        If a plugin is broken or registers a name twice.
     """
     reg = Registry(make_plugin_manager(extra_plugins, load_entry_points=load_entry_points))
     _ACTIVE.append(reg)

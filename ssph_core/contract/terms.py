@@ -28,11 +28,24 @@ from typing import ClassVar
 # ----------------------------------------------------------------------- factors
 @dataclass(frozen=True)
 class FieldFactor:
-    """The field itself."""
+    """The field itself.
+
+    Parameters
+    ----------
+    field : str
+        The field's name.
+    """
     field: str
 
     @property
     def fields(self) -> tuple:
+        """The fields this factor reads.
+
+        Returns
+        -------
+        tuple of str
+            ``(field,)``.
+        """
         return (self.field,)
 
     def __str__(self):
@@ -45,6 +58,13 @@ class Derivative:
 
     ``fields`` is one field, or several whose (Galerkin) product is
     differentiated — a conservative flux such as ``∂x(u²)``.
+
+    Parameters
+    ----------
+    fields : tuple of str
+        The field names of the product.
+    axis : int
+        0 = x, 1 = y, 2 = z.
     """
     fields: tuple
     axis: int = 0
@@ -55,7 +75,13 @@ class Derivative:
 
 @dataclass(frozen=True)
 class Laplacian:
-    """``Δ(Π fields)`` by the scene's SPH Laplacian (Brookshaw, or the gradient twice, App. B)."""
+    """``Δ(Π fields)`` by the scene's SPH Laplacian (Brookshaw, or the gradient twice, App. B).
+
+    Parameters
+    ----------
+    fields : tuple of str
+        One field, or the factors of a product (``laplacian(u*u*u)``).
+    """
     fields: tuple
 
     def __str__(self):
@@ -70,6 +96,12 @@ class _Expr:
     """Something that expands into a list of :class:`Term` (supports + − ×)."""
 
     def terms(self) -> list["Term"]:
+        """The expansion into additive terms; each subclass defines it.
+
+        Returns
+        -------
+        list of Term
+        """
         raise NotImplementedError
 
     def __add__(self, other):
@@ -97,25 +129,70 @@ class _Expr:
 
 @dataclass(frozen=True)
 class Term(_Expr):
-    """``constant × Π params × Π factors``: one additive term of a right-hand side."""
+    """``constant × Π params × Π factors``: one additive term of a right-hand side.
+
+    Parameters
+    ----------
+    constant : float
+        The numeric factor.
+    params : tuple of str
+        Names of the :class:`Param` coefficients multiplied in.
+    factors : tuple of Factor
+        Fields, derivatives and Laplacians multiplied in.
+    """
 
     constant: float = 1.0
     params: tuple = ()
     factors: tuple = ()
 
     def terms(self):
+        """A term expands to itself.
+
+        Returns
+        -------
+        list of Term
+            ``[self]``.
+        """
         return [self]
 
     def scaled(self, s: float) -> "Term":
+        """This term with its constant multiplied by ``s``.
+
+        Parameters
+        ----------
+        s : float
+            The factor.
+
+        Returns
+        -------
+        Term
+        """
         return Term(self.constant * s, self.params, self.factors)
 
     def times(self, other: "Term") -> "Term":
+        """The product of two terms: constants multiplied, params and factors concatenated.
+
+        Parameters
+        ----------
+        other : Term
+            The right-hand factor.
+
+        Returns
+        -------
+        Term
+        """
         return Term(self.constant * other.constant, self.params + other.params,
                     self.factors + other.factors)
 
     @property
     def is_diffusion(self) -> bool:
-        """``a · Δ(field)``: linear in one field through the Laplacian (the stiff part of the right-hand side)."""
+        """``a · Δ(field)``: linear in one field through the Laplacian (the stiff part of the right-hand side).
+
+        Returns
+        -------
+        bool
+            True if the only factor is the Laplacian of a single field.
+        """
         return len(self.factors) == 1 and isinstance(self.factors[0], Laplacian) and len(self.factors[0].fields) == 1
 
     def __str__(self):
@@ -125,13 +202,28 @@ class Term(_Expr):
 
 @dataclass(frozen=True)
 class Sum(_Expr):
+    """A sum of terms, built by ``+``, ``-`` and ``*`` on expressions.
+
+    Parameters
+    ----------
+    items : list of Term
+        The additive terms.
+    """
     items: list
 
     def terms(self):
+        """The summands, as a new list.
+
+        Returns
+        -------
+        list of Term
+            A copy of ``items``.
+        """
         return list(self.items)
 
 
 def _as_expr(obj) -> _Expr:
+    """``obj`` as an expression (a real number becomes a constant term); TypeError otherwise."""
     if isinstance(obj, _Expr):
         return obj
     if isinstance(obj, numbers.Real):
@@ -140,26 +232,52 @@ def _as_expr(obj) -> _Expr:
 
 
 class Field(_Expr):
-    """A field of the PDE (each particle carries its PC coefficients, Eq. 9)."""
+    """A field of the PDE (each particle carries its PC coefficients, Eq. 9).
+
+    Parameters
+    ----------
+    name : str
+        One of the operator's ``fields``.
+    """
 
     def __init__(self, name: str):
         self.name = name
 
     def terms(self):
+        """The field as one term with a single :class:`FieldFactor`.
+
+        Returns
+        -------
+        list of Term
+        """
         return [Term(1.0, (), (FieldFactor(self.name),))]
 
 
 class Param(_Expr):
-    """A named coefficient, bound by the scene's ``[parameters]`` table."""
+    """A named coefficient, bound by the scene's ``[parameters]`` table.
+
+    Parameters
+    ----------
+    name : str
+        A key of the operator's ``parameters`` (or a random input or field of the scene).
+    """
 
     def __init__(self, name: str):
         self.name = name
 
     def terms(self):
+        """The coefficient alone, as one term without factors.
+
+        Returns
+        -------
+        list of Term
+            ``[Term(1.0, (name,), ())]``.
+        """
         return [Term(1.0, (self.name,), ())]
 
 
 def _factor_expr(factor) -> _Expr:
+    """A single factor as a term."""
     return Term(1.0, (), (factor,))
 
 
@@ -173,20 +291,87 @@ def _field_product(expr) -> tuple:
 
 
 def dx(field, axis: int = 0) -> _Expr:
-    """``∂field/∂x_axis`` (axis 0 = x, 1 = y, 2 = z); ``dx(u*u)`` differentiates the product."""
+    """``∂field/∂x_axis`` (axis 0 = x, 1 = y, 2 = z); ``dx(u*u)`` differentiates the product.
+
+    Parameters
+    ----------
+    field : Field or product of Fields
+        What to differentiate.
+    axis : int
+        The coordinate.
+
+    Returns
+    -------
+    Term
+        One term holding a :class:`Derivative`.
+
+    Raises
+    ------
+    TypeError
+        If ``field`` is not a field or a plain product of fields.
+    """
     return _factor_expr(Derivative(_field_product(field), int(axis)))
 
 
 def dy(field) -> _Expr:
+    """``∂field/∂y``, that is ``dx(field, 1)``.
+
+    Parameters
+    ----------
+    field : Field or product of Fields
+        Differentiated along the second axis.
+
+    Returns
+    -------
+    Term
+
+    Raises
+    ------
+    TypeError
+        As :func:`dx`.
+    """
     return dx(field, 1)
 
 
 def dz(field) -> _Expr:
+    """``∂field/∂z`` (3-D operators); see :func:`dx` and :func:`dy`.
+
+    Parameters
+    ----------
+    field : Field or product of Fields
+        The same argument as for ``dx``.
+
+    Returns
+    -------
+    Term
+        ``dx(field, 2)``.
+
+    Raises
+    ------
+    TypeError
+        For anything else than a field or a product of fields.
+    """
     return dx(field, 2)
 
 
 def laplacian(field) -> _Expr:
-    """``Δfield``; ``laplacian(u*u*u)`` applies it to the product."""
+    """``Δfield``; ``laplacian(u*u*u)`` applies it to the product.
+
+    Parameters
+    ----------
+    field : Field or product of Fields
+        The argument of Δ.
+
+    Returns
+    -------
+    Term
+        One term holding a :class:`Laplacian`.
+
+    Raises
+    ------
+    TypeError
+        If ``field`` is anything else, e.g. a parameter or a sum.
+    """
     return _factor_expr(Laplacian(_field_product(field)))
 
 
@@ -221,7 +406,14 @@ class Operator(ABC):
 
     @abstractmethod
     def rhs(self) -> dict:
-        """``{field: expression}`` with ``∂field/∂t = expression``."""
+        """``{field: expression}`` with ``∂field/∂t = expression``.
+
+        Returns
+        -------
+        dict
+            Field name to an expression of :class:`Field`, :class:`Param`, :func:`dx`, :func:`laplacian`
+            and numbers; a field left out has ``∂field/∂t = 0``.
+        """
 
     exact_points: ClassVar[int | None] = None
     """Gauss nodes per germ for the exact reference's quadrature (None: the core's default)."""
@@ -236,11 +428,38 @@ class Operator(ABC):
         ``u0(x=..., y=...)`` taking coordinate arrays broadcastable to (N, Q)
         (bound to the same samples, wrapped into periodic axes).  Return
         ``{field: array (N, Q)}``, or ``None`` when no exact solution is known.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            (N, d) particle positions.
+        t : float
+            The time.
+        values : dict
+            Parameter and input name to a (1, Q) array of samples.
+        initial : dict
+            Field name to its initial condition ``u0(x=..., y=...)``.
+
+        Returns
+        -------
+        dict or None
+            ``{field: array (N, Q)}``; the default returns None.
         """
         return None
 
     def terms(self) -> dict[str, list[Term]]:
-        """The declared terms, expanded, per field (validated against ``fields``)."""
+        """The declared terms, expanded, per field (validated against ``fields``).
+
+        Returns
+        -------
+        dict of str to list of Term
+            Every field of ``fields``, in order, with its non-zero terms.
+
+        Raises
+        ------
+        TypeError
+            If a right-hand side of :meth:`rhs` is neither an expression nor a number.
+        """
         out = {}
         declared = self.rhs()
         for f in self.fields:

@@ -11,7 +11,8 @@ state, substeps, splitting, checkpoints), :mod:`.checkpoint`,
 :mod:`.resources` (memory guard, allocator settings).  A new kind of term, a
 new array backend or a new integrator goes here.
 
-May import: :mod:`ssph_core.errors`, :mod:`ssph_core.contract`,
+May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
+:mod:`ssph_core.version`), :mod:`ssph_core.contract`,
 :mod:`ssph_core.scene`, :mod:`ssph_core.particles`, :mod:`ssph_core.stochastic`.
 Knows no particular PDE and no stochastic method.
 """

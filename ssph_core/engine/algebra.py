@@ -1,7 +1,7 @@
-"""How terms multiply: on PC coefficients (Galerkin) or pointwise on samples.
+"""How terms multiply: the algebra contract, on PC coefficients (Galerkin) or pointwise on samples.
 
-The same assembled right-hand side runs on a state of shape
-(fields, particles, columns).  The columns are
+The same right-hand side (:mod:`.rhs`) runs on a state of shape
+(fields, particles, columns), through an :class:`Algebra`.  The columns are
 
 * PC coefficients — :class:`GalerkinAlgebra`: a random coefficient acts as the
   matrix ``E[a Φ_i Φ_l]`` (Eq. 19–23, Alg. 4), a KL coefficient as
@@ -10,24 +10,80 @@ The same assembled right-hand side runs on a state of shape
 * samples of the germs — :class:`SampleAlgebra`: every product is pointwise.
   Monte Carlo and stochastic collocation use it, so comparisons between the
   three methods run through one code path.
+
+How each kind of coefficient acts is its own class (:mod:`.coefficients`).
+Another array backend implements :class:`Algebra` for its arrays.
 """
 from __future__ import annotations
 
 import os
+from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
-import scipy.sparse as sp
 
+from ..errors import SceneError, SSPHError
 from ..stochastic import generated
 from ..stochastic.basis import PolynomialBasis
-from ..errors import SceneError, SSPHError
-from .problem import Coefficient, Problem
-from ..stochastic.products import PARALLEL_MIN_PARTICLES, FieldCoupling, RandomCoupling, TripleProduct
+from ..stochastic.products import PARALLEL_MIN_PARTICLES, TripleProduct
+from .coefficients import Coefficient
+from .problem import Problem
 
 
 #: Steps × particles × triple-tensor non-zeros from which a run generates its product kernels
 #: (1-D Burgers, J = 512, 500 steps: 3.1e7 at order 3, 8.7e7 at order 4, 2.1e8 at order 5).
 GENERATED_MIN_WORK = 2e7
+
+
+@runtime_checkable
+class Algebra(Protocol):
+    """The algebra contract: how a right-hand side's terms act on a state's columns.
+
+    A state is an array (fields, particles, columns); one field's block is
+    (particles, columns).  The right-hand side executor (:mod:`.rhs`) calls
+    only these members, so a new stochastic method or array backend is a new
+    class with them.  Implementations: :class:`GalerkinAlgebra` (columns are
+    PC coefficients), :class:`SampleAlgebra` (columns are samples of the germs).
+
+    Attributes
+    ----------
+    problem : Problem
+        The scene's definition and its operator cache.
+    columns : int
+        Columns per particle: the basis size P, or the number of samples S.
+    """
+
+    problem: Problem
+    columns: int
+
+    def coefficient_fn(self, name: str, scale: float = 1.0) -> Callable[[np.ndarray], np.ndarray]:
+        """``X ↦ scale · (a X)`` for coefficient ``name`` (its checks, e.g. positivity, run first)."""
+
+    def coefficient_bound(self, name: str) -> float:
+        """An upper bound of ``|a|`` as this algebra sees it (the stability estimate's diffusivity)."""
+
+    def product(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The product of two blocks (N, C) (Galerkin: through ``E[Φ_i Φ_j Φ_l]``)."""
+
+    def product_sum(self, pairs: Sequence, scales: Sequence[float], out: np.ndarray | None = None) -> np.ndarray:
+        """``Σ_q scales[q] · product(*pairs[q])``, written into ``out`` when given."""
+
+    def product_sums(self, xs: Sequence, ys: Sequence, scales: Sequence, outs: Sequence) -> list:
+        """``outs[f] = Σ_q scales[f][q] · product(xs[q], ys[f][q])`` for several outputs sharing ``xs``."""
+
+    def one(self) -> np.ndarray:
+        """The block of the constant 1 (N, C)."""
+
+    def initial(self, field: str) -> np.ndarray:
+        """The initial condition of ``field`` in this algebra's columns (Eq. 25)."""
+
+    def boundary(self, field: str, t: float) -> np.ndarray | None:
+        """The ghosts' wall-data terms at time ``t`` (None for zero data)."""
+
+    def forcing(self, field: str, t: float) -> np.ndarray:
+        """The forcing of ``field`` at the particles at time ``t``."""
+
+    def prepare_kernels(self) -> None:
+        """Choose and compile the kernels this algebra will call (before a run's timer starts)."""
 
 
 class _BoundaryAndForcing:
@@ -40,7 +96,7 @@ class _BoundaryAndForcing:
         expr = self.problem.boundary_exprs.get(field)
         if expr is None:
             return None
-        g = self.problem.ghosts()
+        g = self.problem.operators.ghosts()
         values = self._data(expr, t, g.points.reshape(-1, g.points.shape[-1]))        # (S·G, C)
         return np.einsum("gs,sgc->gc", g.coef, values.reshape(g.points.shape[0], g.n, -1))
 
@@ -50,7 +106,15 @@ class _BoundaryAndForcing:
 
 
 class GalerkinAlgebra(_BoundaryAndForcing):
-    """Galerkin products on PC coefficients of ``basis``."""
+    """Galerkin products on PC coefficients of ``basis`` (implements :class:`Algebra`).
+
+    Parameters
+    ----------
+    problem : Problem
+        The scene's definition and its operator cache.
+    basis : PolynomialBasis
+        The PC basis whose coefficients are the state's columns.
+    """
 
     def __init__(self, problem: Problem, basis: PolynomialBasis):
         self.problem, self.basis = problem, basis
@@ -60,72 +124,45 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         if problem.needs_product():
             i, j, k, v = basis.triple_tensor()
             self.triple = TripleProduct(i, j, k, v, basis.size)
-            problem.built.append("triple_tensor")
+            problem.operators.record("triple_tensor")
 
-    def _matrix(self, c: Coefficient) -> np.ndarray:
+    def coupling_matrix(self, c: Coefficient) -> np.ndarray:
+        """``E[a Φ_i Φ_j]`` (P, P) of a random coefficient, by Gauss quadrature (cached)."""
         key = ("matrix", c.name)
         if key not in self._apply:
             self._apply[key] = self.basis.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims)
-            self.problem.built.append(f"coupling:{c.name}")
+            self.problem.operators.record(f"coupling:{c.name}")
         return self._apply[key]
 
-    def _prepare(self, c: Coefficient, scale: float):
-        b = self.basis
-        if c.kind == "constant":
-            return lambda X, a=scale * c.value: a * X
-        if c.kind == "spatial":
-            return lambda X, a=scale * c.value[:, None]: a * X
-        if c.kind == "random":
-            mat = scale * self._matrix(c)
-            big = np.abs(mat) > 1e-14 * max(np.abs(mat).max(), 1e-300)
-            if np.count_nonzero(big) < 0.25 * mat.size:
-                mat = sp.csr_matrix(np.where(big, mat, 0.0)).T.tocsr()
-                return lambda X, m=mat: (m @ X.T).T
-            return RandomCoupling(mat)
-        if c.kind == "field":
-            key = ("linear", c.name)
-            if key not in self._apply:
-                self._apply[key] = [b.linear_coupling(d) for d in c.dims]        # E[ξ_m Φ_i Φ_j], symmetric
-                self.problem.built.append(f"coupling:{c.name}")
-            return FieldCoupling(scale * self.problem.field_mean(c.name), scale * self.problem.kl_expansion(c.name).modes,
-                                 self._apply[key])
-        raise ValueError(c.kind)
+    def linear_couplings(self, c: Coefficient) -> list:
+        """``E[ξ_m Φ_i Φ_j]`` (sparse, symmetric) for each germ of a random field (cached)."""
+        key = ("linear", c.name)
+        if key not in self._apply:
+            self._apply[key] = [self.basis.linear_coupling(d) for d in c.dims]
+            self.problem.operators.record(f"coupling:{c.name}")
+        return self._apply[key]
 
     def coefficient_fn(self, name: str, scale: float = 1.0):
-        """``X ↦ scale · (a X)`` for coefficient ``name``, the scale folded into its coupling."""
+        """``X ↦ scale · Galerkin(a X)`` for coefficient ``name``, the scale folded into its coupling.
+
+        Raises
+        ------
+        SceneError
+            For a coefficient the operator declares positive whose Galerkin
+            matrix is not positive definite (:meth:`check_positive`).
+        """
         key = (name, float(scale))
         if key not in self._apply:
             if name in self.problem.operator.positive:
                 self.check_positive(name)
-            self._apply[key] = self._prepare(self.problem.coefficients[name], float(scale))
+            self._apply[key] = self.problem.coefficients[name].galerkin(self, float(scale))
         return self._apply[key]
 
     def coefficient_bound(self, name: str) -> float:
-        """An upper bound of the largest |eigenvalue| of ``E[a Φ_i Φ_j]`` over the particles."""
+        """An upper bound of the largest |eigenvalue| of ``E[a Φ_i Φ_j]`` over the particles (cached)."""
         key = ("bound", name)
         if key not in self._apply:
-            p, c = self.problem, self.problem.coefficients[name]
-            if c.kind == "constant":
-                bound = abs(float(c.value))
-            elif c.kind == "spatial":
-                bound = float(np.abs(c.value).max())
-            elif c.kind == "random":
-                mat = self._matrix(c)
-                bound = float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
-            else:
-                # |ā_n| + Σ_m |c_nm| ρ_m bounds each particle's matrix; the largest bounds are replaced by
-                # exact eigenvalues until no remaining bound can exceed the largest exact one
-                mean, modes = p.field_mean(c.name), p.kl_expansion(c.name).modes
-                mats = np.stack([self.basis.linear_coupling(d).toarray() for d in c.dims])
-                rho = np.abs(np.linalg.eigvalsh(mats)).max(axis=1)
-                rough = np.abs(mean) + np.abs(modes) @ rho
-                bound = 0.0
-                for n in np.argsort(-rough):
-                    if rough[n] <= bound:
-                        break
-                    eig = np.linalg.eigvalsh(mean[n] * np.eye(self.basis.size) + np.tensordot(modes[n], mats, 1))
-                    bound = max(bound, float(np.abs(eig).max()))
-            self._apply[key] = bound
+            self._apply[key] = self.problem.coefficients[name].galerkin_bound(self)
         return self._apply[key]
 
     def check_positive(self, name: str) -> float:
@@ -134,39 +171,22 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         For a KL field the matrix at particle n is ``ā_n I + Σ_m c_nm E[ξ_m ΦΦ]``;
         its smallest eigenvalue is bounded below by ``ā_n − Σ_m |c_nm| ρ_m``
         (ρ_m the spectral radius of ``E[ξ_m ΦΦ]``, the largest Gauss node), and
-        computed exactly where that bound is not positive.  Returns the
-        smallest eigenvalue found (or the bound, when it suffices).
+        computed exactly where that bound is not positive.
+
+        Returns
+        -------
+        float
+            The smallest eigenvalue found (or the bound, when it suffices).
+
+        Raises
+        ------
+        SceneError
+            Naming ``parameters.<name>``, the eigenvalue and where it occurs.
         """
         key = ("positive", name)
         if key in self._apply:
             return self._apply[key]
-        p, c = self.problem, self.problem.coefficients[name]
-        where = ""
-        if c.kind == "constant":
-            low = float(c.value)
-        elif c.kind == "spatial":
-            k = int(np.argmin(c.value))
-            low, where = float(c.value[k]), f" at particle {k} (x = {p.particles.x[k].round(4).tolist()})"
-        elif c.kind == "random":
-            mat = self._matrix(c)
-            low = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
-        else:
-            mean = p.field_mean(c.name)
-            modes = p.kl_expansion(c.name).modes
-            mats = [self.basis.linear_coupling(d).toarray() for d in c.dims]
-            rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() if m.size else 0.0 for m in mats])
-            bound = mean - np.abs(modes) @ rho
-            low, k = float(bound.min()), int(np.argmin(bound))
-            doubt = np.flatnonzero(bound <= 0)
-            if doubt.size:
-                exact = np.empty(doubt.size)
-                for s0 in range(0, doubt.size, 512):
-                    part = doubt[s0:s0 + 512]
-                    stack = mean[part, None, None] * np.eye(self.basis.size) + np.einsum("nm,mij->nij",
-                                                                                         modes[part], np.stack(mats))
-                    exact[s0:s0 + 512] = np.linalg.eigvalsh(stack)[:, 0]
-                low, k = float(exact.min()), int(doubt[np.argmin(exact)])
-            where = f" at particle {k} (x = {p.particles.x[k].round(4).tolist()})"
+        low, where = self.problem.coefficients[name].galerkin_lowest(self)
         if not low > 0:
             raise SceneError(
                 f"parameters.{name}: must stay positive, but its Galerkin matrix E[{name} Φ_i Φ_j] has the "
@@ -174,7 +194,7 @@ class GalerkinAlgebra(_BoundaryAndForcing):
                 f"would have growing modes.  Lower the field's variance, use a lower order, or a positive "
                 f"(e.g. lognormal) model of {name}")
         self._apply[key] = low
-        p.built.append(f"positivity:{name}")
+        self.problem.operators.record(f"positivity:{name}")
         return low
 
     def product(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -200,8 +220,8 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         name = expr.text.strip()
         if name in p.field_names:   # a KL field is linear in its germs: exact coefficients
             out = np.zeros((p.particles.n, b.size))
-            out[:, 0] = p.field_mean(name)
-            modes = p.kl_expansion(name).modes
+            out[:, 0] = p.operators.field_mean(name)
+            modes = p.operators.kl_expansion(name).modes
             for m, d in enumerate(p.germ_dims[name]):
                 unit = np.zeros(b.dim, int)
                 unit[d] = 1
@@ -265,42 +285,33 @@ class GalerkinAlgebra(_BoundaryAndForcing):
             if tim["t_end"] / tim["dt"] * self.problem.particles.n * self.triple.nnz < GENERATED_MIN_WORK:
                 return False
         if self.triple.specialise():
-            if "generated_products" not in self.problem.built:
-                self.problem.built.append("generated_products")
+            self.problem.operators.record("generated_products")
             return True
         return False
 
-    def compile(self) -> None:
-        """Compile (or load from cache) every kernel this problem's right-hand side uses."""
-        from .rhs import warm_up
+    def prepare_kernels(self) -> None:
+        """Choose the generated product kernels where they repay their compile (:meth:`generated_products`)."""
         self.generated_products()
-        warm_up(self.problem, self)
 
 
 class SampleAlgebra(_BoundaryAndForcing):
-    """Pointwise products on samples ``xi`` (S, p) of all germs."""
+    """Pointwise products on samples ``xi`` (S, p) of all germs (implements :class:`Algebra`).
+
+    Parameters
+    ----------
+    problem : Problem
+        The scene's definition and its operator cache.
+    xi : ndarray, shape (S, p)
+        Samples (or quadrature nodes) of the p germs, in the germs' standardised variables.
+    """
 
     def __init__(self, problem: Problem, xi: np.ndarray):
         self.problem = problem
         xi = np.asarray(xi, float)
         self.xi = xi if xi.ndim == 2 else xi.reshape(-1, len(problem.germs))
         self.columns = self.xi.shape[0]
-        self._values = {name: self._prepare(c) for name, c in problem.coefficients.items()}
+        self._values = {name: c.sampled(self) for name, c in problem.coefficients.items()}
         self._fns = {}
-
-    def _prepare(self, c: Coefficient):
-        p = self.problem
-        if c.kind == "constant":
-            return c.value
-        if c.kind == "spatial":
-            return c.value[:, None]
-        if c.kind == "random":
-            vals = {p.germs[d].name: p.germs[d].to_value(self.xi[:, d]) for d in c.dims}
-            return np.broadcast_to(np.asarray(c.expr(**vals), float), (self.columns,))[None, :]
-        if c.kind == "field":
-            kl = p.kl_expansion(c.name)
-            return p.field_mean(c.name)[:, None] + kl.modes @ self.xi[:, list(c.dims)].T
-        raise ValueError(c.kind)
 
     def coefficient_bound(self, name: str) -> float:
         """The largest |a| over particles and samples."""
@@ -358,7 +369,5 @@ class SampleAlgebra(_BoundaryAndForcing):
             self._fns[key] = out
         return out
 
-    def compile(self) -> None:
-        """Compile (or load from cache) every kernel this problem's right-hand side uses."""
-        from .rhs import warm_up
-        warm_up(self.problem, self)
+    def prepare_kernels(self) -> None:
+        """Nothing to choose: pointwise products use numpy."""

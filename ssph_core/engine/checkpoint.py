@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SSPHError
-from ..output.solution import _atomic
+from ..files import atomic_write
 
 FILE = "checkpoint.npz"
 
@@ -85,7 +85,7 @@ class Checkpoint:
         """Write the state after step n and the snapshots so far, atomically."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         snaps = np.stack(snapshots) if snapshots else np.zeros((0,) + u.shape)
-        _atomic(self.path, lambda f: np.savez(f, key=self.key, step=n, substeps=self.substeps, state=u,
+        atomic_write(self.path, lambda f: np.savez(f, key=self.key, step=n, substeps=self.substeps, state=u,
                                                snapshots=snaps), binary=True)
         self.written += 1
 

@@ -20,7 +20,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .rhs import build_rhs
+from ..contract.terms import Laplacian
+from .coefficients import RandomCoefficient
+from .rhs import build_rhs, warm_up
 
 
 def amplification(step, z: np.ndarray) -> np.ndarray:
@@ -111,7 +113,7 @@ def coupling_speeds(problem, basis) -> dict:
     """Largest |eigenvalue| of each random coefficient's Galerkin matrix (e.g. the Gauss nodes of c)."""
     out = {}
     for name, c in problem.coefficients.items():
-        if c.kind == "random":
+        if isinstance(c, RandomCoefficient):
             mat = basis.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims)
             eig = np.linalg.eigvalsh(0.5 * (mat + mat.T))
             out[name] = {"min": float(eig.min()), "max": float(eig.max())}
@@ -125,7 +127,7 @@ def stability_report(scene) -> dict:
     problem = Problem(scene)
     basis = problem.basis()
     algebra = GalerkinAlgebra(problem, basis)
-    algebra.compile()
+    warm_up(problem, algebra)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     est = estimate(problem, algebra, u0)
     dt = scene.data["time"]["dt"]
@@ -136,28 +138,30 @@ def stability_report(scene) -> dict:
 
 def laplacian_radius(problem) -> float:
     """Spectral radius of the scene's SPH Laplacian (ARPACK, cached on the problem)."""
-    key = "laplacian_radius"
-    if key not in problem._cache:
-        from ..contract.terms import Laplacian
-        factor = Laplacian(problem.fields[:1])
-        parts = problem.laplacian_parts(factor)
-        if parts is None:
-            mat = getattr(problem.derivative_matrix(factor), "interior", problem.derivative_matrix(factor))
-        else:            # gradient twice as the two steps the right-hand side applies, no product matrix
-            inner = [getattr(g, "interior", g) for g in problem.gradient()]
-            outer = [op.matrix for _, op in parts]
-            n = problem.particles.n
-            mat = spla.LinearOperator((n, n), dtype=float,
-                                      matvec=lambda v: sum(o @ (g @ v) for o, g in zip(outer, inner)))
-            if n <= 400:
-                mat = sum((o @ g for o, g in zip(outer, inner))).tocsr()
-        if mat.shape[0] <= 400:
-            lam = np.linalg.eigvals(mat.toarray())
-        else:
-            v0 = np.random.default_rng(0).standard_normal(mat.shape[0])     # deterministic across processes
-            lam = spla.eigs(mat, k=1, which="LM", v0=v0, return_eigenvectors=False, tol=1e-3, maxiter=5000)
-        problem._cache[key] = float(np.abs(lam).max())
-    return problem._cache[key]
+    return problem.operators.memo("laplacian_radius", lambda: _laplacian_radius(problem.operators,
+                                                                                problem.fields[:1]))
+
+
+def _laplacian_radius(ops, fields) -> float:
+    """:func:`laplacian_radius` computed (ARPACK for large systems, dense eigenvalues for small)."""
+    factor = Laplacian(fields)
+    parts = ops.laplacian_parts(factor)
+    if parts is None:
+        mat = getattr(ops.derivative_matrix(factor), "interior", ops.derivative_matrix(factor))
+    else:            # gradient twice as the two steps the right-hand side applies, no product matrix
+        inner = [getattr(g, "interior", g) for g in ops.gradient()]
+        outer = [op.matrix for _, op in parts]
+        n = ops.particles.n
+        mat = spla.LinearOperator((n, n), dtype=float,
+                                  matvec=lambda v: sum(o @ (g @ v) for o, g in zip(outer, inner)))
+        if n <= 400:
+            mat = sum((o @ g for o, g in zip(outer, inner))).tocsr()
+    if mat.shape[0] <= 400:
+        lam = np.linalg.eigvals(mat.toarray())
+    else:
+        v0 = np.random.default_rng(0).standard_normal(mat.shape[0])     # deterministic across processes
+        lam = spla.eigs(mat, k=1, which="LM", v0=v0, return_eigenvectors=False, tol=1e-3, maxiter=5000)
+    return float(np.abs(lam).max())
 
 
 def diffusion_limit(problem, algebra) -> dict | None:

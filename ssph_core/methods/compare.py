@@ -10,7 +10,17 @@ from .reference import errors, exact, mc_band
 from .solvers import collocation, monte_carlo, solve
 
 
-def _try_exact(scene):
+def try_exact(scene):
+    """The exact reference at t_end where the scene has one, else None (its error is not raised).
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Returns
+    -------
+    Solution or None
+    """
     try:
         return exact(scene, last_only=True)
     except SSPHError:
@@ -58,7 +68,7 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
         if reference_samples is not None or workers > 1:
             raise SSPHError("reference_samples and workers apply to a monte-carlo reference, and this comparison's "
                             "reference is exact: pass reference='monte-carlo' (--reference monte-carlo) or drop them")
-        ref = _try_exact(scene)
+        ref = try_exact(scene)
         return kind, ref, ("exact" if ref is not None else f"monte-carlo ({samples} samples)"), None
     n = int(cmp_["reference_samples"] if reference_samples is None else reference_samples)
     if n < 2:
@@ -111,7 +121,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     """
     q = scene.data["stochastic"]["order"]
     kind, ref, label, ref_band = _reference(scene, samples, seed, reference, reference_samples, workers)
-    exact_too = _try_exact(scene) if kind == "monte-carlo" else None
+    exact_too = try_exact(scene) if kind == "monte-carlo" else None
     mc = monte_carlo(scene, samples=samples, seed=seed)
     sweep = {}
     for order in (orders or range(1, q + 1)):

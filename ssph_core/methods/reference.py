@@ -12,8 +12,10 @@ import numpy as np
 from ..errors import SSPHError
 from ..engine.integrate import time_grid
 from ..stochastic.basis import tensor_grid
+from ..engine.coefficients import FieldCoefficient
 from ..engine.problem import Problem
-from ..scene.loading import Scene
+from ..engine.runtime import keep_large_allocations
+from ..scene.loading import Scene, as_scene
 from ..output.solution import Solution
 
 
@@ -28,13 +30,13 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     field is a coefficient.  ``times`` overrides the scene's snapshot times;
     ``last_only`` computes the final one only.
     """
-    from .solvers import _scene
-    scene = _scene(scene)
+    keep_large_allocations()
+    scene = as_scene(scene)
     problem = Problem(scene, include_unused=True)
     op = problem.operator
     if problem.exact_exprs:
         return _scene_exact(problem, points, budget, times, last_only)
-    if any(c.kind == "field" for c in problem.coefficients.values()):
+    if any(isinstance(c, FieldCoefficient) for c in problem.coefficients.values()):
         raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
     points = min(points, getattr(op, "exact_points", None) or points)
     nodes, weights = _reference_rule(problem, points, budget)
@@ -56,7 +58,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     x = problem.particles.x
 
     def wrap(coords):
-        env = dict(problem.discretisation_names())
+        env = dict(problem.operators.discretisation_names())
         for a, c in enumerate(problem.coords):
             xa = np.asarray(coords[c], float)
             if dom["periodic"][a]:
@@ -67,14 +69,14 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
 
     def field_at(name, env):
         """A KL field at arbitrary coordinates (Nyström interpolation of its modes)."""
-        kl = problem.kl_expansion(name)
+        kl = problem.operators.kl_expansion(name)
         arrs = np.broadcast_arrays(*[np.atleast_2d(env[c]) for c in problem.coords])
         n, qc = arrs[0].shape
         pts = np.stack(arrs, axis=-1)                                  # (N, Qc, d)
         cols = pts.transpose(1, 0, 2).reshape(qc, -1)
         uniq, inv = np.unique(cols, axis=0, return_inverse=True)
         g = kl.modes_at(uniq.reshape(-1, len(problem.coords))).reshape(len(uniq), n, -1)
-        mean = np.asarray(problem.field_mean_expr(name)(**env), float)
+        mean = np.asarray(problem.operators.field_mean_expr(name)(**env), float)
         val = np.broadcast_to(mean, (n, nodes.shape[0])).copy()
         xi = nodes[:, list(problem.germ_dims[name])]                    # (Q, M)
         inv = np.broadcast_to(inv.reshape(-1), (nodes.shape[0],)) if qc == 1 else inv.reshape(-1)

@@ -17,170 +17,32 @@ import time
 import numpy as np
 
 from ..engine.algebra import GalerkinAlgebra, SampleAlgebra
-from ..engine.rhs import build_rhs, splits
-from ..stochastic.basis import tensor_grid
-from ..engine.integrate import Progress, integrate, strang_split, time_grid
-from ..errors import Interrupted, SSPHError, StabilityError
 from ..engine.problem import Problem
 from ..engine.resources import check_memory, state_bytes
+from ..engine.rhs import warm_up
+from ..engine.run import RunState, diffusion_step, grid, march, resolve_dt, substeps_for
 from ..engine.runtime import keep_large_allocations
-from ..scene.loading import Scene, load_scene
+from ..errors import Interrupted, SSPHError
 from ..output.solution import Solution
-
-
-def _scene(scene) -> Scene:
-    keep_large_allocations()
-    return scene if isinstance(scene, Scene) else load_scene(scene)
+from ..scene.loading import as_scene
+from ..stochastic.basis import tensor_grid
 
 
 def _versions() -> dict:
     import chaospy
     import numba
     import scipy
-    from .. import __version__
+    from ..version import __version__
     return {"ssph": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
             "chaospy": chaospy.__version__, "numba": numba.__version__,
             "python": platform.python_version(), "platform": platform.platform()}
 
 
-def _grid(problem: Problem):
-    tim = problem.scene.data["time"]
-    dt = problem.resolved_dt if problem.resolved_dt is not None else tim["dt"]
-    if dt == "auto":
-        raise SSPHError("time.dt = 'auto' is resolved only once the initial state exists")
-    return time_grid(dt, tim["t_end"], tim["snapshots"])
-
-
-AUTO_SAFETY = 0.8
-
-
-def _resolve_dt(problem: Problem, algebra, u0: np.ndarray) -> None:
-    """``time.dt = "auto"``: 0.8 × the largest stable step from the operator's spectrum."""
-    if problem.scene.data["time"]["dt"] != "auto" or problem.resolved_dt is not None:
-        return
-    from ..engine.stability import estimate
-    est = estimate(problem, algebra, u0)
-    if est["dt_max"] <= 0:
-        raise StabilityError(f"time.dt = 'auto': no stable step exists for the {est['integrator']} integrator "
-                             f"(largest Re λ = {est['max_real_part']:.3g}: the semi-discrete operator itself "
-                             f"has growing modes)")
-    problem.resolved_dt = AUTO_SAFETY * est["dt_max"]
-    problem.stability = dict(est, dt_used=problem.resolved_dt, safety=AUTO_SAFETY)
-
-
-def _substeps(problem: Problem, algebra, dt: float) -> tuple[int, dict | None]:
-    """Steps per dt: ``time.substeps``, or for "auto" as many as the diffusion terms need."""
-    setting = problem.scene.data["time"]["substeps"]
-    if setting != "auto":
-        return int(setting), None
-    if problem.fixed_substeps is not None:          # decided once for all of a Monte Carlo run's batches
-        return problem.fixed_substeps
-    from ..engine.stability import diffusion_limit
-    return _substeps_for(problem, dt, diffusion_limit(problem, algebra))
-
-
-def _substeps_for(problem: Problem, dt: float, limit: dict | None) -> tuple[int, dict | None]:
-    if limit is None or dt <= SUBSTEP_SAFETY * limit["dt_max"]:
-        return 1, None
-    k = int(np.ceil(dt / (SUBSTEP_SAFETY * limit["dt_max"])))
-    return k, dict(limit, substeps=k, dt_step=dt / k,
-                   reason=f"time.dt = {dt:g} exceeds the diffusion limit {limit['dt_max']:.3g} of the "
-                          f"{problem.scene.data['time']['integrator']} integrator (|λ| ≤ {limit['rate']:.3g}); "
-                          f"{k} substeps of {dt / k:.3g}")
-
-
-SUBSTEP_SAFETY = 0.9
-
-
-def _diffusion_step(problem: Problem, dt: float) -> float:
-    """The step the diffusion terms take before substepping: dt, or dt/2 in a Strang-split step."""
-    return 0.5 * dt if splits(problem) else dt
-
-
-def _run(problem: Problem, algebra, u0: np.ndarray, progress: bool, label: str, checkpoint=None,
-         resume: bool = False):
-    """Integrate one state; returns (snapshot states, times, dt used, solve seconds).
-
-    The state is marched in ``substeps`` steps per dt where stability needs it
-    (``problem.stepping`` records it); ``checkpoint`` (a
-    :class:`~ssph_core.engine.checkpoint.Checkpoint`) is written during the run and,
-    with ``resume``, read first.
-    """
-    tim = problem.scene.data["time"]
-    n_steps, dt, snaps = _grid(problem)
-    split = splits(problem)
-    k, info = _substeps(problem, algebra, 0.5 * dt if split else dt)
-    if split:
-        problem.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,
-                                reason=f"Strang splitting: the diffusion terms in {k} substep{'s' * (k > 1)} of "
-                                       f"{dt / (2 * k):.3g} per half step, the rest once per dt = {dt:g}"
-                                       + (f" (diffusion limit {info['dt_max']:.3g} of the {tim['integrator']} "
-                                          f"integrator)" if info else ""))
-        rhs = build_rhs(problem, algebra, "rest")
-        step = strang_split(problem.integrator, rhs, build_rhs(problem, algebra, "diffusion"), k)
-        k_march = 1
-    else:
-        problem.stepping = info
-        rhs, step, k_march = build_rhs(problem, algebra), problem.integrator, k
-    start, state, stored = 0, u0, None
-    if checkpoint is not None:
-        checkpoint.bind(dt, n_steps, k)
-        found = checkpoint.load(k) if resume else None
-        if found is not None:
-            start, state, stored = found
-    bar = Progress(label, n_steps * k_march, enabled=progress, first=start)
-    t0 = time.perf_counter()
-    try:
-        states = integrate(rhs, state, step, dt / k_march, n_steps * k_march, snaps * k_march, problem.fields,
-                           tim["integrator"], progress=bar, start_step=start, stored=stored,
-                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0,
-                           substeps=k_march)
-    except StabilityError as exc:
-        raise _with_prediction(exc, problem, algebra, u0, dt / k_march) from None
-    finally:
-        bar.close()
-    return states, snaps * dt, dt, time.perf_counter() - t0
-
-
-def _with_prediction(exc: StabilityError, problem: Problem, algebra, u0, dt) -> StabilityError:
-    """Add the spectrum's verdict to a blow-up: the predicted limit and what kind of mode is fastest."""
-    from ..engine.stability import estimate
-    try:
-        est = estimate(problem, algebra, u0)
-    except Exception:        # the estimate is advice; the blow-up itself is the error
-        return exc
-    lam = complex(*est["largest_eigenvalue"])
-    kind = "oscillatory (advective terms)" if abs(lam.imag) >= abs(lam.real) else "damped (diffusive terms)"
-    grew = _largest_term(problem, algebra, exc.last_state)
-    message = (f"{exc}. {grew}The spectrum predicts a stable limit dt ≤ {est['dt_max']:.3g} for the "
-               f"{est['integrator']} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}); "
-               f"set time.dt = {0.8 * est['dt_max']:.3g} or time.dt = 'auto'")
-    return StabilityError(message, step=exc.step, time=exc.time, last_state=exc.last_state)
-
-
-def _largest_term(problem: Problem, algebra, state) -> str:
-    """Which declared term dominated the right-hand side at the last finite state (a sentence, or '')."""
-    if state is None or not np.all(np.isfinite(state)):
-        return ""
-    all_terms = problem.terms
-    best, size = None, -1.0
-    try:
-        for f, terms in all_terms.items():
-            for term in terms:
-                problem.terms = {g: ([term] if g == f else []) for g in all_terms}
-                value = float(np.abs(build_rhs(problem, algebra)(0.0, state)).max())
-                if value > size:
-                    best, size = f"{f}: {term}", value
-    finally:
-        problem.terms = all_terms
-    return f"The largest term at the last finite step was {best} (max {size:.3g}). " if best else ""
-
-
-def _meta(problem: Problem, method: str, **extra) -> dict:
+def _meta(problem: Problem, run: RunState, method: str, **extra) -> dict:
     out = {"method": method, "scene": problem.scene.data, "scene_source": problem.scene.source,
            "problem": problem.describe(), "versions": _versions(), **extra}
-    if problem.stability is not None:
-        out["stability"] = problem.stability
+    if run.stability is not None:
+        out["stability"] = run.stability
     return out
 
 
@@ -193,8 +55,9 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     ``resume``, continue from it.  The result equals an uninterrupted run's.
     """
     t_start = time.perf_counter()
-    scene = _scene(scene)
-    problem = Problem(scene)
+    keep_large_allocations()
+    scene = as_scene(scene)
+    problem, run = Problem(scene), RunState()
     n_snap = problem.scene.data["time"]["snapshots"]
     q = int(scene.data["stochastic"]["order"] if order is None else order)
     if not any(c < q for c in problem.caps):      # without caps P is known before the basis is built
@@ -213,11 +76,11 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     algebra = GalerkinAlgebra(problem, basis)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     t_setup = time.perf_counter()
-    algebra.compile()                # the numba kernel's first call (compiled, or loaded from the cache)
+    warm_up(problem, algebra)        # the numba kernels' first calls (compiled, or loaded from the cache)
     t_compile = time.perf_counter()
-    _resolve_dt(problem, algebra, u0)
+    resolve_dt(problem, algebra, u0, run)
     t_stability = time.perf_counter()
-    meta = _meta(problem, "s-sph", order=int(basis.indices.sum(axis=1).max()) if basis.size else 0,
+    meta = _meta(problem, run, "s-sph", order=int(basis.indices.sum(axis=1).max()) if basis.size else 0,
                  basis_size=basis.size, multi_indices=basis.indices)
 
     def finish(states, times, solve_s, partial=None):
@@ -236,16 +99,16 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     elif resume:
         raise SSPHError("resume = True needs a checkpoint directory (ssph run ... --out DIR --resume)")
     try:
-        states, times, dt, solve_s = _run(problem, algebra, u0, progress, f"{scene.name} S-SPH", ckpt, resume)
+        states, times, dt, solve_s = march(problem, algebra, u0, run, progress, f"{scene.name} S-SPH", ckpt, resume)
     except Interrupted as exc:
         if exc.states:
-            _, dt, snaps = _grid(problem)
+            _, dt, snaps = grid(problem, run)
             exc.partial = finish(exc.states, snaps[:len(exc.states)] * dt, time.perf_counter() - t_stability,
                                  partial={"reason": str(exc), "snapshots_completed": len(exc.states),
                                           "last_step": exc.step})
         raise
     meta["dt"] = dt
-    meta["time_stepping"] = problem.stepping or {"substeps": 1}
+    meta["time_stepping"] = run.stepping or {"substeps": 1}
     if ckpt is not None:
         meta["checkpoints_written"] = ckpt.written
     return finish(states, times, solve_s)
@@ -266,8 +129,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     ``se(mean) = s/√n`` and ``se(std) ≈ √((m4 − s⁴)/n) / (2s)``.
     """
     t_start = time.perf_counter()
-    scene = _scene(scene)
-    problem = Problem(scene)
+    keep_large_allocations()
+    scene = as_scene(scene)
+    problem, run = Problem(scene), RunState()
     if samples < 2:
         raise SSPHError(f"monte_carlo: samples = {samples}; need at least 2 samples for a standard deviation")
     n_snap = problem.scene.data["time"]["snapshots"]
@@ -283,11 +147,11 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
     if scene.data["time"]["dt"] == "auto":          # the step from the first batch's spectrum
         first_batch = SampleAlgebra(problem, xi[:batch])
-        _resolve_dt(problem, first_batch, np.stack([first_batch.initial(f) for f in problem.fields]))
-    _, dt, snaps = _grid(problem)
-    problem.fixed_substeps = _sample_substeps(problem, xi, batch, _diffusion_step(problem, dt))
+        resolve_dt(problem, first_batch, np.stack([first_batch.initial(f) for f in problem.fields]), run)
+    _, dt, snaps = grid(problem, run)
+    run.fixed_substeps = _sample_substeps(problem, xi, batch, diffusion_step(problem, dt))
     t_setup = time.perf_counter()
-    meta = _meta(problem, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
+    meta = _meta(problem, run, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
     state = {"sums": None, "done": 0, "solve_s": 0.0, "compile_s": 0.0}
 
@@ -298,7 +162,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         extra = {"partial": partial, "samples_completed": state["done"]} if partial else {}
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
                         std_se=stats[3], timings=timings,
-                        meta=dict(meta, problem=problem.describe(), time_stepping=problem.stepping or {"substeps": 1},
+                        meta=dict(meta, problem=problem.describe(), time_stepping=run.stepping or {"substeps": 1},
                                   **extra))
 
     def add(sums, seconds, count):
@@ -310,17 +174,17 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     starts = list(range(0, samples, batch))
     shift = None
     try:
-        first, seconds = _sample_batch(problem, xi[:batch], progress, f"{scene.name} MC {min(batch, samples)}/{samples}")
+        first, seconds = _sample_batch(problem, run, xi[:batch], progress, f"{scene.name} MC {min(batch, samples)}/{samples}")
         shift = first.mean(axis=-1, keepdims=True)
         add(_power_sums(first, shift), seconds, first.shape[-1])
         if executor is None:
             for start in starts[1:]:
-                arr, seconds = _sample_batch(problem, xi[start:start + batch], progress,
+                arr, seconds = _sample_batch(problem, run, xi[start:start + batch], progress,
                                              f"{scene.name} MC {min(start + batch, samples)}/{samples}")
                 add(_power_sums(arr, shift), seconds, arr.shape[-1])
         else:
             futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], shift,
-                                       problem.resolved_dt, problem.fixed_substeps)
+                                       run.resolved_dt, run.fixed_substeps)
                        for start in starts[1:]]
             for fut in futures:
                 sums, seconds, count = fut.result()
@@ -339,7 +203,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     return finish()
 
 
-def _sample_batch(problem: Problem, xi: np.ndarray, progress: bool, label: str):
+def _sample_batch(problem: Problem, run: RunState, xi: np.ndarray, progress: bool, label: str):
     """One batch of samples through the pointwise engine: (n_t, N, F, S) and (solve, compile) seconds.
 
     "Compile" is the kernel warm-up (:func:`~ssph_core.engine.rhs.warm_up`): numba
@@ -348,9 +212,9 @@ def _sample_batch(problem: Problem, xi: np.ndarray, progress: bool, label: str):
     algebra = SampleAlgebra(problem, xi)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     t_compile = time.perf_counter()
-    algebra.compile()
+    warm_up(problem, algebra)
     compile_s = time.perf_counter() - t_compile
-    states, _, _, seconds = _run(problem, algebra, u0, progress, label)
+    states, _, _, seconds = march(problem, algebra, u0, run, progress, label)
     return np.stack(states).transpose(0, 2, 1, 3), (seconds, compile_s)
 
 
@@ -384,7 +248,7 @@ def _sample_substeps(problem: Problem, xi: np.ndarray, batch: int, dt: float):
                 worst = limit
     if problem.scene.data["time"]["substeps"] != "auto":
         return int(problem.scene.data["time"]["substeps"]), None
-    return _substeps_for(problem, dt, worst)
+    return substeps_for(problem, dt, worst)
 
 
 def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt=None, substeps=None):
@@ -396,9 +260,8 @@ def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt
         keep_large_allocations()
         _WORKER_PROBLEMS.clear()
         _WORKER_PROBLEMS[key] = Problem(validate(data, source))
-    _WORKER_PROBLEMS[key].resolved_dt = dt
-    _WORKER_PROBLEMS[key].fixed_substeps = substeps
-    arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], xi, False, "")
+    run = RunState(resolved_dt=dt, fixed_substeps=substeps)
+    arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], run, xi, False, "")
     return _power_sums(arr, shift), seconds, arr.shape[-1]
 
 
@@ -442,8 +305,9 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     ``û_l = Σ_q w_q u(ξ_q) Φ_l(ξ_q)``.
     """
     t_start = time.perf_counter()
-    scene = _scene(scene)
-    problem = Problem(scene)
+    keep_large_allocations()
+    scene = as_scene(scene)
+    problem, run = Problem(scene), RunState()
     basis = problem.basis(order)
     level = int(scene.data["stochastic"]["order"] if order is None else order) if level is None else int(level)
     nodes, weights = collocation_nodes(problem, level, sparse)
@@ -460,10 +324,10 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         algebra = SampleAlgebra(problem, nodes[part])
         u0 = np.stack([algebra.initial(f) for f in problem.fields])
         t_compile = time.perf_counter()
-        algebra.compile()
+        warm_up(problem, algebra)
         compile_s += time.perf_counter() - t_compile
-        _resolve_dt(problem, algebra, u0)
-        states, times, dt, s = _run(problem, algebra, u0, progress, f"{scene.name} collocation")
+        resolve_dt(problem, algebra, u0, run)
+        states, times, dt, s = march(problem, algebra, u0, run, progress, f"{scene.name} collocation")
         solve_s += s
         arr = np.stack(states).transpose(0, 2, 1, 3)                          # (n_t, N, F, Q_b)
         proj = weights[part][:, None] * basis.evaluate(nodes[part])          # (Q_b, P)
@@ -473,9 +337,9 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         second = second + (arr * arr) @ weights[part]
     timings = {"setup_s": t_setup - t_start, "compile_s": compile_s, "solve_s": solve_s,
                "total_s": time.perf_counter() - t_start}
-    meta = _meta(problem, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,  # after the runs
+    meta = _meta(problem, run, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,  # after the runs
                  basis_size=basis.size, dt=dt, moments="quadrature",
-                 time_stepping=problem.stepping or {"substeps": 1})
+                 time_stepping=run.stepping or {"substeps": 1})
     # mean and std are the quadrature moments (not truncated to the basis); coeffs is the PC projection
     std = np.sqrt(np.clip(second - first * first, 0.0, None))
     return Solution(problem.particles.x, times, first, std, problem.fields, coeffs=coeffs,

@@ -5,6 +5,7 @@
 matplotlib) and :mod:`.vtk` (legacy VTK for ParaView).  New statistics of a
 finished run and new file formats go here.
 
-May import: :mod:`ssph_core.errors`, numpy (matplotlib where installed).
+May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
+:mod:`ssph_core.version`), numpy (matplotlib where installed).
 Nothing that runs a solver.
 """

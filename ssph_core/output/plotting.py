@@ -18,20 +18,31 @@ its Agg canvas is used, so no interactive backend is touched.
 """
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import SSPHError
-from .solution import Solution, _atomic
+from ..files import atomic_write
+from .solution import Solution
 
 N_LEVELS = 21
 
 
 def require_matplotlib():
-    """Import matplotlib's Figure and Agg canvas, or say how to install it."""
+    """Import matplotlib's Figure and Agg canvas, or say how to install it.
+
+    Returns
+    -------
+    tuple of type
+        ``(Figure, FigureCanvasAgg)``.
+
+    Raises
+    ------
+    SSPHError
+        If matplotlib is not installed.
+    """
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -43,9 +54,29 @@ def require_matplotlib():
 def plot_solution(sol: Solution, out_dir, times=None, fields=None, reference: Solution | None = None) -> list[Path]:
     """Write PNG plots of ``sol``'s mean and std into ``out_dir``; returns the paths written.
 
-    ``times``: snapshot times to draw (each matched to the nearest snapshot;
-    default: first, middle and last).  ``fields``: field names (default all).
-    ``reference``: another solution of the same scene drawn for comparison.
+    Parameters
+    ----------
+    sol : Solution
+        A 1-D or 2-D solution.
+    out_dir : str or Path
+        Where the PNGs go; created if missing.
+    times : sequence of float, optional
+        Snapshot times to draw (each matched to the nearest snapshot; default: first, middle and last).
+    fields : sequence of str, optional
+        Field names (default all).
+    reference : Solution, optional
+        Another solution of the same scene drawn for comparison.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written.
+
+    Raises
+    ------
+    SSPHError
+        If matplotlib is missing, the scene is not 1-D or 2-D, a requested field or time is not in it, or
+        ``reference`` has another dimension or lacks a field.
     """
     Figure, Canvas = require_matplotlib()
     dim = sol.x.shape[1]
@@ -70,6 +101,7 @@ def plot_solution(sol: Solution, out_dir, times=None, fields=None, reference: So
 
 
 def _fields(sol: Solution, fields) -> list[str]:
+    """The requested field names without repeats (default all), each checked against ``sol``."""
     if not fields:
         return list(sol.fields)
     names = list(dict.fromkeys(fields))
@@ -103,10 +135,12 @@ def _pick_times(t: np.ndarray, times) -> list[tuple[int, float | None]]:
 
 
 def _nearest(t: np.ndarray, value: float) -> int:
+    """Index of the snapshot time closest to ``value``."""
     return int(np.argmin(np.abs(np.asarray(t, float) - value)))
 
 
 def _time_label(t: float, req: float | None) -> str:
+    """``t = ...``, plus the requested time where the nearest snapshot differs from it."""
     label = f"t = {t:.3f}"
     if req is not None and not np.isclose(req, t, rtol=1e-9, atol=1e-12):
         label += f" (nearest snapshot to {req:g})"
@@ -114,33 +148,31 @@ def _time_label(t: float, req: float | None) -> str:
 
 
 def _scene_name(sol: Solution) -> str:
+    """The scene's name from the metadata (``solution`` if unknown)."""
     return str(sol.meta.get("scene", {}).get("name", "solution"))
 
 
 def _ref_label(ref: Solution) -> str:
+    """Legend label of the reference, with its method where known."""
     method = ref.meta.get("method")
     return f"reference ({method})" if method else "reference"
 
 
 def _safe(name: str) -> str:
+    """``name`` with characters unsafe in a file name replaced by ``_``."""
     return re.sub(r"[^\w.-]", "_", str(name))
 
 
-def write_atomic(path: Path, write, binary: bool = False) -> Path:
-    """Write ``path`` through a temporary name and a rename, readable by all like an ordinary file."""
-    _atomic(path, write, binary=binary)
-    os.chmod(path, 0o644)               # mkstemp creates 0600
-    return path
-
-
 def _save(fig, canvas_cls, path: Path) -> Path:
+    """Render ``fig`` on an Agg canvas and write it to ``path`` as a PNG."""
     canvas_cls(fig)
-    return write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=120), binary=True)
+    return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120), binary=True)
 
 
 # 1-D: profiles ------------------------------------------------------------------------------
 
 def _profiles(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
+    """The 1-D figure of one field: mean ± std and std at the picked times."""
     k = sol.field_index(name)
     order = np.argsort(sol.x[:, 0], kind="stable")
     x = sol.x[order, 0]
@@ -182,6 +214,16 @@ def lattice_of(x: np.ndarray):
     ``axes``: the sorted unique coordinates per axis; ``index``: (N, d)
     integer position of each point on them.  The particles' order does not
     matter.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        (N, d) particle positions.
+
+    Returns
+    -------
+    tuple of (list of numpy.ndarray, numpy.ndarray) or None
+        ``(axes, index)``, or None if some lattice point is missing or doubled.
     """
     axes = [np.unique(x[:, a]) for a in range(x.shape[1])]
     shape = tuple(len(u) for u in axes)
@@ -195,6 +237,7 @@ def lattice_of(x: np.ndarray):
 
 
 def _range(*arrays) -> tuple[float, float]:
+    """A finite, non-empty colour range covering all ``arrays``."""
     lo = min(float(np.nanmin(a)) for a in arrays)
     hi = max(float(np.nanmax(a)) for a in arrays)
     if not np.isfinite(lo) or not np.isfinite(hi):
@@ -208,6 +251,7 @@ def _range(*arrays) -> tuple[float, float]:
 
 
 def _contour(fig, ax, x, values, levels, cmap, title):
+    """Filled contours of ``values`` on ``ax`` (on the lattice if there is one) with a colorbar."""
     grid = lattice_of(x)
     if grid is not None and all(len(u) > 1 for u in grid[0]):
         (ux, uy), index = grid
@@ -234,6 +278,7 @@ def _figsize(x: np.ndarray, rows: int) -> tuple[float, float]:
 
 
 def _contours(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
+    """The 2-D figures of one field, one per picked time: mean and std contours (reference below)."""
     k = sol.field_index(name)
     used = set()
     kr = ref.field_index(name) if ref is not None else None

@@ -8,12 +8,12 @@ a reader never sees a half-written file.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ..files import atomic_write
 
 ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se")
 
@@ -22,16 +22,26 @@ ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se")
 class Solution:
     """Statistics of a run.
 
-    Attributes
+    Parameters
     ----------
-    x : (N, d) particle positions.
-    t : (n_t,) snapshot times, first 0, last t_end.
-    mean, std : (n_t, N, n_fields).
-    coeffs : (n_t, N, n_fields, P) PC coefficients (S-SPH and collocation).
-    mean_se, std_se : (n_t, N, n_fields) standard errors (Monte Carlo).
-    fields : field names.
-    timings : setup_s, compile_s, solve_s, total_s.
-    meta : resolved scene, method, basis, KL energy, what was built, versions.
+    x : numpy.ndarray
+        (N, d) particle positions.
+    t : numpy.ndarray
+        (n_t,) snapshot times, first 0, last t_end.
+    mean, std : numpy.ndarray
+        (n_t, N, n_fields).
+    fields : tuple of str
+        Field names.
+    coeffs : numpy.ndarray, optional
+        (n_t, N, n_fields, P) PC coefficients (S-SPH and collocation).
+    mean_se, std_se : numpy.ndarray, optional
+        (n_t, N, n_fields) standard errors (Monte Carlo).
+    timings : dict
+        setup_s, compile_s, solve_s, total_s.
+    meta : dict
+        Resolved scene, method, basis, KL energy, what was built, versions.
+
+    Each is kept as the attribute of the same name.
     """
 
     x: np.ndarray
@@ -46,22 +56,56 @@ class Solution:
     meta: dict = field(default_factory=dict)
 
     def field_index(self, name: str) -> int:
+        """Position of a field in the last axis of ``mean``, ``std`` and ``coeffs``.
+
+        Parameters
+        ----------
+        name : str
+            One of ``fields``.
+
+        Returns
+        -------
+        int
+            Its index.
+        """
         return list(self.fields).index(name)
 
     def save(self, path: str | Path) -> Path:
-        """Write ``path/solution.npz`` and ``path/meta.json`` atomically."""
+        """Write ``path/solution.npz`` and ``path/meta.json`` atomically.
+
+        Parameters
+        ----------
+        path : str or Path
+            The run directory; created if missing.
+
+        Returns
+        -------
+        Path
+            The directory written.
+        """
         out = Path(path)
         out.mkdir(parents=True, exist_ok=True)
         arrays = {k: getattr(self, k) for k in ARRAYS if getattr(self, k) is not None}
         arrays["fields"] = np.array(self.fields)
-        _atomic(out / "solution.npz", lambda f: np.savez_compressed(f, **arrays), binary=True)
+        atomic_write(out / "solution.npz", lambda f: np.savez_compressed(f, **arrays), binary=True)
         meta = dict(self.meta, timings=self.timings, fields=list(self.fields))
-        _atomic(out / "meta.json", lambda f: json.dump(_jsonable(meta), f, indent=2, sort_keys=True))
+        atomic_write(out / "meta.json", lambda f: json.dump(_jsonable(meta), f, indent=2, sort_keys=True))
         return out
 
     @classmethod
     def load(cls, path: str | Path) -> "Solution":
-        """Read a solution written by :meth:`save` (a directory or its solution.npz)."""
+        """Read a solution written by :meth:`save` (a directory or its solution.npz).
+
+        Parameters
+        ----------
+        path : str or Path
+            The run directory, or the ``solution.npz`` inside it; ``meta.json`` beside it is optional.
+
+        Returns
+        -------
+        Solution
+            Arrays, fields, timings and metadata as saved.
+        """
         path = Path(path)
         folder = path if path.is_dir() else path.parent
         with np.load(folder / "solution.npz", allow_pickle=False) as data:
@@ -75,21 +119,8 @@ class Solution:
         return cls(fields=fields, timings=timings, meta=meta, **arrays)
 
 
-def _atomic(target: Path, write, binary: bool = False) -> None:
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _jsonable(obj):
+    """``obj`` with numpy arrays and scalars turned into lists and Python numbers, recursively."""
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

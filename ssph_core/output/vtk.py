@@ -21,14 +21,33 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SSPHError
-from .plotting import lattice_of, write_atomic
+from ..files import atomic_write
+from .plotting import lattice_of
 from .solution import Solution
 
 SERIES = "solution.vtk.series"
 
 
 def export_vtk(sol: Solution, out_dir) -> list[Path]:
-    """Write the VTK files and the series file into ``out_dir``; returns the paths written."""
+    """Write the VTK files and the series file into ``out_dir``; returns the paths written.
+
+    Parameters
+    ----------
+    sol : Solution
+        A 1-, 2- or 3-D solution.
+    out_dir : str or Path
+        The folder; created if missing.
+
+    Returns
+    -------
+    list of Path
+        One ``solution_{k:04d}.vtk`` per snapshot, then ``solution.vtk.series``.
+
+    Raises
+    ------
+    SSPHError
+        If the positions are not (N, d) with d ≤ 3, or two field names become one once made safe for VTK.
+    """
     x = np.asarray(sol.x, float)
     if x.ndim != 2 or not 1 <= x.shape[1] <= 3:
         raise SSPHError(f"VTK export needs 1-, 2- or 3-D particle positions, got shape {x.shape}")
@@ -67,11 +86,11 @@ def export_vtk(sol: Solution, out_dir) -> list[Path]:
                 np.savetxt(buf, np.asarray(arr[k, :, f], float)[order], fmt="%.17g")
         path = out / f"solution_{k:04d}.vtk"
         text = buf.getvalue()
-        write_atomic(path, lambda fh: fh.write(text))
+        atomic_write(path, lambda fh: fh.write(text))
         written.append(path)
         series.append({"name": path.name, "time": float(t)})
     doc = {"file-series-version": "1.0", "files": series}
-    write_atomic(out / SERIES, lambda fh: json.dump(doc, fh, indent=2))
+    atomic_write(out / SERIES, lambda fh: json.dump(doc, fh, indent=2))
     written.append(out / SERIES)
     return written
 
@@ -104,4 +123,5 @@ def _uniform_lattice(x: np.ndarray):
 
 
 def _safe(name: str) -> str:
+    """``name`` with every non-word character replaced by ``_`` (VTK names and titles)."""
     return re.sub(r"\W", "_", str(name))

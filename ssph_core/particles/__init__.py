@@ -7,6 +7,7 @@ Laplacians), ghost particles at Dirichlet walls (:mod:`.walls`, Eq. 26) and the
 numba sparse-times-dense kernels that apply them to all PC columns at once
 (:mod:`.spmm`).  Moving particles, new kernels and irregular domains go here.
 
-May import: :mod:`ssph_core.errors`, numpy, scipy, numba.  Knows nothing of
+May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
+:mod:`ssph_core.version`), numpy, scipy, numba.  Knows nothing of
 polynomial chaos, scenes or PDEs.
 """

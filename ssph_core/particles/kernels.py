@@ -19,7 +19,7 @@ import numpy as np
 class Kernel:
     """A radial kernel ``W(r; h) = sigma_d / h^d * f(r / h)``.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Registry name.
@@ -38,53 +38,92 @@ class Kernel:
     sigma: dict
 
     def W(self, r: np.ndarray, h: float, dim: int) -> np.ndarray:
-        """Kernel value at distance ``r`` (Eq. 6-8)."""
+        """Kernel value at distance ``r`` (Eq. 6-8).
+
+        Parameters
+        ----------
+        r : array_like
+            Distances ``|x_i - x_j|`` (any shape).
+        h : float
+            Smoothing length.
+        dim : int
+            Spatial dimension, 1, 2 or 3.
+
+        Returns
+        -------
+        ndarray
+            ``W(r; h)``, shaped like ``r``; 0 for ``r >= support * h``.
+        """
         return self.sigma[dim] / h**dim * self.shape(np.asarray(r, float) / h)
 
     def dW(self, r: np.ndarray, h: float, dim: int) -> np.ndarray:
-        """Radial derivative dW/dr at distance ``r`` (used by Eq. 14, 47)."""
+        """Radial derivative dW/dr at distance ``r`` (used by Eq. 14, 47).
+
+        Parameters
+        ----------
+        r : array_like
+            Distances, as for :meth:`W`.
+        h : float
+            Smoothing length h > 0.
+        dim : int
+            Dimension of space.
+
+        Returns
+        -------
+        ndarray
+            ``dW/dr``, shaped like ``r`` (≤ 0 inside the support).
+        """
         return self.sigma[dim] / h ** (dim + 1) * self.dshape(np.asarray(r, float) / h)
 
 
 def _cubic(q):
+    """Cubic spline shape f(q)."""
     return np.where(q < 1.0, 1.0 - 1.5 * q**2 + 0.75 * q**3,
                     np.where(q < 2.0, 0.25 * np.clip(2.0 - q, 0, None) ** 3, 0.0))
 
 
 def _dcubic(q):
+    """Cubic spline df/dq."""
     return np.where(q < 1.0, -3.0 * q + 2.25 * q**2,
                     np.where(q < 2.0, -0.75 * np.clip(2.0 - q, 0, None) ** 2, 0.0))
 
 
 def _pos(a):
+    """max(a, 0), elementwise."""
     return np.clip(a, 0.0, None)
 
 
 def _wendland_1d(q):
+    """1-D Wendland C2 shape f(q), support q < 2."""
     s = q / 2.0
     return _pos(1.0 - s) ** 3 * (1.0 + 3.0 * s)
 
 
 def _dwendland_1d(q):
+    """1-D Wendland C2 df/dq."""
     s = q / 2.0
     return 0.5 * (-12.0 * s * _pos(1.0 - s) ** 2)
 
 
 def _wendland(q):
+    """2-D / 3-D Wendland C2 shape f(q), support q < 2."""
     s = q / 2.0
     return _pos(1.0 - s) ** 4 * (1.0 + 4.0 * s)
 
 
 def _dwendland(q):
+    """2-D / 3-D Wendland C2 df/dq."""
     s = q / 2.0
     return 0.5 * (-20.0 * s * _pos(1.0 - s) ** 3)
 
 
 def _quintic(q):
+    """Quintic spline shape f(q), support q < 3."""
     return _pos(3.0 - q) ** 5 - 6.0 * _pos(2.0 - q) ** 5 + 15.0 * _pos(1.0 - q) ** 5
 
 
 def _dquintic(q):
+    """Quintic spline df/dq."""
     return -5.0 * (_pos(3.0 - q) ** 4 - 6.0 * _pos(2.0 - q) ** 4 + 15.0 * _pos(1.0 - q) ** 4)
 
 
@@ -101,11 +140,15 @@ QUINTIC = Kernel(
 
 @dataclass(frozen=True)
 class _WendlandC2(Kernel):
+    """Wendland C2, with its own 1-D shape (``shape``/``dshape`` are the 2-D / 3-D one)."""
+
     def W(self, r, h, dim):
+        """Kernel value, as :meth:`Kernel.W`, with the 1-D shape when ``dim == 1``."""
         f = _wendland_1d if dim == 1 else _wendland
         return self.sigma[dim] / h**dim * f(np.asarray(r, float) / h)
 
     def dW(self, r, h, dim):
+        """Radial derivative, as :meth:`Kernel.dW`, with the 1-D shape when ``dim == 1``."""
         f = _dwendland_1d if dim == 1 else _dwendland
         return self.sigma[dim] / h ** (dim + 1) * f(np.asarray(r, float) / h)
 

@@ -17,6 +17,15 @@ class Pairs:
     """All ordered neighbour pairs (i, j), i != j, with ``|x_i - x_j| < radius``.
 
     ``dx[k] = x_i - x_j`` (minimum image on periodic axes) and ``r[k] = |dx[k]|``.
+
+    Parameters
+    ----------
+    i, j : ndarray of int, shape (n_pairs,)
+        First and second particle of each pair; every unordered pair appears twice.
+    dx : ndarray, shape (n_pairs, d)
+        Displacements ``x_i - x_j``.
+    r : ndarray, shape (n_pairs,)
+        Distances ``|dx|``.
     """
 
     i: np.ndarray
@@ -31,14 +40,19 @@ def neighbor_pairs(x: np.ndarray, radius: float, lower: np.ndarray, upper: np.nd
 
     Parameters
     ----------
-    x : (N, d) array
+    x : ndarray, shape (N, d)
         Particle positions inside the box ``[lower, upper)``.
     radius : float
         Cut-off (the kernel support, e.g. 2h for the cubic spline).
-    lower, upper : (d,) arrays
+    lower, upper : ndarray, shape (d,)
         Box corners.
-    periodic : (d,) bool array
+    periodic : ndarray of bool, shape (d,)
         Which axes wrap around.
+
+    Returns
+    -------
+    Pairs
+        Both orderings of every pair with ``r < radius``.
     """
     x = np.asarray(x, float)
     lower = np.asarray(lower, float)

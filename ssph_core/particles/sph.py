@@ -35,7 +35,21 @@ from .neighbors import Pairs, neighbor_pairs
 
 @dataclass
 class ParticleSet:
-    """Fixed particles: positions, volumes V_j = m_j / rho_j, smoothing length."""
+    """Fixed particles: positions, volumes V_j = m_j / rho_j, smoothing length.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        Positions.
+    volume : ndarray, shape (N,)
+        Volumes V_j.
+    h : float
+        Smoothing length.
+    lower, upper : ndarray, shape (d,)
+        Corners of the domain box.
+    periodic : ndarray of bool, shape (d,)
+        Which axes wrap around.
+    """
 
     x: np.ndarray           # (N, d)
     volume: np.ndarray      # (N,)
@@ -46,15 +60,34 @@ class ParticleSet:
 
     @property
     def n(self) -> int:
+        """Number of particles N."""
         return self.x.shape[0]
 
     @property
     def dim(self) -> int:
+        """Spatial dimension d."""
         return self.x.shape[1]
 
 
 def lattice(n_per_axis, lower, upper, periodic, h_factor: float) -> ParticleSet:
-    """Regular particles at cell centres, ``h = h_factor * dx`` (dx of axis 0)."""
+    """Regular particles at cell centres, ``h = h_factor * dx`` (dx of axis 0).
+
+    Parameters
+    ----------
+    n_per_axis : sequence of int, length d
+        Cells per axis.
+    lower, upper : array_like, shape (d,)
+        Box corners.
+    periodic : array_like of bool, shape (d,)
+        Which axes wrap around.
+    h_factor : float
+        Smoothing length in units of the spacing of axis 0.
+
+    Returns
+    -------
+    ParticleSet
+        ``prod(n_per_axis)`` particles in C (``indexing="ij"``) order, all of volume ``prod(dx)``.
+    """
     n_per_axis = [int(n) for n in n_per_axis]
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
@@ -68,13 +101,41 @@ def lattice(n_per_axis, lower, upper, periodic, h_factor: float) -> ParticleSet:
 
 
 def pairs_for(particles: ParticleSet, kernel: Kernel) -> Pairs:
-    """Neighbour pairs inside the kernel support."""
+    """Neighbour pairs inside the kernel support.
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        The particles.
+    kernel : Kernel
+        Its support sets the cut-off ``kernel.support * particles.h``.
+
+    Returns
+    -------
+    Pairs
+        From :func:`ssph_core.particles.neighbors.neighbor_pairs`.
+    """
     return neighbor_pairs(particles.x, kernel.support * particles.h,
                           particles.lower, particles.upper, particles.periodic)
 
 
 def kernel_gradients(particles: ParticleSet, kernel: Kernel, pairs: Pairs) -> np.ndarray:
-    """``∇_i W(x_i − x_j)`` for every pair, shape (n_pairs, d)."""
+    """``∇_i W(x_i − x_j)`` for every pair, shape (n_pairs, d).
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        Supplies h and d.
+    kernel : Kernel
+        The kernel W.
+    pairs : Pairs
+        The pairs, e.g. from :func:`pairs_for`.
+
+    Returns
+    -------
+    ndarray, shape (n_pairs, d)
+        The kernel gradient with respect to ``x_i``.
+    """
     dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
     return (dwdr / np.where(pairs.r > 0, pairs.r, 1.0))[:, None] * pairs.dx
 
@@ -87,6 +148,27 @@ def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray,
     particle whose neighbours do not span the space (singular M_i) is refused.
     ``n_rows``: only the first n_rows particles (the real ones, when ghost
     particles follow them) get a matrix.
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        Positions and volumes.
+    pairs : Pairs
+        Neighbour pairs (rows ``pairs.i < n_rows``).
+    gradw : ndarray, shape (n_pairs, d)
+        ``∇_i W_ij`` from :func:`kernel_gradients`.
+    n_rows : int, optional
+        How many particles get a matrix (default all N).
+
+    Returns
+    -------
+    ndarray, shape (n_rows, d, d)
+        The matrices ``B_i``.
+
+    Raises
+    ------
+    SceneError
+        If some ``M_i`` is singular (too few neighbours).
     """
     d = particles.dim
     n = particles.n if n_rows is None else n_rows
@@ -109,7 +191,20 @@ def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray,
 
 
 def rows_of(pairs: Pairs, n_rows: int | None) -> Pairs:
-    """The pairs whose first particle is among the first ``n_rows`` (all if None)."""
+    """The pairs whose first particle is among the first ``n_rows`` (all if None).
+
+    Parameters
+    ----------
+    pairs : Pairs
+        Neighbour pairs.
+    n_rows : int or None
+        Keep pairs with ``i < n_rows``; None keeps all.
+
+    Returns
+    -------
+    Pairs
+        The kept pairs (``pairs`` itself when ``n_rows`` is None).
+    """
     if n_rows is None:
         return pairs
     keep = pairs.i < n_rows
@@ -120,11 +215,29 @@ def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
              pairs: Pairs | None = None, n_rows: int | None = None) -> list[sp.csr_matrix]:
     """The SPH gradient as one CSR matrix per axis (Eq. 47, or Eq. 27–28 corrected).
 
+    Parameters
+    ----------
+    particles : ParticleSet
+        All particles (real ones first, then any ghosts).
+    kernel : Kernel
+        The smoothing kernel.
+    correction : bool, optional
+        Apply the correction ``B_i`` of Eq. 27–28 (default True).
+    pairs : Pairs, optional
+        Precomputed neighbour pairs (default: :func:`pairs_for`).
+    n_rows : int, optional
+        Rows to build (default N): the first particles — the real ones, when ghost
+        particles are appended after them (:mod:`ssph_core.particles.walls`).
+
     Returns
     -------
-    list of (n_rows, N) CSR matrices ``G_a`` with ``(∂u/∂x_a)_i ≈ (G_a u)_i``;
-    ``n_rows`` (default N) limits the rows to the first particles — the real
-    ones, when ghost particles are appended after them (:mod:`ssph_core.particles.walls`).
+    list of scipy.sparse.csr_matrix, shape (n_rows, N) each
+        ``G_a`` per axis a, with ``(∂u/∂x_a)_i ≈ (G_a u)_i``.
+
+    Raises
+    ------
+    SceneError
+        With ``correction``, if a correction matrix is singular (:func:`correction_matrices`).
     """
     if pairs is None:
         pairs = pairs_for(particles, kernel)
@@ -160,6 +273,24 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     (measured on sin 2πx: 2.2e-2 at every J); normalised it converges at second
     order (2.9e-4 at J = 128, 1.8e-5 at J = 512; the gradient applied twice
     gives 1.2e-3 and 7.3e-5).
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        All particles, as for :func:`gradient`.
+    kernel : Kernel
+        The kernel W.
+    pairs : Pairs, optional
+        Neighbour pairs (computed when not given).
+    normalise : bool, optional
+        Rescale each row to be exact on ``|x − x_i|²`` (default True).
+    n_rows : int, optional
+        Build rows for the first ``n_rows`` particles only (default N).
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n_rows, N)
+        ``L`` with ``(Δu)_i ≈ (L u)_i``.
     """
     if pairs is None:
         pairs = pairs_for(particles, kernel)
@@ -178,6 +309,17 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
 
 
 def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:
-    """``Σ_a G_a G_a`` from the per-axis gradient matrices (paper App. B)."""
+    """``Σ_a G_a G_a`` from the per-axis gradient matrices (paper App. B).
+
+    Parameters
+    ----------
+    grads : list of scipy.sparse.csr_matrix, shape (N, N) each
+        The gradient matrices from :func:`gradient` (square: all rows).
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (N, N)
+        The Laplacian as the gradient applied twice.
+    """
     return sum((g @ g for g in grads[1:]), grads[0] @ grads[0]).tocsr()
 

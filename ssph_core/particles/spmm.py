@@ -344,6 +344,7 @@ def _index_arrays(indptr, indices, n_cols: int):
 
 
 def _is_real(dtype) -> bool:
+    """Whether the kernels take this dtype (float, integer or bool; not complex)."""
     return np.dtype(dtype).kind in "fiub"      # float, signed / unsigned integer, bool
 
 
@@ -360,6 +361,7 @@ def _as_columns(X, n_rows: int):
 
 
 def _check_out(out, shape):
+    """``out`` if it is a C-contiguous float64 array of ``shape`` (ValueError otherwise), a new one if None."""
     if out is None:
         return np.empty(shape)
     if out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
@@ -379,6 +381,11 @@ class SparseOperator:
     operator is a snapshot, later in-place changes to either matrix are not
     seen.  (Sharing the arrays is unsafe: scipy canonicalises a matrix in
     place in e.g. ``abs(A)``, which would scramble the kernel's view of it.)
+
+    Parameters
+    ----------
+    matrix : sparse matrix, array_like or SparseOperator, shape (N, M)
+        The matrix (copied; a SparseOperator's own matrix is taken).
     """
 
     def __init__(self, matrix):
@@ -394,6 +401,7 @@ class SparseOperator:
 
     @property
     def nnz(self) -> int:
+        """Stored non-zeros of the matrix."""
         return int(self._data.size) if self._real else int(self.matrix.nnz)
 
     def apply(self, X, out: np.ndarray | None = None, parallel: bool | None = None) -> np.ndarray:
@@ -401,6 +409,26 @@ class SparseOperator:
 
         ``parallel`` forces the kernel; by default the threaded one runs from
         ``PARALLEL_MIN_WORK`` multiply-adds up.
+
+        Parameters
+        ----------
+        X : array_like or sparse matrix, shape (M,) or (M, P)
+            The right operand.
+        out : ndarray, optional
+            Output buffer, written and returned.
+        parallel : bool, optional
+            True: threaded kernel; False: serial; None (default): by work size.
+
+        Returns
+        -------
+        ndarray
+            ``matrix @ X``, shape (N,) or (N, P) (``out`` when given; scipy's result for
+            sparse or complex operands).
+
+        Raises
+        ------
+        ValueError
+            If X is not 1-D or 2-D with M rows, or ``out`` does not fit.
         """
         width = None if parallel else self._narrow_width(X)
         if width is not None:
@@ -434,6 +462,25 @@ class SparseOperator:
 
         One fused pass for few columns (up to ``NARROW_MAX_COLUMNS``, serial
         work sizes); otherwise the product and then the matrix product.
+
+        Parameters
+        ----------
+        X : array_like, shape (M, P)
+            The right operand of the sparse matrix.
+        right : ndarray, shape (P, P)
+            Dense matrix applied to the result.
+        out : ndarray, shape (N, P), optional
+            Output buffer, written and returned.
+
+        Returns
+        -------
+        ndarray, shape (N, P)
+            ``(matrix @ X) @ right``.
+
+        Raises
+        ------
+        ValueError
+            If X or ``out`` does not fit (as in :meth:`apply`).
         """
         right = np.asarray(right)
         width = self._narrow_width(X)
@@ -465,6 +512,18 @@ class SparseOperator:
         return None
 
     def __matmul__(self, X):
+        """``op @ X``: :meth:`apply` with a new output and the default kernel choice.
+
+        Parameters
+        ----------
+        X : array_like or sparse matrix, shape (M,) or (M, P)
+            The right operand.
+
+        Returns
+        -------
+        ndarray
+            ``matrix @ X``.
+        """
         return self.apply(X)
 
     def __repr__(self) -> str:
@@ -472,6 +531,7 @@ class SparseOperator:
 
 
 def _operator(op) -> SparseOperator:
+    """``op`` as a SparseOperator (itself if it is one)."""
     return op if isinstance(op, SparseOperator) else SparseOperator(op)
 
 
@@ -485,6 +545,16 @@ class FusedOperator:
     any matrix is complex, the products are done one by one instead
     (``self.fused`` is False).  Caveat of the zero-filling: a zero-filled
     entry times an inf/nan in X gives nan where the separate product would not.
+
+    Parameters
+    ----------
+    ops : sequence of SparseOperator or sparse matrix
+        The k matrices, all of shape (N, M).
+
+    Raises
+    ------
+    ValueError
+        If ``ops`` is empty or the shapes differ.
     """
 
     def __init__(self, ops):
@@ -499,6 +569,7 @@ class FusedOperator:
             self._merge()
 
     def _merge(self) -> None:
+        """Build the union pattern and its (k, nnz) data if the overhead allows; sets ``fused``."""
         n, m = self.shape
         keys = []
         for op in self.ops:
@@ -526,6 +597,25 @@ class FusedOperator:
         """``[A_m @ X for A_m in matrices]``; ``out`` of shape (k, N, P) (or (k, N)) is reused when given.
 
         The results are the k (C-contiguous) slices of one (k, N, P) array.
+
+        Parameters
+        ----------
+        X : array_like or sparse matrix, shape (M,) or (M, P)
+            The shared right operand.
+        out : ndarray, optional
+            Output buffer of shape (k, N, P), or (k, N) for a vector.
+        parallel : bool, optional
+            Force the threaded (True) or serial (False) kernel; None decides by work size.
+
+        Returns
+        -------
+        list of ndarray
+            The k products, each (N, P) or (N,).
+
+        Raises
+        ------
+        ValueError
+            If X has the wrong shape or ``out`` does not fit.
         """
         k = len(self.ops)
         X_ = X if sp.issparse(X) else np.asarray(X)
@@ -558,6 +648,25 @@ def apply_many(ops, X, out: np.ndarray | None = None) -> list[np.ndarray]:
     by the operators' identities (the cache holds references to them, so an
     identity is never reused while cached); a sequence with raw CSR matrices
     is merged afresh on every call, which costs about one product.
+
+    Parameters
+    ----------
+    ops : FusedOperator or sequence of SparseOperator / sparse matrix
+        The k matrices.
+    X : array_like, shape (M,) or (M, P)
+        The shared right operand.
+    out : ndarray, shape (k, N, P) or (k, N), optional
+        Output buffer.
+
+    Returns
+    -------
+    list of ndarray
+        ``A @ X`` for each matrix, in order.
+
+    Raises
+    ------
+    ValueError
+        As :class:`FusedOperator` and :meth:`FusedOperator.apply` do.
     """
     if isinstance(ops, FusedOperator):
         return ops.apply(X, out)
@@ -592,7 +701,20 @@ def compile() -> None:
 
 def narrow_right_kernel(op: "SparseOperator", columns: int):
     """``kernel(X, right, out)``: :meth:`SparseOperator.apply_right` for C-contiguous float64
-    X of ``columns`` columns without its checks (None where the narrow kernel does not apply)."""
+    X of ``columns`` columns without its checks (None where the narrow kernel does not apply).
+
+    Parameters
+    ----------
+    op : SparseOperator
+        The sparse matrix.
+    columns : int
+        P, the column count of X.
+
+    Returns
+    -------
+    callable or None
+        ``kernel(X, right, out) -> out``, or None.
+    """
     width = op._narrow_columns(columns)
     if width is None:
         return None
@@ -608,6 +730,11 @@ def compile_narrow(columns: int) -> None:
 
     Each column count is its own specialisation (:func:`compile` warms all of
     them; a solver's :func:`ssph_core.engine.rhs.warm_up` warms what it uses).
+
+    Parameters
+    ----------
+    columns : int
+        P; outside ``2..NARROW_MAX_COLUMNS`` nothing is done.
     """
     if not 1 < columns <= NARROW_MAX_COLUMNS:
         return
@@ -622,7 +749,24 @@ def compile_narrow(columns: int) -> None:
 # ---------------------------------------------------------------------------
 
 def sph_operators(n_side: int = 128, h_factor: float = 1.6, kernel: str = "cubic_spline"):
-    """Gx, Gy (corrected gradient) and the Brookshaw Laplacian on a periodic n_side² lattice."""
+    """Gx, Gy (corrected gradient) and the Brookshaw Laplacian on a periodic n_side² lattice.
+
+    Parameters
+    ----------
+    n_side : int, optional
+        Particles per axis of the unit square.
+    h_factor : float, optional
+        Smoothing length in particle spacings.
+    kernel : str, optional
+        A name in ``BUILTIN_KERNELS``.
+
+    Returns
+    -------
+    gx, gy : scipy.sparse.csr_matrix, shape (n_side², n_side²)
+        The corrected gradient.
+    lap : scipy.sparse.csr_matrix, shape (n_side², n_side²)
+        The Brookshaw Laplacian.
+    """
     from . import sph
     from .kernels import BUILTIN_KERNELS
     particles = sph.lattice([n_side, n_side], [0.0, 0.0], [1.0, 1.0], [True, True], h_factor)
@@ -640,6 +784,22 @@ def benchmark(n_side: int = 128, columns: int = 56, repeats: int = 5, verbose: b
     ``{name: {"ms": ..., "gfma_s": ...}}`` plus ``"n"``, ``"columns"``,
     ``"nnz_per_row"``, ``"threads"``; GFMA/s counts the useful multiply-adds
     (the separate matrices' non-zeros × P), also for the fused pass.
+
+    Parameters
+    ----------
+    n_side : int, optional
+        Lattice side (N = n_side²).
+    columns : int, optional
+        P, the columns of the random X.
+    repeats : int, optional
+        Rounds per method.
+    verbose : bool, optional
+        Print a table.
+
+    Returns
+    -------
+    dict
+        As described above.
     """
     gx, gy, lap = sph_operators(n_side)
     n = lap.shape[0]

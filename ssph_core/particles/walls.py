@@ -45,6 +45,21 @@ class GhostLayer:
     """Ghost particles: positions, the real particle each mirrors, and where their wall data come from.
 
     ``u_g = sign_g u_mirror(g) + Σ_s coef[g, s] ĝ(points[s, g])``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (G, d)
+        Ghost positions.
+    mirror : ndarray of int, shape (G,)
+        Index of the real particle each ghost mirrors.
+    wall : ndarray, shape (G, d)
+        Midpoint of ghost and mirror (on the wall, or the corner).
+    sign : ndarray, shape (G,)
+        ``(−1)^{number of mirrored axes}``.
+    points : ndarray, shape (n_subsets, G, d)
+        Wall points ``P_S m`` for every non-empty subset S of the axes.
+    coef : ndarray, shape (G, n_subsets)
+        ``(−1)^{|M|−|S|} 2^{|S|}`` where S ⊆ M, else 0.
     """
 
     x: np.ndarray          # (G, d)
@@ -56,6 +71,7 @@ class GhostLayer:
 
     @property
     def n(self) -> int:
+        """Number of ghosts G."""
         return self.x.shape[0]
 
 
@@ -64,6 +80,27 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
 
     ``wall_axes`` flags the axes with walls at both ends; every ghost lies
     within ``radius`` (the kernel support) of the domain along each wall axis.
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        The real particles, a lattice of ``n_per_axis`` cells.
+    n_per_axis : sequence of int, length d
+        Cells per axis.
+    wall_axes : sequence of bool, length d
+        Which axes have walls.
+    radius : float
+        Kernel support: only ghosts closer than this to the domain are kept.
+
+    Returns
+    -------
+    GhostLayer
+        The ghosts (none when no axis has walls).
+
+    Raises
+    ------
+    SceneError
+        If a wall axis has fewer particles than ghost layers needed.
     """
     n_per_axis = [int(n) for n in n_per_axis]
     spacing = (particles.upper - particles.lower) / np.asarray(n_per_axis, float)
@@ -111,7 +148,20 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
 
 
 def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
-    """Real particles followed by the ghosts (same volumes, same h)."""
+    """Real particles followed by the ghosts (same volumes, same h).
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        The N real particles.
+    ghosts : GhostLayer
+        Their G ghosts.
+
+    Returns
+    -------
+    ParticleSet
+        N + G particles, each ghost with the first real particle's volume.
+    """
     vol = np.full(ghosts.n, particles.volume[0]) if particles.n else np.zeros(ghosts.n)
     return ParticleSet(np.concatenate([particles.x, ghosts.x]), np.concatenate([particles.volume, vol]),
                        particles.h, particles.lower, particles.upper, particles.periodic)
@@ -124,6 +174,19 @@ class WallOperator:
     ``interior`` = D_rr + D_rg S (walls with zero data folded in), ``raw`` =
     D_rr, ``ghost`` = D_rg restricted to ``rows`` (the real particles that see
     a ghost), ``mirror`` the ghosts' real particles.
+
+    Parameters
+    ----------
+    interior : scipy.sparse.csr_matrix, shape (N, N)
+        ``D_rr + D_rg S``.
+    raw : scipy.sparse.csr_matrix, shape (N, N)
+        ``D_rr``.
+    ghost : scipy.sparse.csr_matrix, shape (len(rows), G)
+        ``D_rg`` on ``rows``.
+    rows : ndarray of int
+        Real particles with a ghost neighbour.
+    mirror : ndarray of int, shape (G,)
+        Real particle mirrored by each ghost.
     """
 
     interior: sp.csr_matrix
@@ -134,7 +197,24 @@ class WallOperator:
 
     @classmethod
     def split(cls, full: sp.csr_matrix, n_real: int, mirror: np.ndarray, sign: np.ndarray) -> "WallOperator":
-        """From a (N, N + G) operator over real and ghost particles."""
+        """From a (N, N + G) operator over real and ghost particles.
+
+        Parameters
+        ----------
+        full : sparse matrix, shape (N, N + G)
+            The operator, ghost columns after the real ones.
+        n_real : int
+            N.
+        mirror : ndarray of int, shape (G,)
+            :attr:`GhostLayer.mirror`.
+        sign : ndarray, shape (G,)
+            :attr:`GhostLayer.sign`.
+
+        Returns
+        -------
+        WallOperator
+            The split operator.
+        """
         full = sp.csr_matrix(full)
         raw = full[:, :n_real].tocsr()
         dg = full[:, n_real:].tocsr()
@@ -146,26 +226,76 @@ class WallOperator:
         return cls(interior, raw, dg[rows].tocsr(), rows, np.asarray(mirror))
 
     def scaled(self, scale: float) -> "WallOperator":
+        """The operator times a constant.
+
+        Parameters
+        ----------
+        scale : float
+            Factor applied to every part.
+
+        Returns
+        -------
+        WallOperator
+            A new operator; ``rows`` and ``mirror`` are shared.
+        """
         return WallOperator((scale * self.interior).tocsr(), (scale * self.raw).tocsr(), (scale * self.ghost).tocsr(),
                             self.rows, self.mirror)
 
     @property
     def shape(self):
+        """Shape (N, N) of :attr:`interior`."""
         return self.interior.shape
 
     def __matmul__(self, u: np.ndarray) -> np.ndarray:
-        """Zero wall data: the folded operator."""
+        """Zero wall data: the folded operator.
+
+        Parameters
+        ----------
+        u : ndarray, shape (N,) or (N, P)
+            Real-particle values.
+
+        Returns
+        -------
+        ndarray
+            ``interior @ u``.
+        """
         return self.interior @ u
 
     def apply(self, u: np.ndarray, data: np.ndarray | None) -> np.ndarray:
-        """``D [u; S u + d]`` for a plain field, ``data`` = d, the ghosts' data terms (None: zero)."""
+        """``D [u; S u + d]`` for a plain field, ``data`` = d, the ghosts' data terms (None: zero).
+
+        Parameters
+        ----------
+        u : ndarray, shape (N,) or (N, P)
+            Real-particle values.
+        data : ndarray, shape (G,) or (G, P), or None
+            The ghosts' data terms d.
+
+        Returns
+        -------
+        ndarray
+            Shaped like ``u``.
+        """
         out = self.interior @ u
         if data is not None:
             out[self.rows] += self.ghost @ data
         return out
 
     def apply_product(self, product: np.ndarray, ghost_product: np.ndarray) -> np.ndarray:
-        """``D [p; p_g]`` for a product field p whose ghost values ``p_g`` are given."""
+        """``D [p; p_g]`` for a product field p whose ghost values ``p_g`` are given.
+
+        Parameters
+        ----------
+        product : ndarray, shape (N,) or (N, P)
+            Values of p at the real particles.
+        ghost_product : ndarray, shape (G,) or (G, P)
+            Values of p at the ghosts.
+
+        Returns
+        -------
+        ndarray
+            Shaped like ``product``.
+        """
         out = self.raw @ product
         out[self.rows] += self.ghost @ ghost_product
         return out

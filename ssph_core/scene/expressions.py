@@ -32,13 +32,40 @@ _COMPARE = {ast.Lt: operator.lt, ast.LtE: operator.le, ast.Gt: operator.gt, ast.
 
 @dataclass(frozen=True)
 class Expression:
-    """A parsed, whitelisted expression and the free names it uses."""
+    """A parsed, whitelisted expression and the free names it uses.
+
+    Parameters
+    ----------
+    text : str
+        The source text.
+    tree : ast.Expression
+        Its parse tree, checked by :func:`parse`.
+    names : frozenset of str
+        The free names (not functions or constants) it uses.
+    """
 
     text: str
     tree: ast.Expression
     names: frozenset
 
     def __call__(self, **values):
+        """Evaluate the expression elementwise (numpy broadcasting).
+
+        Parameters
+        ----------
+        **values : float or numpy.ndarray
+            A value for every name in ``names``; extra names are ignored.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The result; comparisons give 0.0 or 1.0.
+
+        Raises
+        ------
+        SceneError
+            If a name is missing or the arithmetic fails.
+        """
         missing = self.names - values.keys()
         if missing:
             raise SceneError(f"expression {self.text!r} uses unknown name(s) {sorted(missing)}")
@@ -55,6 +82,24 @@ def parse(text, key: str, allowed_names) -> Expression:
     ``allowed_names`` are the free names it may use (coordinates, inputs,
     fields); unknown names, and any syntax outside the whitelist, raise
     SceneError naming the key.
+
+    Parameters
+    ----------
+    text : str or int or float
+        The expression.
+    key : str
+        The dotted scene key it came from, for messages.
+    allowed_names : iterable of str
+        Free names it may use besides the functions and constants.
+
+    Returns
+    -------
+    Expression
+
+    Raises
+    ------
+    SceneError
+        If ``text`` is not a number or string, is not valid syntax, or uses anything not allowed.
     """
     if isinstance(text, bool) or not isinstance(text, (str, int, float)):
         raise SceneError(f"{key}: expected a number or an expression string, got {text!r}")
@@ -84,6 +129,7 @@ def parse(text, key: str, allowed_names) -> Expression:
 
 
 def _eval(node, values, text):
+    """Evaluate a checked parse-tree node with ``values`` bound to the free names."""
     if isinstance(node, ast.Constant):
         return float(node.value)  # floats overflow instead of building huge integers
     if isinstance(node, ast.Name):

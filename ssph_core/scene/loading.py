@@ -25,7 +25,19 @@ DISCRETISATION = ("h", "dx")   # names expressions may use: smoothing length, pa
 
 @dataclass(frozen=True)
 class Key:
-    """One scene key: its type, default (``REQUIRED`` if none) and a check."""
+    """One scene key: its type, default (``REQUIRED`` if none) and a check.
+
+    Parameters
+    ----------
+    kind : str
+        ``str``, ``bool``, ``int``, ``float``, ``dt``, ``substeps``, ``expr``, ``floats``, ``ints`` or ``bools``.
+    default : object
+        The value of an absent key, or ``REQUIRED``.
+    check : callable, optional
+        ``check(value)`` returns None if the value is allowed, else what is wrong with it.
+    doc : str
+        Shown in the message of a missing required key.
+    """
     kind: str
     default: Any = None
     check: Callable[[Any], str | None] | None = None
@@ -37,14 +49,17 @@ FREE = "free"  # a table whose keys are names chosen by the user
 
 
 def _positive(v):
+    """Check: a positive finite number."""
     return None if v > 0 and math.isfinite(v) else "must be a positive finite number"
 
 
 def _at_least(m):
+    """A check that the value is at least ``m``."""
     return lambda v: None if v >= m else f"must be ≥ {m}"
 
 
 def _fraction(v):
+    """Check: a number in (0, 1]."""
     return None if 0 < v <= 1 else "must be in (0, 1]"
 
 
@@ -117,12 +132,32 @@ FIELD_SCHEMA = {
 
 @dataclass
 class Scene:
-    """A validated scene: ``data`` holds every key with defaults filled in."""
+    """A validated scene: ``data`` holds every key with defaults filled in.
+
+    Parameters
+    ----------
+    data : dict
+        The nested tables of the scene file, checked against :data:`SCHEMA`.
+    source : str
+        The file it came from (prefixed to error messages).
+    """
 
     data: dict
     source: str
 
     def get(self, dotted: str):
+        """The value of a dotted key.
+
+        Parameters
+        ----------
+        dotted : str
+            E.g. ``"stochastic.order"``.
+
+        Returns
+        -------
+        object
+            The value in ``data``.
+        """
         node = self.data
         for part in dotted.split("."):
             node = node[part]
@@ -130,20 +165,67 @@ class Scene:
 
     @property
     def name(self) -> str:
+        """The scene's ``name`` key.
+
+        Returns
+        -------
+        str
+        """
         return self.data["name"]
 
     @property
     def dim(self) -> int:
+        """Spatial dimension, the length of ``domain.lower``.
+
+        Returns
+        -------
+        int
+            1, 2 or 3.
+        """
         return len(self.data["domain"]["lower"])
 
     def with_overrides(self, overrides: dict) -> "Scene":
-        """A new validated scene with dotted-key overrides applied."""
+        """A new validated scene with dotted-key overrides applied.
+
+        Parameters
+        ----------
+        overrides : dict
+            ``{dotted key: value}``, as in :func:`load_scene`.
+
+        Returns
+        -------
+        Scene
+            A copy; this scene is unchanged.
+
+        Raises
+        ------
+        SceneError
+            If an override makes the scene invalid.
+        """
         return validate(apply_overrides(copy.deepcopy(self.data), overrides), self.source)
 
 
 # ----------------------------------------------------------------------- loading
 def load_scene(scene: str | Path, overrides: dict | None = None) -> Scene:
-    """Load a built-in scene by name, or a TOML file by path, and validate it."""
+    """Load a built-in scene by name, or a TOML file by path, and validate it.
+
+    Parameters
+    ----------
+    scene : str or Path
+        A registered scene name or the path of a TOML scene file.
+    overrides : dict, optional
+        ``{dotted key: value}`` applied before validation (``{"stochastic.order": 3}``).
+
+    Returns
+    -------
+    Scene
+        The validated scene.
+
+    Raises
+    ------
+    SceneError
+        If the scene is neither a built-in nor a readable TOML file, or fails validation.
+    """
     from ..contract.registry import registry
     scenes = registry().entries["scenes"]
     path = Path(str(scene))
@@ -164,7 +246,18 @@ def load_scene(scene: str | Path, overrides: dict | None = None) -> Scene:
 
 
 def parse_value(text: str):
-    """Parse a ``--set`` value as a TOML value; fall back to a plain string."""
+    """Parse a ``--set`` value as a TOML value; fall back to a plain string.
+
+    Parameters
+    ----------
+    text : str
+        The part after ``=``, e.g. ``3``, ``[16, 16]`` or ``auto``.
+
+    Returns
+    -------
+    object
+        The TOML value, or ``text`` itself.
+    """
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -172,7 +265,25 @@ def parse_value(text: str):
 
 
 def apply_overrides(data: dict, overrides: dict) -> dict:
-    """Set dotted keys in a nested dict (creating tables as needed)."""
+    """Set dotted keys in a nested dict (creating tables as needed).
+
+    Parameters
+    ----------
+    data : dict
+        Raw scene tables; changed in place.
+    overrides : dict
+        ``{dotted key: value}``.
+
+    Returns
+    -------
+    dict
+        ``data``.
+
+    Raises
+    ------
+    SceneError
+        If a dotted key passes through a value that is not a table.
+    """
     for dotted, value in overrides.items():
         parts = str(dotted).split(".")
         node = data
@@ -187,11 +298,13 @@ def apply_overrides(data: dict, overrides: dict) -> dict:
 
 # -------------------------------------------------------------------- validation
 def _check_type(key: str, spec: Key, value):
+    """``value`` checked against ``spec`` (numbers made float); a SceneError naming ``key`` if it fails."""
     kind = spec.kind
     if value is None and spec.default is None:      # an optional key left unset (resolved scenes carry None)
         return None
 
     def fail(what):
+        """Raise the SceneError for ``key``: expected ``what``."""
         raise SceneError(f"{key} = {value!r}: expected {what}")
 
     if kind == "str":
@@ -236,6 +349,7 @@ def _check_type(key: str, spec: Key, value):
 
 
 def _validate_table(prefix: str, table: Any, schema: dict) -> dict:
+    """``table`` checked against ``schema`` (unknown keys refused), defaults filled in."""
     if not isinstance(table, dict):
         raise SceneError(f"{prefix or 'scene'}: expected a table, got {table!r}")
     out = {}
@@ -265,7 +379,25 @@ def _validate_table(prefix: str, table: Any, schema: dict) -> dict:
 
 
 def validate(data: dict, source: str = "<scene>") -> Scene:
-    """Check a raw scene dict against the schema and the registered plugins."""
+    """Check a raw scene dict against the schema and the registered plugins.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed TOML tables.
+    source : str
+        Where they came from; prefixed to every error message.
+
+    Returns
+    -------
+    Scene
+        With defaults filled in.
+
+    Raises
+    ------
+    SceneError
+        On the first unknown, missing, mistyped or inconsistent key, naming it and what is allowed.
+    """
     from ..stochastic.basis import make_distribution
     from ..contract.registry import registry
     try:
@@ -364,3 +496,22 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
         if source not in str(exc):
             raise SceneError(f"{source}: {exc}") from None
         raise
+
+
+def as_scene(scene) -> Scene:
+    """A :class:`Scene` as it is, or a scene name or path loaded with :func:`load_scene`.
+
+    Parameters
+    ----------
+    scene : Scene or str or Path
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        For an unknown scene name or a bad scene file.
+    """
+    return scene if isinstance(scene, Scene) else load_scene(scene)

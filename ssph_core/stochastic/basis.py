@@ -40,7 +40,7 @@ from ..errors import SceneError
 class Germ:
     """One standardised random variable and its orthonormal polynomial family.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Germ name (an input's name, or ``field[k]`` for the k-th KL variable).
@@ -50,6 +50,8 @@ class Germ:
         Maps germ values ξ to the physical input's values.
     family : str
         Human-readable name of the family ("Hermite", "Legendre", ...).
+    _rec : tuple, optional
+        Internal cache of the recurrence coefficients; leave unset.
     """
 
     name: str
@@ -59,7 +61,20 @@ class Germ:
     _rec: tuple = field(default=None, repr=False)
 
     def recurrence(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Monic recurrence coefficients ``alpha_k, beta_k`` for k = 0..n (beta_0 = 1)."""
+        """Monic recurrence coefficients ``alpha_k, beta_k`` for k = 0..n (beta_0 = 1).
+
+        Parameters
+        ----------
+        n : int
+            Highest index k.
+
+        Returns
+        -------
+        alpha : ndarray, shape (n + 1,)
+            ``alpha_k`` (cached, extended on demand).
+        beta : ndarray, shape (n + 1,)
+            ``beta_k``.
+        """
         if self._rec is None or len(self._rec[0]) < n + 1:
             m = max(n + 1, 16)
             try:
@@ -74,7 +89,20 @@ class Germ:
         return self._rec[0][: n + 1], self._rec[1][: n + 1]
 
     def evaluate(self, xi: np.ndarray, degree: int) -> np.ndarray:
-        """Orthonormal polynomials ``φ_0..φ_degree`` at ``xi``: shape (len(xi), degree+1)."""
+        """Orthonormal polynomials ``φ_0..φ_degree`` at ``xi``: shape (len(xi), degree+1).
+
+        Parameters
+        ----------
+        xi : array_like
+            Germ values (flattened).
+        degree : int
+            Highest degree.
+
+        Returns
+        -------
+        ndarray, shape (xi.size, degree + 1)
+            ``φ_n(xi)`` in column n.
+        """
         xi = np.asarray(xi, float).ravel()
         alpha, beta = self.recurrence(degree + 1)
         out = np.empty((xi.size, degree + 1))
@@ -86,12 +114,26 @@ class Germ:
         return out
 
     def gauss(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """n-point Gauss rule for the germ's law (exact to degree 2n − 1)."""
+        """n-point Gauss rule for the germ's law (exact to degree 2n − 1).
+
+        Parameters
+        ----------
+        n : int
+            Number of points.
+
+        Returns
+        -------
+        nodes : ndarray, shape (n,)
+            Gauss nodes.
+        weights : ndarray, shape (n,)
+            Their weights (sum 1).
+        """
         return _gauss_cached(self, int(n))
 
 
 @lru_cache(maxsize=512)
 def _gauss_cached(germ: Germ, n: int):
+    """Golub–Welsch n-point rule for ``germ``, cached per (germ, n)."""
     alpha, beta = germ.recurrence(n)
     if n == 1:
         return np.array([alpha[0]]), np.array([1.0])
@@ -101,7 +143,25 @@ def _gauss_cached(germ: Germ, n: int):
 
 
 def make_distribution(key: str, table: dict):
-    """Build a chaospy distribution from a scene table ``{dist = NAME, **params}``."""
+    """Build a chaospy distribution from a scene table ``{dist = NAME, **params}``.
+
+    Parameters
+    ----------
+    key : str
+        The table's scene key, for messages.
+    table : dict
+        ``dist`` (a chaospy distribution name) and its keyword arguments.
+
+    Returns
+    -------
+    chaospy.Distribution
+        ``chaospy.NAME(**params)``.
+
+    Raises
+    ------
+    SceneError
+        If ``dist`` is missing or not a univariate chaospy distribution, or the parameters are refused.
+    """
     table = dict(table)
     name = table.pop("dist", None)
     if not isinstance(name, str):
@@ -135,6 +195,20 @@ def askey_germ(name: str, dist, params: dict) -> Germ:
     (the lognormal law itself is moment-indeterminate);
     Uniform → Legendre in ξ ~ U(−1, 1);
     anything else → the distribution's own orthonormal family (Stieltjes).
+
+    Parameters
+    ----------
+    name : str
+        Germ name.
+    dist : chaospy.Distribution
+        The input's law.
+    params : dict
+        The parameters ``dist`` was built from (``mu``, ``sigma``, ``lower``, ...).
+
+    Returns
+    -------
+    Germ
+        The germ and its map to the input's values.
     """
     kind = type(dist).__name__
     if kind == "Normal":
@@ -152,12 +226,36 @@ def askey_germ(name: str, dist, params: dict) -> Germ:
 
 
 def standard_normal_germ(name: str) -> Germ:
-    """A Hermite germ ξ ~ N(0, 1) whose value is ξ itself (KL variables, Eq. 29)."""
+    """A Hermite germ ξ ~ N(0, 1) whose value is ξ itself (KL variables, Eq. 29).
+
+    Parameters
+    ----------
+    name : str
+        Germ name.
+
+    Returns
+    -------
+    Germ
+        The standard normal germ.
+    """
     return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite")
 
 
 def tensor_grid(rules) -> tuple[np.ndarray, np.ndarray]:
-    """Tensor product of 1-D rules [(nodes, weights), ...] → (nodes (Q, d), weights (Q,))."""
+    """Tensor product of 1-D rules [(nodes, weights), ...] → (nodes (Q, d), weights (Q,)).
+
+    Parameters
+    ----------
+    rules : sequence of (ndarray, ndarray)
+        The d 1-D rules; empty gives the one-point rule in 0 dimensions.
+
+    Returns
+    -------
+    nodes : ndarray, shape (Q, d)
+        All node combinations, the last axis varying fastest.
+    weights : ndarray, shape (Q,)
+        Products of the 1-D weights.
+    """
     if not rules:
         return np.zeros((1, 0)), np.ones(1)
     nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(rules))
@@ -170,6 +268,20 @@ def multi_indices(n_germs: int, order: int, caps: Sequence[int] | None = None) -
     """Multi-indices with total degree ≤ ``order`` (Eq. 11) and ``α_d ≤ caps[d]``.
 
     Ordered by total degree, then with earlier germs first; the first row is 0.
+
+    Parameters
+    ----------
+    n_germs : int
+        Number of germs p.
+    order : int
+        Total degree q.
+    caps : sequence of int, optional
+        Degree cap per germ (default ``order``).
+
+    Returns
+    -------
+    ndarray of int64, shape (P, n_germs)
+        The multi-indices α.
     """
     caps = [order] * n_germs if caps is None else [min(int(c), order) for c in caps]
     rows: list[tuple[int, ...]] = []
@@ -193,7 +305,14 @@ class PolynomialBasis:
     Parameters
     ----------
     germs : list of Germ
-    indices : (P, p) int array of multi-indices (row 0 must be the zero index).
+        The p germs.
+    indices : ndarray of int, shape (P, p)
+        Multi-indices, e.g. from :func:`multi_indices` (row 0 must be the zero index).
+
+    Raises
+    ------
+    ValueError
+        If the first multi-index is not zero.
     """
 
     def __init__(self, germs: Sequence[Germ], indices: np.ndarray):
@@ -221,6 +340,18 @@ class PolynomialBasis:
         With ``dims`` given, ``xi`` holds only those germs; basis functions with
         a non-zero degree in any other germ are returned as 0, which is what a
         projection of a function of ``dims`` alone needs (E[φ_n] = 0 for n ≥ 1).
+
+        Parameters
+        ----------
+        xi : ndarray, shape (S, len(dims))
+            Germ samples (reshaped if not 2-D).
+        dims : sequence of int, optional
+            Germs the columns of ``xi`` hold (default all).
+
+        Returns
+        -------
+        ndarray, shape (S, P)
+            ``Φ_α`` at each sample.
         """
         dims = list(range(self.dim)) if dims is None else list(dims)
         xi = np.asarray(xi, float)
@@ -242,6 +373,22 @@ class PolynomialBasis:
         Each germ gets ``degree_d + 1 + extra`` points (exact for products of
         two basis functions times a polynomial of degree ≤ 2·extra + 1); extra
         is lowered until the grid holds at most ``budget`` points.
+
+        Parameters
+        ----------
+        dims : sequence of int
+            The germs.
+        extra : int, optional
+            Points per germ beyond ``degree_d + 1``.
+        budget : int, optional
+            Most nodes of the grid.
+
+        Returns
+        -------
+        nodes : ndarray, shape (Q, len(dims))
+            Germ values.
+        weights : ndarray, shape (Q,)
+            Quadrature weights (sum 1).
         """
         dims = list(dims)
         if not dims:
@@ -263,6 +410,24 @@ class PolynomialBasis:
         successive projections agree to ``tol`` (relative): a polynomial f of
         degree ≤ q + 1 stops at the second rule (for 5 germs at q = 3: 4⁵ and
         5⁵ nodes instead of 10⁵), a non-polynomial one goes on to the largest.
+
+        Parameters
+        ----------
+        func : callable
+            ``func(nodes) -> (K, Q)`` values of f.
+        dims : sequence of int
+            The germs f depends on.
+        extras : sequence of int, optional
+            Increasing ``extra`` values tried (:meth:`tensor_rule`).
+        tol : float, optional
+            Relative agreement that stops the search.
+
+        Returns
+        -------
+        coeffs : ndarray, shape (K, P)
+            The projection.
+        extra : int
+            The ``extra`` of the rule that gave ``coeffs``.
         """
         previous, used = None, None
         for extra in extras:
@@ -279,17 +444,51 @@ class PolynomialBasis:
 
     def project(self, values: np.ndarray, dims: Sequence[int], nodes: np.ndarray,
                 weights: np.ndarray) -> np.ndarray:
-        """Galerkin projection ``û_l = E[f Φ_l]`` (Eq. 25–26) from ``values`` (..., Q)."""
+        """Galerkin projection ``û_l = E[f Φ_l]`` (Eq. 25–26) from ``values`` (..., Q).
+
+        Parameters
+        ----------
+        values : ndarray, shape (..., Q)
+            Values of f at the nodes.
+        dims : sequence of int
+            Germs of the node columns.
+        nodes, weights : ndarray
+            A rule from :meth:`tensor_rule` over ``dims``.
+
+        Returns
+        -------
+        ndarray, shape (..., P)
+            The coefficients ``û_l``.
+        """
         phi = self.evaluate(nodes, dims)                 # (Q, P)
         return np.asarray(values) @ (weights[:, None] * phi)
 
     def germ_values(self, dims: Sequence[int], nodes: np.ndarray) -> dict[str, np.ndarray]:
-        """Physical input values at germ nodes, keyed by germ name."""
+        """Physical input values at germ nodes, keyed by germ name.
+
+        Parameters
+        ----------
+        dims : sequence of int
+            Germs of the node columns.
+        nodes : ndarray, shape (Q, len(dims))
+            Germ values.
+
+        Returns
+        -------
+        dict of str to ndarray, shape (Q,)
+            ``germ.to_value`` of each column.
+        """
         return {self.germs[d].name: self.germs[d].to_value(nodes[:, c]) for c, d in enumerate(dims)}
 
     # ---------------------------------------------------------- Galerkin tensors
     def mass_matrix(self) -> np.ndarray:
-        """``E[Φ_i Φ_j]`` by quadrature (the identity for an orthonormal basis, Eq. 20)."""
+        """``E[Φ_i Φ_j]`` by quadrature (the identity for an orthonormal basis, Eq. 20).
+
+        Returns
+        -------
+        ndarray, shape (P, P)
+            The mass matrix.
+        """
         return self.coupling_matrix(lambda values: 1.0, list(range(self.dim)), extra=0)
 
     def coupling_matrix(self, func: Callable[[dict], np.ndarray], dims: Sequence[int],
@@ -300,6 +499,22 @@ class PolynomialBasis:
         quadrature nodes (a dict keyed by germ name; the germ values themselves
         when ``physical`` is false) and returns ``a`` there.  Germs outside
         ``dims`` contribute ``δ_{α_i,d α_j,d}``.
+
+        Parameters
+        ----------
+        func : callable
+            ``func(values: dict) -> a`` at the nodes (array of shape (Q,), or a scalar).
+        dims : sequence of int
+            The germs ``a`` depends on.
+        extra : int, optional
+            Extra Gauss points per germ (:meth:`tensor_rule`).
+        physical : bool, optional
+            Pass physical values (True) or germ values.
+
+        Returns
+        -------
+        ndarray, shape (P, P)
+            ``C_ij``.
         """
         dims = list(dims)
         nodes, weights = self.tensor_rule(dims, extra=extra)
@@ -318,7 +533,18 @@ class PolynomialBasis:
         return mat
 
     def linear_coupling(self, germ: int) -> sp.csr_matrix:
-        """``E[ξ_m Φ_i Φ_j]`` for germ ``m`` as a sparse matrix (KL coefficients, Eq. 29)."""
+        """``E[ξ_m Φ_i Φ_j]`` for germ ``m`` as a sparse matrix (KL coefficients, Eq. 29).
+
+        Parameters
+        ----------
+        germ : int
+            Index m of the germ.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (P, P)
+            Entries below 1e-13 in magnitude dropped.
+        """
         mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=1, physical=False)
         mat[np.abs(mat) < 1e-13] = 0.0
         return sp.csr_matrix(mat)
@@ -328,6 +554,18 @@ class PolynomialBasis:
 
         Factorised: ``Π_d t_d[α_i,d, α_j,d, α_k,d]`` with ``t_d`` the 1-D triple
         products from a Gauss rule exact for degree 3·deg_d.
+
+        Parameters
+        ----------
+        tol : float, optional
+            Entries of magnitude up to ``tol`` are dropped.
+
+        Returns
+        -------
+        i, j, k : ndarray of int
+            Indices of the non-zeros, i ascending.
+        value : ndarray
+            ``E[Φ_i Φ_j Φ_k]``.
         """
         tables = []
         for d, g in enumerate(self.germs):
@@ -351,10 +589,32 @@ class PolynomialBasis:
     # ---------------------------------------------------------------- statistics
     @staticmethod
     def mean(coeffs: np.ndarray) -> np.ndarray:
-        """Mean from coefficients (last axis = basis): ``û_0``."""
+        """Mean from coefficients (last axis = basis): ``û_0``.
+
+        Parameters
+        ----------
+        coeffs : ndarray, shape (..., P)
+            PC coefficients.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            The mean.
+        """
         return coeffs[..., 0]
 
     @staticmethod
     def variance(coeffs: np.ndarray) -> np.ndarray:
-        """Variance from coefficients: ``Σ_{l≥1} û_l²`` (orthonormality, Eq. 20)."""
+        """Variance from coefficients: ``Σ_{l≥1} û_l²`` (orthonormality, Eq. 20).
+
+        Parameters
+        ----------
+        coeffs : ndarray, shape (..., P)
+            PC coefficients, basis on the last axis.
+
+        Returns
+        -------
+        ndarray, shape (...)
+            The variance.
+        """
         return np.sum(coeffs[..., 1:] ** 2, axis=-1)

@@ -33,6 +33,27 @@ class KLExpansion:
     """A truncated KL expansion on the particles.
 
     ``modes[:, k] = √λ_k ψ_k(x_i)`` so that ``κ(x_i, ξ) = mean[i] + modes[i] @ ξ``.
+
+    Parameters
+    ----------
+    eigenvalues : ndarray, shape (M,)
+        λ_k, decreasing.
+    modes : ndarray, shape (N, M)
+        The modes, already scaled by ``sqrt(eigenvalue)``.
+    captured : float
+        Fraction of the total variance kept.
+    total_variance : float
+        ``∫ Var κ dx``.
+    x : ndarray, shape (N, d), optional
+        Nyström nodes (the particles).
+    weights : ndarray, shape (N,), optional
+        Their quadrature weights.
+    variance, length : float, optional
+        σ² and ℓ of the covariance.
+    covariance : str, optional
+        A name in :data:`COVARIANCES`, or ``"fourier"``.
+    series : list, optional
+        The Fourier terms ``(k, "sin" | "cos", weight)`` of a ``covariance = "fourier"`` field.
     """
 
     eigenvalues: np.ndarray   # (M,)
@@ -51,6 +72,18 @@ class KLExpansion:
 
         ``ψ_k(x) = λ_k⁻¹ Σ_j C(x, x_j) V_j ψ_k(x_j)``, which reproduces the
         modes exactly at the particles.
+
+        Parameters
+        ----------
+        points : array_like, shape (n_points, d)
+            Where to evaluate.
+        chunk : int, optional
+            Points per block (bounds the memory of the distance matrix).
+
+        Returns
+        -------
+        ndarray, shape (n_points, M)
+            The scaled modes (exact Fourier terms for a ``"fourier"`` field).
         """
         points = np.asarray(points, float).reshape(-1, self.x.shape[1])
         if self.series is not None:
@@ -73,15 +106,36 @@ def karhunen_loeve(x: np.ndarray, volume: np.ndarray, variance: float, length: f
 
     Parameters
     ----------
-    x : (N, d) positions;  volume : (N,) quadrature weights.
-    variance, length : σ² and ℓ of the covariance.
-    covariance : name in :data:`COVARIANCES`.
-    modes : keep this many modes; or
-    energy : keep the fewest modes whose eigenvalues sum to this fraction.
-    lattice : particles per axis when ``x`` is a full tensor lattice (``sph.lattice``
+    x : ndarray, shape (N, d)
+        Particle positions, the Nyström nodes.
+    volume : ndarray, shape (N,)
+        Particle volumes, used as quadrature weights.
+    variance, length : float
+        σ² and ℓ of the covariance.
+    covariance : str, optional
+        A name in :data:`COVARIANCES`.
+    modes : int, optional
+        Keep this many modes (or give ``energy``).
+    energy : float, optional
+        Keep the fewest modes whose eigenvalues sum to this fraction.
+    key : str, optional
+        Scene key of the field, for messages.
+    lattice : tuple of int, optional
+        Particles per axis when ``x`` is a full tensor lattice (``sph.lattice``
         order) with equal volumes.  The squared-exponential kernel is then a
         Kronecker product of 1-D kernels, so the eigenpairs are products of 1-D
         Nyström eigenpairs: exact, and the only way above DENSE_LIMIT particles.
+
+    Returns
+    -------
+    KLExpansion
+        The truncated expansion.
+
+    Raises
+    ------
+    SceneError
+        If the covariance is unknown, not exactly one of ``modes`` / ``energy`` is given or it is out
+        of range, no solver fits the particle count, or a kept eigenvalue is not positive.
     """
     if covariance not in COVARIANCES:
         raise SceneError(f"{key}.covariance = {covariance!r}; allowed: {', '.join(COVARIANCES)}")
@@ -165,6 +219,18 @@ def fourier_terms(dim: int, wavenumbers: int) -> list[tuple]:
     (81 instead of 162 in 2-D at wavenumbers = 4; ``a_0`` multiplies
     ``sin 0``).  Order: by |k|², then k, sine before cosine — a truncation
     keeps the longest waves.
+
+    Parameters
+    ----------
+    dim : int
+        Spatial dimension.
+    wavenumbers : int
+        Largest ``|k_a|``.
+
+    Returns
+    -------
+    list of (tuple of int, str, float)
+        ``(k, "sin" | "cos", weight)``, ``(2·wavenumbers + 1)^dim`` terms.
     """
     import itertools
     ks = [k for k in itertools.product(range(-wavenumbers, wavenumbers + 1), repeat=dim)
@@ -188,6 +254,33 @@ def fourier_field(x: np.ndarray, volume: np.ndarray, variance: float, wavenumber
     it like any other random field.  Every wave carries the same variance (the
     covariance spectrum is flat, DESIGN.md §5): a truncation to M terms keeps
     the first M, and ``captured`` is the fraction of ``∫ Var w dx`` they hold.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        Positions of the particles.
+    volume : ndarray, shape (N,)
+        Particle volumes (for ``captured``).
+    variance : float
+        σ², the variance of each coefficient.
+    wavenumbers : int
+        Largest ``|k_a|`` of the series.
+    modes : int, optional
+        Keep the first ``modes`` terms (or give ``energy``).
+    energy : float, optional
+        Keep the fewest first terms holding this fraction of the variance.
+    key : str, optional
+        Scene key, for messages.
+
+    Returns
+    -------
+    KLExpansion
+        With ``covariance = "fourier"`` and the kept terms in ``series``.
+
+    Raises
+    ------
+    SceneError
+        If not exactly one of ``modes`` / ``energy`` is given, or ``modes`` exceeds the terms.
     """
     terms = fourier_terms(x.shape[1], int(wavenumbers))
     if (modes is None) == (energy is None):
@@ -207,6 +300,7 @@ def fourier_field(x: np.ndarray, volume: np.ndarray, variance: float, wavenumber
 
 
 def _fourier_functions(x: np.ndarray, terms) -> np.ndarray:
+    """``sin`` / ``cos(2π k·x)`` of each term at the points x, shape (N, len(terms))."""
     out = np.empty((x.shape[0], len(terms)))
     for m, (k, kind, _) in enumerate(terms):
         phase = 2 * np.pi * (x @ np.asarray(k, float))

@@ -79,6 +79,7 @@ def _block(xs, ys, scales, ti, tj, tk, tv, outs, n0):
 
 @numba.njit(cache=True)
 def _galerkin_product(xs, ys, scales, ti, tj, tk, tv, outs):
+    """:func:`_block` over all blocks of particles, one thread."""
     for n0 in range(0, outs[0].shape[0], BLOCK):
         _block(xs, ys, scales, ti, tj, tk, tv, outs, n0)
     return outs
@@ -86,6 +87,7 @@ def _galerkin_product(xs, ys, scales, ti, tj, tk, tv, outs):
 
 @numba.njit(cache=True, parallel=True)
 def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, outs):
+    """:func:`_block` over all blocks of particles, blocks over the threads."""
     n_blocks = (outs[0].shape[0] + BLOCK - 1) // BLOCK
     for blk in numba.prange(n_blocks):
         _block(xs, ys, scales, ti, tj, tk, tv, outs, blk * BLOCK)
@@ -115,7 +117,17 @@ def _generated_pairs(gen, pairs, scales, out) -> None:
 
 
 class TripleProduct:
-    """Apply the sparse triple tensor to pairs of (N, P) coefficient arrays."""
+    """Apply the sparse triple tensor to pairs of (N, P) coefficient arrays.
+
+    Parameters
+    ----------
+    i, j, k : array_like of int, shape (nnz,)
+        Indices of the non-zeros of ``E[Φ_i Φ_j Φ_k]``.
+    v : array_like of float, shape (nnz,)
+        Their values.
+    size : int
+        P, the basis size.
+    """
 
     def __init__(self, i, j, k, v, size: int):
         self.i = np.ascontiguousarray(i, np.int64)
@@ -132,6 +144,11 @@ class TripleProduct:
         than the generic kernel; the first use per tensor compiles for a few
         seconds, later processes load it from the disk cache.  Returns whether
         the generated kernels are in use.
+
+        Returns
+        -------
+        bool
+            True if the generated kernels are in use.
         """
         if self.generated is None and 0 < self.size <= generated.MAX_SIZE and self.nnz:
             self.generated = generated.load(self.i, self.j, self.k, self.v, self.size)
@@ -139,13 +156,46 @@ class TripleProduct:
 
     @property
     def nnz(self) -> int:
+        """Number of non-zeros of the tensor."""
         return int(self.v.size)
 
     def __call__(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The Galerkin product ``x ⊛ y``.
+
+        Parameters
+        ----------
+        x, y : ndarray, shape (N, P)
+            Coefficients of the two fields.
+
+        Returns
+        -------
+        ndarray, shape (N, P)
+            ``z_{n,k} = Σ_{i,j} E[Φ_i Φ_j Φ_k] x_{n,i} y_{n,j}``.
+        """
         return self.sum([(x, y)], [1.0])
 
     def sum(self, pairs, scales, out: np.ndarray | None = None) -> np.ndarray:
-        """``Σ_q scales[q] · (x_q ⊛ y_q)`` in one pass (a sum of quadratic terms, e.g. ``−u ∂x u − v ∂y u``)."""
+        """``Σ_q scales[q] · (x_q ⊛ y_q)`` in one pass (a sum of quadratic terms, e.g. ``−u ∂x u − v ∂y u``).
+
+        Parameters
+        ----------
+        pairs : sequence of (ndarray, ndarray)
+            The operands ``(x_q, y_q)``, each (N, P).
+        scales : sequence of float
+            One factor per pair.
+        out : ndarray, shape (N, P), optional
+            C-contiguous float64 output, written and returned.
+
+        Returns
+        -------
+        ndarray, shape (N, P)
+            The sum.
+
+        Raises
+        ------
+        ValueError
+            If ``out`` is not a C-contiguous float64 array (from :meth:`sums`).
+        """
         if self.generated is not None:
             done = self._generated_sum(pairs, scales, out)
             if done is not None:
@@ -181,6 +231,28 @@ class TripleProduct:
         (2-D Burgers: ``−u ∂x u − v ∂y u`` and ``−u ∂x v − v ∂y v``) this is
         ~10 % faster than two calls of :meth:`sum` (measured serially, P = 56,
         N = 16384: 30.3 vs 33.0 ms), as u and v are read and transposed once.
+
+        Parameters
+        ----------
+        xs : sequence of ndarray, shape (N, P) each
+            The Q left operands.
+        ys : sequence of sequences of ndarray
+            ``ys[f]``: the Q right operands of output f.
+        scales : sequence of sequences of float
+            ``scales[f]``: Q factors.
+        outs : sequence of ndarray, shape (N, P) each
+            C-contiguous float64 outputs, written.
+
+        Returns
+        -------
+        list of ndarray
+            ``outs``.
+
+        Raises
+        ------
+        ValueError
+            If a row of ``ys`` has not one operand per ``xs``, ``scales`` or ``outs`` has not one entry
+            per row of ``ys``, or an output is not C-contiguous float64.
         """
         xs = tuple(np.ascontiguousarray(x, np.float64) for x in xs)
         flat_y = tuple(np.ascontiguousarray(y, np.float64) for row in ys for y in row)
@@ -204,7 +276,15 @@ class TripleProduct:
         return list(outs)
 
     def compile(self, terms: int = 1, outputs: int = 1) -> None:
-        """Trigger (or load from cache) the kernels for sums of ``terms`` products into 1 and ``outputs`` arrays."""
+        """Trigger (or load from cache) the kernels for sums of ``terms`` products into 1 and ``outputs`` arrays.
+
+        Parameters
+        ----------
+        terms : int, optional
+            Products per sum (1 is always compiled too).
+        outputs : int, optional
+            Outputs per call (1 is always compiled too).
+        """
         z = np.zeros((1, self.size))
         for count in sorted({1, int(terms)}):
             for n_out in sorted({1, int(outputs)}):
@@ -264,6 +344,15 @@ class FieldCoupling:
     in one pass over transposed blocks of particles (:func:`_coupling_block`;
     1.2 ms per application at 128², P = 56, 5 modes, against 2.1 ms row by
     row and ~60 ms for one scipy product per mode).
+
+    Parameters
+    ----------
+    mean : ndarray, shape (N,)
+        ``ā`` at the particles.
+    modes : ndarray, shape (N, M)
+        ``c_m`` at the particles.
+    couplings : sequence of sparse matrices, shape (P, P) each
+        ``E[ξ_m Φ_i Φ_j]`` per mode (:meth:`~ssph_core.stochastic.basis.PolynomialBasis.linear_coupling`).
     """
 
     def __init__(self, mean: np.ndarray, modes: np.ndarray, couplings):
@@ -281,7 +370,25 @@ class FieldCoupling:
         self.cv = cat(vals, np.float64)
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``a · x``; ``out`` (C-contiguous float64, the shape of x) is written when given."""
+        """``a · x``; ``out`` (C-contiguous float64, the shape of x) is written when given.
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, P)
+            PC coefficients of u.
+        out : ndarray, optional
+            Output buffer.
+
+        Returns
+        -------
+        ndarray, shape (N, P)
+            The coefficients of ``a u`` (``out`` when given).
+
+        Raises
+        ------
+        ValueError
+            If ``out`` is not a C-contiguous float64 array of x's shape.
+        """
         x = np.ascontiguousarray(x, np.float64)
         if out is None:
             out = np.empty_like(x)
@@ -297,12 +404,31 @@ class RandomCoupling:
     ``a(ξ) · D u`` whose derivative is a :class:`~ssph_core.particles.spmm.SparseOperator`
     is applied as one fused pass, ``D.apply_right(u, matrix)`` (see
     :func:`ssph_core.engine.rhs.build_rhs`).
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (P, P)
+        M.
     """
 
     def __init__(self, matrix: np.ndarray):
         self.matrix = np.ascontiguousarray(matrix, np.float64)
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``x @ M``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, P)
+            PC coefficients.
+        out : ndarray, shape (N, P), optional
+            Written and returned when given.
+
+        Returns
+        -------
+        ndarray, shape (N, P)
+            The product.
+        """
         if out is None:
             return x @ self.matrix
         out[...] = x @ self.matrix

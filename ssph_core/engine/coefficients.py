@@ -1,0 +1,226 @@
+"""How a bound parameter enters a term: one class per kind of coefficient.
+
+A scene binds each :class:`~ssph_core.contract.terms.Param` of an operator to
+a constant, a deterministic function of x, an expression of random inputs, or
+a Karhunen–Loève random field.  Each kind knows how it acts
+
+* on PC coefficients (:meth:`Coefficient.galerkin`): the Galerkin coupling
+  ``E[a Φ_i Φ_l]`` of Eq. 19–23 (a P×P matrix for a random input, ``ā(x) +
+  Σ_m √λ_m ψ_m(x) E[ξ_m Φ_i Φ_l]`` for a field), a scalar or a per-particle
+  factor otherwise;
+* on samples of the germs (:meth:`Coefficient.sampled`): its values,
+  broadcastable to (particles, samples);
+
+and gives the bounds the stability estimate and the positivity check need.
+A new kind of coefficient is a new subclass here; the algebras do not change.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Callable, ClassVar
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..scene.expressions import Expression
+from ..stochastic.products import FieldCoupling, RandomCoupling
+
+if TYPE_CHECKING:      # annotations only: the algebras import this module
+    from .algebra import GalerkinAlgebra, SampleAlgebra
+
+
+class Coefficient(ABC):
+    """A bound parameter of a term (see the module docstring).
+
+    Attributes
+    ----------
+    name : str
+        The parameter's name, or for a random field the field's name.
+    random : bool
+        Whether it depends on the germs (counts towards a term's degree in ξ).
+    kind : str
+        A short label for metadata and messages.
+    """
+
+    name: str
+    random: ClassVar[bool] = False
+    kind: ClassVar[str] = ""
+
+    @abstractmethod
+    def galerkin(self, algebra: "GalerkinAlgebra", scale: float) -> Callable[[np.ndarray], np.ndarray]:
+        """The map ``X ↦ scale · Galerkin(a X)`` on PC coefficients ``X`` (N, P).
+
+        Parameters
+        ----------
+        algebra : GalerkinAlgebra
+            Gives the basis, the problem and its cached coupling matrices.
+        scale : float
+            A constant folded into the coupling (no extra pass over ``X``).
+
+        Returns
+        -------
+        callable
+            ``fn(X) -> array (N, P)``; coupling objects also take ``out=``.
+        """
+
+    @abstractmethod
+    def galerkin_bound(self, algebra: "GalerkinAlgebra") -> float:
+        """An upper bound of the largest ``|eigenvalue|`` of ``E[a Φ_i Φ_j]`` over the particles."""
+
+    @abstractmethod
+    def galerkin_lowest(self, algebra: "GalerkinAlgebra") -> tuple[float, str]:
+        """The smallest eigenvalue of ``E[a Φ_i Φ_j]`` (or a positive lower bound of it).
+
+        Returns
+        -------
+        low : float
+            The eigenvalue (or bound) found.
+        where : str
+            Where it occurs, for an error message (``""`` where that means nothing).
+        """
+
+    @abstractmethod
+    def sampled(self, algebra: "SampleAlgebra"):
+        """The coefficient's values at the samples: a float or an array broadcastable to (N, S)."""
+
+
+@dataclass(frozen=True)
+class ConstantCoefficient(Coefficient):
+    """A deterministic constant ``a``: a scalar factor (folded into a term's scalar by the plan)."""
+
+    name: str
+    value: float
+    kind: ClassVar[str] = "constant"
+
+    def galerkin(self, algebra, scale):
+        return lambda X, a=scale * self.value: a * X
+
+    def galerkin_bound(self, algebra):
+        return abs(float(self.value))
+
+    def galerkin_lowest(self, algebra):
+        return float(self.value), ""
+
+    def sampled(self, algebra):
+        return self.value
+
+
+@dataclass(frozen=True, eq=False)
+class SpatialCoefficient(Coefficient):
+    """A deterministic function of x, ``a(x_n)`` at the particles: one factor per particle row."""
+
+    name: str
+    value: np.ndarray
+    kind: ClassVar[str] = "spatial"
+
+    def galerkin(self, algebra, scale):
+        return lambda X, a=scale * self.value[:, None]: a * X
+
+    def galerkin_bound(self, algebra):
+        return float(np.abs(self.value).max())
+
+    def galerkin_lowest(self, algebra):
+        k = int(np.argmin(self.value))
+        x = algebra.problem.particles.x[k].round(4).tolist()
+        return float(self.value[k]), f" at particle {k} (x = {x})"
+
+    def sampled(self, algebra):
+        return self.value[:, None]
+
+
+@dataclass(frozen=True)
+class RandomCoefficient(Coefficient):
+    """An expression of random inputs ``a(ξ)`` over germs ``dims``: the matrix ``E[a Φ_i Φ_l]`` (Eq. 19–23).
+
+    The matrix is tridiagonal for a Gaussian input in its own Hermite germ and
+    dense for, e.g., a lognormal one; a mostly-zero matrix is applied as a
+    sparse product, a dense one by :class:`~ssph_core.stochastic.products.RandomCoupling`.
+    """
+
+    name: str
+    expr: Expression
+    dims: tuple
+    random: ClassVar[bool] = True
+    kind: ClassVar[str] = "random"
+
+    def galerkin(self, algebra, scale):
+        mat = scale * algebra.coupling_matrix(self)
+        big = np.abs(mat) > 1e-14 * max(np.abs(mat).max(), 1e-300)
+        if np.count_nonzero(big) < 0.25 * mat.size:
+            mat = sp.csr_matrix(np.where(big, mat, 0.0)).T.tocsr()
+            return lambda X, m=mat: (m @ X.T).T
+        return RandomCoupling(mat)
+
+    def galerkin_bound(self, algebra):
+        mat = algebra.coupling_matrix(self)
+        return float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
+
+    def galerkin_lowest(self, algebra):
+        mat = algebra.coupling_matrix(self)
+        return float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min()), ""
+
+    def sampled(self, algebra):
+        p = algebra.problem
+        vals = {p.germs[d].name: p.germs[d].to_value(algebra.xi[:, d]) for d in self.dims}
+        return np.broadcast_to(np.asarray(self.expr(**vals), float), (algebra.columns,))[None, :]
+
+
+@dataclass(frozen=True)
+class FieldCoefficient(Coefficient):
+    """A KL random field ``ā(x) + Σ_m √λ_m ψ_m(x) ξ_m`` (Eq. 29–30) over germs ``dims``.
+
+    On PC coefficients it acts per particle as ``ā_n I + Σ_m c_nm E[ξ_m Φ_i Φ_l]``
+    (:class:`~ssph_core.stochastic.products.FieldCoupling`).
+    """
+
+    name: str
+    dims: tuple = field(default=())
+    random: ClassVar[bool] = True
+    kind: ClassVar[str] = "field"
+
+    def galerkin(self, algebra, scale):
+        ops = algebra.problem.operators
+        return FieldCoupling(scale * ops.field_mean(self.name), scale * ops.kl_expansion(self.name).modes,
+                             algebra.linear_couplings(self))
+
+    def _per_mode(self, algebra):
+        """The mean, the KL modes (N, M) and the dense ``E[ξ_m Φ_i Φ_j]`` (M, P, P)."""
+        ops = algebra.problem.operators
+        mats = np.stack([algebra.basis.linear_coupling(d).toarray() for d in self.dims])
+        return ops.field_mean(self.name), ops.kl_expansion(self.name).modes, mats
+
+    def galerkin_bound(self, algebra):
+        # |ā_n| + Σ_m |c_nm| ρ_m bounds each particle's matrix; the largest bounds are replaced by
+        # exact eigenvalues until no remaining bound can exceed the largest exact one
+        mean, modes, mats = self._per_mode(algebra)
+        rho = np.abs(np.linalg.eigvalsh(mats)).max(axis=1)
+        rough = np.abs(mean) + np.abs(modes) @ rho
+        bound = 0.0
+        for n in np.argsort(-rough):
+            if rough[n] <= bound:
+                break
+            eig = np.linalg.eigvalsh(mean[n] * np.eye(algebra.basis.size) + np.tensordot(modes[n], mats, 1))
+            bound = max(bound, float(np.abs(eig).max()))
+        return bound
+
+    def galerkin_lowest(self, algebra):
+        """The per-particle bound ``ā_n − Σ_m |c_nm| ρ_m`` (ρ_m the largest Gauss node), exact where it is ≤ 0."""
+        mean, modes, mats = self._per_mode(algebra)
+        rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() if m.size else 0.0 for m in mats])
+        bound = mean - np.abs(modes) @ rho
+        low, k = float(bound.min()), int(np.argmin(bound))
+        doubt = np.flatnonzero(bound <= 0)
+        if doubt.size:
+            exact = np.empty(doubt.size)
+            for s0 in range(0, doubt.size, 512):
+                part = doubt[s0:s0 + 512]
+                stack = mean[part, None, None] * np.eye(algebra.basis.size) + np.einsum("nm,mij->nij",
+                                                                                        modes[part], mats)
+                exact[s0:s0 + 512] = np.linalg.eigvalsh(stack)[:, 0]
+            low, k = float(exact.min()), int(doubt[np.argmin(exact)])
+        return low, f" at particle {k} (x = {algebra.problem.particles.x[k].round(4).tolist()})"
+
+    def sampled(self, algebra):
+        ops = algebra.problem.operators
+        return ops.field_mean(self.name)[:, None] + ops.kl_expansion(self.name).modes @ algebra.xi[:, list(self.dims)].T

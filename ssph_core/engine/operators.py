@@ -1,0 +1,209 @@
+"""The operators a scene's particles need, built on first use and recorded: only what is used.
+
+:class:`OperatorCache` holds what is built from a :class:`~.problem.Problem`'s
+particles and scene — ghost layers, neighbour pairs, SPH derivative matrices
+(Eq. 14, 27–28, 47; App. B), Karhunen–Loève expansions (Eq. 29–30) and any
+derived quantity a module memoises (:meth:`OperatorCache.memo`) — and records
+each thing it builds in :attr:`OperatorCache.built`, so a test can check that
+a pure advection scene builds no Laplacian, no triple tensor and no KL solve.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..contract.terms import Derivative, Laplacian
+from ..particles import sph
+from ..particles.spmm import SparseOperator
+from ..particles.walls import GhostLayer, WallOperator, ghost_layer, with_ghosts
+from ..scene.expressions import Expression, parse
+from ..scene.loading import COORDS, Scene
+from ..stochastic.kl import KLExpansion, fourier_field, karhunen_loeve
+
+
+class OperatorCache:
+    """Lazily built operators and data of one scene's particles.
+
+    Parameters
+    ----------
+    scene : Scene
+        The validated scene (particle, domain and random-field keys are read).
+    particles : ParticleSet
+        The real particles.
+    kernel : Kernel
+        The SPH kernel.
+    wall_axes : list of bool
+        Per axis, whether it has Dirichlet walls (ghost particles).
+    kl : dict, optional
+        Precomputed KL expansions by field name (e.g. permuted with the particles).
+    """
+
+    def __init__(self, scene: Scene, particles, kernel, wall_axes, kl: dict | None = None):
+        self.scene, self.particles, self.kernel, self.wall_axes = scene, particles, kernel, list(wall_axes)
+        self.coords = COORDS[: scene.dim]
+        self.kl: dict[str, KLExpansion] = dict(kl or {})
+        self.built: list[str] = []
+        self._cache: dict = {}
+
+    def record(self, tag: str) -> None:
+        """Note that ``tag`` (e.g. ``"gradient"``, ``"coupling:nu"``) was built (once)."""
+        if tag not in self.built:
+            self.built.append(tag)
+
+    def memo(self, key, build: Callable[[], object]):
+        """``build()``, computed once per ``key`` and kept with the operators (e.g. a spectral radius)."""
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+    def kl_expansion(self, name: str) -> KLExpansion:
+        """The KL expansion of random field ``name`` (Eq. 29–30), solved once."""
+        if name not in self.kl:
+            f = self.scene.data["stochastic"]["fields"][name]
+            p = self.particles
+            if f["covariance"] == "fourier":
+                self.kl[name] = fourier_field(p.x, p.volume, f["variance"], f["wavenumbers"], modes=f["modes"],
+                                              energy=f["energy"], key=f"stochastic.fields.{name}")
+                self.record(f"fourier:{name}")
+                return self.kl[name]
+            self.kl[name] = karhunen_loeve(p.x, p.volume, f["variance"], f["length"], f["covariance"],
+                                           modes=f["modes"], energy=f["energy"], key=f"stochastic.fields.{name}",
+                                           lattice=tuple(self.scene.data["particles"]["n"]))
+            self.record(f"kl:{name}")
+        return self.kl[name]
+
+    def field_mean_expr(self, name: str) -> Expression:
+        """The mean of random field ``name`` as an expression of the coordinates."""
+        key = ("mean_expr", name)
+        if key not in self._cache:
+            f = self.scene.data["stochastic"]["fields"][name]
+            self._cache[key] = parse(f["mean"], f"stochastic.fields.{name}.mean", self.coords)
+        return self._cache[key]
+
+    def field_mean(self, name: str) -> np.ndarray:
+        """The mean of random field ``name`` at the particles, shape (N,)."""
+        key = ("mean", name)
+        if key not in self._cache:
+            value = np.asarray(self.field_mean_expr(name)(**self.coordinates()), float)
+            self._cache[key] = np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy()
+        return self._cache[key]
+
+    def coordinates(self) -> dict:
+        """Names an expression may use besides inputs and fields: coordinates, h, dx."""
+        out = {c: self.particles.x[:, a][:, None] for a, c in enumerate(self.coords)}
+        out.update(self.discretisation_names())
+        return out
+
+    def discretisation_names(self) -> dict:
+        p = self.particles
+        return {"h": p.h, "dx": float((p.upper[0] - p.lower[0]) / self.scene.data["particles"]["n"][0])}
+
+    def ghosts(self) -> GhostLayer | None:
+        """The ghost particles of the Dirichlet walls (None without walls)."""
+        if not any(self.wall_axes):
+            return None
+        if "ghosts" not in self._cache:
+            radius = self.kernel.support * self.particles.h
+            self._cache["ghosts"] = ghost_layer(self.particles, self.scene.data["particles"]["n"],
+                                                self.wall_axes, radius)
+            self.record("ghosts")
+        return self._cache["ghosts"]
+
+    def pairs(self):
+        """Neighbour pairs (of real particles with real and ghost particles, where there are walls)."""
+        if "pairs" not in self._cache:
+            ghosts = self.ghosts()
+            parts = self.particles if ghosts is None else with_ghosts(self.particles, ghosts)
+            self._cache["pairs"] = sph.rows_of(sph.pairs_for(parts, self.kernel),
+                                               None if ghosts is None else self.particles.n)
+            self.record("neighbours")
+        return self._cache["pairs"]
+
+    def _walled(self, full):
+        """Split an operator over real + ghost particles into a :class:`WallOperator`."""
+        ghosts = self.ghosts()
+        return full if ghosts is None else WallOperator.split(full, self.particles.n, ghosts.mirror, ghosts.sign)
+
+    def _all_particles(self):
+        ghosts = self.ghosts()
+        return self.particles if ghosts is None else with_ghosts(self.particles, ghosts)
+
+    def _full_gradient(self) -> list[sp.csr_matrix]:
+        """Gradient rows of the real particles over real + ghost particles."""
+        if "grad_full" not in self._cache:
+            corr = self.scene.data["particles"]["correction"]
+            self._cache["grad_full"] = sph.gradient(self._all_particles(), self.kernel, corr, self.pairs(),
+                                                    n_rows=self.particles.n)
+            self.record("gradient")
+        return self._cache["grad_full"]
+
+    def gradient(self) -> list:
+        """Per-axis gradient operators (CSR, or :class:`WallOperator` with walls)."""
+        if "grad" not in self._cache:
+            self._cache["grad"] = [self._walled(g) for g in self._full_gradient()]
+        return self._cache["grad"]
+
+    def derivative_matrix(self, factor):
+        """The sparse operator of a derivative factor (built on first use)."""
+        if isinstance(factor, Derivative):
+            return self.gradient()[factor.axis]
+        if isinstance(factor, Laplacian):
+            if "laplacian" not in self._cache:
+                kind = self.scene.data["particles"]["laplacian"]
+                if kind == "brookshaw":
+                    full = sph.laplacian_brookshaw(self._all_particles(), self.kernel, self.pairs(),
+                                                   n_rows=self.particles.n)
+                elif self.ghosts() is None:
+                    full = sph.laplacian_gradient_twice(self._full_gradient())
+                else:
+                    # inner gradient through the ghosts, outer one corrected over the real particles (App. B)
+                    outer = self._outer_gradient()
+                    full = sum((o @ g for o, g in zip(outer[1:], self._full_gradient()[1:])),
+                               outer[0] @ self._full_gradient()[0]).tocsr()
+                self._cache["laplacian"] = self._walled(full)
+                self.record(f"laplacian:{kind}")
+            return self._cache["laplacian"]
+        raise TypeError(factor)
+
+    def _outer_gradient(self) -> list[sp.csr_matrix]:
+        """The outer gradient of the gradient-twice Laplacian: over the real particles only where there are walls."""
+        if self.ghosts() is None:
+            return self._full_gradient()
+        if "grad_outer" not in self._cache:
+            corr = self.scene.data["particles"]["correction"]
+            self._cache["grad_outer"] = sph.gradient(self.particles, self.kernel, corr)
+            self.record("gradient:outer")
+        return self._cache["grad_outer"]
+
+    def laplacian_parts(self, factor: Laplacian, scale: float = 1.0):
+        """The gradient-twice Laplacian as ``Σ_a scale·G_a^outer (∂_a f)``, or None for a direct Laplacian.
+
+        Applied in two steps it reuses the first derivatives that advective
+        terms compute anyway (``∂x u``, ``∂y u``), and each step has the
+        gradient's stencil instead of the ~3.5× wider stencil of the
+        precomputed product matrix.  Returns [(Derivative, outer operator)].
+        """
+        if self.scene.data["particles"]["laplacian"] != "gradient_twice":
+            return None
+        self.record("laplacian:gradient_twice")   # no product matrix: two steps (and stability.py)
+        key = ("outer_operators", float(scale))  # shared by Δu, Δv, ...
+        if key not in self._cache:
+            self._cache[key] = [SparseOperator((scale * g).tocsr()) for g in self._outer_gradient()]
+        return [(Derivative(factor.fields, a), op) for a, op in enumerate(self._cache[key])]
+
+    def fast_operator(self, factor, scale: float = 1.0):
+        """``scale ×`` the derivative operator of a factor, wrapped for the numba SpMM kernels."""
+        key = ("fast", factor, float(scale))
+        if key not in self._cache:
+            mat = self.derivative_matrix(factor)
+            if scale != 1.0:
+                mat = mat.scaled(scale) if isinstance(mat, WallOperator) else (scale * mat).tocsr()
+            if isinstance(mat, WallOperator):
+                mat = WallOperator(SparseOperator(mat.interior), SparseOperator(mat.raw), SparseOperator(mat.ghost),
+                                   mat.rows, mat.mirror)
+            else:
+                mat = SparseOperator(mat)
+            self._cache[key] = mat
+        return self._cache[key]

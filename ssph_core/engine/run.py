@@ -1,0 +1,229 @@
+"""One state marched through a run: the time grid, stable steps, substeps, splitting, checkpoints.
+
+The solver (:mod:`ssph_core.methods.solvers`) owns a :class:`RunState` per
+run and passes it here; the :class:`~.problem.Problem` stays what the scene
+defined.  :func:`march` integrates one state (PC coefficients or a batch of
+samples, Alg. 3) with the scene's integrator, split into diffusion and the
+rest where the scene asks (Strang), substepped where the diffusion limit
+needs it; a blow-up is reported with the spectrum's verdict.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SSPHError, StabilityError
+from .integrate import Progress, integrate, strang_split, time_grid
+from .problem import Problem
+from .rhs import build_rhs, splits
+
+#: ``time.dt = "auto"`` takes this fraction of the largest stable step the spectrum predicts.
+AUTO_SAFETY = 0.8
+#: ``time.substeps = "auto"`` keeps each substep below this fraction of the diffusion limit.
+SUBSTEP_SAFETY = 0.9
+
+
+@dataclass
+class RunState:
+    """What a run decides as it goes (owned by the solver; the problem stays immutable).
+
+    Attributes
+    ----------
+    resolved_dt : float or None
+        ``time.dt = "auto"`` once resolved from the spectrum.
+    stability : dict or None
+        The stability estimate behind ``resolved_dt`` (for metadata).
+    stepping : dict or None
+        The substeps or splitting chosen by the last :func:`march`.
+    fixed_substeps : tuple or None
+        ``(k, info)`` decided once for all batches of a Monte Carlo run.
+    """
+
+    resolved_dt: float | None = None
+    stability: dict | None = None
+    stepping: dict | None = None
+    fixed_substeps: tuple | None = None
+
+
+def grid(problem: Problem, state: RunState):
+    """The run's time grid.
+
+    Returns
+    -------
+    n_steps : int
+    dt : float
+    snapshots : ndarray of int
+        The step numbers stored (times are ``snapshots * dt``).
+
+    Raises
+    ------
+    SSPHError
+        While ``time.dt = "auto"`` is not resolved yet.
+    """
+    tim = problem.scene.data["time"]
+    dt = state.resolved_dt if state.resolved_dt is not None else tim["dt"]
+    if dt == "auto":
+        raise SSPHError("time.dt = 'auto' is resolved only once the initial state exists")
+    return time_grid(dt, tim["t_end"], tim["snapshots"])
+
+
+def resolve_dt(problem: Problem, algebra, u0: np.ndarray, state: RunState) -> None:
+    """``time.dt = "auto"``: set ``state.resolved_dt`` to 0.8 × the largest stable step of the spectrum.
+
+    Raises
+    ------
+    StabilityError
+        When no step is stable (the linearised operator itself has growing modes).
+    """
+    if problem.scene.data["time"]["dt"] != "auto" or state.resolved_dt is not None:
+        return
+    from .stability import estimate
+    est = estimate(problem, algebra, u0)
+    if est["dt_max"] <= 0:
+        raise StabilityError(f"time.dt = 'auto': no stable step exists for the {est['integrator']} integrator "
+                             f"(largest Re λ = {est['max_real_part']:.3g}: the semi-discrete operator itself "
+                             f"has growing modes)")
+    state.resolved_dt = AUTO_SAFETY * est["dt_max"]
+    state.stability = dict(est, dt_used=state.resolved_dt, safety=AUTO_SAFETY)
+
+
+def substeps(problem: Problem, algebra, dt: float, state: RunState) -> tuple[int, dict | None]:
+    """Steps per dt: ``time.substeps``, or for "auto" as many as the diffusion terms need.
+
+    Returns
+    -------
+    k : int
+        Substeps per step.
+    info : dict or None
+        Why (the diffusion limit), or None for one step.
+    """
+    setting = problem.scene.data["time"]["substeps"]
+    if setting != "auto":
+        return int(setting), None
+    if state.fixed_substeps is not None:          # decided once for all of a Monte Carlo run's batches
+        return state.fixed_substeps
+    from .stability import diffusion_limit
+    return substeps_for(problem, dt, diffusion_limit(problem, algebra))
+
+
+def substeps_for(problem: Problem, dt: float, limit: dict | None) -> tuple[int, dict | None]:
+    """Substeps of ``dt`` that keep below :data:`SUBSTEP_SAFETY` × a diffusion ``limit`` (or 1, None)."""
+    if limit is None or dt <= SUBSTEP_SAFETY * limit["dt_max"]:
+        return 1, None
+    k = int(np.ceil(dt / (SUBSTEP_SAFETY * limit["dt_max"])))
+    return k, dict(limit, substeps=k, dt_step=dt / k,
+                   reason=f"time.dt = {dt:g} exceeds the diffusion limit {limit['dt_max']:.3g} of the "
+                          f"{problem.scene.data['time']['integrator']} integrator (|λ| ≤ {limit['rate']:.3g}); "
+                          f"{k} substeps of {dt / k:.3g}")
+
+
+def diffusion_step(problem: Problem, dt: float) -> float:
+    """The step the diffusion terms take before substepping: dt, or dt/2 in a Strang-split step."""
+    return 0.5 * dt if splits(problem) else dt
+
+
+def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: bool = False, label: str = "",
+          checkpoint=None, resume: bool = False):
+    """Integrate one state over the scene's time grid.
+
+    The state is marched in substeps per dt where stability needs it
+    (``state.stepping`` records it); ``checkpoint`` (a
+    :class:`~ssph_core.engine.checkpoint.Checkpoint`) is written during the
+    run and, with ``resume``, read first.
+
+    Parameters
+    ----------
+    problem : Problem
+    algebra : Algebra
+        Galerkin (PC coefficients) or samples.
+    u0 : ndarray, shape (fields, particles, columns)
+        The initial state.
+    state : RunState
+        The run's decisions (``time.dt = "auto"`` must be resolved).
+    progress : bool
+        Show a progress bar labelled ``label``.
+
+    Returns
+    -------
+    states : list of ndarray
+        The snapshot states.
+    times : ndarray
+        Their times.
+    dt : float
+        The step used.
+    solve_s : float
+        Seconds of integration.
+
+    Raises
+    ------
+    StabilityError
+        On a blow-up, with the predicted stable step and the largest term.
+    Interrupted
+        On SIGINT/SIGTERM, carrying the completed snapshots.
+    """
+    tim = problem.scene.data["time"]
+    n_steps, dt, snaps = grid(problem, state)
+    split = splits(problem)
+    k, info = substeps(problem, algebra, 0.5 * dt if split else dt, state)
+    if split:
+        state.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,
+                              reason=f"Strang splitting: the diffusion terms in {k} substep{'s' * (k > 1)} of "
+                                     f"{dt / (2 * k):.3g} per half step, the rest once per dt = {dt:g}"
+                                     + (f" (diffusion limit {info['dt_max']:.3g} of the {tim['integrator']} "
+                                        f"integrator)" if info else ""))
+        rhs = build_rhs(problem, algebra, "rest")
+        step = strang_split(problem.integrator, rhs, build_rhs(problem, algebra, "diffusion"), k)
+        k_march = 1
+    else:
+        state.stepping = info
+        rhs, step, k_march = build_rhs(problem, algebra), problem.integrator, k
+    start, current, stored = 0, u0, None
+    if checkpoint is not None:
+        checkpoint.bind(dt, n_steps, k)
+        found = checkpoint.load(k) if resume else None
+        if found is not None:
+            start, current, stored = found
+    bar = Progress(label, n_steps * k_march, enabled=progress, first=start)
+    t0 = time.perf_counter()
+    try:
+        states = integrate(rhs, current, step, dt / k_march, n_steps * k_march, snaps * k_march, problem.fields,
+                           tim["integrator"], progress=bar, start_step=start, stored=stored,
+                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0,
+                           substeps=k_march)
+    except StabilityError as exc:
+        raise with_prediction(exc, problem, algebra, u0) from None
+    finally:
+        bar.close()
+    return states, snaps * dt, dt, time.perf_counter() - t0
+
+
+def with_prediction(exc: StabilityError, problem: Problem, algebra, u0) -> StabilityError:
+    """Add the spectrum's verdict to a blow-up: the predicted limit and what kind of mode is fastest."""
+    from .stability import estimate
+    try:
+        est = estimate(problem, algebra, u0)
+    except Exception:        # the estimate is advice; the blow-up itself is the error
+        return exc
+    lam = complex(*est["largest_eigenvalue"])
+    kind = "oscillatory (advective terms)" if abs(lam.imag) >= abs(lam.real) else "damped (diffusive terms)"
+    grew = largest_term(problem, algebra, exc.last_state)
+    message = (f"{exc}. {grew}The spectrum predicts a stable limit dt ≤ {est['dt_max']:.3g} for the "
+               f"{est['integrator']} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}); "
+               f"set time.dt = {0.8 * est['dt_max']:.3g} or time.dt = 'auto'")
+    return StabilityError(message, step=exc.step, time=exc.time, last_state=exc.last_state)
+
+
+def largest_term(problem: Problem, algebra, state) -> str:
+    """Which declared term dominated the right-hand side at the last finite state (a sentence, or '')."""
+    if state is None or not np.all(np.isfinite(state)):
+        return ""
+    best, size = None, -1.0
+    for f, terms in problem.terms.items():
+        for term in terms:
+            only = {g: ((term,) if g == f else ()) for g in problem.terms}
+            value = float(np.abs(build_rhs(problem, algebra, terms=only)(0.0, state)).max())
+            if value > size:
+                best, size = f"{f}: {term}", value
+    return f"The largest term at the last finite step was {best} (max {size:.3g}). " if best else ""
