@@ -59,14 +59,42 @@ INPUT_FAMILIES = {
 
 @st.composite
 def random_inputs(draw, families=tuple(INPUT_FAMILIES)):
-    """A scene table for one random input: ``{"dist": name, **chaospy parameters}``."""
+    """A scene table for one random input: ``{"dist": name, **chaospy parameters}``.
+
+    Parameters
+    ----------
+    families : tuple of str
+        Names from ``INPUT_FAMILIES`` to draw from.
+
+    Returns
+    -------
+    hypothesis.strategies.SearchStrategy
+        Of dicts, each a ``stochastic.inputs.<name>`` table.
+    """
     name = draw(st.sampled_from(list(families)))
     return {"dist": name, **INPUT_FAMILIES[name](draw)}
 
 
 @st.composite
 def particle_sets(draw, dims=(1, 2, 3), periodic=None, jitter=(0.0, 0.4), h_factor=1.3):
-    """Particle sets in 1–3 D on the unit box, regular or jittered by up to ``jitter`` · dx."""
+    """Particle sets in 1–3 D on the unit box, regular or jittered by up to ``jitter`` · dx.
+
+    Parameters
+    ----------
+    dims : tuple of int
+        Dimensions to draw from.
+    periodic : bool, optional
+        Periodic on every axis or none; None draws it.
+    jitter : tuple of float
+        Range of the jitter, in particle spacings.
+    h_factor : float
+        Smoothing length over particle spacing.
+
+    Returns
+    -------
+    hypothesis.strategies.SearchStrategy
+        Of :class:`~ssph_core.particles.sph.ParticleSet`.
+    """
     dim = draw(st.sampled_from(list(dims)))
     n = draw(st.integers(*{1: (16, 48), 2: (6, 14), 3: (4, 7)}[dim]))
     per = draw(st.booleans()) if periodic is None else periodic
@@ -79,7 +107,22 @@ def particle_sets(draw, dims=(1, 2, 3), periodic=None, jitter=(0.0, 0.4), h_fact
 
 @st.composite
 def coefficient_fields(draw, basis, n_particles: int, scale: float = 1.0):
-    """Random PC coefficients (n_particles, P), decaying with total degree."""
+    """Random PC coefficients (n_particles, P), decaying with total degree.
+
+    Parameters
+    ----------
+    basis : Basis
+        The PC basis (P = ``basis.size``).
+    n_particles : int
+        Rows.
+    scale : float
+        Size of the degree-0 coefficients; degree k gets ``scale · 2⁻ᵏ``.
+
+    Returns
+    -------
+    hypothesis.strategies.SearchStrategy
+        Of (n_particles, P) arrays.
+    """
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     decay = 0.5 ** basis.indices.sum(axis=1)
     return scale * rng.normal(size=(n_particles, basis.size)) * decay[None, :]
@@ -87,12 +130,14 @@ def coefficient_fields(draw, basis, n_particles: int, scale: float = 1.0):
 
 # -------------------------------------------------------------------------- helpers
 def _scene(scene, overrides=None) -> Scene:
+    """A :class:`Scene`, loading a name or path, with ``overrides`` applied."""
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     return scene.with_overrides(overrides) if overrides else scene
 
 
 def _random_state(problem: Problem, basis, seed: int) -> np.ndarray:
+    """The initial coefficients plus seeded noise that decays with total degree."""
     rng = np.random.default_rng(seed)
     decay = 0.5 ** basis.indices.sum(axis=1)
     base = np.stack([GalerkinAlgebra(problem, basis).initial(f) for f in problem.fields])
@@ -100,13 +145,31 @@ def _random_state(problem: Problem, basis, seed: int) -> np.ndarray:
 
 
 def _term_degree(problem: Problem, term) -> int:
+    """A term's degree in the fields and random coefficients."""
     random = sum(1 for p in term.params if problem.coefficients[p].random)
     return sum(len(f.fields) for f in term.factors) + random
 
 
 # --------------------------------------------------------------------------- checks
 def check_deterministic_reduction(scene, steps: int = 5, rtol: float = 1e-12) -> None:
-    """Order 0 with deterministic inputs (each input at its mean) is deterministic SPH."""
+    """Order 0 with deterministic inputs (each input at its mean) is deterministic SPH.
+
+    Fails with an AssertionError where the two differ, or where the scene has random fields.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        A small scene of the plugin.
+    steps : int
+        Time steps compared.
+    rtol : float
+        Tolerance relative to max(1, max|u|).
+
+    Raises
+    ------
+    SceneError
+        An unknown scene or a bad scene file.
+    """
     scene = _scene(scene)
     data = copy.deepcopy(scene.data)
     sto = data["stochastic"]
@@ -148,6 +211,7 @@ def check_deterministic_reduction(scene, steps: int = 5, rtol: float = 1e-12) ->
 
 
 def _replace_name(text: str, name: str, value: str) -> str:
+    """``text`` with the whole word ``name`` replaced by ``(value)``."""
     import re
     return re.sub(rf"\b{re.escape(name)}\b", f"({value})", text)
 
@@ -156,6 +220,30 @@ def check_galerkin_projection(scene, order: int = 2, seed: int = 0, rtol: float 
     """Galerkin RHS = quadrature projection of the sampled RHS, for a state inside the basis.
 
     Returns ``{"checked": [...], "skipped": [...]}`` (terms as text).
+    An AssertionError gives the difference where they disagree.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        The scene checked.
+    order : int
+        Total degree of the basis.
+    seed : int
+        Seed of the random state.
+    rtol : float
+        Tolerance relative to the largest projected value.
+    extra : int
+        Quadrature points beyond the basis degree, per germ.
+
+    Returns
+    -------
+    dict
+        The terms checked and those skipped (degree above 2).
+
+    Raises
+    ------
+    SceneError
+        For a scene that cannot be loaded.
     """
     scene = _scene(scene)
     problem = Problem(scene)
@@ -182,7 +270,24 @@ def check_galerkin_projection(scene, order: int = 2, seed: int = 0, rtol: float 
 
 
 def check_linear_fields(scene, seed: int = 0, jitter: float = 0.3) -> None:
-    """Every declared derivative is exact on linear fields (gradient correction on)."""
+    """Every declared derivative is exact on linear fields (gradient correction on).
+
+    An AssertionError names the derivative and its error.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        Supplies the particles, kernel and terms.
+    seed : int
+        Seed of the jitter and of the slope.
+    jitter : float
+        Jitter in particle spacings.
+
+    Raises
+    ------
+    SceneError
+        If the scene cannot be loaded.
+    """
     scene = _scene(scene)
     problem = Problem(scene)
     p = problem.particles
@@ -208,7 +313,24 @@ def check_linear_fields(scene, seed: int = 0, jitter: float = 0.3) -> None:
 
 
 def check_particle_order(scene, order: int = 1, seed: int = 0) -> None:
-    """The assembled right-hand side is equivariant under a permutation of the particles."""
+    """The assembled right-hand side is equivariant under a permutation of the particles.
+
+    Otherwise an AssertionError says by how much it changes.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        The scene whose operator is checked.
+    order : int
+        Order of the basis of the random state.
+    seed : int
+        Seeds the state and (``seed + 1``) the permutation.
+
+    Raises
+    ------
+    SceneError
+        Where loading the scene fails.
+    """
     scene = _scene(scene)
     problem = Problem(scene)
     basis = problem.basis(order)
@@ -229,7 +351,28 @@ def check_particle_order(scene, order: int = 1, seed: int = 0) -> None:
 
 
 def check_exact(scene, mean_tol: float = 1e-3, std_tol: float = 1e-2) -> dict:
-    """S-SPH at the scene's order against the operator's exact solution at t_end."""
+    """S-SPH at the scene's order against the operator's exact solution at t_end.
+
+    An AssertionError reports errors past the tolerances.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        A scene whose operator has ``exact``.
+    mean_tol, std_tol : float
+        Largest relative L2 errors allowed for mean and std.
+
+    Returns
+    -------
+    dict
+        The errors, as :func:`~ssph_core.methods.reference.errors` returns them.
+
+    Raises
+    ------
+    SSPHError
+        No exact solution for the scene (see :func:`~ssph_core.methods.reference.exact`), or what
+        :func:`~ssph_core.methods.solvers.solve` raises (SceneError, StabilityError).
+    """
     from .methods.solvers import solve
     scene = _scene(scene)
     e = errors(solve(scene), exact(scene, last_only=True))
@@ -240,7 +383,24 @@ def check_exact(scene, mean_tol: float = 1e-3, std_tol: float = 1e-2) -> dict:
 
 
 def check_all(scene, exact_solution: bool = True, **exact_tols) -> None:
-    """Run every check that applies to ``scene``."""
+    """Run every check that applies to ``scene``.
+
+    :func:`check_deterministic_reduction` runs only without random fields.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        A small scene of the plugin's.
+    exact_solution : bool
+        Also run :func:`check_exact`.
+    **exact_tols
+        ``mean_tol`` and ``std_tol`` for :func:`check_exact`.
+
+    Raises
+    ------
+    SSPHError
+        As the checks do (SceneError for a bad scene; :func:`check_exact` without an exact solution).
+    """
     scene = _scene(scene)
     if not scene.data["stochastic"]["fields"]:
         check_deterministic_reduction(scene)

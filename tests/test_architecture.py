@@ -174,3 +174,11 @@ def test_the_checks_catch_what_they_look_for(tmp_path, monkeypatch, bad, message
     (tmp_path / "kernels.py").write_text(path.read_text() + bad)
     with pytest.raises(AssertionError, match=message):
         test_layers_only_import_downwards() if "methods" in bad else test_the_core_never_imports_a_plugin()
+
+
+def test_the_tests_mirror_the_package():
+    """tests/<subpackage>/ for each layer's tests, tests/plugins/ for the built-in plugins' scenes."""
+    layers = {p.parent.name for p in (ROOT / "ssph_core").glob("*/__init__.py")} | {"plugins"}
+    folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and not p.name.startswith((".", "_"))}
+    assert folders <= layers, f"test folders that mirror no subpackage: {sorted(folders - layers)}"
+    assert not list((ROOT / "tests").glob("*/__init__.py")), "test folders are not packages (unique file names)"

@@ -45,7 +45,7 @@ def solve_times(tree: str, scene: str) -> dict:
 
 def bench_times(tree: str) -> dict:
     """ms per call of each kernel line that ``ssph bench`` prints, keyed by case and kernel."""
-    out = in_tree(tree, "from ssph_core.cli.bench import main; main()")
+    out = in_tree(tree, "import sys; from ssph_core.cli import main; sys.exit(main([\"bench\"]))")
     figures, case = {}, ""
     for line in out.splitlines():
         if line.startswith("triple product,"):

@@ -2,6 +2,9 @@
 
 Errors the user can cause are printed as one line, ``ssph: error: ...``,
 without a traceback, and the exit code is 2 (1 for an unstable run).
+
+Each ``cmd_NAME(args)`` runs ``ssph NAME``: it takes the parsed arguments (an
+``argparse.Namespace`` from :func:`build_parser`) and returns the exit code.
 """
 from __future__ import annotations
 
@@ -38,16 +41,6 @@ def _kl_lines(sol) -> list[str]:
 
 def cmd_list(args) -> int:
     """``ssph list``: print every registered operator, basis, kernel, integrator and scene with its origin.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Not used.
-
-    Returns
-    -------
-    int
-        0.
     """
     from ..contract.registry import registry
     reg = registry()
@@ -61,16 +54,6 @@ def cmd_list(args) -> int:
 
 def cmd_run(args) -> int:
     """``ssph run SCENE``: an S-SPH run, its timings and its error against the exact solution where known.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        ``scene``, ``set``, ``out``, ``quiet``, ``plot``, ``resume`` and ``checkpoint_every``.
-
-    Returns
-    -------
-    int
-        0 after a complete run (saved to ``out`` if given).
 
     Raises
     ------
@@ -155,16 +138,6 @@ def _shutdown(pool) -> None:
 
 def cmd_mc(args) -> int:
     """``ssph mc SCENE``: a Monte Carlo run, locally or on a dask cluster.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Scene options plus samples, seed, batch, workers, scheduler, out and quiet.
-
-    Returns
-    -------
-    int
-        Exit code 0.
     """
     from ..methods.solvers import monte_carlo
     scene = _load(args)
@@ -188,16 +161,6 @@ def cmd_mc(args) -> int:
 
 def cmd_compare(args) -> int:
     """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo and collocation.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The scene, its overrides and the options of the ``compare`` subcommand (``--json`` among them).
-
-    Returns
-    -------
-    int
-        Always 0; a failure raises instead.
     """
     from ..methods.compare import compare
     scene = _load(args)
@@ -235,16 +198,6 @@ def cmd_compare(args) -> int:
 
 def cmd_stability(args) -> int:
     """``ssph stability SCENE``: the predicted largest stable dt against the scene's.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        ``scene``, ``set``, ``json``.
-
-    Returns
-    -------
-    int
-        0, whether or not the scene's dt is stable.
     """
     from ..engine.stability import stability_report
     scene = _load(args)
@@ -268,16 +221,6 @@ def cmd_stability(args) -> int:
 
 def cmd_report(args) -> int:
     """``ssph report SCENE...``: the error-against-time sweep of every scene, written to ``args.out``.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Holds scenes, out, quick, set, workers and scheduler.
-
-    Returns
-    -------
-    int
-        0 once every file is written.
     """
     from pathlib import Path
     from ..methods.report import sweep, write
@@ -312,16 +255,6 @@ def _load_run(path: str):
 
 def cmd_plot(args) -> int:
     """``ssph plot RUN_DIR``: PNG plots of a saved run (see :func:`~ssph_core.output.plotting.plot_solution`).
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        With run_dir, times, field, reference, out.
-
-    Returns
-    -------
-    int
-        Zero.
     """
     from pathlib import Path
     from ..output.plotting import plot_solution
@@ -335,16 +268,6 @@ def cmd_plot(args) -> int:
 
 def cmd_export(args) -> int:
     """``ssph export RUN_DIR``: legacy VTK files and a ``.vtk.series`` for ParaView.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The run directory ``run_dir`` and the optional ``out`` folder (default RUN_DIR/vtk).
-
-    Returns
-    -------
-    int
-        0 when the files are written.
     """
     from pathlib import Path
     from ..output.vtk import export_vtk
@@ -357,16 +280,6 @@ def cmd_export(args) -> int:
 
 def cmd_extreme(args) -> int:
     """``ssph extreme``: the extreme-case suite (see :mod:`ssph_core.cli.extreme`).
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        ``no_bisect`` skips the observed-dt bisection.
-
-    Returns
-    -------
-    int
-        The suite's exit code.
     """
     from .extreme import main as extreme
     return extreme(bisect=not args.no_bisect)
@@ -374,16 +287,6 @@ def cmd_extreme(args) -> int:
 
 def cmd_bench(args) -> int:
     """``ssph bench``: kernel throughput next to numpy's dgemm rate.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Unused (the subcommand takes no options).
-
-    Returns
-    -------
-    int
-        What :func:`ssph_core.cli.bench.main` returns.
     """
     from .bench import main as bench
     return bench()

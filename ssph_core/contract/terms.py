@@ -231,7 +231,14 @@ def _as_expr(obj) -> _Expr:
     raise TypeError(f"cannot use {obj!r} in a term")
 
 
-class Field(_Expr):
+class _Named(_Expr):
+    """An expression with a name (a field or a parameter)."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+
+class Field(_Named):
     """A field of the PDE (each particle carries its PC coefficients, Eq. 9).
 
     Parameters
@@ -240,20 +247,12 @@ class Field(_Expr):
         One of the operator's ``fields``.
     """
 
-    def __init__(self, name: str):
-        self.name = name
-
     def terms(self):
-        """The field as one term with a single :class:`FieldFactor`.
-
-        Returns
-        -------
-        list of Term
-        """
+        """``[Term(1.0, (), (FieldFactor(name),))]``: the field as one term with a single factor."""
         return [Term(1.0, (), (FieldFactor(self.name),))]
 
 
-class Param(_Expr):
+class Param(_Named):
     """A named coefficient, bound by the scene's ``[parameters]`` table.
 
     Parameters
@@ -262,17 +261,8 @@ class Param(_Expr):
         A key of the operator's ``parameters`` (or a random input or field of the scene).
     """
 
-    def __init__(self, name: str):
-        self.name = name
-
     def terms(self):
-        """The coefficient alone, as one term without factors.
-
-        Returns
-        -------
-        list of Term
-            ``[Term(1.0, (name,), ())]``.
-        """
+        """``[Term(1.0, (name,), ())]``: the coefficient alone, as one term without factors."""
         return [Term(1.0, (self.name,), ())]
 
 

@@ -56,34 +56,134 @@ class Algebra(Protocol):
     columns: int
 
     def coefficient_fn(self, name: str, scale: float = 1.0) -> Callable[[np.ndarray], np.ndarray]:
-        """``X ↦ scale · (a X)`` for coefficient ``name`` (its checks, e.g. positivity, run first)."""
+        """The map ``X ↦ scale · (a X)`` for coefficient ``name`` (its checks, e.g. positivity, run first).
+
+        Parameters
+        ----------
+        name : str
+            A parameter of the operator bound in the scene.
+        scale : float
+            A constant folded into the map.
+
+        Returns
+        -------
+        callable
+            ``fn(X) -> ndarray`` on a block (N, C).
+
+        Raises
+        ------
+        SceneError
+            For a coefficient the operator declares positive that is not.
+        """
 
     def coefficient_bound(self, name: str) -> float:
-        """An upper bound of ``|a|`` as this algebra sees it (the stability estimate's diffusivity)."""
+        """An upper bound of ``|a|`` as this algebra sees it (the stability estimate's diffusivity).
+
+        Parameters
+        ----------
+        name : str
+            A bound parameter of the operator.
+
+        Returns
+        -------
+        float
+            Galerkin: of the eigenvalues of ``E[a Φ_i Φ_j]``; samples: of the values.
+        """
 
     def product(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The product of two blocks (N, C) (Galerkin: through ``E[Φ_i Φ_j Φ_l]``)."""
+        """The product of two blocks (Galerkin: through ``E[Φ_i Φ_j Φ_l]``; samples: pointwise).
+
+        Parameters
+        ----------
+        x, y : ndarray, shape (N, C)
+
+        Returns
+        -------
+        ndarray, shape (N, C)
+        """
 
     def product_sum(self, pairs: Sequence, scales: Sequence[float], out: np.ndarray | None = None) -> np.ndarray:
-        """``Σ_q scales[q] · product(*pairs[q])``, written into ``out`` when given."""
+        """``Σ_q scales[q] · product(*pairs[q])`` in one pass.
+
+        Parameters
+        ----------
+        pairs : sequence of (ndarray, ndarray)
+            Blocks (N, C).
+        scales : sequence of float
+            One per pair.
+        out : ndarray, optional
+            Written in place when given.
+
+        Returns
+        -------
+        ndarray, shape (N, C)
+        """
 
     def product_sums(self, xs: Sequence, ys: Sequence, scales: Sequence, outs: Sequence) -> list:
-        """``outs[f] = Σ_q scales[f][q] · product(xs[q], ys[f][q])`` for several outputs sharing ``xs``."""
+        """``outs[f] = Σ_q scales[f][q] · product(xs[q], ys[f][q])`` for several outputs sharing ``xs``.
+
+        Parameters
+        ----------
+        xs : sequence of ndarray
+            The shared left operands (N, C).
+        ys : sequence of sequence of ndarray
+            Per output, the right operands.
+        scales : sequence of sequence of float
+            Per output, one scale per product.
+        outs : sequence of ndarray
+            The outputs, written in place.
+
+        Returns
+        -------
+        list of ndarray
+            ``outs``.
+        """
 
     def one(self) -> np.ndarray:
-        """The block of the constant 1 (N, C)."""
+        """The block of the constant 1.
+
+        Returns
+        -------
+        ndarray, shape (N, C)
+        """
 
     def initial(self, field: str) -> np.ndarray:
-        """The initial condition of ``field`` in this algebra's columns (Eq. 25)."""
+        """The initial condition of ``field`` in this algebra's columns (Eq. 25).
+
+        Parameters
+        ----------
+        field : str
+            One of the operator's fields (its ``initial.<field>`` expression is used).
+
+        Returns
+        -------
+        ndarray, shape (N, C)
+            Projected coefficients (Galerkin) or values at the samples.
+        """
 
     def boundary(self, field: str, t: float) -> np.ndarray | None:
-        """The ghosts' wall-data terms at time ``t`` (None for zero data)."""
+        """The ghosts' wall-data terms of ``field`` at time ``t`` (Eq. 26).
+
+        Parameters
+        ----------
+        field : str
+        t : float
+
+        Returns
+        -------
+        ndarray of shape (ghosts, C), or None
+            None for zero wall data.
+        """
 
     def forcing(self, field: str, t: float) -> np.ndarray:
-        """The forcing of ``field`` at the particles at time ``t``."""
+        """The forcing ``f(x, t; ξ)`` of ``field`` (a str) at the particles at time ``t`` (Eq. 23's right-hand side).
+
+        Returns an array (N, C): projected on the basis (Galerkin) or evaluated at the samples.
+        """
 
     def prepare_kernels(self) -> None:
-        """Choose and compile the kernels this algebra will call (before a run's timer starts)."""
+        """Choose and compile the kernels this algebra will call (before a run's timer starts).
+        """
 
 
 class _BoundaryAndForcing:
@@ -126,21 +226,38 @@ class GalerkinAlgebra(_BoundaryAndForcing):
             self.triple = TripleProduct(i, j, k, v, basis.size)
             problem.operators.record("triple_tensor")
 
-    def coupling_matrix(self, c: Coefficient) -> np.ndarray:
-        """``E[a Φ_i Φ_j]`` (P, P) of a random coefficient, by Gauss quadrature (cached)."""
-        key = ("matrix", c.name)
+    def _memo(self, key, tag, build):
+        """``build()`` once per ``key``; ``tag`` recorded as built when it runs."""
         if key not in self._apply:
-            self._apply[key] = self.basis.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims)
-            self.problem.operators.record(f"coupling:{c.name}")
+            self._apply[key] = build()
+            if tag is not None:
+                self.problem.operators.record(tag)
         return self._apply[key]
 
+    def coupling_matrix(self, c: Coefficient) -> np.ndarray:
+        """``E[a Φ_i Φ_j]`` of a random coefficient, by Gauss quadrature (cached, recorded as built).
+
+        ``c`` is a :class:`~.coefficients.RandomCoefficient`; its expression of the inputs is
+        integrated against the basis.  Returns a (P, P) array, symmetric up to round-off.
+        """
+        return self._memo(("matrix", c.name), f"coupling:{c.name}",
+                          lambda: self.basis.coupling_matrix(lambda values, e=c.expr: e(**values), c.dims))
+
     def linear_couplings(self, c: Coefficient) -> list:
-        """``E[ξ_m Φ_i Φ_j]`` (sparse, symmetric) for each germ of a random field (cached)."""
-        key = ("linear", c.name)
-        if key not in self._apply:
-            self._apply[key] = [self.basis.linear_coupling(d) for d in c.dims]
-            self.problem.operators.record(f"coupling:{c.name}")
-        return self._apply[key]
+        """``E[ξ_m Φ_i Φ_j]`` for each germ of a random field (cached, recorded as built).
+
+        Parameters
+        ----------
+        c : FieldCoefficient
+            A KL random field bound as a coefficient.
+
+        Returns
+        -------
+        list of scipy.sparse matrices
+            Symmetric, (P, P), one per KL germ.
+        """
+        return self._memo(("linear", c.name), f"coupling:{c.name}",
+                          lambda: [self.basis.linear_coupling(d) for d in c.dims])
 
     def coefficient_fn(self, name: str, scale: float = 1.0):
         """``X ↦ scale · Galerkin(a X)`` for coefficient ``name``, the scale folded into its coupling.
@@ -159,11 +276,11 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         return self._apply[key]
 
     def coefficient_bound(self, name: str) -> float:
-        """An upper bound of the largest |eigenvalue| of ``E[a Φ_i Φ_j]`` over the particles (cached)."""
-        key = ("bound", name)
-        if key not in self._apply:
-            self._apply[key] = self.problem.coefficients[name].galerkin_bound(self)
-        return self._apply[key]
+        """The largest |eigenvalue| of ``E[a Φ_i Φ_j]`` over the particles, or a bound of it (cached).
+
+        See :meth:`Algebra.coefficient_bound`; the per-kind bound is :meth:`~.coefficients.Coefficient.galerkin_bound`.
+        """
+        return self._memo(("bound", name), None, lambda: self.problem.coefficients[name].galerkin_bound(self))
 
     def check_positive(self, name: str) -> float:
         """Refuse a coefficient whose Galerkin matrix ``E[a Φ_i Φ_j]`` is not positive definite.
@@ -198,23 +315,32 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         return low
 
     def product(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """Galerkin product through the triple tensor (see :meth:`Algebra.product`).
+        """
         return self.triple(X, Y)
 
     def product_sum(self, pairs, scales, out=None) -> np.ndarray:
-        """``Σ_q scales[q] · Galerkin(X_q Y_q)`` in one pass of the triple-product kernel."""
+        """``Σ_q scales[q] · Galerkin(X_q Y_q)`` in one pass of the triple-product kernel (see :meth:`Algebra.product_sum`).
+        """
         return self.triple.sum(pairs, scales, out=out)
 
     def product_sums(self, xs, ys, scales, outs) -> list:
-        """``outs[f] = Σ_q scales[f][q] · Galerkin(xs[q] ys[f][q])`` for several fields in one kernel pass."""
+        """Several outputs sharing their left operands in one kernel pass (see :meth:`Algebra.product_sums`).
+        """
         return self.triple.sums(xs, ys, scales, outs)
 
     def one(self) -> np.ndarray:
+        """The constant 1: coefficient 1 on Φ_0 (see :meth:`Algebra.one`).
+        """
         out = np.zeros((self.problem.particles.n, self.columns))
         out[:, 0] = 1.0
         return out
 
     def initial(self, field: str) -> np.ndarray:
-        """Project the initial condition onto the basis (Eq. 25)."""
+        """Project the initial condition onto the basis (Eq. 25); a KL field's coefficients exactly.
+
+        See :meth:`Algebra.initial`.  Fields with the same initial expression share one projection.
+        """
         p, b = self.problem, self.basis
         expr = p.initial_exprs[field]
         name = expr.text.strip()
@@ -314,11 +440,18 @@ class SampleAlgebra(_BoundaryAndForcing):
         self._fns = {}
 
     def coefficient_bound(self, name: str) -> float:
-        """The largest |a| over particles and samples."""
+        """The largest |a| over particles and samples (see :meth:`Algebra.coefficient_bound`).
+        """
         return float(np.abs(self._values[name]).max())
 
     def coefficient_fn(self, name: str, scale: float = 1.0):
-        """``X ↦ scale · a X`` pointwise."""
+        """``X ↦ scale · a X`` pointwise (see :meth:`Algebra.coefficient_fn`).
+
+        Raises
+        ------
+        SceneError
+            For a positive parameter that is not positive in some sample of the batch.
+        """
         key = (name, float(scale))
         if key not in self._fns:
             if name in self.problem.operator.positive:
@@ -334,11 +467,14 @@ class SampleAlgebra(_BoundaryAndForcing):
 
     @staticmethod
     def product(X, Y):
+        """Pointwise product (see :meth:`Algebra.product`).
+        """
         return X * Y
 
     @staticmethod
     def product_sum(pairs, scales, out=None) -> np.ndarray:
-        """``Σ_q scales[q] · X_q Y_q`` pointwise."""
+        """``Σ_q scales[q] · X_q Y_q`` pointwise (see :meth:`Algebra.product_sum`).
+        """
         (x0, y0), rest = pairs[0], pairs[1:]
         out = np.multiply(x0, y0, out=out)
         if scales[0] != 1.0:
@@ -349,13 +485,18 @@ class SampleAlgebra(_BoundaryAndForcing):
 
     @classmethod
     def product_sums(cls, xs, ys, scales, outs) -> list:
-        """One :meth:`product_sum` per output (the Galerkin algebra's fused form, pointwise)."""
+        """One :meth:`product_sum` per output (see :meth:`Algebra.product_sums`).
+        """
         return [cls.product_sum(list(zip(xs, row)), s, out=o) for row, s, o in zip(ys, scales, outs)]
 
     def one(self) -> np.ndarray:
+        """Ones (see :meth:`Algebra.one`).
+        """
         return np.ones((self.problem.particles.n, self.columns))
 
     def initial(self, field: str) -> np.ndarray:
+        """The initial condition evaluated at the samples (see :meth:`Algebra.initial`).
+        """
         dims = tuple(range(len(self.problem.germs)))
         return self.problem.evaluate(self.problem.initial_exprs[field], self.xi, dims)
 
@@ -370,4 +511,5 @@ class SampleAlgebra(_BoundaryAndForcing):
         return out
 
     def prepare_kernels(self) -> None:
-        """Nothing to choose: pointwise products use numpy."""
+        """Nothing to choose: pointwise products use numpy (see :meth:`Algebra.prepare_kernels`).
+        """

@@ -48,6 +48,22 @@ def heun(rhs, t, u, dt):
     Large states (2-D Burgers: 1.8 M entries) are updated in two parallel
     passes instead of five numpy passes on one core; the arithmetic is the
     same, so both paths give identical results.
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, u) -> du/dt`` for the whole state.
+    t : float
+        Time of ``u``.
+    u : numpy.ndarray
+        The state (fields × particles × columns); left unchanged.
+    dt : float
+        The step.
+
+    Returns
+    -------
+    numpy.ndarray
+        The state at ``t + dt``, a new array.
     """
     r0 = rhs(t, u)
     if u.size >= PARALLEL_MIN_SIZE and u.dtype == r0.dtype == np.float64 and u.flags.c_contiguous \
@@ -65,14 +81,36 @@ def heun(rhs, t, u, dt):
 
 
 def ssprk3(rhs, t, u, dt):
-    """Shu–Osher SSP-RK3."""
+    """Shu–Osher SSP-RK3.
+
+    Parameters
+    ----------
+    rhs, t, u, dt
+        As for :func:`heun`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``u`` advanced by ``dt`` (third order).
+    """
     u1 = u + dt * rhs(t, u)
     u2 = 0.75 * u + 0.25 * (u1 + dt * rhs(t + dt, u1))
     return u / 3.0 + 2.0 / 3.0 * (u2 + dt * rhs(t + 0.5 * dt, u2))
 
 
 def rk4(rhs, t, u, dt):
-    """Classical RK4."""
+    """Classical RK4.
+
+    Parameters
+    ----------
+    rhs, t, u, dt : callable, float, numpy.ndarray, float
+        Right-hand side, time, state and step, as for :func:`heun`.
+
+    Returns
+    -------
+    numpy.ndarray
+        The fourth-order update of ``u`` at ``t + dt``.
+    """
     k1 = rhs(t, u)
     k2 = rhs(t + 0.5 * dt, u + 0.5 * dt * k1)
     k3 = rhs(t + 0.5 * dt, u + 0.5 * dt * k2)
@@ -89,6 +127,22 @@ def strang_split(step, rhs_rest, rhs_diffusion, substeps: int):
     scene's integrator ``step``; second order in Δt like Heun itself, with a
     splitting error from the commutator of the two parts.  The returned
     function ignores the ``rhs`` it is called with.
+
+    Parameters
+    ----------
+    step : callable
+        The integrator, ``step(rhs, t, u, dt) -> u_new``.
+    rhs_rest : callable
+        ``rhs(t, u)`` of every term but the diffusion terms.
+    rhs_diffusion : callable
+        ``rhs(t, u)`` of the diffusion terms.
+    substeps : int
+        Diffusion steps in each half step.
+
+    Returns
+    -------
+    callable
+        ``split_step(rhs, t, u, dt) -> u_new``.
     """
     k = int(substeps)
 
@@ -109,14 +163,43 @@ ORDER = {"heun": 2, "ssprk3": 3, "rk4": 4}
 
 
 def time_grid(dt: float, t_end: float, snapshots: int) -> tuple[int, float, np.ndarray]:
-    """Number of steps, the step actually used (t_end / n_steps) and the snapshot steps."""
+    """Number of steps, the step actually used (t_end / n_steps) and the snapshot steps.
+
+    Parameters
+    ----------
+    dt : float
+        The requested step; the one used is at most this.
+    t_end : float
+        Final time.
+    snapshots : int
+        Snapshots wanted, the first at step 0 and the last at ``n_steps`` (at least 2).
+
+    Returns
+    -------
+    tuple of (int, float, numpy.ndarray)
+        ``n_steps``, the step ``t_end / n_steps`` and the sorted, distinct snapshot step numbers.
+    """
     n_steps = max(1, int(np.ceil(t_end / dt - 1e-9)))
     snap = np.unique(np.round(np.linspace(0, n_steps, max(2, int(snapshots)))).astype(int))
     return n_steps, t_end / n_steps, snap
 
 
 class Progress:
-    """A one-line progress bar on stderr, shown once a run has lasted ``delay`` seconds."""
+    """A one-line progress bar on stderr, shown once a run has lasted ``delay`` seconds.
+
+    Parameters
+    ----------
+    label : str
+        Text before the bar.
+    total : int
+        Step count of the whole run.
+    enabled : bool
+        False makes every call a no-op.
+    delay : float
+        Seconds before the bar first appears.
+    first : int
+        Steps already done before this run (a resumed run), left out of the time estimate.
+    """
 
     def __init__(self, label: str, total: int, enabled: bool = True, delay: float = 2.0, first: int = 0):
         self.label, self.total, self.enabled, self.delay = label, total, enabled, delay
@@ -126,6 +209,13 @@ class Progress:
         self.shown = False
 
     def __call__(self, done: int):
+        """Redraw the bar after ``done`` of ``total`` steps (at most every 0.25 s).
+
+        Parameters
+        ----------
+        done : int
+            Steps completed so far.
+        """
         if not self.enabled:
             return
         now = _time.perf_counter()
@@ -142,6 +232,7 @@ class Progress:
         self.shown = True
 
     def close(self):
+        """End the bar's line, if the bar was shown."""
         if self.shown:
             sys.stderr.write("\n")
             sys.stderr.flush()
@@ -169,6 +260,52 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     names the step, the time, the field and a smaller step to try.  A
     KeyboardInterrupt (Ctrl-C, or SIGTERM in the CLI) becomes
     :class:`~ssph_core.errors.Interrupted` carrying the snapshots stored so far.
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, u) -> du/dt``.
+    u0 : numpy.ndarray
+        The state to march from (copied).
+    step : callable
+        The integrator, ``step(rhs, t, u, dt) -> u_new``.
+    dt : float
+        The step.
+    n_steps : int
+        The last step number.
+    snapshot_steps : numpy.ndarray
+        Step numbers whose states are returned.
+    fields : tuple of str
+        Field names (first axis of the state), for the messages.
+    integrator : str
+        The integrator's name, for the messages.
+    progress : callable, optional
+        Called with the step number after every step.
+    growth_limit : float
+        Allowed growth of the RMS state over the initial scale.
+    start_step : int
+        Steps already done (``u0`` is the state after them).
+    stored : list of numpy.ndarray, optional
+        Snapshots taken before ``start_step``.
+    checkpoint : Checkpoint, optional
+        Offered the state after every step, see above.
+    scale : float, optional
+        max|u0| of the original initial state.
+    substeps : int
+        Steps per ``time.dt``.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        The states at ``snapshot_steps`` (those of ``stored`` first).
+
+    Raises
+    ------
+    StabilityError
+        At the first step whose state is non-finite or too large; ``last_state`` is the step before.
+    Interrupted
+        On KeyboardInterrupt, with ``states`` (the snapshots so far) and ``step`` (the last one's step);
+        a ``checkpoint`` first saves the last completed step.
     """
     u = np.array(u0, dtype=float)
     flat = u.size
@@ -201,6 +338,7 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
 
 def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start=0,
            checkpoint=None, last=None, substeps=1):
+    """The step loop of :func:`integrate`: appends snapshots to ``out`` and checks the growth limit."""
     t = start * dt
     for n in range(start + 1, n_steps + 1):
         previous = u               # steps return new arrays: the last accepted state stays intact

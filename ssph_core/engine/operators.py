@@ -48,18 +48,55 @@ class OperatorCache:
         self._cache: dict = {}
 
     def record(self, tag: str) -> None:
-        """Note that ``tag`` (e.g. ``"gradient"``, ``"coupling:nu"``) was built (once)."""
+        """Note that ``tag`` (e.g. ``"gradient"``, ``"coupling:nu"``) was built; each tag is kept once.
+
+        Parameters
+        ----------
+        tag : str
+        """
         if tag not in self.built:
             self.built.append(tag)
 
-    def memo(self, key, build: Callable[[], object]):
-        """``build()``, computed once per ``key`` and kept with the operators (e.g. a spectral radius)."""
+    def memo(self, key, build: Callable[[], object], tag: str | None = None):
+        """``build()``, computed once per ``key`` and kept with the operators (e.g. a spectral radius).
+
+        Parameters
+        ----------
+        key : hashable
+        build : callable
+            Called without arguments on the first request.
+        tag : str, optional
+            Recorded (:meth:`record`) when ``build`` runs.
+
+        Returns
+        -------
+        object
+            What ``build()`` returned for ``key``.
+        """
         if key not in self._cache:
             self._cache[key] = build()
+            if tag is not None:
+                self.record(tag)
         return self._cache[key]
 
     def kl_expansion(self, name: str) -> KLExpansion:
-        """The KL expansion of random field ``name`` (Eq. 29–30), solved once."""
+        """The KL (or Fourier) expansion of random field ``name`` (Eq. 29–30), solved once.
+
+        Parameters
+        ----------
+        name : str
+            A key of the scene's ``[stochastic.fields]``.
+
+        Returns
+        -------
+        KLExpansion
+            ``modes`` (N, M) are ``√λ_m ψ_m(x_n)``; ``captured`` the variance fraction kept.
+
+        Raises
+        ------
+        SceneError
+            From the expansion, naming ``stochastic.fields.<name>``.
+        """
         if name not in self.kl:
             f = self.scene.data["stochastic"]["fields"][name]
             p = self.particles
@@ -75,51 +112,63 @@ class OperatorCache:
         return self.kl[name]
 
     def field_mean_expr(self, name: str) -> Expression:
-        """The mean of random field ``name`` as an expression of the coordinates."""
-        key = ("mean_expr", name)
-        if key not in self._cache:
-            f = self.scene.data["stochastic"]["fields"][name]
-            self._cache[key] = parse(f["mean"], f"stochastic.fields.{name}.mean", self.coords)
-        return self._cache[key]
+        """The mean of random field ``name`` (as in :meth:`kl_expansion`): an :class:`Expression` of x, y, z."""
+        mean = self.scene.data["stochastic"]["fields"][name]["mean"]
+        return self.memo(("mean_expr", name), lambda: parse(mean, f"stochastic.fields.{name}.mean", self.coords))
 
     def field_mean(self, name: str) -> np.ndarray:
-        """The mean of random field ``name`` at the particles, shape (N,)."""
-        key = ("mean", name)
-        if key not in self._cache:
+        """The mean of random field ``name`` (as in :meth:`kl_expansion`) at the particles, an (N,) array."""
+        def build():
             value = np.asarray(self.field_mean_expr(name)(**self.coordinates()), float)
-            self._cache[key] = np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy()
-        return self._cache[key]
+            return np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy()
+        return self.memo(("mean", name), build)
 
     def coordinates(self) -> dict:
-        """Names an expression may use besides inputs and fields: coordinates, h, dx."""
+        """Names an expression may use besides inputs and fields: coordinates, h, dx.
+
+        Returns
+        -------
+        dict
+            ``{"x": (N, 1) array, ..., "h": float, "dx": float}``.
+        """
         out = {c: self.particles.x[:, a][:, None] for a, c in enumerate(self.coords)}
         out.update(self.discretisation_names())
         return out
 
     def discretisation_names(self) -> dict:
+        """The smoothing length ``h`` and the particle spacing ``dx`` along the first axis.
+
+        Returns
+        -------
+        dict
+        """
         p = self.particles
         return {"h": p.h, "dx": float((p.upper[0] - p.lower[0]) / self.scene.data["particles"]["n"][0])}
 
     def ghosts(self) -> GhostLayer | None:
-        """The ghost particles of the Dirichlet walls (None without walls)."""
+        """The ghost particles of the Dirichlet walls (built once).
+
+        Returns
+        -------
+        GhostLayer or None
+            None without walls.
+        """
         if not any(self.wall_axes):
             return None
-        if "ghosts" not in self._cache:
-            radius = self.kernel.support * self.particles.h
-            self._cache["ghosts"] = ghost_layer(self.particles, self.scene.data["particles"]["n"],
-                                                self.wall_axes, radius)
-            self.record("ghosts")
-        return self._cache["ghosts"]
+        radius = self.kernel.support * self.particles.h
+        return self.memo("ghosts", lambda: ghost_layer(self.particles, self.scene.data["particles"]["n"],
+                                                       self.wall_axes, radius), tag="ghosts")
 
     def pairs(self):
-        """Neighbour pairs (of real particles with real and ghost particles, where there are walls)."""
-        if "pairs" not in self._cache:
-            ghosts = self.ghosts()
-            parts = self.particles if ghosts is None else with_ghosts(self.particles, ghosts)
-            self._cache["pairs"] = sph.rows_of(sph.pairs_for(parts, self.kernel),
-                                               None if ghosts is None else self.particles.n)
-            self.record("neighbours")
-        return self._cache["pairs"]
+        """Neighbour pairs of the real particles with real and ghost particles (built once).
+
+        Returns
+        -------
+        Pairs
+        """
+        rows = None if self.ghosts() is None else self.particles.n
+        return self.memo("pairs", lambda: sph.rows_of(sph.pairs_for(self._all_particles(), self.kernel), rows),
+                         tag="neighbours")
 
     def _walled(self, full):
         """Split an operator over real + ghost particles into a :class:`WallOperator`."""
@@ -132,21 +181,36 @@ class OperatorCache:
 
     def _full_gradient(self) -> list[sp.csr_matrix]:
         """Gradient rows of the real particles over real + ghost particles."""
-        if "grad_full" not in self._cache:
-            corr = self.scene.data["particles"]["correction"]
-            self._cache["grad_full"] = sph.gradient(self._all_particles(), self.kernel, corr, self.pairs(),
-                                                    n_rows=self.particles.n)
-            self.record("gradient")
-        return self._cache["grad_full"]
+        corr = self.scene.data["particles"]["correction"]
+        return self.memo("grad_full", lambda: sph.gradient(self._all_particles(), self.kernel, corr, self.pairs(),
+                                                           n_rows=self.particles.n), tag="gradient")
 
     def gradient(self) -> list:
-        """Per-axis gradient operators (CSR, or :class:`WallOperator` with walls)."""
-        if "grad" not in self._cache:
-            self._cache["grad"] = [self._walled(g) for g in self._full_gradient()]
-        return self._cache["grad"]
+        """Per-axis SPH gradient operators (Eq. 47; corrected by Eq. 27–28 where the scene says so).
+
+        Returns
+        -------
+        list
+            CSR matrices, or :class:`~ssph_core.particles.walls.WallOperator` with walls.
+        """
+        return self.memo("grad", lambda: [self._walled(g) for g in self._full_gradient()])
 
     def derivative_matrix(self, factor):
-        """The sparse operator of a derivative factor (built on first use)."""
+        """The sparse operator of a derivative factor (built on first use).
+
+        Parameters
+        ----------
+        factor : Derivative or Laplacian
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix or WallOperator
+
+        Raises
+        ------
+        TypeError
+            For a factor that is not a derivative.
+        """
         if isinstance(factor, Derivative):
             return self.gradient()[factor.axis]
         if isinstance(factor, Laplacian):
@@ -194,7 +258,18 @@ class OperatorCache:
         return [(Derivative(factor.fields, a), op) for a, op in enumerate(self._cache[key])]
 
     def fast_operator(self, factor, scale: float = 1.0):
-        """``scale ×`` the derivative operator of a factor, wrapped for the numba SpMM kernels."""
+        """``scale ×`` the derivative operator of a factor, wrapped for the numba SpMM kernels (cached).
+
+        Parameters
+        ----------
+        factor : Derivative or Laplacian
+        scale : float
+
+        Returns
+        -------
+        SparseOperator or WallOperator
+            A wall operator's parts are each a :class:`~ssph_core.particles.spmm.SparseOperator`.
+        """
         key = ("fast", factor, float(scale))
         if key not in self._cache:
             mat = self.derivative_matrix(factor)

@@ -130,14 +130,11 @@ class FieldPlan:
 
 @dataclass(frozen=True)
 class SingleTerm:
-    """A field whose right-hand side is one ``D u`` (``coupling`` None) or ``a · D u``.
+    """A field whose right-hand side is one ``D u`` or ``a · D u``, evaluated by one kernel call.
 
-    Attributes
-    ----------
-    field : int
-        The differentiated field's index.
-    operator : SparseOperator
-    coupling : None, RandomCoupling or FieldCoupling
+    ``field`` is the differentiated field's index, ``operator`` its SPH
+    derivative and ``coupling`` the coefficient's Galerkin coupling (a
+    RandomCoupling or FieldCoupling; None for a plain ``D u``).
     """
 
     field: int

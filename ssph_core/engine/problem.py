@@ -141,20 +141,53 @@ class Problem:
 
     @property
     def built(self) -> list[str]:
-        """What the operator cache and the algebras built so far, in order (a copy)."""
+        """What the operator cache and the algebras built so far, in order.
+
+        Returns
+        -------
+        list of str
+            A copy (e.g. ``["gradient", "coupling:c"]``).
+        """
         return list(self.operators.built)
 
     def dims_of(self, names) -> tuple:
-        """Germ indices that a set of names (inputs, fields) depends on."""
+        """Germ indices that a set of names (inputs, fields) depends on.
+
+        Parameters
+        ----------
+        names : iterable of str
+
+        Returns
+        -------
+        tuple of int
+            Sorted.
+        """
         return tuple(sorted({d for n in names for d in self.germ_dims.get(n, ())}))
 
     def evaluate(self, expr: Expression, xi: np.ndarray, dims, x: np.ndarray | None = None,
                  t: float | None = None) -> np.ndarray:
-        """Evaluate an expression at germ samples ``xi`` (Q, len(dims)) → (N, Q).
+        """Evaluate an expression at germ samples.
 
-        ``x`` (K, d): other points than the particles (then the result is
-        (K, Q); random fields are known at the particles only); ``t``: the
-        time, for boundary data and forcing.
+        Parameters
+        ----------
+        expr : Expression
+        xi : ndarray, shape (Q, len(dims))
+            Samples (or nodes) of the germs ``dims``.
+        dims : sequence of int
+            Which germs the columns of ``xi`` are.
+        x : ndarray, shape (K, d), optional
+            Other points than the particles (random fields are known at the particles only).
+        t : float, optional
+            The time, for boundary data and forcing.
+
+        Returns
+        -------
+        ndarray, shape (N, Q), or (K, Q) with ``x``
+
+        Raises
+        ------
+        SceneError
+            For a random field asked for away from the particles.
         """
         col = {d: c for c, d in enumerate(dims)}
         values = self.operators.coordinates() if expr.names & (set(self.coords) | set(DISCRETISATION)) else {}
@@ -201,18 +234,39 @@ class Problem:
         return RandomCoefficient(pname, expr, self.dims_of(names))
 
     def needs_product(self) -> bool:
-        """Whether any term multiplies two field factors (needs the triple tensor)."""
+        """Whether any term multiplies two field factors (needs the triple tensor).
+
+        Returns
+        -------
+        bool
+        """
         return any(sum(len(f.fields) for f in t.factors) >= 2 for terms in self.terms.values() for t in terms)
 
     def basis(self, order: int | None = None) -> PolynomialBasis:
-        """The PC basis at ``order`` (default: the scene's), capped per germ."""
+        """The PC basis at ``order`` (default: the scene's), total degree capped per germ (Eq. 11).
+
+        Parameters
+        ----------
+        order : int, optional
+
+        Returns
+        -------
+        PolynomialBasis
+            Cached per order.
+        """
         order = self.scene.data["stochastic"]["order"] if order is None else int(order)
         caps = [min(c, order) for c in self.caps]
         return self.operators.memo(("basis", order),
                                    lambda: PolynomialBasis(self.germs, multi_indices(len(self.germs), order, caps)))
 
     def describe(self) -> dict:
-        """What the scene resolved to, for metadata."""
+        """What the scene resolved to, for metadata.
+
+        Returns
+        -------
+        dict
+            Particles, h, germs and their families, unused inputs, KL modes and captured energy, what was built.
+        """
         return {
             "particles": self.particles.n,
             "h": self.particles.h,

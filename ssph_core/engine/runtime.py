@@ -21,7 +21,19 @@ _done = False
 
 
 def keep_large_allocations(limit: int = 256 * 2**20) -> bool:
-    """Ask glibc to keep freed blocks up to ``limit`` bytes; returns whether it applied."""
+    """Ask glibc to keep freed blocks up to ``limit`` bytes; returns whether it applied.
+
+    Parameters
+    ----------
+    limit : int
+        The mmap threshold in bytes; the trim threshold becomes twice that.
+
+    Returns
+    -------
+    bool
+        True once applied (later calls return True at once); False under ``SSPH_NO_MALLOPT``,
+        without glibc's ``mallopt``, or where it refuses.
+    """
     global _done
     if _done:
         return True

@@ -3,10 +3,11 @@
 The semi-discrete system ``dU/dt = R(U)`` is linearised at the initial state:
 ``J v ≈ (R(U0 + ε v) − R(U0)) / ε`` (exact for linear terms).  Its
 largest-magnitude, largest-imaginary and largest-real eigenvalues λ_k
-(ARPACK; all of them for small systems) carry what limits the step: the advective speeds (for a random speed, the Gauss nodes of the
-coupling matrix times the SPH derivative's spectrum — they grow with the
-order), the viscous limit (the Laplacian times the viscosity coupling) and,
-for nonlinear terms, the Jacobian of the products.
+(ARPACK; all of them for small systems) carry what limits the step: the
+advective speeds (for a random speed, the Gauss nodes of the coupling
+matrix times the SPH derivative's spectrum — they grow with the order),
+the viscous limit (the Laplacian times the viscosity coupling) and, for
+nonlinear terms, the Jacobian of the products.
 
 An integrator is judged by its amplification ``R(z)`` on ``u' = λu``
 (measured by calling its step function, so plugin integrators work too).  A
@@ -26,13 +27,43 @@ from .rhs import build_rhs, warm_up
 
 
 def amplification(step, z: np.ndarray) -> np.ndarray:
-    """``R(z)``: one step of size 1 of the integrator on ``u' = z u`` from u = 1."""
+    """``R(z)``: one step of size 1 of the integrator on ``u' = z u`` from u = 1.
+
+    Parameters
+    ----------
+    step : callable
+        The integrator, ``step(rhs, t, u, dt) -> u_new``.
+    z : array_like
+        Complex values ``λ dt``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``R(z)``, complex, of the shape of ``z``.
+    """
     z = np.asarray(z, complex)
     return step(lambda t, u: z * u, 0.0, np.ones_like(z), 1.0)
 
 
 def jacobian_spectrum(rhs, u0: np.ndarray, k: int = 8, seed: int = 0) -> np.ndarray:
-    """Largest-magnitude eigenvalues of the Jacobian of ``rhs`` at ``u0`` (finite differences)."""
+    """Largest-magnitude eigenvalues of the Jacobian of ``rhs`` at ``u0`` (finite differences).
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, u) -> du/dt``.
+    u0 : numpy.ndarray
+        The state to linearise at.
+    k : int
+        Eigenvalues per ARPACK search (largest magnitude, imaginary part and real part).
+    seed : int
+        Seed of ARPACK's start vector.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex eigenvalues: all of them for up to 400 unknowns, else those ARPACK found.
+    """
     shape, n = u0.shape, u0.size
     r0 = rhs(0.0, u0)
     scale = max(1.0, float(np.abs(u0).max()))
@@ -70,6 +101,22 @@ def max_stable_dt(eigenvalues: np.ndarray, step, t_end: float, growth: float = 1
     taken.  0 means that even tiny steps fail, i.e. the linearised problem
     itself grows more than ``growth``× over the run (``Re λ · t_end >
     log growth``: a steepening inviscid profile).
+
+    Parameters
+    ----------
+    eigenvalues : array_like
+        The λ_k, complex.
+    step : callable
+        The integrator.
+    t_end : float
+        Length of the run.
+    growth : float
+        Allowed amplification over the run.
+
+    Returns
+    -------
+    float
+        The largest stable step, at most ``t_end`` (also without eigenvalues); 0 if none.
     """
     lam = np.asarray(eigenvalues, complex)
     if lam.size == 0 or np.abs(lam).max() == 0:
@@ -97,7 +144,25 @@ def max_stable_dt(eigenvalues: np.ndarray, step, t_end: float, growth: float = 1
 
 
 def estimate(problem, algebra, u0: np.ndarray, growth: float = 10.0) -> dict:
-    """Stability figures for a problem, an algebra and its initial state."""
+    """Stability figures for a problem, an algebra and its initial state.
+
+    Parameters
+    ----------
+    problem : Problem
+        Supplies the scene's integrator and ``time`` table.
+    algebra : Algebra
+        Galerkin or sample algebra of the state.
+    u0 : numpy.ndarray
+        The initial state, where the right-hand side is linearised.
+    growth : float
+        Allowed growth of the fastest mode over the run.
+
+    Returns
+    -------
+    dict
+        ``integrator``, ``dt_max`` (see :func:`max_stable_dt`), ``growth_allowed``,
+        ``largest_eigenvalue`` ([re, im]), ``max_real_part`` and ``eigenvalues_computed``.
+    """
     tim = problem.scene.data["time"]
     rhs = build_rhs(problem, algebra)
     lam = jacobian_spectrum(rhs, u0)
@@ -110,7 +175,20 @@ def estimate(problem, algebra, u0: np.ndarray, growth: float = 10.0) -> dict:
 
 
 def coupling_speeds(problem, basis) -> dict:
-    """Largest |eigenvalue| of each random coefficient's Galerkin matrix (e.g. the Gauss nodes of c)."""
+    """Largest |eigenvalue| of each random coefficient's Galerkin matrix (e.g. the Gauss nodes of c).
+
+    Parameters
+    ----------
+    problem : Problem
+        Whose random coefficients are coupled.
+    basis : Basis
+        The PC basis of the Galerkin matrices.
+
+    Returns
+    -------
+    dict
+        Coefficient name to ``{"min": float, "max": float}``, the extreme eigenvalues.
+    """
     out = {}
     for name, c in problem.coefficients.items():
         if isinstance(c, RandomCoefficient):
@@ -121,7 +199,24 @@ def coupling_speeds(problem, basis) -> dict:
 
 
 def stability_report(scene) -> dict:
-    """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum."""
+    """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum.
+
+    Parameters
+    ----------
+    scene : Scene
+        A loaded scene, at its own ``stochastic.order``.
+
+    Returns
+    -------
+    dict
+        The :func:`estimate` figures plus ``scene``, ``dt_scene``, ``basis_size``,
+        ``coupling_speeds`` and ``stable_at_scene_dt`` (None for ``time.dt = "auto"``).
+
+    Raises
+    ------
+    SceneError
+        When the scene's problem cannot be built, or a positive parameter is not positive definite.
+    """
     from .algebra import GalerkinAlgebra
     from .problem import Problem
     problem = Problem(scene)
@@ -137,7 +232,18 @@ def stability_report(scene) -> dict:
 
 
 def laplacian_radius(problem) -> float:
-    """Spectral radius of the scene's SPH Laplacian (ARPACK, cached on the problem)."""
+    """Spectral radius of the scene's SPH Laplacian (ARPACK, cached on the problem).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its operator cache keeps the result.
+
+    Returns
+    -------
+    float
+        ``ρ(L)``, the largest |eigenvalue| of the Laplacian of the first field.
+    """
     return problem.operators.memo("laplacian_radius", lambda: _laplacian_radius(problem.operators,
                                                                                 problem.fields[:1]))
 
@@ -172,6 +278,19 @@ def diffusion_limit(problem, algebra) -> dict | None:
     a_max the largest eigenvalue of ``E[a Φ_i Φ_j]`` over the particles (for
     samples: the largest value), so the integrator must be stable at
     ``z = −ρ(L) a_max dt`` (Heun: ``dt ≤ 2 / (ρ a_max)``).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its terms say which are diffusion terms.
+    algebra : Algebra
+        Bounds the coefficients (``coefficient_bound``).
+
+    Returns
+    -------
+    dict or None
+        ``dt_max``, ``rate`` (ρ(L) a_max), ``laplacian_radius`` and ``largest_diffusivity``;
+        None without diffusion terms.
     """
     rates = []
     for f, terms in problem.terms.items():

@@ -16,10 +16,12 @@ def try_exact(scene):
     Parameters
     ----------
     scene : Scene
+        The scene.
 
     Returns
     -------
     Solution or None
+        The exact mean and std at t_end, or None where :func:`exact` raises an SSPHError.
     """
     try:
         return exact(scene, last_only=True)
@@ -88,8 +90,34 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
 
 
 def monte_carlo_reference(scene, samples: int, seed: int = 0, executor=None):
-    """An independent Monte Carlo run of the scene's own discretisation (seed ``REFERENCE_SEED + seed``)
-    and its label: the ``compare.reference = "monte-carlo"`` of ``ssph compare`` and ``ssph report``."""
+    """An independent Monte Carlo run of the scene's own discretisation, and its label.
+
+    Seed ``REFERENCE_SEED + seed``: the ``compare.reference = "monte-carlo"`` of
+    ``ssph compare`` and ``ssph report``.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        The scene.
+    samples : int
+        Number of samples.
+    seed : int
+        Offset added to ``REFERENCE_SEED``.
+    executor : concurrent.futures.Executor, optional
+        Passed to :func:`monte_carlo` for its batches.
+
+    Returns
+    -------
+    ref : Solution
+        The Monte Carlo run.
+    label : str
+        Samples and seed, for the report.
+
+    Raises
+    ------
+    SSPHError
+        Whatever :func:`monte_carlo` raises (SceneError, StabilityError, Interrupted included).
+    """
     ref = monte_carlo(scene, samples=samples, seed=REFERENCE_SEED + seed, executor=executor)
     return ref, f"monte-carlo ({samples} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
 
@@ -118,6 +146,37 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     worse than Monte Carlo's.  Solve times of S-SPH runs under
     ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
     the Monte Carlo and collocation runs are timed once.
+
+    Parameters
+    ----------
+    scene : Scene
+        A loaded scene.
+    samples : int
+        Samples of the Monte Carlo run that is compared (and timed).
+    seed : int
+        Its seed; a Monte Carlo reference uses ``REFERENCE_SEED + seed``.
+    orders : iterable of int, optional
+        S-SPH orders swept; default 1 to ``stochastic.order``.
+    reference : str, optional
+        ``"exact"`` or ``"monte-carlo"``; default ``compare.reference``.
+    reference_samples : int, optional
+        Samples of a Monte Carlo reference; default ``compare.reference_samples``.
+    workers : int
+        Processes that run a Monte Carlo reference.
+
+    Returns
+    -------
+    dict
+        ``scene``, ``reference`` (its label), ``samples``, ``seed``, ``kl``; one entry each for
+        ``ssph``, ``monte_carlo`` and ``collocation`` (method, solve_s, total_s, error_mean,
+        error_std where measured), the S-SPH ``orders``, ``ratio_mc_over_ssph`` and
+        ``ssph_vs_mc``; ``reference_band``, ``exact_errors`` and ``matched`` where they apply.
+
+    Raises
+    ------
+    SSPHError
+        For ``workers < 1``, an unknown ``reference``, ``reference_samples`` or ``workers`` with
+        an exact reference, or fewer than 2 reference samples; and whatever the solvers raise.
     """
     q = scene.data["stochastic"]["order"]
     kind, ref, label, ref_band = _reference(scene, samples, seed, reference, reference_samples, workers)

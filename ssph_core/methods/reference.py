@@ -29,6 +29,34 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     SSPHError when the operator has no exact solution for the scene, or a KL
     field is a coefficient.  ``times`` overrides the scene's snapshot times;
     ``last_only`` computes the final one only.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        The scene; its operator's ``exact`` (or the scene's own ``[exact]`` table) gives the solution.
+    points : int
+        At most this many Gauss points per germ without a degree cap (and at most the operator's
+        ``exact_points``).
+    budget : int
+        Total number of tensor quadrature nodes aimed at.
+    last_only : bool
+        Only the last of the times.
+    times : array_like, optional
+        Times to evaluate at, instead of the scene's snapshot times.
+
+    Returns
+    -------
+    Solution
+        ``mean`` and ``std`` (n_t, N, F) at those times, without ``coeffs``;
+        ``meta`` names the method (``"exact"``) and the ``quadrature_points``.
+
+    Raises
+    ------
+    SSPHError
+        No exact solution for the scene; a KL field as a coefficient; more quadrature nodes
+        than the operator's ``exact_max_nodes``; an ``[exact]`` table that misses a field.
+    SceneError
+        An unknown or invalid scene.
     """
     keep_large_allocations()
     scene = as_scene(scene)
@@ -116,6 +144,7 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
 
 
 def _snapshot_times(scene: Scene, times, last_only: bool) -> np.ndarray:
+    """The given ``times``, else the scene's snapshot times (only the last with ``last_only``)."""
     tim = scene.data["time"]
     if times is not None:
         times = np.asarray(times, float)
@@ -165,19 +194,62 @@ def _reference_rule(problem: Problem, points: int, budget: int):
 
 
 def relative_l2(a: np.ndarray, b: np.ndarray) -> float:
-    """``‖a − b‖₂ / ‖b‖₂`` over all particles (and fields)."""
+    """``‖a − b‖₂ / ‖b‖₂`` over all particles (and fields).
+
+    Parameters
+    ----------
+    a : numpy.ndarray
+        The approximation.
+    b : numpy.ndarray
+        The reference, of the same shape.
+
+    Returns
+    -------
+    float
+        The relative error; the absolute ``‖a − b‖₂`` where ``‖b‖₂ = 0``.
+    """
     den = float(np.linalg.norm(b))
     return float(np.linalg.norm(a - b)) / (den if den > 0 else 1.0)
 
 
 def errors(sol: Solution, ref: Solution, index: int = -1) -> dict:
-    """Relative L2 errors of mean and std at snapshot ``index`` (default: the last)."""
+    """Relative L2 errors of mean and std at snapshot ``index`` (default: the last).
+
+    Parameters
+    ----------
+    sol : Solution
+        The run judged.
+    ref : Solution
+        The reference, on the same particles and fields.
+    index : int
+        Snapshot of both (their ``t`` axis).
+
+    Returns
+    -------
+    dict
+        ``{"mean": float, "std": float}``, each from :func:`relative_l2`.
+    """
     return {"mean": relative_l2(sol.mean[index], ref.mean[index]),
             "std": relative_l2(sol.std[index], ref.std[index])}
 
 
 def mc_band(mc: Solution, ref: Solution | None = None, index: int = -1) -> dict:
-    """The Monte Carlo standard-error band, relative: ``‖se‖₂ / ‖statistic‖₂``."""
+    """The Monte Carlo standard-error band, relative: ``‖se‖₂ / ‖statistic‖₂``.
+
+    Parameters
+    ----------
+    mc : Solution
+        A Monte Carlo run (with ``mean_se`` and ``std_se``).
+    ref : Solution, optional
+        Whose mean and std normalise the band; default ``mc``'s own.
+    index : int
+        The snapshot.
+
+    Returns
+    -------
+    dict
+        ``{"mean": float, "std": float}``: the band of each statistic.
+    """
     base = ref if ref is not None else mc
     return {"mean": float(np.linalg.norm(mc.mean_se[index]) / max(np.linalg.norm(base.mean[index]), 1e-300)),
             "std": float(np.linalg.norm(mc.std_se[index]) / max(np.linalg.norm(base.std[index]), 1e-300))}

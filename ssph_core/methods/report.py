@@ -35,6 +35,21 @@ QUICK = {"orders": (1, 2, 3), "samples": (10, 100), "seeds": (0, 1), "levels": (
 
 @dataclass
 class Row:
+    """One run of a sweep: its errors against the reference and its timings.
+
+    Parameters
+    ----------
+    scene, method, setting : str
+        Scene name, method (``"s-sph"``, ``"collocation"``, ``"monte-carlo"``) and its setting,
+        e.g. ``"order 2"`` or ``"200 samples, seed 1"``.
+    error_mean, error_std : float
+        Relative L2 errors of mean and std at t_end.
+    setup_s, compile_s, solve_s, total_s : float
+        The run's wall times in seconds.
+    extra : dict
+        Anything else to keep with the row.
+    """
+
     scene: str
     method: str
     setting: str
@@ -48,6 +63,7 @@ class Row:
 
 
 def _row(scene, method, setting, sol, ref) -> Row:
+    """The :class:`Row` of one run ``sol`` measured against ``ref``."""
     e = errors(sol, ref)
     t = sol.timings
     return Row(scene, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
@@ -55,7 +71,33 @@ def _row(scene, method, setting, sol, ref) -> Row:
 
 
 def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, executor=None) -> tuple[list[Row], str]:
-    """Run the sweep for one scene; returns its rows and the name of the reference used."""
+    """Run the sweep for one scene; returns its rows and the name of the reference used.
+
+    Parameters
+    ----------
+    name_or_scene : str or Path or Scene
+        A scene name or file (loaded with ``overrides``), or a loaded scene.
+    quick : bool
+        Sweep the ``QUICK`` plan instead of ``FULL``.
+    overrides : dict, optional
+        Dotted scene keys and values applied when loading by name.
+    executor : concurrent.futures.Executor, optional
+        Runs the Monte Carlo batches (the sweep's and a Monte Carlo reference's).
+
+    Returns
+    -------
+    rows : list of Row
+        One per run: S-SPH orders, collocation levels, Monte Carlo sample counts × seeds.
+    reference : str
+        The reference the errors were measured against.
+
+    Raises
+    ------
+    SceneError
+        An unknown scene name or a bad scene file or override.
+    SSPHError
+        What the solvers raise on purpose (StabilityError, Interrupted, memory).
+    """
     plan = QUICK if quick else FULL
     scene = load_scene(name_or_scene, overrides) if not hasattr(name_or_scene, "data") else name_or_scene
     runs = {}
@@ -83,7 +125,20 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
 
 
 def matched_speedups(rows: list[Row]) -> list[dict]:
-    """For each MC sample count: the cheapest S-SPH / collocation run at least as accurate, and the ratio."""
+    """For each MC sample count: the cheapest S-SPH / collocation run at least as accurate, and the ratio.
+
+    Parameters
+    ----------
+    rows : list of Row
+        One scene's sweep.
+
+    Returns
+    -------
+    list of dict
+        Per sample count: ``samples``, the medians ``mc_error_mean``, ``mc_error_std`` and
+        ``mc_solve_s``, and under ``"s-sph"`` and ``"collocation"`` the match
+        ``{"setting", "solve_s", "speedup"}``, or None where no run is as accurate.
+    """
     out = []
     mc = {}
     for r in rows:
@@ -107,7 +162,20 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
 
 
 def write(out: Path, results: dict) -> list[Path]:
-    """Write report.csv, report.md and (with matplotlib) error_vs_time.png."""
+    """Write report.csv, report.md and (with matplotlib) error_vs_time.png.
+
+    Parameters
+    ----------
+    out : Path
+        The folder; created if missing.
+    results : dict
+        Scene name to ``(rows, reference)`` as :func:`sweep` returns them.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     out.mkdir(parents=True, exist_ok=True)
     written = []
     with open(out / "report.csv", "w", newline="") as f:
@@ -147,6 +215,7 @@ def write(out: Path, results: dict) -> list[Path]:
 
 
 def _plot(path: Path, results: dict) -> Path | None:
+    """Plot error against solve time to ``path``; None without matplotlib."""
     try:
         import matplotlib
         matplotlib.use("Agg")

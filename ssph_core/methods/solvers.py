@@ -29,6 +29,7 @@ from ..stochastic.basis import tensor_grid
 
 
 def _versions() -> dict:
+    """Versions of ssph, its numerical dependencies, Python and the platform (for ``meta``)."""
     import chaospy
     import numba
     import scipy
@@ -39,6 +40,7 @@ def _versions() -> dict:
 
 
 def _meta(problem: Problem, run: RunState, method: str, **extra) -> dict:
+    """The ``meta`` every method's Solution carries: method, scene, problem, versions, stability."""
     out = {"method": method, "scene": problem.scene.data, "scene_source": problem.scene.source,
            "problem": problem.describe(), "versions": _versions(), **extra}
     if run.stability is not None:
@@ -50,9 +52,48 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
           checkpoint_every: float = 30.0, checkpoint_steps: int | None = None, resume: bool = False) -> Solution:
     """Intrusive S-SPH of a scene (name, path or :class:`Scene`) at ``order``.
 
+    The Galerkin-coupled coefficient ODEs (Eq. 23) are marched by the scene's
+    integrator (Heun = Alg. 3 by default); mean and variance follow from the coefficients.
     ``checkpoint_dir``: write ``checkpoint.npz`` there during the run, every
     ``checkpoint_every`` seconds (or every ``checkpoint_steps`` steps); with
     ``resume``, continue from it.  The result equals an uninterrupted run's.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        A built-in scene name, a scene file or a loaded scene.
+    order : int, optional
+        Total degree of the PC basis; default ``stochastic.order``.
+    progress : bool
+        Show a progress bar on stderr.
+    checkpoint_dir : str or Path, optional
+        Folder of ``checkpoint.npz``; None writes no checkpoint.
+    checkpoint_every : float
+        Seconds of wall time between checkpoints.
+    checkpoint_steps : int, optional
+        Write every this many steps instead of by wall time.
+    resume : bool
+        Continue from the checkpoint in ``checkpoint_dir`` where there is one.
+
+    Returns
+    -------
+    Solution
+        ``mean`` and ``std`` (n_t, N, F) and the PC ``coeffs`` (n_t, N, F, P) at the
+        snapshot times ``t``; ``timings`` (setup_s, compile_s, stability_s, solve_s,
+        total_s); ``meta`` with the order, ``basis_size``, ``multi_indices``, ``dt``,
+        ``time_stepping`` and ``checkpoints_written``.
+
+    Raises
+    ------
+    SceneError
+        For an unknown or invalid scene, or a positive parameter whose Galerkin matrix is not positive definite.
+    SSPHError
+        When the state would not fit in memory; for ``resume`` without ``checkpoint_dir``,
+        or with a checkpoint that is unreadable or belongs to another run.
+    StabilityError
+        When ``time.dt = "auto"`` finds no stable step, or the march blows up.
+    Interrupted
+        On Ctrl-C or SIGTERM; its ``partial`` is the Solution of the completed snapshots, if any.
     """
     t_start = time.perf_counter()
     keep_large_allocations()
@@ -127,6 +168,39 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     result is bit-identical for any number of workers.
     Returns mean, std (unbiased) and their standard errors
     ``se(mean) = s/√n`` and ``se(std) ≈ √((m4 − s⁴)/n) / (2s)``.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        As for :func:`solve`.
+    samples : int
+        Number of draws (at least 2).
+    seed : int
+        Seed of the generator the germ samples come from.
+    batch : int
+        Samples marched together as one state.
+    progress : bool
+        Show a progress bar for each batch run in this process.
+    executor : concurrent.futures.Executor, optional
+        Runs the batches after the first; None runs them here.
+
+    Returns
+    -------
+    Solution
+        ``mean``, ``std`` and their standard errors ``mean_se``, ``std_se`` (n_t, N, F);
+        no ``coeffs``.  ``meta`` holds samples, seed, batch, workers, dt and time_stepping.
+
+    Raises
+    ------
+    SSPHError
+        For ``samples < 2``, or a batch that would not fit in memory.
+    SceneError
+        For a bad scene, or a positive parameter that is not positive in some sample.
+    StabilityError
+        When no automatic step is stable, or a batch blows up.
+    Interrupted
+        On Ctrl-C or SIGTERM, also while waiting for workers; once the completed batches
+        hold 2 samples or more, ``partial`` is the Solution of their statistics.
     """
     t_start = time.perf_counter()
     keep_large_allocations()
@@ -219,6 +293,7 @@ def _sample_batch(problem: Problem, run: RunState, xi: np.ndarray, progress: boo
 
 
 def _power_sums(arr: np.ndarray, shift: np.ndarray) -> list[np.ndarray]:
+    """Sums over the samples (last axis) of the first four powers of ``arr − shift``."""
     d = arr - shift
     d2 = d * d
     return [p.sum(axis=-1) for p in (d, d2, d2 * d, d2 * d2)]
@@ -283,6 +358,22 @@ def collocation_nodes(problem: Problem, level: int, sparse: bool = False):
 
     Tensor grid with ``min(level, cap_d) + 1`` points per germ, or a Smolyak
     sparse grid of the same Gauss rules (chaospy) when ``sparse``.
+
+    Parameters
+    ----------
+    problem : Problem
+        Supplies the germs and their degree caps.
+    level : int
+        Quadrature level.
+    sparse : bool
+        Smolyak sparse grid instead of the tensor grid.
+
+    Returns
+    -------
+    nodes : numpy.ndarray
+        (Q, p) germ values; one empty node without germs.
+    weights : numpy.ndarray
+        (Q,) quadrature weights.
     """
     if not problem.germs:
         return np.zeros((1, 0)), np.ones(1)
@@ -303,6 +394,38 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     moments ``Σ_q w_q u_q`` and ``(Σ_q w_q u_q² − mean²)^½``; ``coeffs`` is the
     pseudo-spectral projection onto the same PC basis as :func:`solve`,
     ``û_l = Σ_q w_q u(ξ_q) Φ_l(ξ_q)``.
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        As for :func:`solve`.
+    level : int, optional
+        Quadrature level (see :func:`collocation_nodes`); default ``order``, else ``stochastic.order``.
+    order : int, optional
+        Total degree of the basis ``coeffs`` is projected onto; default ``stochastic.order``.
+    sparse : bool
+        Use a Smolyak sparse grid instead of the tensor grid.
+    batch : int
+        Nodes marched together as one state.
+    progress : bool
+        Progress bar of each batch.
+
+    Returns
+    -------
+    Solution
+        The quadrature ``mean`` and ``std`` (n_t, N, F) and the projection ``coeffs``
+        (n_t, N, F, P); ``meta`` lists level, nodes, sparse, basis_size and dt.
+
+    Raises
+    ------
+    SceneError
+        An unknown or invalid scene.
+    SSPHError
+        The runs would need more memory than is available.
+    StabilityError
+        No stable automatic step, or a blow-up at some node.
+    Interrupted
+        Ctrl-C or SIGTERM during a batch (no partial result).
     """
     t_start = time.perf_counter()
     keep_large_allocations()

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from ssph_core.contract import hookspecs
 
-DOC = (Path(__file__).parents[1] / "docs" / "plugins.md").read_text()
+DOC = (Path(__file__).parents[2] / "docs" / "plugins.md").read_text()
 
 
 def specs():
