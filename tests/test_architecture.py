@@ -182,3 +182,21 @@ def test_the_tests_mirror_the_package():
     folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and not p.name.startswith((".", "_"))}
     assert folders <= layers, f"test folders that mirror no subpackage: {sorted(folders - layers)}"
     assert not list((ROOT / "tests").glob("*/__init__.py")), "test folders are not packages (unique file names)"
+
+
+def test_every_public_function_and_class_has_a_docstring():
+    missing = []
+    for name, path in MODULES.items():
+        if not name.startswith("ssph_core"):
+            continue
+        tree = ast.parse(path.read_text())
+        stack = [(tree, "")]
+        while stack:
+            node, prefix = stack.pop()
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, (ast.FunctionDef, ast.ClassDef)) and not child.name.startswith("_"):
+                    if not ast.get_docstring(child):
+                        missing.append(f"{name}:{child.lineno} {prefix}{child.name}")
+                    if isinstance(child, ast.ClassDef):
+                        stack.append((child, f"{child.name}."))
+    assert not missing, "\n".join(missing)

@@ -40,8 +40,7 @@ def _kl_lines(sol) -> list[str]:
 
 
 def cmd_list(args) -> int:
-    """``ssph list``: print every registered operator, basis, kernel, integrator and scene with its origin.
-    """
+    """``ssph list``: print every registered operator, basis, kernel, integrator and scene with its origin."""
     from ..contract.registry import registry
     reg = registry()
     for kind in reg.KINDS:
@@ -137,8 +136,7 @@ def _shutdown(pool) -> None:
 
 
 def cmd_mc(args) -> int:
-    """``ssph mc SCENE``: a Monte Carlo run, locally or on a dask cluster.
-    """
+    """``ssph mc SCENE``: a Monte Carlo run, locally or on a dask cluster."""
     from ..methods.solvers import monte_carlo
     scene = _load(args)
     pool = _executor(args.workers, args.scheduler)
@@ -160,8 +158,7 @@ def cmd_mc(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo and collocation.
-    """
+    """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo and collocation."""
     from ..methods.compare import compare
     scene = _load(args)
     out = compare(scene, args.samples, args.seed, reference=args.reference,
@@ -197,8 +194,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_stability(args) -> int:
-    """``ssph stability SCENE``: the predicted largest stable dt against the scene's.
-    """
+    """``ssph stability SCENE``: the predicted largest stable dt against the scene's."""
     from ..engine.stability import stability_report
     scene = _load(args)
     r = stability_report(scene)
@@ -220,8 +216,7 @@ def cmd_stability(args) -> int:
 
 
 def cmd_report(args) -> int:
-    """``ssph report SCENE...``: the error-against-time sweep of every scene, written to ``args.out``.
-    """
+    """``ssph report SCENE...``: the error-against-time sweep of every scene, written to ``args.out``."""
     from pathlib import Path
     from ..methods.report import sweep, write
     pool = _executor(args.workers, args.scheduler)
@@ -254,8 +249,7 @@ def _load_run(path: str):
 
 
 def cmd_plot(args) -> int:
-    """``ssph plot RUN_DIR``: PNG plots of a saved run (see :func:`~ssph_core.output.plotting.plot_solution`).
-    """
+    """``ssph plot RUN_DIR``: PNG plots of a saved run (see :func:`~ssph_core.output.plotting.plot_solution`)."""
     from pathlib import Path
     from ..output.plotting import plot_solution
     sol = _load_run(args.run_dir)
@@ -267,8 +261,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_export(args) -> int:
-    """``ssph export RUN_DIR``: legacy VTK files and a ``.vtk.series`` for ParaView.
-    """
+    """``ssph export RUN_DIR``: legacy VTK files and a ``.vtk.series`` for ParaView."""
     from pathlib import Path
     from ..output.vtk import export_vtk
     sol = _load_run(args.run_dir)
@@ -279,15 +272,13 @@ def cmd_export(args) -> int:
 
 
 def cmd_extreme(args) -> int:
-    """``ssph extreme``: the extreme-case suite (see :mod:`ssph_core.cli.extreme`).
-    """
+    """``ssph extreme``: the extreme-case suite (see :mod:`ssph_core.cli.extreme`)."""
     from .extreme import main as extreme
     return extreme(bisect=not args.no_bisect)
 
 
 def cmd_bench(args) -> int:
-    """``ssph bench``: kernel throughput next to numpy's dgemm rate.
-    """
+    """``ssph bench``: kernel throughput next to numpy's dgemm rate."""
     from .bench import main as bench
     return bench()
 

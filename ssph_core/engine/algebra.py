@@ -182,8 +182,7 @@ class Algebra(Protocol):
         """
 
     def prepare_kernels(self) -> None:
-        """Choose and compile the kernels this algebra will call (before a run's timer starts).
-        """
+        """Choose and compile the kernels this algebra will call (before a run's timer starts)."""
 
 
 class _BoundaryAndForcing:
@@ -192,7 +191,10 @@ class _BoundaryAndForcing:
     problem: Problem
 
     def boundary(self, field: str, t: float):
-        """The ghosts' data terms ``Σ_s coef_s ĝ(P_s m)`` (:mod:`ssph_core.particles.walls`, Eq. 26); None if g = 0."""
+        """The ghosts' data terms ``Σ_s coef_s ĝ(P_s m)`` (:mod:`ssph_core.particles.walls`, Eq. 26).
+
+        None where the field's wall data is zero (see :meth:`Algebra.boundary`).
+        """
         expr = self.problem.boundary_exprs.get(field)
         if expr is None:
             return None
@@ -315,23 +317,19 @@ class GalerkinAlgebra(_BoundaryAndForcing):
         return low
 
     def product(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        """Galerkin product through the triple tensor (see :meth:`Algebra.product`).
-        """
+        """Galerkin product through the triple tensor (see :meth:`Algebra.product`)."""
         return self.triple(X, Y)
 
     def product_sum(self, pairs, scales, out=None) -> np.ndarray:
-        """``Σ_q scales[q] · Galerkin(X_q Y_q)`` in one pass of the triple-product kernel (see :meth:`Algebra.product_sum`).
-        """
+        """``Σ_q scales[q] · Galerkin(X_q Y_q)`` in one triple-product kernel pass (:meth:`Algebra.product_sum`)."""
         return self.triple.sum(pairs, scales, out=out)
 
     def product_sums(self, xs, ys, scales, outs) -> list:
-        """Several outputs sharing their left operands in one kernel pass (see :meth:`Algebra.product_sums`).
-        """
+        """Several outputs sharing their left operands in one kernel pass (see :meth:`Algebra.product_sums`)."""
         return self.triple.sums(xs, ys, scales, outs)
 
     def one(self) -> np.ndarray:
-        """The constant 1: coefficient 1 on Φ_0 (see :meth:`Algebra.one`).
-        """
+        """The constant 1: coefficient 1 on Φ_0 (see :meth:`Algebra.one`)."""
         out = np.zeros((self.problem.particles.n, self.columns))
         out[:, 0] = 1.0
         return out
@@ -440,8 +438,7 @@ class SampleAlgebra(_BoundaryAndForcing):
         self._fns = {}
 
     def coefficient_bound(self, name: str) -> float:
-        """The largest |a| over particles and samples (see :meth:`Algebra.coefficient_bound`).
-        """
+        """The largest |a| over particles and samples (see :meth:`Algebra.coefficient_bound`)."""
         return float(np.abs(self._values[name]).max())
 
     def coefficient_fn(self, name: str, scale: float = 1.0):
@@ -467,14 +464,12 @@ class SampleAlgebra(_BoundaryAndForcing):
 
     @staticmethod
     def product(X, Y):
-        """Pointwise product (see :meth:`Algebra.product`).
-        """
+        """Pointwise product (see :meth:`Algebra.product`)."""
         return X * Y
 
     @staticmethod
     def product_sum(pairs, scales, out=None) -> np.ndarray:
-        """``Σ_q scales[q] · X_q Y_q`` pointwise (see :meth:`Algebra.product_sum`).
-        """
+        """``Σ_q scales[q] · X_q Y_q`` pointwise (see :meth:`Algebra.product_sum`)."""
         (x0, y0), rest = pairs[0], pairs[1:]
         out = np.multiply(x0, y0, out=out)
         if scales[0] != 1.0:
@@ -485,18 +480,15 @@ class SampleAlgebra(_BoundaryAndForcing):
 
     @classmethod
     def product_sums(cls, xs, ys, scales, outs) -> list:
-        """One :meth:`product_sum` per output (see :meth:`Algebra.product_sums`).
-        """
+        """One :meth:`product_sum` per output (see :meth:`Algebra.product_sums`)."""
         return [cls.product_sum(list(zip(xs, row)), s, out=o) for row, s, o in zip(ys, scales, outs)]
 
     def one(self) -> np.ndarray:
-        """Ones (see :meth:`Algebra.one`).
-        """
+        """Ones (see :meth:`Algebra.one`)."""
         return np.ones((self.problem.particles.n, self.columns))
 
     def initial(self, field: str) -> np.ndarray:
-        """The initial condition evaluated at the samples (see :meth:`Algebra.initial`).
-        """
+        """The initial condition evaluated at the samples (see :meth:`Algebra.initial`)."""
         dims = tuple(range(len(self.problem.germs)))
         return self.problem.evaluate(self.problem.initial_exprs[field], self.xi, dims)
 
@@ -511,5 +503,4 @@ class SampleAlgebra(_BoundaryAndForcing):
         return out
 
     def prepare_kernels(self) -> None:
-        """Nothing to choose: pointwise products use numpy (see :meth:`Algebra.prepare_kernels`).
-        """
+        """Nothing to choose: pointwise products use numpy (see :meth:`Algebra.prepare_kernels`)."""

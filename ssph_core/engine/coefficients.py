@@ -94,15 +94,19 @@ class ConstantCoefficient(Coefficient):
     kind: ClassVar[str] = "constant"
 
     def galerkin(self, algebra, scale):
+        """``scale · a · X`` (see :meth:`Coefficient.galerkin`)."""
         return lambda X, a=scale * self.value: a * X
 
     def galerkin_bound(self, algebra):
+        """``|a|``."""
         return abs(float(self.value))
 
     def galerkin_lowest(self, algebra):
+        """``a`` itself."""
         return float(self.value), ""
 
     def sampled(self, algebra):
+        """``a``, the same in every sample."""
         return self.value
 
 
@@ -115,17 +119,21 @@ class SpatialCoefficient(Coefficient):
     kind: ClassVar[str] = "spatial"
 
     def galerkin(self, algebra, scale):
+        """``scale · a(x_n) · X`` row by row (see :meth:`Coefficient.galerkin`)."""
         return lambda X, a=scale * self.value[:, None]: a * X
 
     def galerkin_bound(self, algebra):
+        """``max_n |a(x_n)|``."""
         return float(np.abs(self.value).max())
 
     def galerkin_lowest(self, algebra):
+        """``min_n a(x_n)`` and the particle where it occurs."""
         k = int(np.argmin(self.value))
         x = algebra.problem.particles.x[k].round(4).tolist()
         return float(self.value[k]), f" at particle {k} (x = {x})"
 
     def sampled(self, algebra):
+        """``a(x_n)`` as a column (N, 1), the same in every sample."""
         return self.value[:, None]
 
 
@@ -145,6 +153,7 @@ class RandomCoefficient(Coefficient):
     kind: ClassVar[str] = "random"
 
     def galerkin(self, algebra, scale):
+        """``scale · X E[a Φ_i Φ_l]``: a sparse product where the matrix is mostly zero, else a RandomCoupling."""
         mat = scale * algebra.coupling_matrix(self)
         big = np.abs(mat) > 1e-14 * max(np.abs(mat).max(), 1e-300)
         if np.count_nonzero(big) < 0.25 * mat.size:
@@ -153,14 +162,17 @@ class RandomCoefficient(Coefficient):
         return RandomCoupling(mat)
 
     def galerkin_bound(self, algebra):
+        """The spectral radius of the symmetric part of ``E[a Φ_i Φ_j]``."""
         mat = algebra.coupling_matrix(self)
         return float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
 
     def galerkin_lowest(self, algebra):
+        """The smallest eigenvalue of the symmetric part of ``E[a Φ_i Φ_j]``."""
         mat = algebra.coupling_matrix(self)
         return float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min()), ""
 
     def sampled(self, algebra):
+        """``a(ξ_s)`` per sample, a row (1, S)."""
         p = algebra.problem
         vals = {p.germs[d].name: p.germs[d].to_value(algebra.xi[:, d]) for d in self.dims}
         return np.broadcast_to(np.asarray(self.expr(**vals), float), (algebra.columns,))[None, :]
@@ -180,6 +192,7 @@ class FieldCoefficient(Coefficient):
     kind: ClassVar[str] = "field"
 
     def galerkin(self, algebra, scale):
+        """``scale · (ā_n X + Σ_m c_nm X E[ξ_m Φ_i Φ_l])`` per particle (a FieldCoupling)."""
         ops = algebra.problem.operators
         return FieldCoupling(scale * ops.field_mean(self.name), scale * ops.kl_expansion(self.name).modes,
                              algebra.linear_couplings(self))
@@ -193,6 +206,7 @@ class FieldCoefficient(Coefficient):
     def galerkin_bound(self, algebra):
         # |ā_n| + Σ_m |c_nm| ρ_m bounds each particle's matrix; the largest bounds are replaced by
         # exact eigenvalues until no remaining bound can exceed the largest exact one
+        """A bound of the largest |eigenvalue| over the particles, exact where it could be the largest."""
         mean, modes, mats = self._per_mode(algebra)
         rho = np.abs(np.linalg.eigvalsh(mats)).max(axis=1)
         rough = np.abs(mean) + np.abs(modes) @ rho
@@ -205,7 +219,7 @@ class FieldCoefficient(Coefficient):
         return bound
 
     def galerkin_lowest(self, algebra):
-        """The per-particle bound ``ā_n − Σ_m |c_nm| ρ_m`` (ρ_m the largest Gauss node), exact where it is ≤ 0."""
+        """The per-particle bound ``ā_n − Σ_m |c_nm| ρ_m`` (ρ_m: the largest Gauss node), exact where ≤ 0."""
         mean, modes, mats = self._per_mode(algebra)
         rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() if m.size else 0.0 for m in mats])
         bound = mean - np.abs(modes) @ rho
@@ -222,5 +236,6 @@ class FieldCoefficient(Coefficient):
         return low, f" at particle {k} (x = {algebra.problem.particles.x[k].round(4).tolist()})"
 
     def sampled(self, algebra):
+        """``ā(x_n) + Σ_m c_nm ξ_{s,m}``: an (N, S) array."""
         ops = algebra.problem.operators
         return ops.field_mean(self.name)[:, None] + ops.kl_expansion(self.name).modes @ algebra.xi[:, list(self.dims)].T
