@@ -1,4 +1,4 @@
-"""Files written whole or not at all: every result, plot, export and checkpoint goes through here."""
+"""Files written whole or not at all: results, plots, exports, reports, checkpoints and generated kernels."""
 from __future__ import annotations
 
 import os

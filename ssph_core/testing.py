@@ -290,9 +290,8 @@ def check_linear_fields(scene, seed: int = 0, jitter: float = 0.3) -> None:
     """
     scene = _scene(scene)
     problem = Problem(scene)
-    p = problem.particles
-    if p.periodic.any():
-        p = sph.ParticleSet(p.x.copy(), p.volume, p.h, p.lower, p.upper, np.zeros_like(p.periodic))
+    p = problem.particles         # a copy, without periodic wrap (a linear field is not periodic)
+    p = sph.ParticleSet(p.x.copy(), p.volume, p.h, p.lower, p.upper, np.zeros_like(p.periodic))
     rng = np.random.default_rng(seed)
     spacing = (p.upper - p.lower) / np.asarray(scene.data["particles"]["n"])
     p.x = np.clip(p.x + jitter * spacing * (rng.random(p.x.shape) - 0.5), p.lower + 1e-9, p.upper - 1e-9)

@@ -40,7 +40,7 @@ def _kl_lines(sol) -> list[str]:
 
 
 def cmd_list(args) -> int:
-    """``ssph list``: print every registered operator, basis, kernel, integrator and scene with its origin."""
+    """``ssph list``: every registered operator, basis, kernel, integrator, scene and extreme case, with its origin."""
     from ..contract.registry import registry
     reg = registry()
     for kind in reg.KINDS:

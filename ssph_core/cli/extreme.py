@@ -25,9 +25,6 @@ from ..methods.solvers import solve
 from ..engine.stability import stability_report
 
 
-Case = ExtremeCase     # the name the runner's callers used before the hook existed
-
-
 MAX_LADDER_STEPS = 20_000     # the bisection does not try steps that need more time steps than this
 
 

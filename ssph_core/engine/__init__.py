@@ -1,14 +1,14 @@
 """The generic engine: a scene's declared terms become a right-hand side that an integrator marches.
 
-:mod:`.problem` (what a scene defines, immutable; the operators built from it
-lazily; what was built), :mod:`.coefficients` (how a bound parameter enters a
+:mod:`.problem` (what a scene defines, immutable), :mod:`.operators` (what is
+built from it, lazily, and the record of it), :mod:`.coefficients` (how a bound parameter enters a
 term, one class per kind), :mod:`.algebra` (the algebra contract and its
 Galerkin and sample implementations), :mod:`.plan` (the typed plan of a
-right-hand side, each optimisation a named step), :mod:`.rhs` (the executor),
+right-hand side, each planning optimisation a named step), :mod:`.rhs` (the executor),
 :mod:`.integrate` (time integrators, Alg. 3), :mod:`.stability` (stable steps
 from the spectrum), :mod:`.run` (one state marched: the solver-owned run
 state, substeps, splitting, checkpoints), :mod:`.checkpoint`,
-:mod:`.resources` (memory guard, allocator settings).  A new kind of term, a
+:mod:`.resources` (memory guards), :mod:`.runtime` (allocator settings).  A new kind of term, a
 new array backend or a new integrator goes here.
 
 May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,

@@ -12,7 +12,6 @@ The same right-hand side (:mod:`.rhs`) runs on a state of shape
   three methods run through one code path.
 
 How each kind of coefficient acts is its own class (:mod:`.coefficients`).
-Another array backend implements :class:`Algebra` for its arrays.
 """
 from __future__ import annotations
 
@@ -39,10 +38,15 @@ class Algebra(Protocol):
     """The algebra contract: how a right-hand side's terms act on a state's columns.
 
     A state is an array (fields, particles, columns); one field's block is
-    (particles, columns).  The right-hand side executor (:mod:`.rhs`) calls
-    only these members, so a new stochastic method or array backend is a new
-    class with them.  Implementations: :class:`GalerkinAlgebra` (columns are
-    PC coefficients), :class:`SampleAlgebra` (columns are samples of the germs).
+    (particles, columns).  Everything the right-hand side executor
+    (:mod:`.rhs`) asks of the stochastic method goes through these members, so
+    a new stochastic method is a new class with them.  The executor also
+    allocates and adds numpy arrays and applies the particle operators
+    (:mod:`ssph_core.particles.spmm`) directly: another array backend (a GPU)
+    implements this protocol and operators with the same ``apply`` /
+    ``apply_right`` / ``@`` methods, and the executor's numpy allocations
+    become the backend's.  Implementations: :class:`GalerkinAlgebra` (columns
+    are PC coefficients), :class:`SampleAlgebra` (columns are samples of the germs).
 
     Attributes
     ----------

@@ -40,7 +40,7 @@ class Coefficient(ABC):
     random : bool
         Whether it depends on the germs (counts towards a term's degree in ξ).
     kind : str
-        A short label for metadata and messages.
+        A short label of the kind (``constant``, ``spatial``, ``random``, ``field``), for inspection.
     """
 
     name: str
@@ -87,7 +87,8 @@ class Coefficient(ABC):
 
 @dataclass(frozen=True)
 class ConstantCoefficient(Coefficient):
-    """A deterministic constant ``a``: a scalar factor (folded into a term's scalar by the plan)."""
+    """A deterministic constant ``a``: a scalar factor (folded into a term's scalar by the plan where all
+    of the term's coefficients are constant)."""
 
     name: str
     value: float
@@ -204,9 +205,12 @@ class FieldCoefficient(Coefficient):
         return ops.field_mean(self.name), ops.kl_expansion(self.name).modes, mats
 
     def galerkin_bound(self, algebra):
-        # |ā_n| + Σ_m |c_nm| ρ_m bounds each particle's matrix; the largest bounds are replaced by
-        # exact eigenvalues until no remaining bound can exceed the largest exact one
-        """A bound of the largest |eigenvalue| over the particles, exact where it could be the largest."""
+        """A bound of the largest |eigenvalue| over the particles, exact where it could be the largest.
+
+        ``|ā_n| + Σ_m |c_nm| ρ_m`` bounds each particle's matrix; the largest bounds
+        are replaced by exact eigenvalues until no remaining bound can exceed the
+        largest exact one.
+        """
         mean, modes, mats = self._per_mode(algebra)
         rho = np.abs(np.linalg.eigvalsh(mats)).max(axis=1)
         rough = np.abs(mean) + np.abs(modes) @ rho
@@ -221,7 +225,7 @@ class FieldCoefficient(Coefficient):
     def galerkin_lowest(self, algebra):
         """The per-particle bound ``ā_n − Σ_m |c_nm| ρ_m`` (ρ_m: the largest Gauss node), exact where ≤ 0."""
         mean, modes, mats = self._per_mode(algebra)
-        rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() if m.size else 0.0 for m in mats])
+        rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() for m in mats])
         bound = mean - np.abs(modes) @ rho
         low, k = float(bound.min()), int(np.argmin(bound))
         doubt = np.flatnonzero(bound <= 0)

@@ -7,9 +7,9 @@ turns the declared :class:`~ssph_core.contract.terms.Term` objects into an
 
 1. :func:`split_lead` — the plain fields in front of a term (``u`` in ``u ∂x u``).
 2. :func:`fold_constant_coefficients` — constant coefficients become the term's scalar.
-3. :func:`plan_operand` — each remaining factor becomes an :class:`Operand` (a field,
-   or an SPH derivative, pre-scaled by the scalar where the term is ``c · D u``; a
-   gradient-twice Laplacian as its two steps, :class:`TwoStepLaplacian`).
+3. :func:`prescales` and :func:`plan_operand` — each remaining factor becomes an
+   :class:`Operand` (a field, or an SPH derivative, pre-scaled by the scalar where the
+   term is ``c · D u``; a gradient-twice Laplacian as its two steps, :class:`TwoStepLaplacian`).
 4. :func:`as_product_pair` and :func:`group_bilinear` — product terms become Galerkin
    products, those sharing a left operand summed on the right first
    (``−u ∂x u − ½ν u Δ(u²)`` is one product), as a :class:`ProductGroup`;
@@ -20,7 +20,9 @@ turns the declared :class:`~ssph_core.contract.terms.Term` objects into an
 7. :func:`single_term_path` — when every field is one ``D u`` or ``a · D u``, a
    :class:`SingleTerm` per field that the executor evaluates with one kernel call.
 
-A new kind of term is a new record here and its case in the executor.
+A new kind of term is a new record here and its case in the executor.  The
+executor's own run-time steps (writing into the output, reusing products of
+fields) are listed in :mod:`.rhs`.
 """
 from __future__ import annotations
 
@@ -43,8 +45,9 @@ class TwoStepLaplacian:
 
     Attributes
     ----------
-    parts : tuple of (Derivative, SparseOperator, SparseOperator)
-        Per axis: the first derivative's factor (its sharing key), its operator, the outer operator.
+    parts : tuple of (Derivative, SparseOperator or WallOperator, SparseOperator)
+        Per axis: the first derivative's factor (its sharing key), its operator (a
+        WallOperator where there are walls), the outer operator.
     """
 
     parts: tuple
@@ -100,7 +103,7 @@ class GeneralTerm:
     factors : tuple of Operand
         The remaining factors, multiplied left to right (no factor: the constant 1).
     term : Term
-        The declared term (for messages).
+        The declared term it came from (for inspecting a plan; the executor does not read it).
     """
 
     scalar: float
@@ -195,6 +198,11 @@ def fold_constant_coefficients(problem: Problem, algebra, term: Term) -> tuple[l
             constant *= problem.coefficients[p].value
         params = []
     return params, constant
+
+
+def prescales(params: Sequence[str], lead: Sequence[int], factors: Sequence) -> bool:
+    """Step 3a: whether a term is ``c · D u`` with a constant c, whose operator then carries c (no extra pass)."""
+    return not params and not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor)
 
 
 def plan_operand(problem: Problem, factor, index: Mapping[str, int], scale: float, uses: Counter,
@@ -297,8 +305,10 @@ def plan_rhs(problem: Problem, algebra, part: str = "all", terms: Mapping[str, S
         (:attr:`~ssph_core.contract.terms.Term.is_diffusion`); or the rest and
         the forcing — the two halves of a split step.
     terms : mapping, optional
-        ``{field: [Term, ...]}`` to plan instead of the declared terms (e.g. one
-        term, to measure it); fields left out have none.
+        ``{field: [Term, ...]}``: a subset of the declared terms to plan (e.g. one
+        term, to measure it); fields left out have none.  Terms the operator does
+        not declare are not supported (their coefficients and the triple tensor
+        are built from the declared ones).
 
     Returns
     -------
@@ -322,8 +332,7 @@ def plan_rhs(problem: Problem, algebra, part: str = "all", terms: Mapping[str, S
                 continue
             lead, factors = split_lead(term, index)
             params, scalar = fold_constant_coefficients(problem, algebra, term)
-            # c · D(u) with constant c: one pre-scaled operator, no extra pass
-            prescale = not params and not lead and len(factors) == 1 and not isinstance(factors[0], FieldFactor)
+            prescale = prescales(params, lead, factors)
             operands = [plan_operand(problem, factor, index, scalar if prescale else 1.0, uses,
                                      key=(factor, scalar) if prescale else None) for factor in factors]
             if prescale:

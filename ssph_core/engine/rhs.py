@@ -3,11 +3,18 @@
 :func:`build_rhs` plans a problem's terms (:mod:`.plan`) and returns the
 function that evaluates them through an :class:`~.algebra.Algebra`.  Factors
 are fields, or SPH derivatives of fields applied as one sparse product to all
-columns; each distinct derivative is applied once per evaluation.  With
+columns; a derivative that several terms use is applied once per evaluation.  With
 Dirichlet walls a derivative sees the ghost particles' values ``±u_mirror +
 d(t)`` (the odd extension and its wall-data terms,
 :mod:`ssph_core.particles.walls`, Eq. 26); a scene's forcing ``f(x, t; ξ)`` is
 added projected (Eq. 23's right-hand side).
+
+The executor's own run-time steps, beside the plan's (:mod:`.plan`): the
+first term of a field is written straight into the output (``D u`` and
+``a(x, ξ) · D u``; walls with zero data use the interior operator), the right
+operands of a product group are summed scaled once by the first one's scalar,
+and products of plain fields (``u·u``, ``u·u·u``) are computed once per call
+and reused as prefixes.
 """
 from __future__ import annotations
 
@@ -19,7 +26,7 @@ import numpy as np
 from ..contract.terms import Term
 from ..particles.spmm import SparseOperator, narrow_right_kernel
 from ..particles.walls import WallOperator
-from ..stochastic.products import FieldCoupling, RandomCoupling
+from ..stochastic.products import RandomCoupling
 from .plan import PARTS, RhsPlan, SingleTerm, TwoStepLaplacian, plan_rhs
 from .problem import Problem
 
@@ -39,7 +46,8 @@ def build_rhs(problem: Problem, algebra, part: str = "all",
     part : {"all", "diffusion", "rest"}
         Which terms (see :func:`~.plan.plan_rhs`): the halves of a split step.
     terms : mapping, optional
-        ``{field: [Term, ...]}`` instead of the declared terms.
+        ``{field: [Term, ...]}``: a subset of the declared terms (e.g. one term, to
+        measure it); the problem's coefficients and couplings are those of all its terms.
 
     Returns
     -------

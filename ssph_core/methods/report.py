@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import SSPHError
+from ..files import atomic_write
 from .reference import errors, exact
 from ..scene.loading import load_scene
 from .solvers import collocation, monte_carlo, solve
@@ -178,7 +179,8 @@ def write(out: Path, results: dict) -> list[Path]:
     """
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    with open(out / "report.csv", "w", newline="") as f:
+
+    def write_csv(f):
         w = csv.writer(f)
         w.writerow(["scene", "reference", "method", "setting", "error_mean", "error_std", "setup_s", "compile_s",
                     "solve_s", "total_s"])
@@ -186,7 +188,7 @@ def write(out: Path, results: dict) -> list[Path]:
             for r in rows:
                 w.writerow([r.scene, ref, r.method, r.setting, f"{r.error_mean:.6e}", f"{r.error_std:.6e}",
                             f"{r.setup_s:.6f}", f"{r.compile_s:.6f}", f"{r.solve_s:.6f}", f"{r.total_s:.6f}"])
-    written.append(out / "report.csv")
+    written.append(atomic_write(out / "report.csv", write_csv))
     lines = ["# ssph report: error against run time", ""]
     for name, (rows, ref) in results.items():
         lines += [f"## {name}", "", f"Reference: {ref}.  Errors: relative L2 at t_end.", "",
@@ -206,8 +208,7 @@ def write(out: Path, results: dict) -> list[Path]:
             lines.append(f"| {m['samples']} | {m['mc_error_mean']:.2e} / {m['mc_error_std']:.2e} | "
                          f"{m['mc_solve_s']:.3f} | {s[0]} | {s[1]} | {c[0]} | {c[1]} |")
         lines.append("")
-    (out / "report.md").write_text("\n".join(lines))
-    written.append(out / "report.md")
+    written.append(atomic_write(out / "report.md", lambda f: f.write("\n".join(lines))))
     png = _plot(out / "error_vs_time.png", results)
     if png:
         written.append(png)
@@ -252,6 +253,6 @@ def _plot(path: Path, results: dict) -> Path | None:
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
     plt.close(fig)
     return path

@@ -32,11 +32,12 @@ import hashlib
 import importlib.util
 import os
 import sys
-import tempfile
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
+from ..files import atomic_write
 
 #: Largest basis (P) for which kernels are generated; above it the generic kernel is as fast.
 MAX_SIZE = 35
@@ -165,16 +166,8 @@ def load(i, j, k, v, size: int):
     try:
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"{name}.py"
-        if not path.exists() or path.read_text() != text:
-            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            try:
-                with os.fdopen(fd, "w") as fh:
-                    fh.write(text)
-                os.chmod(tmp, 0o644)             # readable by others sharing the folder (mkstemp makes 0600)
-                os.replace(tmp, path)            # atomic: concurrent processes see a whole file or none
-            finally:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
+        if not path.exists() or path.read_text() != text:     # concurrent processes see a whole file or none
+            atomic_write(path, lambda fh: fh.write(text))     # 0644: readable by others sharing the folder
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module

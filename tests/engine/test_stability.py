@@ -53,7 +53,8 @@ def test_stability_command_flags_an_unstable_scene(capsys):
 
 
 def test_extreme_case_runner_reports_instead_of_writing_nans():
-    from ssph_core.cli.extreme import Case, run_case, table
+    from ssph_core import ExtremeCase as Case
+    from ssph_core.cli.extreme import run_case, table
     case = Case("stiff viscosity, tiny", "burgers1d-random-ic",
                 {"parameters.nu_linear": 1.0, "particles.n": [64], "time.t_end": 0.02, "stochastic.order": 1,
                  "time.dt": 1e-3}, "test")
@@ -101,7 +102,8 @@ def test_automatic_substeps_keep_a_stiff_diffusion_stable_and_say_so():
 
 def test_extreme_runner_reports_growing_modes_instead_of_bisecting_towards_zero():
     """Near-inviscid 2-D Burgers at a shock-forming amplitude: the linearised operator has Re λ > 0."""
-    from ssph_core.cli.extreme import Case, run_case, table
+    from ssph_core import ExtremeCase as Case
+    from ssph_core.cli.extreme import run_case, table
     case = Case("near-inviscid, tiny", "burgers2d-fourier-ic",
                 {"parameters.nu": 1e-4, "particles.n": [16, 16], "stochastic.order": 1, "time.t_end": 0.25,
                  "initial.u": "10 * w / 28.7", "initial.v": "10 * w / 28.7"}, "16², q = 1", exact_applies=False)

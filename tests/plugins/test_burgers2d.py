@@ -178,7 +178,8 @@ def test_full_fourier_model_is_for_monte_carlo():
 
 
 def test_extreme_runner_reports_a_refused_viscosity_instead_of_running():
-    from ssph_core.cli.extreme import Case, run_case
+    from ssph_core import ExtremeCase as Case
+    from ssph_core.cli.extreme import run_case
     r = run_case(Case("indefinite viscosity", "burgers2d-random-viscosity",
                       {"stochastic.fields.nu.variance": 1e-3, "particles.n": [16, 16]}, "test",
                       exact_applies=False))
