@@ -82,36 +82,36 @@ class Checkpoint:
     def bind(self, dt: float, n_steps: int, substeps: int) -> None:
         """The run's resolved step, step count and substeps (part of the checkpoint's identity).
 
-    Parameters
-    ----------
-    dt : float
-        The step of one ``time.dt``.
-    n_steps : int
-        Steps of the run.
-    substeps : int
-        Substeps per step.
-    """
+        Parameters
+        ----------
+        dt : float
+            The step of one ``time.dt``.
+        n_steps : int
+            Steps of the run.
+        substeps : int
+            Substeps per step.
+        """
         self.key = fingerprint(self.scene_data, self.basis_size, float(dt), int(n_steps))
         self.substeps = int(substeps)
 
     def load(self, substeps: int):
         """``(step, state, snapshots)`` from the checkpoint, or None if there is none.
 
-    Parameters
-    ----------
-    substeps : int
-        The run's substeps per step; they must match the checkpoint's.
+        Parameters
+        ----------
+        substeps : int
+            The run's substeps per step; they must match the checkpoint's.
 
-    Returns
-    -------
-    tuple of (int, numpy.ndarray, list of numpy.ndarray) or None
-        The last step written, the state after it and the snapshots stored up to it.
+        Returns
+        -------
+        tuple of (int, numpy.ndarray, list of numpy.ndarray) or None
+            The last step written, the state after it and the snapshots stored up to it.
 
-    Raises
-    ------
-    SSPHError
-        When the file cannot be read as a checkpoint, or belongs to another scene, order or step.
-    """
+        Raises
+        ------
+        SSPHError
+            When the file cannot be read as a checkpoint, or belongs to another scene, order or step.
+        """
         if not self.path.exists():
             return None
         try:
@@ -129,11 +129,11 @@ class Checkpoint:
     def __call__(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """Offered after every step: write when due.
 
-    Parameters
-    ----------
-    n, u, snapshots
-        As for :meth:`write`.
-    """
+        Parameters
+        ----------
+        n, u, snapshots
+            As for :meth:`write`.
+        """
         now = time.perf_counter()
         due = (self.every_steps is not None and n % self.every_steps == 0) or \
             (self.every_steps is None and now - self.last >= self.every_s)
@@ -144,15 +144,15 @@ class Checkpoint:
     def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """Write the state after step n and the snapshots so far, atomically.
 
-    Parameters
-    ----------
-    n : int
-        The step just completed.
-    u : numpy.ndarray
-        The state after it.
-    snapshots : list of numpy.ndarray
-        The snapshots stored up to step n.
-    """
+        Parameters
+        ----------
+        n : int
+            The step just completed.
+        u : numpy.ndarray
+            The state after it.
+        snapshots : list of numpy.ndarray
+            The snapshots stored up to step n.
+        """
         self.path.parent.mkdir(parents=True, exist_ok=True)
         snaps = np.stack(snapshots) if snapshots else np.zeros((0,) + u.shape)
         atomic_write(self.path, lambda f: np.savez(f, key=self.key, step=n, substeps=self.substeps, state=u,
