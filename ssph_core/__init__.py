@@ -26,6 +26,17 @@ import os as _os
 # of 200 samples took 18.4 s instead of 3.0 s).  Passive waiting, unless the user chose.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from .engine.resources import check_environment as _check_environment  # noqa: E402  (imports no numba)
+
+try:                  # before numba is imported: NUMBA_NUM_THREADS=0 would fail inside numba with a traceback
+    _check_environment()
+except Exception as _exc:
+    import sys as _sys
+    if _os.path.basename(_sys.argv[0] or "") == "ssph":       # the command line: one line, exit code 2
+        print(f"ssph: error: {_exc}", file=_sys.stderr)
+        raise SystemExit(2) from None
+    raise
+
 from .version import __version__  # noqa: E402
 from .errors import Interrupted, PluginError, SceneError, SSPHError, StabilityError  # noqa: E402
 from .contract.cases import ExtremeCase  # noqa: E402

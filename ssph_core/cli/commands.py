@@ -1,7 +1,13 @@
 """The ``ssph`` command: list, run, mc, compare, stability, report, plot, export, bench.
 
 Errors the user can cause are printed as one line, ``ssph: error: ...``,
-without a traceback, and the exit code is 2 (1 for an unstable run).
+without a traceback, and the exit code is 2 (1 for an unstable run).  Every
+numeric option is checked as it is parsed (``--batch -1: must be a positive
+integer``), and every output directory is created and proved writable before
+the work for it starts.  Ctrl-C or SIGTERM gives 130: a finished solve is
+written before the exact reference and the plots, which never cost it; an
+interrupted run's completed part goes to ``--out``, or beside it to
+``OUT.partial`` when ``--out`` holds a complete run.
 
 Each ``cmd_NAME(args)`` runs ``ssph NAME``: it takes the parsed arguments (an
 ``argparse.Namespace`` from :func:`build_parser`) and returns the exit code.
@@ -9,7 +15,10 @@ Each ``cmd_NAME(args)`` runs ``ssph NAME``: it takes the parsed arguments (an
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
+import re
 import sys
 
 from ..errors import Interrupted, SSPHError, StabilityError
@@ -54,13 +63,16 @@ def cmd_list(args) -> int:
 def cmd_run(args) -> int:
     """``ssph run SCENE``: an S-SPH run, its timings and its error against the exact solution where known.
 
+    With ``--out`` the solution is written as soon as the solve is done; the
+    exact reference (which may take longer than the solve) and the plots come
+    after, so an interruption then keeps the solution (exit 130) and
+    ``meta.json`` says the reference was not computed.
+
     Raises
     ------
     SSPHError
-        If ``--plot`` or ``--resume`` is given without ``--out``.
+        If ``--plot`` or ``--resume`` is given without ``--out``, or ``--out`` is not a writable directory.
     """
-    from ..methods.compare import try_exact
-    from ..methods.reference import errors
     from ..methods.solvers import solve
     if args.plot:
         if not args.out:
@@ -70,37 +82,194 @@ def cmd_run(args) -> int:
     scene = _load(args)
     if args.resume and not args.out:
         raise SSPHError("--resume continues from OUT/checkpoint.npz: give --out OUT as well")
-    sol = solve(scene, progress=not args.quiet, checkpoint_dir=args.out, checkpoint_every=args.checkpoint_every,
-                resume=args.resume)
-    t = sol.timings
-    print(f"{scene.name}: S-SPH, order {sol.meta['order']}, P = {sol.meta['basis_size']} basis functions, "
-          f"{sol.x.shape[0]} particles, t_end = {sol.t[-1]:g}")
-    print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
-          f"total {t['total_s']:.3f} s; peak memory {_peak_memory_mib():.0f} MiB")
-    stepping = sol.meta.get("time_stepping", {})
-    if stepping.get("substeps", 1) > 1 or stepping.get("splitting"):
-        print(f"time stepping: {stepping['reason']}")
-    if "stability" in sol.meta:
-        st_ = sol.meta["stability"]
-        print(f"time.dt = auto: predicted stable limit {st_['dt_max']:.4g}, used {st_['dt_used']:.4g} "
-              f"({st_['integrator']})")
-    for line in _kl_lines(sol):
-        print(line)
-    ref = try_exact(scene)
-    if ref is not None:
-        e = errors(sol, ref)
-        print(f"relative L2 error vs exact at t = {sol.t[-1]:g}: mean {e['mean']:.3e}, std {e['std']:.3e}")
     if args.out:
-        sol.save(args.out)
-        print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+        _prepare_out(args, args.out)               # fail now, not after the run
+    kept = _Kept(args)
+    try:
+        kept.sol = sol = solve(scene, progress=not args.quiet, checkpoint_dir=args.out,
+                               checkpoint_every=args.checkpoint_every, resume=args.resume)
+        if args.out:
+            sol.meta["reference"] = {"status": "not computed",
+                                     "reason": "pending: computed after the solution is written"}
+            kept.save()
+        t = sol.timings
+        print(f"{scene.name}: S-SPH, order {sol.meta['order']}, P = {sol.meta['basis_size']} basis functions, "
+              f"{sol.x.shape[0]} particles, t_end = {sol.t[-1]:g}")
+        print(f"time: setup {t['setup_s']:.3f} s, compile {t['compile_s']:.3f} s, solve {t['solve_s']:.3f} s, "
+              f"total {t['total_s']:.3f} s; peak memory {_peak_memory_mib():.0f} MiB")
+        stepping = sol.meta.get("time_stepping", {})
+        if stepping.get("substeps", 1) > 1 or stepping.get("splitting"):
+            print(f"time stepping: {stepping['reason']}")
+        if "stability" in sol.meta:
+            st_ = sol.meta["stability"]
+            print(f"time.dt = auto: predicted stable limit {st_['dt_max']:.4g}, used {st_['dt_used']:.4g} "
+                  f"({st_['integrator']})")
+        for line in _kl_lines(sol):
+            print(line)
+        if kept.written:
+            print(f"wrote {kept.written}/solution.npz and {kept.written}/meta.json")
+        kept.stage = "computing the exact reference"
+        e = kept.reference(scene)
+        if e is not None:
+            print(f"relative L2 error vs exact at t = {sol.t[-1]:g}: mean {e['mean']:.3e}, std {e['std']:.3e} "
+                  f"(reference {sol.timings['reference_s']:.3f} s, not in total)")
+        if args.plot:
+            kept.stage = "drawing the plots"
+            from pathlib import Path
+            from ..output.plotting import plot_solution
+            for path in plot_solution(sol, Path(kept.written) / "plots"):
+                print(f"wrote {path}")
+        elif kept.written:
+            _note_stale(kept.written)
+    except KeyboardInterrupt:
+        if kept.sol is None:                       # before the solve had begun: nothing to keep
+            raise
+        return kept.interrupted()
+    return 0
+
+
+class _Kept:
+    """What ``ssph run`` has kept of a finished solve: the directory written, the stage reached.
+
+    Every write happens with SIGINT and SIGTERM held back (:func:`_signals_held`),
+    so a signal during one lets it finish and then interrupts what follows.
+    """
+
+    def __init__(self, args):
+        self.args = args
+        self.sol = None                # the finished solve's Solution
+        self.written = None            # the directory holding it, once saved
+        self.stage = "writing the solution"
+        self.reference_start = None
+
+    def save(self) -> None:
+        """Write the solution to ``--out``; the run is complete, so its checkpoint is spent."""
         from pathlib import Path
         from ..engine.checkpoint import FILE
-        (Path(args.out) / FILE).unlink(missing_ok=True)      # the run is complete: its checkpoint is spent
-        if args.plot:
-            from ..output.plotting import plot_solution
-            for path in plot_solution(sol, Path(args.out) / "plots"):
-                print(f"wrote {path}")
-    return 0
+        from ..output.solution import partial_dir
+        with _signals_held():
+            self.written = _save(self.sol, self.args.out)
+            (Path(self.args.out) / FILE).unlink(missing_ok=True)
+            _remove_stale_partial(partial_dir(self.args.out))
+
+    def reference(self, scene):
+        """The exact reference at t_end and the errors against it (None where the scene has none).
+
+        ``timings["reference_s"]`` gets its time and ``meta["reference"]`` its outcome;
+        ``meta.json`` is rewritten when the solution was saved.
+        """
+        import time
+        from ..methods.reference import errors, exact
+        self.reference_start = start = time.perf_counter()
+        try:
+            ref = exact(scene, last_only=True)
+        except SSPHError as exc:
+            e, outcome = None, {"status": "none", "reason": str(exc)}
+        else:
+            e = errors(self.sol, ref)
+            outcome = {"status": "computed", "kind": "exact", "t": float(self.sol.t[-1]),
+                       "error_mean": e["mean"], "error_std": e["std"],
+                       "quadrature_points": ref.meta.get("quadrature_points")}
+        self.sol.timings["reference_s"] = time.perf_counter() - start
+        self.sol.meta["reference"] = outcome
+        if self.written:
+            with _signals_held():
+                self.sol.save_meta(self.written)
+        return e
+
+    def interrupted(self) -> int:
+        """Say what was kept after Ctrl-C / SIGTERM past the solve, and give 130."""
+        import time
+        where = f"ssph: interrupted after the solve, while {self.stage}"
+        reference = self.sol.meta.get("reference", {})
+        unfinished = reference.get("status") not in ("computed", "none")
+        if self.stage == "computing the exact reference" and unfinished and self.reference_start is not None:
+            spent = time.perf_counter() - self.reference_start
+            self.sol.timings["reference_s"] = spent
+            self.sol.meta["reference"] = {"status": "not computed", "reason": f"interrupted after {spent:.1f} s"}
+            if self.written:
+                try:
+                    with _signals_held():
+                        self.sol.save_meta(self.written)
+                except OSError:
+                    pass
+        if self.written:
+            rest = {"computing the exact reference": "; meta.json: reference not computed" if unfinished else "",
+                    "drawing the plots": f"; draw them with `ssph plot {self.written}`"}.get(self.stage, "")
+            print(f"{where}; the solution is complete and written to {self.written}/solution.npz and "
+                  f"{self.written}/meta.json{rest}", file=sys.stderr)
+        else:
+            print(f"{where}; the solve had finished but, without --out, nothing was written", file=sys.stderr)
+        return 130
+
+
+def _save(sol, out):
+    """``sol.save(out)`` (a partial run goes beside a complete one); an SSPHError if the disk refuses."""
+    try:
+        return sol.save(out)
+    except OSError as exc:
+        raise SSPHError(f"--out {out}: could not write the run ({exc.strerror or exc}); "
+                        f"check the disk and the directory's permissions") from None
+
+
+def _remove_stale_partial(folder) -> None:
+    """Remove ``folder`` (DIR.partial) if it holds only an interrupted run's files: the run is now complete."""
+    from ..output.solution import holds_complete_run
+    if not (folder / "solution.npz").is_file() or holds_complete_run(folder):
+        return
+    for name in ("solution.npz", "meta.json"):
+        (folder / name).unlink(missing_ok=True)
+    try:
+        folder.rmdir()
+        print(f"removed {folder} (an interrupted run's part; the complete run replaces it)")
+    except OSError:
+        pass
+
+
+def _note_stale(folder) -> None:
+    """Say so when ``folder`` keeps plots or VTK files that may belong to the run just replaced."""
+    from pathlib import Path
+    old = [Path(folder) / d for d in ("plots", "vtk") if (Path(folder) / d).is_dir()]
+    if old:
+        print(f"note: {' and '.join(map(str, old))} may hold files of an earlier run; redraw with "
+              f"`ssph plot {folder}` / `ssph export {folder}`")
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Hold SIGINT and SIGTERM back while a file is written; a signal that came is raised after, as Ctrl-C.
+
+    The Python-level handlers are swapped for one that only records the
+    signal (a thread's signal mask would not do: a signal sent to the process
+    may land on one of the BLAS or numba threads).  Outside the main thread,
+    where handlers cannot be set, nothing is held.
+    """
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if caught:
+        raise KeyboardInterrupt(signal.Signals(caught[0]).name)
+
+
+def _prepare_out(args, path, label: str = "--out") -> None:
+    """Create ``path`` and prove it writable (an SSPHError naming ``label`` if not), before any work.
+
+    Directories created here are recorded in ``args`` so that a run that ends
+    without writing anything leaves none behind (see :func:`_main`).
+    """
+    from ..files import prepare_dir
+    created = prepare_dir(path, label)
+    args.created_dirs = getattr(args, "created_dirs", []) + created
 
 
 def _peak_memory_mib() -> float:
@@ -139,6 +308,8 @@ def cmd_mc(args) -> int:
     """``ssph mc SCENE``: a Monte Carlo run, locally or on a dask cluster."""
     from ..methods.solvers import monte_carlo
     scene = _load(args)
+    if args.out:
+        _prepare_out(args, args.out)               # fail now, not after the run
     pool = _executor(args.workers, args.scheduler)
     try:
         sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch,
@@ -152,8 +323,20 @@ def cmd_mc(args) -> int:
         print(line)
     print(f"max standard error at t = {sol.t[-1]:g}: mean {sol.mean_se[-1].max():.3e}, std {sol.std_se[-1].max():.3e}")
     if args.out:
-        sol.save(args.out)
-        print(f"wrote {args.out}/solution.npz and {args.out}/meta.json")
+        from ..output.solution import partial_dir
+        written = None
+        try:
+            with _signals_held():
+                written = _save(sol, args.out)
+                _remove_stale_partial(partial_dir(args.out))
+        except KeyboardInterrupt:                  # held until the write was done
+            if written is None:
+                raise
+            print(f"ssph: interrupted after the Monte Carlo run, while writing it; the result is complete and "
+                  f"written to {written}/solution.npz and {written}/meta.json", file=sys.stderr)
+            return 130
+        print(f"wrote {written}/solution.npz and {written}/meta.json")
+        _note_stale(written)
     return 0
 
 
@@ -219,6 +402,7 @@ def cmd_report(args) -> int:
     """``ssph report SCENE...``: the error-against-time sweep of every scene, written to ``args.out``."""
     from pathlib import Path
     from ..methods.report import sweep, write
+    _prepare_out(args, args.out)                   # fail now, not after the sweep
     pool = _executor(args.workers, args.scheduler)
     results = {}
     try:
@@ -255,6 +439,7 @@ def cmd_plot(args) -> int:
     sol = _load_run(args.run_dir)
     ref = _load_run(args.reference) if args.reference else None
     out = Path(args.out) if args.out else Path(args.run_dir) / "plots"
+    _prepare_out(args, out, "--out" if args.out else "--out (default RUN_DIR/plots)")
     for path in plot_solution(sol, out, times=args.times, fields=args.field, reference=ref):
         print(f"wrote {path}")
     return 0
@@ -266,6 +451,7 @@ def cmd_export(args) -> int:
     from ..output.vtk import export_vtk
     sol = _load_run(args.run_dir)
     out = Path(args.out) if args.out else Path(args.run_dir) / "vtk"
+    _prepare_out(args, out, "--out" if args.out else "--out (default RUN_DIR/vtk)")
     written = export_vtk(sol, out)
     print(f"wrote {len(written) - 1} VTK files and {written[-1]} (open it in ParaView)")
     return 0
@@ -283,6 +469,85 @@ def cmd_bench(args) -> int:
     return bench()
 
 
+#: Seeds are drawn into numpy's 64-bit generators and offset (the reference run's seed): below 2**63.
+SEED_LIMIT = 2 ** 63
+
+
+def _shown(text: str) -> str:
+    """An option's value as typed, quoted where it would be invisible (empty, blanks)."""
+    return text if text and not any(c.isspace() for c in text) else repr(text)
+
+
+def _integer(minimum: int, what: str, limit: int | None = None):
+    """An argparse ``type=``: an integer ≥ ``minimum`` (and < ``limit``), else the message ``VALUE: must be WHAT``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum or (limit is not None and value >= limit):
+            raise argparse.ArgumentTypeError(f"{_shown(text)}: must be {what}")
+        return value
+    parse.__name__ = "integer"
+    return parse
+
+
+def _number(what: str, positive: bool):
+    """An argparse ``type=``: a finite float (> 0 with ``positive``, else ≥ 0)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            raise argparse.ArgumentTypeError(f"{_shown(text)}: must be {what}")
+        return value
+    parse.__name__ = "number"
+    return parse
+
+
+def _directory(text: str) -> str:
+    """An argparse ``type=`` for ``--out``: any non-empty path (writability is checked before the run)."""
+    if text == "":
+        raise argparse.ArgumentTypeError("'': must be a directory path, e.g. --out results (an empty one writes "
+                                         "nowhere)")
+    return text
+
+
+SAMPLES = _integer(2, "an integer of at least 2 (a standard error needs two samples)")
+REFERENCE_SAMPLES = _integer(2, "an integer of at least 2 (a Monte Carlo reference needs two samples)")
+BATCH = _integer(1, "a positive integer")
+WORKERS = _integer(1, "a positive integer (1 runs in this process)")
+SEED = _integer(0, "an integer from 0 to 2**63 - 1", SEED_LIMIT)
+SECONDS = _number("a finite number of seconds greater than 0", positive=True)
+TIME = _number("a finite time of at least 0", positive=False)
+
+#: An argparse error from one of the validators above: ``argument --batch: -1: must be ...``.
+_VALUE_ERROR = re.compile(r"argument (?P<option>[^:]+): (?P<message>.*: must be .*)", re.S)
+
+
+class Parser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` whose bad-value errors are one line: ``ssph: error: --batch -1: must be ...``.
+
+    Other errors (a missing argument, an unknown option) keep argparse's usage
+    line.  Either way the exit code is 2.
+    """
+
+    def error(self, message):
+        """Print ``message`` (one line for a bad option value) to stderr and exit with 2.
+
+        Parameters
+        ----------
+        message : str
+            argparse's message.
+        """
+        m = _VALUE_ERROR.fullmatch(message)
+        if m is None:
+            super().error(message)
+        option = m["option"].split("/")[-1]
+        self.exit(2, f"ssph: error: {option} {m['message']}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ssph`` argument parser with one subcommand per ``cmd_*`` function.
 
@@ -290,7 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
     -------
     argparse.ArgumentParser
     """
-    p = argparse.ArgumentParser(prog="ssph", description="Stochastic SPH: intrusive polynomial chaos on SPH operators")
+    p = Parser(prog="ssph", description="Stochastic SPH: intrusive polynomial chaos on SPH operators")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="registered operators, bases, kernels, integrators and scenes, with origins")
     sub.add_parser("bench", help="Galerkin product kernel throughput next to numpy's dgemm rate")
@@ -298,23 +563,24 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--no-bisect", action="store_true", help="skip the observed-dt bisection (faster)")
     rp = sub.add_parser("report", help="error against run time: S-SPH orders, MC sample counts, collocation levels")
     rp.add_argument("scenes", nargs="+", metavar="SCENE")
-    rp.add_argument("--out", required=True, metavar="DIR", help="write DIR/report.csv, report.md, error_vs_time.png")
+    rp.add_argument("--out", required=True, type=_directory, metavar="DIR",
+                    help="write DIR/report.csv, report.md, error_vs_time.png")
     rp.add_argument("--quick", action="store_true", help="a reduced sweep (about a minute for the 1-D scenes)")
     rp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override scene keys (all scenes)")
-    rp.add_argument("--workers", type=int, default=1, help="local worker processes for Monte Carlo batches")
+    rp.add_argument("--workers", type=WORKERS, default=1, help="local worker processes for Monte Carlo batches")
     rp.add_argument("--scheduler", metavar="ADDRESS", help="run Monte Carlo batches on a dask.distributed cluster")
 
     pl = sub.add_parser("plot", help="PNG plots of a saved run: 1-D profiles, 2-D mean/std contours")
     pl.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
-    pl.add_argument("--times", nargs="+", action="extend", type=float, metavar="T",
+    pl.add_argument("--times", nargs="+", action="extend", type=TIME, metavar="T",
                     help="snapshot times to draw (nearest stored snapshot; default first, middle, last)")
     pl.add_argument("--field", nargs="+", action="extend", metavar="F", help="fields to draw (default all)")
     pl.add_argument("--reference", metavar="RUN_DIR2", help="a second saved run (e.g. Monte Carlo) drawn alongside")
-    pl.add_argument("--out", metavar="DIR", help="where the PNGs go (default RUN_DIR/plots)")
+    pl.add_argument("--out", type=_directory, metavar="DIR", help="where the PNGs go (default RUN_DIR/plots)")
     xp = sub.add_parser("export", help="export a saved run for ParaView (legacy VTK files + .vtk.series)")
     xp.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
     xp.add_argument("--format", choices=["vtk"], default="vtk", help="output format (vtk)")
-    xp.add_argument("--out", metavar="DIR", help="where the files go (default RUN_DIR/vtk)")
+    xp.add_argument("--out", type=_directory, metavar="DIR", help="where the files go (default RUN_DIR/vtk)")
 
     def scene_cmd(name, help):
         """A subcommand taking a SCENE and ``--set`` overrides."""
@@ -325,31 +591,32 @@ def build_parser() -> argparse.ArgumentParser:
         return c
 
     r = scene_cmd("run", "intrusive S-SPH run")
-    r.add_argument("--out", metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
+    r.add_argument("--out", type=_directory, metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--plot", action="store_true", help="after saving, write PNG plots to OUT/plots (needs --out)")
     r.add_argument("--resume", action="store_true",
                    help="continue from OUT/checkpoint.npz (written during runs with --out) where it exists")
-    r.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+    r.add_argument("--checkpoint-every", type=SECONDS, default=30.0, metavar="SECONDS",
                    help="with --out, write OUT/checkpoint.npz atomically this often (default 30 s)")
     m = scene_cmd("mc", "Monte Carlo run through the same engine")
-    m.add_argument("--samples", type=int, required=True)
-    m.add_argument("--seed", type=int, default=0)
-    m.add_argument("--batch", type=int, default=1000, help="samples per batch")
-    m.add_argument("--workers", type=int, default=1, help="local worker processes for the batches")
+    m.add_argument("--samples", type=SAMPLES, required=True, metavar="N", help="samples (at least 2)")
+    m.add_argument("--seed", type=SEED, default=0, help="seed of the draws, 0 to 2**63 - 1 (default 0)")
+    m.add_argument("--batch", type=BATCH, default=1000, help="samples per batch (default 1000)")
+    m.add_argument("--workers", type=WORKERS, default=1, help="local worker processes for the batches")
     m.add_argument("--scheduler", metavar="ADDRESS", help="run the batches on a dask.distributed cluster")
-    m.add_argument("--out", metavar="DIR")
+    m.add_argument("--out", type=_directory, metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
     m.add_argument("--quiet", action="store_true")
     st_ = scene_cmd("stability", "predicted largest stable time step vs the scene's")
     st_.add_argument("--json", action="store_true")
     c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
-    c.add_argument("--samples", type=int, required=True)
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--samples", type=SAMPLES, required=True, metavar="N",
+                   help="Monte Carlo samples (at least 2)")
+    c.add_argument("--seed", type=SEED, default=0, help="seed of the draws, 0 to 2**63 - 1 (default 0)")
     c.add_argument("--reference", choices=("exact", "monte-carlo"), default=None,
                    help="what errors are measured against (default: the scene's compare.reference)")
-    c.add_argument("--reference-samples", type=int, default=None, metavar="N",
+    c.add_argument("--reference-samples", type=REFERENCE_SAMPLES, default=None, metavar="N",
                    help="samples of a monte-carlo reference (default: the scene's compare.reference_samples)")
-    c.add_argument("--workers", type=int, default=1, metavar="N",
+    c.add_argument("--workers", type=WORKERS, default=1, metavar="N",
                    help="processes for the reference Monte Carlo run (the timed runs stay in this process)")
     c.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p
@@ -385,21 +652,17 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     """Parse ``argv``, run the subcommand and turn ssph errors into a message and an exit code."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:                      # --help (0) or a bad argument (2, already printed)
+        return exc.code if isinstance(exc.code, int) else 2
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
                "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,
                "extreme": cmd_extreme, "plot": cmd_plot, "export": cmd_export}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:
-        out = getattr(args, "out", None)
-        if exc.partial is not None and out:
-            exc.partial.save(out)
-            resume = " (continue with the same command and --resume)" if args.command == "run" else ""
-            print(f"ssph: {exc}; wrote the completed part to {out} (meta.json: partial){resume}", file=sys.stderr)
-        else:
-            print(f"ssph: {exc}; nothing complete to write", file=sys.stderr)
-        return 130
+        return _interrupted(args, exc)
     except StabilityError as exc:
         print(f"ssph: error: {exc}", file=sys.stderr)
         return 1
@@ -407,8 +670,39 @@ def _main(argv=None) -> int:
         print(f"ssph: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("ssph: interrupted before the run started; nothing written", file=sys.stderr)
+        print(f"ssph: interrupted before ssph {args.command} had a result; nothing written", file=sys.stderr)
         return 130
+    finally:
+        from ..files import remove_empty_dirs
+        remove_empty_dirs(getattr(args, "created_dirs", []))     # an --out made for a run that wrote nothing
+
+
+def _interrupted(args, exc: Interrupted) -> int:
+    """Write an interrupted run's completed part to ``--out`` (beside a complete run there), say where; 130."""
+    out = getattr(args, "out", None)
+    if exc.partial is None or not out:
+        print(f"ssph: {exc}; nothing complete to write", file=sys.stderr)
+        return 130
+    written = None
+    try:
+        with _signals_held():
+            written = exc.partial.save(out)
+    except KeyboardInterrupt:                      # a second signal, held until the write was done
+        pass
+    except (OSError, SSPHError) as exc_:
+        why = exc_.strerror if isinstance(exc_, OSError) and exc_.strerror else exc_
+        resume = f"; {out}/checkpoint.npz, where written, continues it with --resume" if args.command == "run" else ""
+        print(f"ssph: {exc}; could not write the completed part for --out {out} ({why}){resume}", file=sys.stderr)
+        return 130
+    if written is None:
+        print(f"ssph: {exc}; interrupted again while writing the completed part; nothing written", file=sys.stderr)
+        return 130
+    from pathlib import Path
+    beside = f" ({out} holds a complete run, left as it was)" if Path(written) != Path(out) else ""
+    resume = " (continue with the same command and --resume)" if args.command == "run" else ""
+    print(f"ssph: {exc}; wrote the completed part to {written} (meta.json: partial){beside}{resume}",
+          file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

@@ -6,6 +6,13 @@ temporary name, then renamed), at most every ``every_s`` seconds of wall
 time (or every ``every_steps`` steps), so an interrupted run loses at most
 that much work.  Resuming continues the same march from step n + 1 — same
 steps, times and arithmetic — so the result equals the uninterrupted run's.
+
+A checkpoint is checked before it is resumed: a file that cannot be read
+(truncated, corrupted: every member's CRC is verified) or whose step and
+snapshots do not fit the run's time grid is refused with one
+:class:`~ssph_core.errors.SSPHError` that names the file and says to delete
+it; temporaries left by a killed writer (``.checkpoint.npz.*.tmp``) are
+removed when a :class:`Checkpoint` is created.
 """
 from __future__ import annotations
 
@@ -13,30 +20,37 @@ import hashlib
 import json
 import os
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import SSPHError
 from ..files import atomic_write
+from .integrate import time_grid
 
 FILE = "checkpoint.npz"
+#: The temporaries :func:`~ssph_core.files.atomic_write` writes beside ``checkpoint.npz`` (a kill -9 can leave one).
+TEMPORARIES = f".{FILE}.*.tmp"
 
-
-#: Scene tables that do not change a run's result.
-RUN_NEUTRAL_KEYS = ("compare",)
+#: Scene keys of pure prose (``SCHEMA``'s free-text ``description`` and ``readings``): they change no result.
+PROSE_KEYS = ("description", "readings")
+#: Scene tables and keys that do not change a run's result.
+RUN_NEUTRAL_KEYS = ("compare",) + PROSE_KEYS
 
 
 def fingerprint(scene_data: dict, basis_size: int, dt: float | None = None, n_steps: int | None = None) -> str:
     """The resolved scene, the basis size and the step actually used (``time.dt = "auto"`` resolves per run).
 
-    The ``compare`` table (what ``ssph compare`` measures against) does not
-    change a run, so it is left out: editing it keeps checkpoints resumable.
+    The ``compare`` table (what ``ssph compare`` measures against) and the
+    prose keys ``description`` and ``readings`` do not change a run, so they
+    are left out (:data:`RUN_NEUTRAL_KEYS`): editing them keeps checkpoints
+    resumable.
 
     Parameters
     ----------
     scene_data : dict
-        The resolved scene; its ``compare`` table is ignored.
+        The resolved scene; its :data:`RUN_NEUTRAL_KEYS` are ignored.
     basis_size : int
         The number P of PC coefficients.
     dt, n_steps : float and int, optional
@@ -54,6 +68,9 @@ def fingerprint(scene_data: dict, basis_size: int, dt: float | None = None, n_st
 
 class Checkpoint:
     """Periodic atomic checkpoints in ``folder/checkpoint.npz``.
+
+    Creating one removes the temporaries (:data:`TEMPORARIES`) an earlier
+    writer killed mid-write left in ``folder``.
 
     Parameters
     ----------
@@ -78,6 +95,19 @@ class Checkpoint:
         self.last = time.perf_counter()
         self.written = 0
         self.substeps = 1
+        self.dt, self.n_steps = None, None
+        self._remove_temporaries()
+
+    def _remove_temporaries(self) -> None:
+        """Delete the stale ``.checkpoint.npz.*.tmp`` files beside the checkpoint (files of that pattern only)."""
+        if not self.path.parent.is_dir():
+            return
+        for tmp in self.path.parent.glob(TEMPORARIES):
+            try:
+                if tmp.is_file() and not tmp.is_symlink():
+                    tmp.unlink()
+            except OSError:          # cleaning up is a courtesy: a temporary that cannot go stays
+                pass
 
     def bind(self, dt: float, n_steps: int, substeps: int) -> None:
         """The run's resolved step, step count and substeps (part of the checkpoint's identity).
@@ -93,6 +123,7 @@ class Checkpoint:
         """
         self.key = fingerprint(self.scene_data, self.basis_size, float(dt), int(n_steps))
         self.substeps = int(substeps)
+        self.dt, self.n_steps = float(dt), int(n_steps)
 
     def load(self, substeps: int):
         """``(step, state, snapshots)`` from the checkpoint, or None if there is none.
@@ -110,21 +141,61 @@ class Checkpoint:
         Raises
         ------
         SSPHError
-            When the file cannot be read as a checkpoint, or belongs to another scene, order or step.
+            When the file cannot be read as a checkpoint (truncated, corrupted, not an npz of the
+            expected arrays), belongs to another scene, order or step, or holds a step outside
+            ``[0, n_steps]`` or a number of snapshots that step does not imply.
         """
         if not self.path.exists():
             return None
-        try:
-            with np.load(self.path, allow_pickle=False) as data:
-                key, step, k = str(data["key"]), int(data["step"]), int(data["substeps"])
-                state = data["state"]
-                stored = list(data["snapshots"]) if data["snapshots"].size else []
-        except (OSError, KeyError, ValueError) as exc:
-            raise SSPHError(f"{self.path}: not a readable checkpoint ({exc}); delete it to start afresh") from None
+        key, step, k, state, snaps = self._read()
         if key != self.key or k != substeps:
             raise SSPHError(f"{self.path}: the checkpoint belongs to a different scene, order or time step; "
                             f"delete it (or run without --resume) to start afresh")
-        return step, state, stored
+        self._check(step, state, snaps)
+        return int(step), state, list(snaps)
+
+    def _read(self):
+        """The checkpoint's arrays (key, step, substeps, state, snapshots), or one SSPHError saying it is unreadable."""
+        try:
+            with zipfile.ZipFile(self.path) as archive:
+                bad = archive.testzip()          # every member read whole: np.load alone checks no CRC it stops short of
+            if bad is not None:
+                raise ValueError(f"member {bad} fails its CRC check")
+            with np.load(self.path, allow_pickle=False) as data:
+                return (str(data["key"]), data["step"], int(data["substeps"]), data["state"],
+                        data["snapshots"])
+        # everything in the block parses the file; whatever a damaged or foreign file raises
+        # (BadZipFile, EOFError, OSError, KeyError, ValueError, NotImplementedError, ...) means the same
+        except Exception as exc:
+            reason = " ".join(f"{type(exc).__name__}: {exc}".split())
+            raise SSPHError(f"the checkpoint at {self.path} is unreadable ({reason}); delete it to start afresh, "
+                            f"or run without --resume") from None
+
+    def _check(self, step: np.ndarray, state: np.ndarray, snaps: np.ndarray) -> None:
+        """Refuse a step outside the run's grid, or snapshots that step does not imply (SSPHError)."""
+        def refuse(what):
+            raise SSPHError(f"the checkpoint at {self.path} does not fit this run: {what}; delete it to start "
+                            f"afresh, or run without --resume")
+        if step.ndim != 0 or step.dtype.kind not in "iu":
+            refuse(f"its step = {step.tolist()!r} is not an integer")
+        step = int(step)
+        if state.ndim != 3 or state.dtype.kind != "f" or state.shape[-1] != self.basis_size:
+            refuse(f"its state has shape {state.shape} ({state.dtype}), not (fields, particles, {self.basis_size})")
+        if snaps.dtype.kind != "f" or snaps.shape[1:] != state.shape:
+            refuse(f"its snapshots have shape {snaps.shape}, not (snapshots,) + {state.shape}")
+        if self.n_steps is None:          # not bound: no grid to check against
+            return
+        # steps per time.dt the march counts: the substeps, or 1 where a Strang-split step substeps only
+        # its diffusion half (the checkpoint cannot tell which when splitting is asked for, so either fits)
+        tim = self.scene_data["time"]
+        marches = {self.substeps, 1} if tim["splitting"] == "diffusion" else {self.substeps}
+        _, _, grid = time_grid(self.dt, tim["t_end"], tim["snapshots"])      # the snapshot steps, per time.dt
+        implied = {k: int(np.count_nonzero(grid * k <= step)) for k in marches if 0 <= step <= self.n_steps * k}
+        if not implied:
+            refuse(f"its step = {step} is outside [0, {self.n_steps * max(marches)}], the steps of this run")
+        if snaps.shape[0] not in implied.values():
+            wanted = " or ".join(str(e) for e in sorted(set(implied.values())))
+            refuse(f"it holds {snaps.shape[0]} snapshots, but step {step} implies {wanted}")
 
     def __call__(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """Offered after every step: write when due.

@@ -12,6 +12,8 @@ a Karhunen–Loève random field.  Each kind knows how it acts
   broadcastable to (particles, samples);
 
 and gives the bounds the stability estimate and the positivity check need.
+Random data that is not finite (at a sample, at a quadrature node, in a
+field's mean) is refused with a SceneError naming the scene key.
 A new kind of coefficient is a new subclass here; the algebras do not change.
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import TYPE_CHECKING, Callable, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import SceneError
 from ..scene.expressions import Expression
 from ..stochastic.products import FieldCoupling, RandomCoupling
 
@@ -153,9 +156,32 @@ class RandomCoefficient(Coefficient):
     random: ClassVar[bool] = True
     kind: ClassVar[str] = "random"
 
+    def matrix(self, algebra: "GalerkinAlgebra") -> np.ndarray:
+        """``E[a Φ_i Φ_j]`` (the algebra's cached matrix), checked to be finite.
+
+        Parameters
+        ----------
+        algebra : GalerkinAlgebra
+
+        Returns
+        -------
+        ndarray, shape (P, P)
+
+        Raises
+        ------
+        SceneError
+            Naming ``parameters.<name>`` where the expression is not finite at some Gauss node of its inputs.
+        """
+        mat = algebra.coupling_matrix(self)
+        if not np.isfinite(mat).all():
+            raise SceneError(f"parameters.{self.name} = {self.expr.text!r} is not finite at some Gauss node of "
+                             f"its inputs (E[{self.name} Φ_i Φ_j] is not finite); change it so that it is finite "
+                             f"for every value of the inputs")
+        return mat
+
     def galerkin(self, algebra, scale):
         """``scale · X E[a Φ_i Φ_l]``: a sparse product where the matrix is mostly zero, else a RandomCoupling."""
-        mat = scale * algebra.coupling_matrix(self)
+        mat = scale * self.matrix(algebra)
         big = np.abs(mat) > 1e-14 * max(np.abs(mat).max(), 1e-300)
         if np.count_nonzero(big) < 0.25 * mat.size:
             mat = sp.csr_matrix(np.where(big, mat, 0.0)).T.tocsr()
@@ -164,19 +190,28 @@ class RandomCoefficient(Coefficient):
 
     def galerkin_bound(self, algebra):
         """The spectral radius of the symmetric part of ``E[a Φ_i Φ_j]``."""
-        mat = algebra.coupling_matrix(self)
+        mat = self.matrix(algebra)
         return float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
 
     def galerkin_lowest(self, algebra):
         """The smallest eigenvalue of the symmetric part of ``E[a Φ_i Φ_j]``."""
-        mat = algebra.coupling_matrix(self)
+        mat = self.matrix(algebra)
         return float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min()), ""
 
     def sampled(self, algebra):
         """``a(ξ_s)`` per sample, a row (1, S)."""
         p = algebra.problem
         vals = {p.germs[d].name: p.germs[d].to_value(algebra.xi[:, d]) for d in self.dims}
-        return np.broadcast_to(np.asarray(self.expr(**vals), float), (algebra.columns,))[None, :]
+        out = np.broadcast_to(np.asarray(self.expr(**vals), float), (algebra.columns,))[None, :]
+        bad = np.flatnonzero(~np.isfinite(out[0]))
+        if bad.size:
+            s = int(bad[0])
+            at = ", ".join(f"{name} = {float(np.broadcast_to(v, (algebra.columns,))[s]):.4g}"
+                           for name, v in vals.items())
+            raise SceneError(f"parameters.{self.name} = {self.expr.text!r} is not finite ({out[0, s]}) at sample {s}"
+                             f"{f' ({at})' if at else ''}; change it so that it is finite for every value of the "
+                             f"inputs")
+        return out
 
 
 @dataclass(frozen=True)
@@ -192,17 +227,43 @@ class FieldCoefficient(Coefficient):
     random: ClassVar[bool] = True
     kind: ClassVar[str] = "field"
 
+    def mean(self, problem) -> np.ndarray:
+        """The field's mean ``ā(x_n)`` at the particles, checked to be finite.
+
+        Parameters
+        ----------
+        problem : Problem
+
+        Returns
+        -------
+        ndarray, shape (N,)
+
+        Raises
+        ------
+        SceneError
+            Naming ``stochastic.fields.<name>.mean`` and the particle where it is not finite.
+        """
+        mean = problem.operators.field_mean(self.name)
+        bad = np.flatnonzero(~np.isfinite(mean))
+        if bad.size:
+            k = int(bad[0])
+            text = problem.scene.data["stochastic"]["fields"][self.name]["mean"]
+            raise SceneError(f"stochastic.fields.{self.name}.mean = {text!r} is not finite ({mean[k]}) at particle "
+                             f"{k} (x = {problem.particles.x[k].round(4).tolist()}); change it so that it is "
+                             f"finite everywhere")
+        return mean
+
     def galerkin(self, algebra, scale):
         """``scale · (ā_n X + Σ_m c_nm X E[ξ_m Φ_i Φ_l])`` per particle (a FieldCoupling)."""
         ops = algebra.problem.operators
-        return FieldCoupling(scale * ops.field_mean(self.name), scale * ops.kl_expansion(self.name).modes,
+        return FieldCoupling(scale * self.mean(algebra.problem), scale * ops.kl_expansion(self.name).modes,
                              algebra.linear_couplings(self))
 
     def _per_mode(self, algebra):
         """The mean, the KL modes (N, M) and the dense ``E[ξ_m Φ_i Φ_j]`` (M, P, P)."""
         ops = algebra.problem.operators
         mats = np.stack([algebra.basis.linear_coupling(d).toarray() for d in self.dims])
-        return ops.field_mean(self.name), ops.kl_expansion(self.name).modes, mats
+        return self.mean(algebra.problem), ops.kl_expansion(self.name).modes, mats
 
     def galerkin_bound(self, algebra):
         """A bound of the largest |eigenvalue| over the particles, exact where it could be the largest.
@@ -241,5 +302,5 @@ class FieldCoefficient(Coefficient):
 
     def sampled(self, algebra):
         """``ā(x_n) + Σ_m c_nm ξ_{s,m}``: an (N, S) array."""
-        ops = algebra.problem.operators
-        return ops.field_mean(self.name)[:, None] + ops.kl_expansion(self.name).modes @ algebra.xi[:, list(self.dims)].T
+        modes = algebra.problem.operators.kl_expansion(self.name).modes
+        return self.mean(algebra.problem)[:, None] + modes @ algebra.xi[:, list(self.dims)].T

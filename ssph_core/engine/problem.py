@@ -26,6 +26,7 @@ from ..stochastic.basis import PolynomialBasis, make_distribution, multi_indices
 from .coefficients import (Coefficient, ConstantCoefficient, FieldCoefficient, RandomCoefficient,
                            SpatialCoefficient)
 from .operators import OperatorCache
+from .resources import check_lattice
 
 
 UNCAPPED = 10**6
@@ -54,7 +55,8 @@ class Problem:
     ------
     SceneError
         For a term that uses an undeclared field or an axis the scene lacks,
-        or a parameter binding that is not allowed.
+        a parameter binding that is not allowed, or a constant or spatial
+        parameter that is not finite.
     """
 
     def __init__(self, scene: Scene, include_unused: bool = False, particles=None, kl_expansions=None):
@@ -76,6 +78,7 @@ class Problem:
                                          f"{factor.axis} in a {scene.dim}-D scene")
         dom, part = data["domain"], data["particles"]
         self.kernel = reg.get("kernels", part["kernel"], "particles.kernel")
+        check_lattice(scene, self.kernel.support)     # before the particles are laid out
         self.particles = particles if particles is not None else \
             sph.lattice(part["n"], dom["lower"], dom["upper"], dom["periodic"], part["h_factor"])
         self.integrator = reg.get("integrators", data["time"]["integrator"], "time.integrator")
@@ -187,7 +190,9 @@ class Problem:
         Raises
         ------
         SceneError
-            For a random field asked for away from the particles.
+            For a random field asked for away from the particles, or where
+            initial, boundary or forcing data is not finite (naming the key,
+            the point, the germ values and the time).
         """
         col = {d: c for c, d in enumerate(dims)}
         values = self.operators.coordinates() if expr.names & (set(self.coords) | set(DISCRETISATION)) else {}
@@ -208,9 +213,34 @@ class Problem:
                 cols = [col[d] for d in self.germ_dims[name]]
                 values[name] = self.operators.field_mean(name)[:, None] + kl.modes @ xi[:, cols].T
         out = np.asarray(expr(**values), float)
+        if not expr.key.startswith("exact.") and not np.isfinite(out).all():
+            self._not_finite(expr, out, xi, col, x, t)
         if out.shape == (rows, xi.shape[0]) and out.flags.writeable and out.base is None:
             return out
         return np.broadcast_to(out, (rows, xi.shape[0])).copy()
+
+    def _not_finite(self, expr: Expression, out: np.ndarray, xi: np.ndarray, col: dict, x, t) -> None:
+        """Raise the SceneError for data ``out`` of ``expr`` that is not finite somewhere: where, and at what."""
+        for name in sorted(expr.names & set(self.field_names)):      # a random field's mean, if that is why
+            mean = self.operators.field_mean(name)
+            bad = np.flatnonzero(~np.isfinite(mean))
+            if bad.size:
+                k, text = int(bad[0]), self.scene.data["stochastic"]["fields"][name]["mean"]
+                raise SceneError(f"stochastic.fields.{name}.mean = {text!r} is not finite ({mean[k]}) at particle {k} "
+                                 f"(x = {self.particles.x[k].round(4).tolist()}); change it so that it is finite "
+                                 f"everywhere")
+        full = np.broadcast_to(out, (self.particles.n if x is None else x.shape[0], xi.shape[0]))
+        n, q = (int(i) for i in np.argwhere(~np.isfinite(full))[0])
+        point = self.particles.x[n] if x is None else x[n]
+        where = f"at {'particle' if x is None else 'point'} {n} (x = {np.asarray(point).round(4).tolist()})"
+        germs = [f"{self.germs[d].name} = {float(self.germs[d].to_value(xi[q:q + 1, c])[0]):.4g}"
+                 for d, c in col.items() if any(d in self.germ_dims.get(m, ()) for m in expr.names)]
+        if germs:
+            where += ", " + ", ".join(germs[:4]) + (", ..." if len(germs) > 4 else "")
+        if "t" in expr.names:
+            where += f", t = {float(t if t is not None else 0.0):g}"
+        raise SceneError(f"{expr.key or 'expression'} = {expr.text!r} is not finite ({full[n, q]}) {where}; "
+                         f"change it so that it is finite everywhere")
 
     def _coefficient(self, pname: str) -> Coefficient:
         expr = self.param_exprs[pname]
@@ -226,7 +256,17 @@ class Problem:
         if not names - set(self.coords):
             value = np.asarray(expr(**self.operators.coordinates()), float)
             if space:
-                return SpatialCoefficient(pname, np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy())
+                value = np.broadcast_to(value, (self.particles.n, 1))[:, 0].copy()
+                bad = np.flatnonzero(~np.isfinite(value))
+                if bad.size:
+                    k = int(bad[0])
+                    raise SceneError(f"parameters.{pname} = {expr.text!r} is not finite ({value[k]}) at particle {k} "
+                                     f"(x = {self.particles.x[k].round(4).tolist()}); change it so that it is "
+                                     f"finite everywhere")
+                return SpatialCoefficient(pname, value)
+            if not np.isfinite(value).all():
+                raise SceneError(f"parameters.{pname} = {expr.text!r} is not finite ({float(value.flat[0])}); "
+                                 f"give it a finite value")
             return ConstantCoefficient(pname, float(value))
         if space:
             raise SceneError(f"parameters.{pname} = {expr.text!r}: a coefficient may depend on x or on random "

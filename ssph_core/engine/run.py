@@ -5,7 +5,9 @@ run and passes it here; the :class:`~.problem.Problem` stays what the scene
 defined.  :func:`march` integrates one state (PC coefficients or a batch of
 samples, Alg. 3) with the scene's integrator, split into diffusion and the
 rest where the scene asks (Strang), substepped where the diffusion limit
-needs it; a blow-up is reported with the spectrum's verdict.
+needs it; a blow-up is reported with the spectrum's verdict.  An initial
+state that is not finite is refused before the first step
+(:func:`check_finite`), naming the ``initial.<field>`` key and where.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SSPHError, StabilityError
+from ..errors import SceneError, SSPHError, StabilityError
 from .integrate import Progress, integrate, strang_split, time_grid
 from .problem import Problem
 from .rhs import build_rhs, splits
@@ -76,9 +78,12 @@ def resolve_dt(problem: Problem, algebra, u0: np.ndarray, state: RunState) -> No
     ------
     StabilityError
         When no step is stable (the linearised operator itself has growing modes).
+    SceneError
+        When ``u0`` is not finite (:func:`check_finite`).
     """
     if problem.scene.data["time"]["dt"] != "auto" or state.resolved_dt is not None:
         return
+    check_finite(problem, algebra, u0)
     from .stability import estimate
     est = estimate(problem, algebra, u0)
     if est["dt_max"] <= 0:
@@ -158,11 +163,14 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
 
     Raises
     ------
+    SceneError
+        When ``u0`` is not finite (:func:`check_finite`), before any step.
     StabilityError
         On a blow-up, with the predicted stable step and the largest term.
     Interrupted
         On SIGINT/SIGTERM, carrying the completed snapshots.
     """
+    check_finite(problem, algebra, u0)
     tim = problem.scene.data["time"]
     n_steps, dt, snaps = grid(problem, state)
     split = splits(problem)
@@ -197,6 +205,46 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     finally:
         bar.close()
     return states, snaps * dt, dt, time.perf_counter() - t0
+
+
+def check_finite(problem: Problem, algebra, u0: np.ndarray) -> None:
+    """Refuse an initial state with a non-finite value (inf or nan), naming the key and where.
+
+    Parameters
+    ----------
+    problem : Problem
+    algebra : Algebra
+        The algebra ``u0`` is in: a sampling one (``xi``, one sample per column)
+        or the Galerkin one (PC coefficients per column).
+    u0 : ndarray, shape (fields, particles, columns)
+
+    Raises
+    ------
+    SceneError
+        Naming ``initial.<field>`` (or the random field's ``mean`` key), the
+        particle and its position, and the sample (with its germ values) or
+        the PC coefficient.
+    """
+    finite = np.isfinite(u0)
+    if finite.all():
+        return
+    f, n, c = (int(i) for i in np.argwhere(~finite)[0])
+    field = problem.fields[f]
+    expr = problem.initial_exprs[field]
+    key, text = f"initial.{field}", expr.text
+    if text.strip() in problem.field_names:          # a KL field's mean is what can be non-finite
+        key, text = f"stochastic.fields.{text.strip()}.mean", problem.scene.data["stochastic"]["fields"][
+            text.strip()]["mean"]
+    x = problem.particles.x[n].round(4).tolist()
+    xi = getattr(algebra, "xi", None)
+    if xi is not None:
+        germs = ", ".join(f"{g.name} = {float(g.to_value(xi[c:c + 1, d])[0]):.4g}"
+                          for d, g in enumerate(problem.germs[:4])) + (", ..." if len(problem.germs) > 4 else "")
+        column = f", sample {c}" + (f" ({germs})" if germs else "")
+    else:
+        column = f", PC coefficient {c}" if u0.shape[2] > 1 else ""
+    raise SceneError(f"{key} = {text!r} is not finite ({u0[f, n, c]}) at particle {n} (x = {x}){column}; "
+                     f"change it so that it is finite everywhere")
 
 
 def with_prediction(exc: StabilityError, problem: Problem, algebra, u0) -> StabilityError:

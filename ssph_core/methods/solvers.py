@@ -18,7 +18,7 @@ import numpy as np
 
 from ..engine.algebra import GalerkinAlgebra, SampleAlgebra
 from ..engine.problem import Problem
-from ..engine.resources import check_memory, state_bytes
+from ..engine.resources import check_collocation, check_galerkin, check_memory, check_triple, state_bytes
 from ..engine.rhs import warm_up
 from ..engine.run import RunState, diffusion_step, grid, march, resolve_dt, substeps_for
 from ..engine.runtime import keep_large_allocations
@@ -101,19 +101,9 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     problem, run = Problem(scene), RunState()
     n_snap = problem.scene.data["time"]["snapshots"]
     q = int(scene.data["stochastic"]["order"] if order is None else order)
-    if not any(c < q for c in problem.caps):      # without caps P is known before the basis is built
-        import math
-        p_full = math.comb(len(problem.germs) + q, q)
-        check_memory(state_bytes(len(problem.fields), problem.particles.n, p_full, n_snap)
-                     + (8 * p_full ** 2 * (len(problem.germs) + 3) if problem.needs_product() else 0),
-                     f"S-SPH of {scene.name!r} with {len(problem.germs)} random inputs at order {q} "
-                     f"(P = {p_full} basis functions)",
-                     "stochastic.order, the number of random inputs (KL modes) or particles.n — or use Monte Carlo")
+    check_galerkin(problem, q, n_snap)        # the order, P, the state, matrices, projections: before the basis
     basis = problem.basis(order)
-    check_memory(state_bytes(len(problem.fields), problem.particles.n, basis.size, n_snap)
-                 + (8 * basis.size ** 2 * (basis.dim + 3) if problem.needs_product() else 0),
-                 f"S-SPH of {scene.name!r} with P = {basis.size} basis functions",
-                 "stochastic.order (or stochastic.max_degree), time.snapshots or particles.n")
+    check_triple(problem, basis, n_snap)      # the triple tensor's non-zeros (estimated) and the run's work
     algebra = GalerkinAlgebra(problem, basis)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     t_setup = time.perf_counter()
@@ -155,17 +145,43 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     return finish(states, times, solve_s)
 
 
+#: Monte Carlo sums its samples in chunks of this many, aligned to the global sample index: each
+#: chunk's power sums run sample by sample, the chunks are added in order, and the shift is the mean of
+#: the first ``min(samples, CHUNK)`` samples, so the float result is the same for any batch schedule and
+#: any number of workers.
+CHUNK = 64
+#: What Monte Carlo decides before its batches run uses groups of this many samples, whatever the batch:
+#: ``time.dt = "auto"`` takes the spectrum of the first ``min(samples, DECISION_SAMPLES)`` samples, the
+#: substeps bound the diffusion over all samples this many at a time (the default batch, so runs with the
+#: default batch decide as before).
+DECISION_SAMPLES = 1000
+
+
+def _check_count(method: str, name: str, value, least: int, why: str) -> int:
+    """``value`` as an int when it is an integer ≥ ``least``; else an SSPHError naming ``name`` and the value."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
+        raise SSPHError(f"{method}: {name} = {value!r}, but {name} must be an integer ≥ {least} ({why}); "
+                        f"pass {name}={least} or more")
+    return int(value)
+
+
 def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
                 progress: bool = False, executor=None) -> Solution:
     """Monte Carlo through the same engine: ``samples`` seeded draws in batches.
 
     The germ samples are drawn at once from ``numpy.random.default_rng(seed)``
-    (inverse CDF of each germ's law), so results do not depend on ``batch``'s
-    scheduling.  The first batch runs in this process; the others run here
-    too, or on ``executor`` (any ``concurrent.futures.Executor``, e.g. a
-    ``ProcessPoolExecutor`` — ``ssph mc --workers N``).  Each batch returns
-    power sums about the first batch's mean, added in batch order, so the
-    result is bit-identical for any number of workers.
+    (inverse CDF of each germ's law).  The batches up to the first
+    :data:`CHUNK` samples run in this process; the others run here too, or on
+    ``executor`` (any ``concurrent.futures.Executor``, e.g. a
+    ``ProcessPoolExecutor`` — ``ssph mc --workers N``).  The result is
+    bit-identical for any ``batch`` and any number of workers: every sample
+    is marched with the same arithmetic whatever batch it is in (a one-sample
+    batch is marched as two copies, see :func:`_sample_batch`), the power sums
+    about the mean of the first ``min(samples, CHUNK)`` samples run sample by
+    sample within chunks of :data:`CHUNK` samples aligned to the global sample
+    index, and the chunks are added in order; the step of ``time.dt = "auto"``
+    and the substeps are decided on groups of :data:`DECISION_SAMPLES`
+    samples, not on batches.
     Returns mean, std (unbiased) and their standard errors
     ``se(mean) = s/√n`` and ``se(std) ≈ √((m4 − s⁴)/n) / (2s)``.
 
@@ -176,13 +192,13 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     samples : int
         Number of draws (at least 2).
     seed : int
-        Seed of the generator the germ samples come from.
+        Seed of the generator the germ samples come from (at least 0).
     batch : int
-        Samples marched together as one state.
+        Samples marched together as one state (at least 1); it sets the memory a batch needs, not the result.
     progress : bool
         Show a progress bar for each batch run in this process.
     executor : concurrent.futures.Executor, optional
-        Runs the batches after the first; None runs them here.
+        Runs the batches after the first :data:`CHUNK` samples; None runs them here.
 
     Returns
     -------
@@ -193,7 +209,8 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     Raises
     ------
     SSPHError
-        For ``samples < 2``, or a batch that would not fit in memory.
+        For ``samples`` not an integer ≥ 2, ``batch`` not an integer ≥ 1, ``seed`` not an integer ≥ 0,
+        or a batch that would not fit in memory.
     SceneError
         For a bad scene, or a positive parameter that is not positive in some sample.
     StabilityError
@@ -202,16 +219,20 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         On Ctrl-C or SIGTERM, also while waiting for workers; once the completed batches
         hold 2 samples or more, ``partial`` is the Solution of their statistics.
     """
+    samples = _check_count("monte_carlo", "samples", samples, 2, "at least 2 samples are needed for a standard "
+                                                                 "deviation")
+    batch = _check_count("monte_carlo", "batch", batch, 1, "the samples marched together as one state")
+    seed = _check_count("monte_carlo", "seed", seed, 0, "the seed of numpy.random.default_rng")
     t_start = time.perf_counter()
     keep_large_allocations()
     scene = as_scene(scene)
     problem, run = Problem(scene), RunState()
-    if samples < 2:
-        raise SSPHError(f"monte_carlo: samples = {samples}; need at least 2 samples for a standard deviation")
     n_snap = problem.scene.data["time"]["snapshots"]
     f, n = len(problem.fields), problem.particles.n
-    check_memory(state_bytes(f, n, min(batch, samples), n_snap) + 8 * 4 * f * n * n_snap
-                 + 16 * samples * len(problem.germs),
+    auto = scene.data["time"]["dt"] == "auto"
+    spectrum = state_bytes(f, n, min(samples, DECISION_SAMPLES), 0, temporaries=24) if auto else 0   # ARPACK's
+    check_memory(max(state_bytes(f, n, min(max(batch, 2), samples), n_snap), spectrum)
+                 + 8 * f * n * n_snap * (4 + 5 * min(samples, CHUNK)) + 16 * samples * len(problem.germs),
                  f"Monte Carlo of {scene.name!r} in batches of {min(batch, samples)}",
                  "the batch size (--batch), time.snapshots or particles.n")
     rng = np.random.default_rng(seed)
@@ -219,61 +240,79 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     xi = np.empty_like(u)
     for d, g in enumerate(problem.germs):
         xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
-    if scene.data["time"]["dt"] == "auto":          # the step from the first batch's spectrum
-        first_batch = SampleAlgebra(problem, xi[:batch])
-        resolve_dt(problem, first_batch, np.stack([first_batch.initial(f) for f in problem.fields]), run)
+    if auto:          # the step from the spectrum of the first DECISION_SAMPLES samples, whatever the batch
+        first_samples = SampleAlgebra(problem, xi[:DECISION_SAMPLES])
+        resolve_dt(problem, first_samples, np.stack([first_samples.initial(f) for f in problem.fields]), run)
     _, dt, snaps = grid(problem, run)
-    run.fixed_substeps = _sample_substeps(problem, xi, batch, diffusion_step(problem, dt))
+    run.fixed_substeps = _sample_substeps(problem, xi, diffusion_step(problem, dt))
     t_setup = time.perf_counter()
     meta = _meta(problem, run, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
-    state = {"sums": None, "done": 0, "solve_s": 0.0, "compile_s": 0.0}
+    state = {"sums": None, "held": [], "solve_s": 0.0, "compile_s": 0.0}
 
     def finish(partial=None):
-        stats = _sample_statistics(state["sums"], shift, state["done"])
+        sums, done = state["sums"].result()
+        stats = _sample_statistics(sums, state["sums"].shift, done)
         timings = {"setup_s": t_setup - t_start, "compile_s": state["compile_s"], "solve_s": state["solve_s"],
                    "total_s": time.perf_counter() - t_start}
-        extra = {"partial": partial, "samples_completed": state["done"]} if partial else {}
+        extra = {"partial": partial, "samples_completed": done} if partial else {}
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
                         std_se=stats[3], timings=timings,
                         meta=dict(meta, problem=problem.describe(), time_stepping=run.stepping or {"substeps": 1},
                                   **extra))
 
-    def add(sums, seconds, count):
-        state["sums"] = sums if state["sums"] is None else [a + b for a, b in zip(state["sums"], sums)]
+    def timed(seconds):
         state["solve_s"] += seconds[0]          # (solve, kernel warm-up) seconds of the batch
         state["compile_s"] += seconds[1]
-        state["done"] += count
+
+    def settle():
+        """Fix the shift from the batches held so far and sum them (once; a no-op after)."""
+        held = state["held"]
+        if state["sums"] is None and held:
+            first = np.concatenate([arr[..., :CHUNK] for _, arr in held], axis=-1)[..., :CHUNK]
+            state["sums"] = _ChunkSums(_sequential_mean(first))
+            for start, arr in held:
+                state["sums"].add(_batch_pieces(arr, start, state["sums"].shift))
+            held.clear()
+
+    def interrupted(exc):
+        settle()
+        done = state["sums"].done if state["sums"] is not None else 0
+        if done >= 2:
+            exc.partial = finish({"reason": f"{exc}; statistics over the {done} samples of the completed batches"})
+        return exc
+
+    def label(start):
+        return f"{scene.name} MC {min(start + batch, samples)}/{samples}"
 
     starts = list(range(0, samples, batch))
-    shift = None
     try:
-        first, seconds = _sample_batch(problem, run, xi[:batch], progress, f"{scene.name} MC {min(batch, samples)}/{samples}")
-        shift = first.mean(axis=-1, keepdims=True)
-        add(_power_sums(first, shift), seconds, first.shape[-1])
+        i = 0
+        while state["sums"] is None:        # here, until the first CHUNK samples have fixed the shift
+            arr, seconds = _sample_batch(problem, run, xi[starts[i]:starts[i] + batch], progress, label(starts[i]))
+            timed(seconds)
+            state["held"].append((starts[i], arr))
+            i += 1
+            if starts[i - 1] + arr.shape[-1] >= min(samples, CHUNK):
+                settle()
+        shift = state["sums"].shift
         if executor is None:
-            for start in starts[1:]:
-                arr, seconds = _sample_batch(problem, run, xi[start:start + batch], progress,
-                                             f"{scene.name} MC {min(start + batch, samples)}/{samples}")
-                add(_power_sums(arr, shift), seconds, arr.shape[-1])
+            for start in starts[i:]:
+                arr, seconds = _sample_batch(problem, run, xi[start:start + batch], progress, label(start))
+                timed(seconds)
+                state["sums"].add(_batch_pieces(arr, start, shift))
         else:
-            futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], shift,
-                                       run.resolved_dt, run.fixed_substeps)
-                       for start in starts[1:]]
+            futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], start,
+                                       shift, run.resolved_dt, run.fixed_substeps)
+                       for start in starts[i:]]
             for fut in futures:
-                sums, seconds, count = fut.result()
-                add(sums, seconds, count)
+                pieces, seconds = fut.result()
+                timed(seconds)
+                state["sums"].add(pieces)
     except Interrupted as exc:
-        if state["done"] >= 2:
-            exc.partial = finish({"reason": f"{exc}; statistics over the {state['done']} samples of the "
-                                            f"completed batches"})
-        raise
+        raise interrupted(exc)
     except KeyboardInterrupt:
-        exc = Interrupted("interrupted while waiting for Monte Carlo batches")
-        if state["done"] >= 2:
-            exc.partial = finish({"reason": f"{exc}; statistics over the {state['done']} samples of the "
-                                            f"completed batches"})
-        raise exc from None
+        raise interrupted(Interrupted("interrupted while waiting for Monte Carlo batches")) from None
     return finish()
 
 
@@ -282,39 +321,121 @@ def _sample_batch(problem: Problem, run: RunState, xi: np.ndarray, progress: boo
 
     "Compile" is the kernel warm-up (:func:`~ssph_core.engine.rhs.warm_up`): numba
     compiling or loading each signature, and one right-hand side evaluation.
+    A single sample is marched as two copies of it: the one-column sparse
+    kernel sums without FMA contraction, every wider one with it, so only
+    thus does a sample get the same arithmetic in whatever batch it lands.
     """
+    single = xi.shape[0] == 1
+    if single:
+        xi = np.repeat(xi, 2, axis=0)
     algebra = SampleAlgebra(problem, xi)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     t_compile = time.perf_counter()
     warm_up(problem, algebra)
     compile_s = time.perf_counter() - t_compile
     states, _, _, seconds = march(problem, algebra, u0, run, progress, label)
-    return np.stack(states).transpose(0, 2, 1, 3), (seconds, compile_s)
+    arr = np.stack(states).transpose(0, 2, 1, 3)
+    return (arr[..., :1] if single else arr), (seconds, compile_s)
 
 
-def _power_sums(arr: np.ndarray, shift: np.ndarray) -> list[np.ndarray]:
-    """Sums over the samples (last axis) of the first four powers of ``arr − shift``."""
-    d = arr - shift
+def _sequential_mean(arr: np.ndarray) -> np.ndarray:
+    """The mean over the samples (last axis, kept), summed one sample after another in order."""
+    total = np.zeros(arr.shape[:-1])
+    for j in range(arr.shape[-1]):
+        total += arr[..., j]
+    return (total / arr.shape[-1])[..., None]
+
+
+def _power_sums(arr: np.ndarray, shift: np.ndarray, acc: np.ndarray | None = None) -> np.ndarray:
+    """Sums over the samples (last axis) of the first four powers of ``arr − shift``, stacked: (4, ...).
+
+    The samples are added one after another in order, continuing ``acc``
+    (the sums of the chunk's earlier samples) where it is given, so the sums
+    of a chunk do not depend on how its samples were split between batches.
+    """
+    d = np.moveaxis(arr - shift, -1, 0)                 # (samples, ...)
     d2 = d * d
-    return [p.sum(axis=-1) for p in (d, d2, d2 * d, d2 * d2)]
+    out = np.zeros((4,) + d.shape[1:]) if acc is None else acc.copy()
+    for p in range(4):                                  # one power at a time: three piece-sized temporaries
+        term = (d, d2)[p] if p < 2 else d2 * d if p == 2 else d2 * d2
+        for sample in term:
+            out[p] += sample
+    return out
+
+
+def _batch_pieces(arr: np.ndarray, start: int, shift: np.ndarray) -> list:
+    """A batch's samples (``arr``, from global sample ``start``) cut at the :data:`CHUNK` boundaries.
+
+    A piece that begins a chunk becomes ``(first, "sums", (power sums, count))``;
+    one that continues a chunk begun in an earlier batch stays
+    ``(first, "samples", its samples)``, to be summed on where that chunk's
+    first samples were (:class:`_ChunkSums`).
+    """
+    pieces, j, k = [], 0, arr.shape[-1]
+    while j < k:
+        first = start + j
+        end = min(k, j + CHUNK - first % CHUNK)
+        if first % CHUNK:
+            pieces.append((first, "samples", arr[..., j:end].copy()))
+        else:
+            pieces.append((first, "sums", (_power_sums(arr[..., j:end], shift), end - j)))
+        j = end
+    return pieces
+
+
+class _ChunkSums:
+    """The power sums of a Monte Carlo run, chunk by chunk in sample order (see :data:`CHUNK`).
+
+    Pieces (:func:`_batch_pieces`) arrive in sample order; a chunk's sums run
+    sample by sample, and each completed chunk is added to the total in
+    order: the same float operations whatever the batches were.
+    """
+
+    def __init__(self, shift: np.ndarray):
+        self.shift = shift
+        self.total = None           # the completed chunks
+        self.open = None            # the sums of the chunk being filled
+        self.done = 0               # samples added
+
+    def add(self, pieces: list) -> None:
+        """Add a batch's pieces, the next ones in sample order."""
+        for first, kind, value in pieces:
+            if first != self.done:
+                raise RuntimeError(f"Monte Carlo sums: samples from {first} arrived after {self.done}")
+            if kind == "sums":
+                self.open, count = value
+            else:
+                self.open = _power_sums(value, self.shift, self.open)
+                count = value.shape[-1]
+            self.done += count
+            if self.done % CHUNK == 0:
+                self.total = self.open if self.total is None else self.total + self.open
+                self.open = None
+
+    def result(self):
+        """The power sums (4, ...) over all samples added, and their number."""
+        if self.open is None:
+            return self.total, self.done
+        return (self.open if self.total is None else self.total + self.open), self.done
 
 
 _WORKER_PROBLEMS: dict = {}
 
 
-def _sample_substeps(problem: Problem, xi: np.ndarray, batch: int, dt: float):
+def _sample_substeps(problem: Problem, xi: np.ndarray, dt: float):
     """Substeps for every batch of a Monte Carlo run, decided before the first one runs.
 
     Every sample's coefficients are checked up front (a positive parameter
     that is not positive in some sample is refused now, not after hours), and
-    the diffusion limit is taken over all samples, so all batches — in this
-    process or on workers — run the same time discretisation.
+    the diffusion limit is taken over all samples, :data:`DECISION_SAMPLES`
+    at a time whatever the batch, so all batches — in this process or on
+    workers — run the same time discretisation for any batch schedule.
     """
     from ..engine.stability import diffusion_limit
     positive = [p for p in problem.operator.positive if p in problem.coefficients]
     worst = None
-    for start in range(0, xi.shape[0], batch):
-        algebra = SampleAlgebra(problem, xi[start:start + batch])
+    for start in range(0, xi.shape[0], DECISION_SAMPLES):
+        algebra = SampleAlgebra(problem, xi[start:start + DECISION_SAMPLES])
         for name in positive:
             algebra.coefficient_fn(name)
         if problem.scene.data["time"]["substeps"] == "auto":
@@ -326,8 +447,12 @@ def _sample_substeps(problem: Problem, xi: np.ndarray, batch: int, dt: float):
     return substeps_for(problem, dt, worst)
 
 
-def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt=None, substeps=None):
-    """A batch on an executor worker (the problem is rebuilt once per worker process)."""
+def _remote_batch(data: dict, source: str, xi: np.ndarray, start: int, shift: np.ndarray, dt=None,
+                  substeps=None):
+    """A batch (global samples from ``start``) on an executor worker: its pieces and seconds.
+
+    The problem is rebuilt once per worker process.
+    """
     import json
     from ..scene.loading import validate
     key = (source, json.dumps(data, sort_keys=True, default=str))
@@ -337,7 +462,7 @@ def _remote_batch(data: dict, source: str, xi: np.ndarray, shift: np.ndarray, dt
         _WORKER_PROBLEMS[key] = Problem(validate(data, source))
     run = RunState(resolved_dt=dt, fixed_substeps=substeps)
     arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], run, xi, False, "")
-    return _power_sums(arr, shift), seconds, arr.shape[-1]
+    return _batch_pieces(arr, start, shift), seconds
 
 
 def _sample_statistics(sums, shift, n_samples: int):
@@ -406,7 +531,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     sparse : bool
         Use a Smolyak sparse grid instead of the tensor grid.
     batch : int
-        Nodes marched together as one state.
+        Nodes marched together as one state (at least 1).
     progress : bool
         Progress bar of each batch.
 
@@ -421,20 +546,23 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     SceneError
         An unknown or invalid scene.
     SSPHError
-        The runs would need more memory than is available.
+        ``batch`` is not an integer ≥ 1, or the runs would need more memory than is available.
     StabilityError
         No stable automatic step, or a blow-up at some node.
     Interrupted
         Ctrl-C or SIGTERM during a batch (no partial result).
     """
+    batch = _check_count("collocation", "batch", batch, 1, "the nodes marched together as one state")
     t_start = time.perf_counter()
     keep_large_allocations()
     scene = as_scene(scene)
     problem, run = Problem(scene), RunState()
-    basis = problem.basis(order)
-    level = int(scene.data["stochastic"]["order"] if order is None else order) if level is None else int(level)
-    nodes, weights = collocation_nodes(problem, level, sparse)
+    q = int(scene.data["stochastic"]["order"] if order is None else order)
+    level = q if level is None else int(level)
     n_snap = problem.scene.data["time"]["snapshots"]
+    check_collocation(problem, level, q, sparse, batch, n_snap)     # the grid and P: before they are built
+    basis = problem.basis(order)
+    nodes, weights = collocation_nodes(problem, level, sparse)
     check_memory(state_bytes(len(problem.fields), problem.particles.n, min(batch, nodes.shape[0]), n_snap)
                  + 8 * len(problem.fields) * problem.particles.n * n_snap * (basis.size + 2),
                  f"collocation of {scene.name!r} on {nodes.shape[0]} nodes",

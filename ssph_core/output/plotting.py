@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SSPHError
-from ..files import atomic_write
+from ..files import atomic_write, prepare_dir
 from .solution import Solution
 
 N_LEVELS = 21
@@ -59,7 +59,7 @@ def plot_solution(sol: Solution, out_dir, times=None, fields=None, reference: So
     sol : Solution
         A 1-D or 2-D solution.
     out_dir : str or Path
-        Where the PNGs go; created if missing.
+        Where the PNGs go; created if missing (an SSPHError if it cannot be, or is not writable).
     times : sequence of float, optional
         Snapshot times to draw (each matched to the nearest snapshot; default: first, middle and last).
     fields : sequence of str, optional
@@ -92,7 +92,7 @@ def plot_solution(sol: Solution, out_dir, times=None, fields=None, reference: So
         if missing:
             raise SSPHError(f"the reference has no field {missing[0]!r} (it has {', '.join(reference.fields)})")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_dir(out, "out_dir")                  # created, and proved writable, before any drawing
     draw = _profiles if dim == 1 else _contours
     written = []
     for name in names:

@@ -3,7 +3,9 @@
 ``save(dir)`` writes ``dir/solution.npz`` (keys ``x``, ``t``, ``mean``, ``std``,
 plus ``coeffs`` / ``mean_se`` / ``std_se`` where they exist) and
 ``dir/meta.json``; both are written to a temporary name first and renamed, so
-a reader never sees a half-written file.
+a reader never sees a half-written file.  A partial solution (an interrupted
+run, ``meta["partial"]``) never replaces a complete one: saved to a directory
+that holds a complete run, it goes beside it, to ``dir.partial``.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_write
+from ..files import atomic_write, prepare_dir
 
 ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se")
 
@@ -70,8 +72,22 @@ class Solution:
         """
         return list(self.fields).index(name)
 
+    @property
+    def partial(self) -> bool:
+        """Whether this is the completed part of an interrupted run (``meta["partial"]`` is set).
+
+        Returns
+        -------
+        bool
+        """
+        return bool(self.meta.get("partial"))
+
     def save(self, path: str | Path) -> Path:
         """Write ``path/solution.npz`` and ``path/meta.json`` atomically.
+
+        A partial solution is written to ``path.partial`` instead when ``path``
+        holds a complete run (see :func:`holds_complete_run`), so an interrupted
+        run never replaces a finished one.
 
         Parameters
         ----------
@@ -81,16 +97,42 @@ class Solution:
         Returns
         -------
         Path
-            The directory written.
+            The directory written: ``path``, or ``path.partial`` (see above).
+
+        Raises
+        ------
+        SSPHError
+            If the directory is not one, cannot be created or is not writable.
         """
         out = Path(path)
-        out.mkdir(parents=True, exist_ok=True)
+        if self.partial and holds_complete_run(out):
+            out = partial_dir(out)
+        prepare_dir(out, "run directory")
         arrays = {k: getattr(self, k) for k in ARRAYS if getattr(self, k) is not None}
         arrays["fields"] = np.array(self.fields)
         atomic_write(out / "solution.npz", lambda f: np.savez_compressed(f, **arrays), binary=True)
-        meta = dict(self.meta, timings=self.timings, fields=list(self.fields))
-        atomic_write(out / "meta.json", lambda f: json.dump(_jsonable(meta), f, indent=2, sort_keys=True))
+        self.save_meta(out)
         return out
+
+    def save_meta(self, path: str | Path) -> Path:
+        """Rewrite only ``path/meta.json`` (metadata and timings), atomically.
+
+        For what is learnt after :meth:`save` (e.g. the error against a
+        reference computed later) without writing the arrays again.
+
+        Parameters
+        ----------
+        path : str or Path
+            The run directory, as returned by :meth:`save`.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
+        meta = dict(self.meta, timings=self.timings, fields=list(self.fields))
+        return atomic_write(Path(path) / "meta.json",
+                            lambda f: json.dump(_jsonable(meta), f, indent=2, sort_keys=True))
 
     @classmethod
     def load(cls, path: str | Path) -> "Solution":
@@ -117,6 +159,48 @@ class Solution:
         timings = meta.pop("timings", {})
         meta.pop("fields", None)
         return cls(fields=fields, timings=timings, meta=meta, **arrays)
+
+
+def partial_dir(path: str | Path) -> Path:
+    """Where a partial run goes when ``path`` holds a complete one: ``path.partial`` beside it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The run directory asked for.
+
+    Returns
+    -------
+    Path
+        The sibling directory ``<path>.partial``.
+    """
+    p = Path(path)
+    return p.with_name(p.name + ".partial")
+
+
+def holds_complete_run(path: str | Path) -> bool:
+    """Whether ``path`` holds a saved run that is not marked partial.
+
+    A ``solution.npz`` whose ``meta.json`` is missing or unreadable counts
+    as complete (it is never replaced by a partial run).
+
+    Parameters
+    ----------
+    path : str or Path
+        A directory.
+
+    Returns
+    -------
+    bool
+    """
+    folder = Path(path)
+    if not (folder / "solution.npz").is_file():
+        return False
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+    except (OSError, ValueError):
+        return True
+    return not (isinstance(meta, dict) and meta.get("partial"))
 
 
 def _jsonable(obj):

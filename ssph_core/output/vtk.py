@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SSPHError
-from ..files import atomic_write
+from ..files import atomic_write, prepare_dir
 from .plotting import lattice_of
 from .solution import Solution
 
@@ -36,7 +36,7 @@ def export_vtk(sol: Solution, out_dir) -> list[Path]:
     sol : Solution
         A 1-, 2- or 3-D solution.
     out_dir : str or Path
-        The folder; created if missing.
+        The folder; created if missing (an SSPHError if it cannot be, or is not writable).
 
     Returns
     -------
@@ -52,7 +52,7 @@ def export_vtk(sol: Solution, out_dir) -> list[Path]:
     if x.ndim != 2 or not 1 <= x.shape[1] <= 3:
         raise SSPHError(f"VTK export needs 1-, 2- or 3-D particle positions, got shape {x.shape}")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_dir(out, "out_dir")                  # created, and proved writable, before any file
     grid = _uniform_lattice(x)
     names = [_safe(f) for f in sol.fields]
     if len(set(names)) != len(names):

@@ -9,10 +9,49 @@ can add one.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from ..errors import SceneError
+
+
+def normalisation(sigma: float, h: float, power: int) -> float:
+    """``sigma / h**power``, the kernel's scale factor; a SceneError where ``h**power`` is not a normal float.
+
+    A smoothing length so small (or large) that ``h**power`` underflows to a
+    denormal or zero (or overflows) would divide by zero or lose every digit.
+
+    Parameters
+    ----------
+    sigma : float
+        The normalisation constant of the dimension.
+    h : float
+        Smoothing length.
+    power : int
+        ``d`` for W, ``d + 1`` for dW/dr.
+
+    Returns
+    -------
+    float
+        ``sigma / h**power``.
+
+    Raises
+    ------
+    SceneError
+        Naming h and the power, and what to change.
+    """
+    try:
+        hp = h ** power
+    except OverflowError:
+        hp = math.inf
+    if not sys.float_info.min <= hp <= sys.float_info.max:
+        raise SceneError(f"smoothing length h = {h:.3g}: h^{power} = {hp:.3g} is outside the normal floating-point "
+                         f"range; rescale the domain (domain.lower, domain.upper) or change particles.n or "
+                         f"particles.h_factor")
+    return sigma / hp
 
 
 @dataclass(frozen=True)
@@ -54,7 +93,7 @@ class Kernel:
         ndarray
             ``W(r; h)``, shaped like ``r``; 0 for ``r >= support * h``.
         """
-        return self.sigma[dim] / h**dim * self.shape(np.asarray(r, float) / h)
+        return normalisation(self.sigma[dim], h, dim) * self.shape(np.asarray(r, float) / h)
 
     def dW(self, r: np.ndarray, h: float, dim: int) -> np.ndarray:
         """Radial derivative dW/dr at distance ``r`` (used by Eq. 14, 47).
@@ -73,7 +112,7 @@ class Kernel:
         ndarray
             ``dW/dr``, shaped like ``r`` (≤ 0 inside the support).
         """
-        return self.sigma[dim] / h ** (dim + 1) * self.dshape(np.asarray(r, float) / h)
+        return normalisation(self.sigma[dim], h, dim + 1) * self.dshape(np.asarray(r, float) / h)
 
 
 def _cubic(q):
@@ -145,12 +184,12 @@ class _WendlandC2(Kernel):
     def W(self, r, h, dim):
         """Kernel value, as :meth:`Kernel.W`, with the 1-D shape when ``dim == 1``."""
         f = _wendland_1d if dim == 1 else _wendland
-        return self.sigma[dim] / h**dim * f(np.asarray(r, float) / h)
+        return normalisation(self.sigma[dim], h, dim) * f(np.asarray(r, float) / h)
 
     def dW(self, r, h, dim):
         """Radial derivative, as :meth:`Kernel.dW`, with the 1-D shape when ``dim == 1``."""
         f = _dwendland_1d if dim == 1 else _dwendland
-        return self.sigma[dim] / h ** (dim + 1) * f(np.asarray(r, float) / h)
+        return normalisation(self.sigma[dim], h, dim + 1) * f(np.asarray(r, float) / h)
 
 
 WENDLAND_C2 = _WendlandC2(

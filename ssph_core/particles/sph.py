@@ -87,11 +87,21 @@ def lattice(n_per_axis, lower, upper, periodic, h_factor: float) -> ParticleSet:
     -------
     ParticleSet
         ``prod(n_per_axis)`` particles in C (``indexing="ij"``) order, all of volume ``prod(dx)``.
+
+    Raises
+    ------
+    SceneError
+        When a spacing is not a positive, normal, finite number.
     """
     n_per_axis = [int(n) for n in n_per_axis]
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
     spacing = (upper - lower) / np.asarray(n_per_axis, float)
+    for a, dx in enumerate(spacing):
+        if not np.finfo(float).tiny <= dx <= np.finfo(float).max:
+            raise SceneError(f"domain: the particle spacing along axis {a} is {dx:.3g} ((upper − lower) / n with "
+                             f"lower = {lower[a]:g}, upper = {upper[a]:g}, n = {n_per_axis[a]}); it must be a positive "
+                             f"normal number: rescale the domain or change particles.n")
     axes = [lower[a] + (np.arange(n) + 0.5) * spacing[a] for a, n in enumerate(n_per_axis)]
     mesh = np.meshgrid(*axes, indexing="ij")
     x = np.stack([m.ravel() for m in mesh], axis=1)

@@ -47,6 +47,66 @@ class Key:
 REQUIRED = object()
 FREE = "free"  # a table whose keys are names chosen by the user
 
+#: Most integrator steps a run may take: ``ceil(t_end / dt)`` steps, times ``time.substeps``.
+MAX_STEPS = 10**8
+#: Highest total degree ``stochastic.order`` (the solvers' memory guards usually refuse far below it).
+MAX_ORDER = 1000
+
+
+def spacing_limits(dim: int) -> tuple[float, float]:
+    """Smallest and largest particle spacing and smoothing length allowed in ``dim`` dimensions.
+
+    The kernels and the Laplacian divide by ``h^(d+2)``; the limits keep it
+    between 1e-300 and 1e300, far from underflow (denormals, division by
+    zero) and overflow.
+
+    Parameters
+    ----------
+    dim : int
+        1, 2 or 3.
+
+    Returns
+    -------
+    tuple of float
+        ``(1e-300 ** (1/(d+2)), 1e300 ** (1/(d+2)))``: 1e-100 and 1e100 in 1-D, 1e-60 and 1e60 in 3-D.
+    """
+    return 10.0 ** (-300 / (dim + 2)), 10.0 ** (300 / (dim + 2))
+
+
+def time_steps(dt: float, t_end: float) -> int:
+    """The number of steps of the time grid, ``ceil(t_end / dt)`` (at least 1), as the integrator takes them.
+
+    Parameters
+    ----------
+    dt, t_end : float
+        The step and the horizon (positive, finite).
+
+    Returns
+    -------
+    int
+    """
+    ratio = t_end / dt - 1e-9
+    return max(1, math.ceil(ratio)) if math.isfinite(ratio) else MAX_STEPS * 10**9
+
+
+def short(value, limit: int = 40) -> str:
+    """``repr(value)`` for a one-line message, cut to ``limit`` characters.
+
+    Parameters
+    ----------
+    value : object
+    limit : int, optional
+
+    Returns
+    -------
+    str
+    """
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"<a {type(value).__name__} nested too deeply>"
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
+
 
 def _positive(v):
     """Check: a positive finite number."""
@@ -98,7 +158,9 @@ SCHEMA: dict[str, Any] = {
                          "half step, the rest once per dt"),
     },
     "stochastic": {
-        "order": Key("int", REQUIRED, _at_least(0), "maximum total degree q (Eq. 11)"),
+        "order": Key("int", REQUIRED, lambda v: None if 0 <= v <= MAX_ORDER else
+                     f"must be in 0 … {MAX_ORDER}; give a total degree in that range",
+                     "maximum total degree q (Eq. 11)"),
         "basis": Key("str", "askey"),
         "max_degree": FREE,
         "inputs": FREE,
@@ -240,6 +302,8 @@ def load_scene(scene: str | Path, overrides: dict | None = None) -> Scene:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: not a valid TOML file: {exc}") from None
+    except RecursionError:
+        raise SceneError(f"{path}: not a valid TOML file: arrays or tables nested too deeply") from None
     except OSError as exc:
         raise SceneError(f"{path}: cannot read the scene file: {exc}") from None
     return validate(apply_overrides(data, overrides or {}), str(path))
@@ -256,11 +320,12 @@ def parse_value(text: str):
     Returns
     -------
     object
-        The TOML value, or ``text`` itself.
+        The TOML value, or ``text`` itself (also for a value nested too deeply to parse,
+        which validation then refuses by its key).
     """
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         return text
 
 
@@ -305,7 +370,7 @@ def _check_type(key: str, spec: Key, value):
 
     def fail(what):
         """Raise the SceneError for ``key``: expected ``what``."""
-        raise SceneError(f"{key} = {value!r}: expected {what}")
+        raise SceneError(f"{key} = {short(value)}: expected {what}")
 
     if kind == "str":
         if not isinstance(value, str):
@@ -341,10 +406,14 @@ def _check_type(key: str, spec: Key, value):
                 fail(f"a list of {kind[:-1]}s")
         if kind == "floats":
             value = [float(v) for v in value]
+            if not all(math.isfinite(v) for v in value):
+                fail("a list of finite numbers")
+    if kind in ("float", "dt") and isinstance(value, float) and not math.isfinite(value):
+        fail("a finite number")
     if spec.check is not None and value is not None:
         problem = spec.check(value)
         if problem:
-            raise SceneError(f"{key} = {value!r}: {problem}")
+            raise SceneError(f"{key} = {short(value)}: {problem}")
     return value
 
 
@@ -417,6 +486,7 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
         for a, (lo, hi) in enumerate(zip(dom["lower"], dom["upper"])):
             if not hi > lo:
                 raise SceneError(f"domain.upper[{a}] = {hi} must exceed domain.lower[{a}] = {lo}")
+        _check_spacing(dom, part, dim)
         op_cls = reg.get("operators", out["operator"], "operator")
         if dim not in op_cls.dims:
             raise SceneError(f"operator {out['operator']!r} is defined in {op_cls.dims}-D, not {dim}-D")
@@ -425,6 +495,7 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
         reg.get("bases", sto["basis"], "stochastic.basis")
         if tim["dt"] != "auto" and tim["dt"] > tim["t_end"]:
             raise SceneError(f"time.dt = {tim['dt']} exceeds time.t_end = {tim['t_end']}")
+        _check_steps(tim)
         reserved = set(COORDS) | set(DISCRETISATION) | {"t"} | set(FUNCTIONS) | set(CONSTANTS)
         for group in ("inputs", "fields"):
             for name, table in sto[group].items():
@@ -496,6 +567,42 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
         if source not in str(exc):
             raise SceneError(f"{source}: {exc}") from None
         raise
+    except RecursionError:
+        raise SceneError(f"{source}: a value is nested too deeply (lists or tables inside each other); "
+                         f"give plain numbers, strings and lists") from None
+
+
+def _check_spacing(dom: dict, part: dict, dim: int) -> None:
+    """SceneError unless every particle spacing and the smoothing length are normal, moderate numbers."""
+    small, large = spacing_limits(dim)
+    spacing = [(hi - lo) / n for lo, hi, n in zip(dom["lower"], dom["upper"], part["n"])]
+    for a, dx in enumerate(spacing):
+        if not small <= dx <= large:
+            raise SceneError(f"domain: the particle spacing along axis {a}, (domain.upper[{a}] − domain.lower[{a}]) "
+                             f"/ particles.n[{a}] = ({dom['upper'][a]:g} − {dom['lower'][a]:g}) / {part['n'][a]} = "
+                             f"{dx:.3g}, must be between {small:.3g} and {large:.3g} in {dim}-D (the kernels divide "
+                             f"by h^{dim + 2}); rescale the domain or change particles.n")
+    h = part["h_factor"] * spacing[0]
+    if not small <= h <= large:
+        raise SceneError(f"particles.h_factor = {part['h_factor']:g}: the smoothing length h = h_factor · dx = "
+                         f"{h:.3g} must be between {small:.3g} and {large:.3g} in {dim}-D; choose h_factor near 1-2")
+
+
+def _check_steps(tim: dict) -> None:
+    """SceneError when a fixed step makes more than :data:`MAX_STEPS` integrator steps or too many snapshots."""
+    if tim["dt"] == "auto":
+        return
+    steps = time_steps(tim["dt"], tim["t_end"])
+    if steps > MAX_STEPS:
+        raise SceneError(f"time.dt = {tim['dt']:g}: t_end / dt = {tim['t_end'] / tim['dt']:.3g} steps exceed the "
+                         f"limit of {MAX_STEPS:.0e}; raise time.dt (or lower time.t_end)")
+    if tim["substeps"] != "auto" and steps * tim["substeps"] > MAX_STEPS:
+        raise SceneError(f"time.substeps = {tim['substeps']}: {steps} steps × {tim['substeps']} substeps = "
+                         f"{steps * tim['substeps']:.3g} integrator steps exceed the limit of {MAX_STEPS:.0e}; "
+                         f"lower time.substeps (or use \"auto\")")
+    if tim["snapshots"] > steps + 1:
+        raise SceneError(f"time.snapshots = {tim['snapshots']} exceeds the {steps} step{'s' * (steps > 1)} "
+                         f"(t_end / dt); at most {steps + 1}: lower time.snapshots or time.dt")
 
 
 def as_scene(scene) -> Scene:

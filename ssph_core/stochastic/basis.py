@@ -22,7 +22,10 @@ tensor Gauss rules over the germs ``f`` depends on.
 """
 from __future__ import annotations
 
+import inspect
 import itertools
+import math
+import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Callable, Sequence
@@ -32,7 +35,14 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import eigh_tridiagonal
 
-from ..errors import SceneError
+from ..errors import SceneError, SSPHError
+
+#: Most nodes :func:`tensor_grid` builds (a backstop: the solvers estimate the memory of a rule first).
+MAX_GRID_NODES = 10**8
+#: Parameters that must be positive wherever a chaospy distribution has them (scales and shapes).
+POSITIVE_PARAMETERS = ("sigma", "scale", "shape", "df")
+#: Further positive parameters of particular distributions.
+POSITIVE_BY_DISTRIBUTION = {"Beta": ("alpha", "beta")}
 
 
 # --------------------------------------------------------------------------- germs
@@ -145,6 +155,13 @@ def _gauss_cached(germ: Germ, n: int):
 def make_distribution(key: str, table: dict):
     """Build a chaospy distribution from a scene table ``{dist = NAME, **params}``.
 
+    The parameters must be real numbers (finite, except ``lower`` and
+    ``upper``, which may be infinite, e.g. for ``TruncNormal``); scales and
+    shapes (:data:`POSITIVE_PARAMETERS`, Beta's ``alpha`` and ``beta``) must be
+    positive and ``lower`` below ``upper``; and the distribution must have
+    finite quantiles with a spread and finite first two moments in double
+    precision (``Normal(0, 1e300)`` has not).
+
     Parameters
     ----------
     key : str
@@ -175,16 +192,60 @@ def make_distribution(key: str, table: dict):
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         raise SceneError(f"{key}.dist = {name!r}: not a univariate chaospy distribution{hint}; "
                          f"allowed: {', '.join(known)}")
+    for param, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(f"{key}.{param} = {_short(value)}: expected a number (one real value)")
+        if math.isnan(value) or (math.isinf(value) and param not in ("lower", "upper")):
+            raise SceneError(f"{key}.{param} = {value}: expected a finite number")
     cls = getattr(chaospy, name)
     try:
-        return cls(**table)
+        sig = inspect.signature(cls)
+    except (TypeError, ValueError):
+        sig = None
+    try:
+        dist = cls(**table)
     except Exception as exc:  # chaospy raises TypeError / ValueError / its own errors
-        import inspect
-        try:
-            sig = str(inspect.signature(cls))
-        except (TypeError, ValueError):
-            sig = "(...)"
-        raise SceneError(f"{key}: chaospy.{name}{sig} does not accept {table}: {exc}") from None
+        raise SceneError(f"{key}: chaospy.{name}{sig or '(...)'} does not accept {table}: {exc}") from None
+    _check_distribution(key, name, dist, table, sig)
+    return dist
+
+
+def _short(value, limit: int = 40) -> str:
+    """``repr(value)``, cut to ``limit`` characters for a one-line message."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"<a {type(value).__name__} nested too deeply>"
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
+
+
+def _check_distribution(key: str, name: str, dist, table: dict, sig) -> None:
+    """SceneError unless the parameters of ``chaospy.name`` are in range and ``dist`` is usable."""
+    params = {p.name: p.default for p in sig.parameters.values()
+              if p.default is not inspect.Parameter.empty} if sig is not None else {}
+    params.update(table)
+    for param in POSITIVE_PARAMETERS + POSITIVE_BY_DISTRIBUTION.get(name, ()):
+        if param in params and isinstance(params[param], (int, float)) and not params[param] > 0:
+            raise SceneError(f"{key}.{param} = {params[param]}: must be > 0 for a {name} distribution; "
+                             f"give a positive {param} (or make the input a constant parameter)")
+    lo, hi = params.get("lower"), params.get("upper")
+    if isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and not lo < hi:
+        raise SceneError(f"{key}.lower = {lo} must be less than {key}.upper = {hi}; swap them or widen the interval")
+    args = ", ".join(f"{k}={v!r}" for k, v in table.items())
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            q = np.asarray(dist.inv(np.array([1e-3, 0.5, 1.0 - 1e-3])), float).ravel()
+            m = np.asarray(dist.mom(np.array([1, 2])), float).ravel()
+    except Exception as exc:  # chaospy's own assertions on parameters it cannot use
+        raise SceneError(f"{key}: chaospy.{name}({args}) is not usable ({type(exc).__name__}: "
+                         f"{_short(str(exc), 80)}); check its parameters") from None
+    if q.size != 3 or not np.all(np.isfinite(q)) or not q[2] > q[0]:
+        raise SceneError(f"{key}: chaospy.{name}({args}) has no finite spread of quantiles "
+                         f"({', '.join(f'{v:.3g}' for v in q)} at 0.001, 0.5, 0.999); check its parameters")
+    if m.size != 2 or not np.all(np.isfinite(m)):
+        raise SceneError(f"{key}: chaospy.{name}({args}) has no finite mean and variance in double precision "
+                         f"(E[X] = {m[0]:.3g}, E[X²] = {m[-1]:.3g}); use parameters of a smaller magnitude")
 
 
 def askey_germ(name: str, dist, params: dict) -> Germ:
@@ -255,12 +316,134 @@ def tensor_grid(rules) -> tuple[np.ndarray, np.ndarray]:
         All node combinations, the last axis varying fastest.
     weights : ndarray, shape (Q,)
         Products of the 1-D weights.
+
+    Raises
+    ------
+    SSPHError
+        When the grid would hold more than :data:`MAX_GRID_NODES` nodes.
     """
     if not rules:
         return np.zeros((1, 0)), np.ones(1)
+    sizes = [len(r[0]) for r in rules]
+    check_grid(sizes)
     nodes = np.array(list(itertools.product(*[r[0] for r in rules]))).reshape(-1, len(rules))
     weights = np.prod(np.array(list(itertools.product(*[r[1] for r in rules]))), axis=1).reshape(-1)
     return nodes, weights
+
+
+def check_grid(points: Sequence[int], limit: int = MAX_GRID_NODES) -> int:
+    """The node count ``Π points`` of a tensor grid; an SSPHError above ``limit``.
+
+    Parameters
+    ----------
+    points : sequence of int
+        Points per germ.
+    limit : int, optional
+        Most nodes allowed.
+
+    Returns
+    -------
+    int
+        The node count.
+
+    Raises
+    ------
+    SSPHError
+        When the count exceeds ``limit``, with the count and the knobs that lower it.
+    """
+    count = math.prod(int(n) for n in points)
+    if count > limit:
+        raise SSPHError(f"a tensor Gauss grid over {len(points)} germs needs {grid_text(points)} nodes, more than "
+                        f"the limit of {limit:.3g}; lower stochastic.order (or the level), the number of random "
+                        f"inputs or KL modes, or set stochastic.max_degree — or use Monte Carlo")
+    return count
+
+
+def grid_text(points: Sequence[int]) -> str:
+    """A node count for messages: ``2^81 = 2.42e+24`` for equal sizes, else the product.
+
+    Parameters
+    ----------
+    points : sequence of int
+        Points per germ.
+
+    Returns
+    -------
+    str
+    """
+    count = math.prod(int(n) for n in points)
+    text = f"{count:,}" if count < 10**9 else f"{float(count):.3g}"
+    if len(points) > 1 and len(set(points)) == 1:
+        return f"{points[0]}^{len(points)} = {text}"
+    return text
+
+
+def rule_points(degrees: Sequence[int], extra: int = 8, budget: int = 100_000) -> list[int]:
+    """Points per germ of :meth:`PolynomialBasis.tensor_rule` for germs of these degrees, without building it.
+
+    Each germ gets ``degree + 1 + extra`` points, ``extra`` lowered until the
+    grid holds at most ``budget`` nodes or it reaches 0.
+
+    Parameters
+    ----------
+    degrees : sequence of int
+        The basis' highest degree in each germ of the rule.
+    extra : int, optional
+        Points per germ beyond ``degree + 1``.
+    budget : int, optional
+        Most nodes of the grid (exceeded only at ``extra = 0``).
+
+    Returns
+    -------
+    list of int
+        Points per germ; the node count is their product.
+    """
+    extra = int(extra)
+    while True:
+        npts = [int(d) + 1 + extra for d in degrees]
+        if int(np.prod(npts, dtype=float)) <= budget or extra == 0:
+            return npts
+        extra -= 1
+
+
+def basis_size(n_germs: int, order: int, caps: Sequence[int] | None = None) -> int:
+    """The number of multi-indices :func:`multi_indices` would return, without building them.
+
+    ``P = C(p + q, q)`` without caps; with caps, by inclusion–exclusion over
+    the capped germs (the generating function ``Π_d (1 − x^(c_d+1)) / (1 − x)^p``).
+
+    Parameters
+    ----------
+    n_germs : int
+        Number of germs p.
+    order : int
+        Total degree q (≥ 0).
+    caps : sequence of int, optional
+        Degree cap per germ.
+
+    Returns
+    -------
+    int
+        P, exactly (a Python int, however large); where many germs carry distinct
+        large caps (more than 100 000 terms) a lower bound.
+    """
+    order = int(order)
+    if order < 0:
+        return 0
+    caps = [order] * n_germs if caps is None else [min(int(c), order) for c in caps]
+    capped = [c for c in caps if c < order]
+    if sum(caps) <= order:                      # the caps alone bound the total degree
+        return math.prod(c + 1 for c in caps)
+    terms = {0: 1}                              # exponent → coefficient of Π (1 − x^(c+1)), up to x^order
+    for c in capped:
+        step = dict(terms)
+        for e, v in terms.items():
+            if e + c + 1 <= order:
+                step[e + c + 1] = step.get(e + c + 1, 0) - v
+        terms = {e: v for e, v in step.items() if v}
+        if len(terms) > 100_000:                # pathological caps: a lower bound, α_d ≤ min(c_d, q // p)
+            return math.prod(min(c, order // max(n_germs, 1)) + 1 for c in caps)
+    return sum(v * math.comb(n_germs + order - e, n_germs) for e, v in terms.items())
 
 
 # --------------------------------------------------------------------- index sets
@@ -389,16 +572,18 @@ class PolynomialBasis:
             Germ values.
         weights : ndarray, shape (Q,)
             Quadrature weights (sum 1).
+
+        Raises
+        ------
+        SSPHError
+            When even ``extra = 0`` gives more than :data:`MAX_GRID_NODES` nodes (checked before
+            any node is built).
         """
         dims = list(dims)
         if not dims:
             return np.zeros((1, 0)), np.ones(1)
-        extra = int(extra)
-        while True:
-            npts = [int(self.degree[d]) + 1 + extra for d in dims]
-            if int(np.prod(npts, dtype=float)) <= budget or extra == 0:
-                break
-            extra -= 1
+        npts = rule_points([self.degree[d] for d in dims], extra, budget)
+        check_grid(npts)
         return tensor_grid([self.germs[d].gauss(n) for d, n in zip(dims, npts)])
 
     def project_adaptive(self, func: Callable[[np.ndarray], np.ndarray], dims: Sequence[int],
@@ -567,12 +752,7 @@ class PolynomialBasis:
         value : ndarray
             ``E[Φ_i Φ_j Φ_k]``.
         """
-        tables = []
-        for d, g in enumerate(self.germs):
-            q = int(self.degree[d])
-            nodes, weights = g.gauss((3 * q) // 2 + 1)
-            phi = g.evaluate(nodes, q)
-            tables.append(np.einsum("n,na,nb,nc->abc", weights, phi, phi, phi))
+        tables = self._triple_tables()
         ii, jj, kk, vv = [], [], [], []
         idx = self.indices
         for i in range(self.size):
@@ -585,6 +765,52 @@ class PolynomialBasis:
             kk.append(k)
             vv.append(block[j, k])
         return (np.concatenate(ii), np.concatenate(jj), np.concatenate(kk), np.concatenate(vv))
+
+    def _triple_tables(self) -> list[np.ndarray]:
+        """The 1-D triple products ``t_d[a, b, c] = E[φ_a φ_b φ_c]`` of each germ (exact Gauss rules)."""
+        tables = []
+        for d, g in enumerate(self.germs):
+            q = int(self.degree[d])
+            nodes, weights = g.gauss((3 * q) // 2 + 1)
+            phi = g.evaluate(nodes, q)
+            tables.append(np.einsum("n,na,nb,nc->abc", weights, phi, phi, phi))
+        return tables
+
+    def triple_nonzeros(self, samples: int = 1024, tol: float = 1e-13, chunk: int = 64) -> int:
+        """The number of non-zeros :meth:`triple_tensor` would return, without building it.
+
+        Exact when ``P² ≤ samples``; otherwise estimated from ``samples``
+        pairs (i, j) drawn with a fixed seed, each counting its k with
+        ``|E[Φ_i Φ_j Φ_k]| > tol`` (``samples · P · p`` operations instead of ``P³ · p``).
+
+        Parameters
+        ----------
+        samples : int, optional
+            Pairs (i, j) counted.
+        tol : float, optional
+            As for :meth:`triple_tensor`.
+        chunk : int, optional
+            Pairs evaluated together (memory ``8 · chunk · P`` bytes).
+
+        Returns
+        -------
+        int
+            The count (estimated above ``P² > samples``).
+        """
+        size = self.size
+        if size * size <= samples:
+            ii, jj = (a.ravel() for a in np.meshgrid(np.arange(size), np.arange(size), indexing="ij"))
+        else:
+            rng = np.random.default_rng(0)
+            ii, jj = rng.integers(size, size=samples), rng.integers(size, size=samples)
+        tables, idx, hits = self._triple_tables(), self.indices, 0
+        for start in range(0, ii.size, chunk):
+            i, j = ii[start:start + chunk], jj[start:start + chunk]
+            block = np.ones((i.size, size))
+            for d, t in enumerate(tables):
+                block *= t[idx[i, d][:, None], idx[j, d][:, None], idx[:, d][None, :]]
+            hits += int(np.count_nonzero(np.abs(block) > tol))
+        return hits if ii.size == size * size else int(round(hits * size * size / ii.size))
 
     # ---------------------------------------------------------------- statistics
     @staticmethod
