@@ -1,6 +1,15 @@
+import os
+
 import pytest
+from hypothesis import settings
 
 import ssph_core
+
+# CI (.ci/run sets SSPH_CI=1) runs the property tests and the fuzz on a fixed sequence of examples, so that a
+# landing does not depend on the draw; without it every run draws new examples and may find new cases.
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("SSPH_CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture

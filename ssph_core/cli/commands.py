@@ -49,13 +49,25 @@ def _kl_lines(sol) -> list[str]:
 
 
 def cmd_list(args) -> int:
-    """``ssph list``: every registered operator, basis, kernel, integrator, scene and extreme case, with its origin."""
+    """``ssph list``: every registered operator, basis, kernel, integrator, scene and extreme case, with its origin.
+
+    An operator's line gives the equation generated from its terms (``Operator.equation``), then its
+    hand-written ``description`` where it has one, or why it breaks the plugin contract.
+    """
     from ..contract.registry import registry
+    from ..errors import PluginError
     reg = registry()
     for kind in reg.KINDS:
         print(f"{kind}:")
         for name, entry in sorted(reg.entries[kind].items()):
-            desc = getattr(entry.obj, "description", "") if kind == "operators" else ""
+            desc = ""
+            if kind == "operators":
+                try:
+                    desc = entry.obj.equation(entry.plugin)
+                except PluginError as exc:
+                    desc = f"BROKEN: {exc}"
+                hand = getattr(entry.obj, "description", "")
+                desc += f"  ({hand})" if hand and isinstance(hand, str) else ""
             print(f"  {name:<28} {entry.origin}" + (f"  — {desc}" if desc else ""))
     return 0
 
@@ -377,24 +389,42 @@ def cmd_compare(args) -> int:
 
 
 def cmd_stability(args) -> int:
-    """``ssph stability SCENE``: the predicted largest stable dt against the scene's."""
+    """``ssph stability SCENE``: the predicted largest stable dt against the scene's.
+
+    Where no step is stable — a diffusion term whose diffusivity can be
+    negative (the run refuses the scene; its error is quoted), or a linearised
+    operator with growing modes — it says so instead of advising a smaller step.
+    """
     from ..engine.stability import stability_report
     scene = _load(args)
-    r = stability_report(scene)
+    r = stability_report(scene, refuse=False)
     if args.json:
         print(json.dumps(r, indent=2, default=float))
         return 0
     lam = complex(*r["largest_eigenvalue"])
+    refused, growing = r["refused"], r["dt_max"] <= 0
     print(f"{r['scene']}: {r['integrator']} integrator, P = {r['basis_size']}")
     for name, v in r["coupling_speeds"].items():
-        print(f"  coupling E[{name} Φ_i Φ_l]: eigenvalues in [{v['min']:.4g}, {v['max']:.4g}]")
+        negative = name in r["diffusivities"] and v["min"] < 0
+        bad = " (negative: the diffusion term has growing modes)" if negative else ""
+        print(f"  coupling E[{name} Φ_i Φ_l]: eigenvalues in [{v['min']:.4g}, {v['max']:.4g}]{bad}")
     print(f"  largest Jacobian eigenvalue |λ| = {abs(lam):.4g} ({lam.real:.4g} {lam.imag:+.4g}i)")
-    print(f"  predicted largest stable dt (growth ≤ {r['growth_allowed']:g} over the run): {r['dt_max']:.4g}")
-    if r["stable_at_scene_dt"] is None:
-        print(f"  time.dt = auto → {0.8 * r['dt_max']:.4g}")
+    why = (f"none: the operator itself has growing modes (largest Re λ = {r['max_real_part']:.4g})"
+           if refused or growing else f"{r['dt_max']:.4g}")
+    print(f"  predicted largest stable dt (growth ≤ {r['growth_allowed']:g} over the run): {why}")
+    auto = r["stable_at_scene_dt"] is None
+    if refused:
+        verdict = (f"UNSTABLE at any step: a diffusion term's diffusivity is negative in some modes, so the operator "
+                   f"itself has growing modes; a smaller time.dt (or time.dt = 'auto') does not help, and ssph run "
+                   f"refuses the scene: {refused}")
+    elif growing:
+        verdict = (f"UNSTABLE at any step: the linearised operator at t = 0 has growing modes, so neither a smaller "
+                   f"time.dt nor time.dt = 'auto' helps; try {r['remedies']}")
+    elif auto:
+        verdict = f"{0.8 * r['dt_max']:.4g}"
     else:
         verdict = "stable" if r["stable_at_scene_dt"] else "UNSTABLE: lower time.dt or use time.dt = 'auto'"
-        print(f"  scene dt = {r['dt_scene']:g}: {verdict}")
+    print(f"  time.dt = auto → {verdict}" if auto else f"  scene dt = {r['dt_scene']:g}: {verdict}")
     return 0
 
 

@@ -16,13 +16,25 @@ expression of inputs, a deterministic function of x, or a KL random field; the
 core turns it into the right Galerkin coupling (``E[a Φ_i Φ_l]``, or
 ``E[ξ_m Φ_i Φ_l]`` per KL mode).  A product of two fields becomes the triple
 tensor ``E[Φ_i Φ_j Φ_l]``.  Plugins write no loops and no Galerkin algebra.
+
+:meth:`Operator.terms` holds a declaration to the contract before anything is
+built: a right-hand-side key that is not a declared field, a term naming an
+undeclared field or parameter, a derivative along an axis beyond ``dims``, or
+anything that is not an expression is a PluginError naming the plugin, the
+operator, the term and the allowed names.  :meth:`Operator.equation` writes the
+PDE from the terms (``u_t = c * dx(u)``), as ``ssph list`` prints it.
 """
 from __future__ import annotations
 
+import difflib
+import math
 import numbers
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import ClassVar
+
+from ..errors import PluginError
 
 
 # ----------------------------------------------------------------------- factors
@@ -228,14 +240,27 @@ def _as_expr(obj) -> _Expr:
         return obj
     if isinstance(obj, numbers.Real):
         return Term(float(obj))
-    raise TypeError(f"cannot use {obj!r} in a term")
+    raise TypeError(f"cannot use {obj!r} ({_kind(obj)}) in a term: only Field, Param, dx, dy, dz, laplacian "
+                    f"and real numbers")
+
+
+def _kind(obj) -> str:
+    """``'a str'``, ``'an int'``: the type of ``obj`` for a message."""
+    name = type(obj).__name__
+    return f"{'an' if name[:1].lower() in 'aeiou' else 'a'} {name}"
 
 
 class _Named(_Expr):
-    """An expression with a name (a field or a parameter)."""
+    """An expression with a name (a field or a parameter); the name must be a str."""
 
     def __init__(self, name: str):
+        if not isinstance(name, str) or not name:
+            raise TypeError(f"{type(self).__name__}({name!r}): the name must be a non-empty str, "
+                            f"not {_kind(name)}")
         self.name = name
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.name!r})"
 
 
 class Field(_Named):
@@ -258,7 +283,8 @@ class Param(_Named):
     Parameters
     ----------
     name : str
-        A key of the operator's ``parameters`` (or a random input or field of the scene).
+        A key of the operator's ``parameters`` (a name used in a term but not declared there is refused
+        with a PluginError); the scene binds it, by default to the random input or field of the same name.
     """
 
     def terms(self):
@@ -298,8 +324,10 @@ def dx(field, axis: int = 0) -> _Expr:
     Raises
     ------
     TypeError
-        If ``field`` is not a field or a plain product of fields.
+        If ``field`` is not a field or a plain product of fields, or ``axis`` is not 0, 1 or 2.
     """
+    if isinstance(axis, bool) or not isinstance(axis, numbers.Integral) or not 0 <= axis <= 2:
+        raise TypeError(f"dx(..., axis={axis!r}): the axis must be 0 (x), 1 (y) or 2 (z)")
     return _factor_expr(Derivative(_field_product(field), int(axis)))
 
 
@@ -365,6 +393,135 @@ def laplacian(field) -> _Expr:
     return _factor_expr(Laplacian(_field_product(field)))
 
 
+# ------------------------------------------------------------- the contract's checks
+_API = "write it with Field, Param, dx, dy, dz, laplacian and numbers"
+_AXES = "xyz"
+
+
+def _prefix(cls, plugin) -> str:
+    """``plugin 'p' operator 'name'`` (the plugin only where known), the start of every refusal."""
+    name = getattr(cls, "name", None)
+    op = f"operator {name!r}" if isinstance(name, str) else f"operator class {cls.__name__}"
+    return f"plugin {plugin!r} {op}" if plugin else op
+
+
+def _names(names) -> str:
+    """``{'a', 'nu'}``: declared names in their order, as a set would print."""
+    return "{" + ", ".join(repr(n) for n in names) + "}"
+
+
+def _near(name, choices) -> str:
+    """`` (did you mean 'x'?)`` for a close match, else nothing."""
+    near = difflib.get_close_matches(name, [c for c in choices if isinstance(c, str)], n=1)
+    return f" (did you mean {near[0]!r}?)" if near else ""
+
+
+def _text(term: Term) -> str:
+    """A term as it reads in an equation, its sign in front (``-u * dx(u)``, ``0.5 * nu * laplacian(u)``)."""
+    return f"-{term.scaled(-1.0)}" if term.constant < 0 else str(term)
+
+
+def _equation_text(field: str, terms) -> str:
+    """``u_t = c * dx(u) - u``: one field's line; ``u_t = 0`` without terms."""
+    if not terms:
+        return f"{field}_t = 0"
+    out = _text(terms[0])
+    for t in terms[1:]:
+        out += f" - {t.scaled(-1.0)}" if t.constant < 0 else f" + {t}"
+    return f"{field}_t = {out}"
+
+
+def _check_declaration(cls, where: str) -> None:
+    """The class attributes ``name``, ``fields``, ``parameters``, ``dims``, ``positive``; PluginError otherwise."""
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not name:
+        raise PluginError(f"{where}: name = {name!r} must be a non-empty str (the scene's operator = \"...\")")
+    fields = cls.fields
+    if isinstance(fields, str):
+        raise PluginError(f"{where}: fields = {fields!r} is a str; write a tuple, fields = ({fields!r},)")
+    if not isinstance(fields, (tuple, list)) or not fields:
+        raise PluginError(f"{where}: fields = {fields!r} must be a non-empty tuple of field names (str)")
+    for f in fields:
+        if not isinstance(f, str) or not f.isidentifier():
+            raise PluginError(f"{where}: fields = {tuple(fields)!r}: the field name {f!r} is not "
+                              f"{'a str' if not isinstance(f, str) else 'an identifier'}")
+    if len(set(fields)) != len(fields):
+        raise PluginError(f"{where}: fields = {tuple(fields)!r} names a field twice")
+    params = cls.parameters
+    if not isinstance(params, Mapping):
+        raise PluginError(f"{where}: parameters = {params!r} must be a dict of name to default "
+                          f"(None = the scene must bind it)")
+    for p in params:
+        if not isinstance(p, str) or not p.isidentifier():
+            raise PluginError(f"{where}: parameters = {_names(params)}: the parameter name {p!r} is not "
+                              f"{'a str' if not isinstance(p, str) else 'an identifier'}")
+    dims = cls.dims
+    if not isinstance(dims, (tuple, list)) or not dims or \
+            not all(isinstance(d, numbers.Integral) and not isinstance(d, bool) and 1 <= d <= 3 for d in dims):
+        hint = f"; write dims = ({dims!r},)" if isinstance(dims, numbers.Integral) else ""
+        raise PluginError(f"{where}: dims = {dims!r} must be a non-empty tuple of 1, 2 and 3 (the spatial "
+                          f"dimensions the PDE is defined in){hint}")
+    positive = cls.positive
+    if isinstance(positive, str) or not isinstance(positive, (tuple, list)):
+        raise PluginError(f"{where}: positive = {positive!r} must be a tuple of parameter names")
+    for p in positive:
+        if p not in params:
+            raise PluginError(f"{where}: positive names {p!r}, which is not declared{_near(p, params)}; "
+                              f"parameters = {_names(params)}")
+
+
+def _check_term(cls, term, field: str, where: str) -> None:
+    """One expanded term of ``field``: its shape first, then what it names against the declaration."""
+    what = f"rhs()[{field!r}]"
+    if not isinstance(term, Term):
+        raise PluginError(f"{where}: {what} expands to {term!r} ({_kind(term)}), not a Term; {_API}")
+    if isinstance(term.constant, bool) or not isinstance(term.constant, numbers.Real) or \
+            not math.isfinite(term.constant):
+        raise PluginError(f"{where}: {what} has a term with the constant {term.constant!r}, which is not a "
+                          f"finite real number")
+    if not isinstance(term.params, tuple) or not all(isinstance(p, str) for p in term.params):
+        raise PluginError(f"{where}: {what} has a term with params = {term.params!r}: parameter names must be "
+                          f"str; {_API}")
+    if not isinstance(term.factors, tuple):
+        raise PluginError(f"{where}: {what} has a term with factors = {term.factors!r}, not a tuple; {_API}")
+    for factor in term.factors:
+        if isinstance(factor, FieldFactor):
+            names = (factor.field,)
+        elif isinstance(factor, (Derivative, Laplacian)):
+            names = factor.fields
+            if not isinstance(names, tuple) or not names:
+                raise PluginError(f"{where}: {what} has a factor {factor!r} whose fields are not a non-empty "
+                                  f"tuple of field names; {_API}")
+        else:
+            raise PluginError(f"{where}: {what} has a factor {factor!r} ({_kind(factor)}) that is not a field, a "
+                              f"derivative or a Laplacian; {_API}")
+        for name in names:
+            if not isinstance(name, str):
+                raise PluginError(f"{where}: {what} has a factor {factor!r} whose field name {name!r} is "
+                                  f"{_kind(name)}, not a str")
+        if isinstance(factor, Derivative) and (isinstance(factor.axis, bool) or
+                                               not isinstance(factor.axis, numbers.Integral)
+                                               or not 0 <= factor.axis <= 2):
+            raise PluginError(f"{where}: {what} has a derivative {factor!r} along axis {factor.axis!r}; the axis "
+                              f"must be 0 (x), 1 (y) or 2 (z)")
+    text = _text(term)
+    fields, params, dims = tuple(cls.fields), cls.parameters, tuple(cls.dims)
+    for p in term.params:
+        if p not in params:
+            raise PluginError(f"{where}: term {text!r} of field {field!r} uses parameter {p!r}, which is not "
+                              f"declared{_near(p, params)}; parameters = {_names(params)}: add it to "
+                              f"Operator.parameters")
+    for factor in term.factors:
+        for name in (factor.field,) if isinstance(factor, FieldFactor) else factor.fields:
+            if name not in fields:
+                raise PluginError(f"{where}: term {text!r} of field {field!r} uses field {name!r}, which is not "
+                                  f"declared{_near(name, fields)}; fields = {fields!r}: add it to Operator.fields")
+        if isinstance(factor, Derivative) and factor.axis >= max(dims):
+            raise PluginError(f"{where}: term {text!r} of field {field!r} differentiates along "
+                              f"{_AXES[factor.axis]} (axis {factor.axis}), but dims = {dims!r}: an operator "
+                              f"defined in at most {max(dims)}-D has no {_AXES[factor.axis]} axis")
+
+
 # ---------------------------------------------------------------------- operator
 class Operator(ABC):
     """Base class of a PDE plugin.
@@ -380,7 +537,8 @@ class Operator(ABC):
     dims : tuple of int
         Spatial dimensions the PDE is defined in.
     description : str
-        One line for ``ssph list``.
+        Optional words for ``ssph list``, printed after the equation that :meth:`equation` generates
+        from :meth:`rhs` (a hand-written description may add words, it does not replace the equation).
     positive : tuple of str
         Parameters that must stay positive (a viscosity, a diffusivity): the
         core refuses a binding whose Galerkin matrix ``E[a Φ_i Φ_j]`` is not
@@ -437,8 +595,20 @@ class Operator(ABC):
         """
         return None
 
-    def terms(self) -> dict[str, list[Term]]:
-        """The declared terms, expanded, per field (validated against ``fields``).
+    def terms(self, plugin: str | None = None) -> dict[str, list[Term]]:
+        """The declared terms, expanded, per field, checked against the declaration.
+
+        Refused, each with a :class:`~ssph_core.errors.PluginError` naming the plugin (where
+        given), the operator, the field, the term and the allowed names: class attributes of the
+        wrong type (``fields``, ``parameters``, ``dims``, ``positive``); :meth:`rhs` raising or
+        returning something else than a dict; a key that is not a str or not a declared field; a
+        value that is not an expression or a real number; a term using a field or a parameter
+        that is not declared, or differentiating along an axis beyond ``dims``.
+
+        Parameters
+        ----------
+        plugin : str, optional
+            The plugin that registered the operator, named in the messages.
 
         Returns
         -------
@@ -447,12 +617,98 @@ class Operator(ABC):
 
         Raises
         ------
-        TypeError
-            If a right-hand side of :meth:`rhs` is neither an expression nor a number.
+        PluginError
+            For the first mistake in the declaration or in :meth:`rhs`.
         """
+        cls = type(self)
+        where = _prefix(cls, plugin)
+        _check_declaration(cls, where)
+        fields = tuple(cls.fields)
+        try:
+            declared = self.rhs()
+        except PluginError:
+            raise
+        except Exception as exc:
+            raise PluginError(f"{where}: rhs() raised {type(exc).__name__}: {exc}") from exc
+        if not isinstance(declared, Mapping):
+            hint = f"; did you mean {{{fields[0]!r}: ...}}?" if isinstance(declared, (_Expr, numbers.Real)) else ""
+            raise PluginError(f"{where}: rhs() must return a dict {{field: expression}}, got "
+                              f"{_kind(declared)}{hint}")
+        for key in declared:
+            if not isinstance(key, str):
+                hint = f"; write its name, {{{key.name!r}: ...}}" if isinstance(key, _Named) else ""
+                raise PluginError(f"{where}: rhs() has a key {key!r} ({_kind(key)}) that is not a field name "
+                                  f"(a str); fields = {fields!r}{hint}")
+            if key not in fields:
+                raise PluginError(f"{where}: rhs() has a key {key!r} that is not a declared field; "
+                                  f"fields = {fields!r}")
         out = {}
-        declared = self.rhs()
-        for f in self.fields:
+        for f in fields:
             expr = declared.get(f, 0.0)
-            out[f] = [t for t in _as_expr(expr).terms() if t.constant != 0.0]
+            if not isinstance(expr, _Expr) and (isinstance(expr, bool) or not isinstance(expr, numbers.Real)):
+                shown = repr(expr) if len(repr(expr)) <= 60 else repr(expr)[:57] + "..."
+                raise PluginError(f"{where}: rhs()[{f!r}] is {_kind(expr)} ({shown}), not a term expression; "
+                                  f"{_API}")
+            try:
+                expanded = _as_expr(expr).terms()
+            except Exception as exc:
+                raise PluginError(f"{where}: rhs()[{f!r}] does not expand into terms "
+                                  f"({type(exc).__name__}: {exc}); {_API}") from exc
+            if not isinstance(expanded, list):
+                raise PluginError(f"{where}: rhs()[{f!r}] expands to {_kind(expanded)}, not a list of terms; {_API}")
+            for term in expanded:
+                _check_term(cls, term, f, where)
+            out[f] = [t for t in expanded if t.constant != 0.0]
         return out
+
+    @classmethod
+    def validate(cls, plugin: str | None = None) -> dict[str, list[Term]]:
+        """Make the operator (``cls()``) and check its declaration and terms (see :meth:`terms`).
+
+        Parameters
+        ----------
+        plugin : str, optional
+            The plugin that registered it, named in the messages.
+
+        Returns
+        -------
+        dict of str to list of Term
+            As :meth:`terms`.
+
+        Raises
+        ------
+        PluginError
+            If ``cls()`` fails (e.g. ``rhs`` is not defined) or :meth:`terms` refuses the declaration.
+        """
+        where = _prefix(cls, plugin)
+        try:
+            op = cls()
+        except Exception as exc:
+            hint = "; define rhs() returning {field: expression}" if "rhs" in getattr(cls, "__abstractmethods__", ()) \
+                else "; an operator is made without arguments"
+            raise PluginError(f"{where}: {cls.__name__}() failed ({type(exc).__name__}: {exc}){hint}") from exc
+        return op.terms(plugin)
+
+    @classmethod
+    def equation(cls, plugin: str | None = None) -> str:
+        """The PDE as the core computes it, generated from :meth:`rhs` (``u_t = c * dx(u)``).
+
+        One ``field_t = ...`` per field, joined by ``"; "``; negative terms are subtracted and a
+        field without terms reads ``v_t = 0``.  ``ssph list`` prints it before ``description``.
+
+        Parameters
+        ----------
+        plugin : str, optional
+            The plugin that registered it, named in the messages.
+
+        Returns
+        -------
+        str
+            E.g. ``u_t = -u * dx(u) - v * dy(u) + nu * laplacian(u); v_t = ...``.
+
+        Raises
+        ------
+        PluginError
+            As :meth:`validate`.
+        """
+        return "; ".join(_equation_text(f, ts) for f, ts in cls.validate(plugin).items())

@@ -11,13 +11,18 @@ a Karhunen–Loève random field.  Each kind knows how it acts
 * on samples of the germs (:meth:`Coefficient.sampled`): its values,
   broadcastable to (particles, samples);
 
-and gives the bounds the stability estimate and the positivity check need.
+and gives the bounds the stability estimate and the positivity checks need:
+:meth:`Coefficient.galerkin_lowest` (the smallest eigenvalue of ``± E[a Φ_i Φ_j]``
+over the particles) for a parameter the operator declares ``positive`` and for
+every diffusion term ``a · Δu`` (:mod:`.algebra`), and :func:`input_law` for
+their messages.
 Random data that is not finite (at a sample, at a quadrature node, in a
 field's mean) is refused with a SceneError naming the scene key.
 A new kind of coefficient is a new subclass here; the algebras do not change.
 """
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable, ClassVar
@@ -27,6 +32,7 @@ import scipy.sparse as sp
 
 from ..errors import SceneError
 from ..scene.expressions import Expression
+from ..stochastic.basis import make_distribution
 from ..stochastic.products import FieldCoupling, RandomCoupling
 
 if TYPE_CHECKING:      # annotations only: the algebras import this module
@@ -72,8 +78,14 @@ class Coefficient(ABC):
         """An upper bound of the largest ``|eigenvalue|`` of ``E[a Φ_i Φ_j]`` over the particles."""
 
     @abstractmethod
-    def galerkin_lowest(self, algebra: "GalerkinAlgebra") -> tuple[float, str]:
-        """The smallest eigenvalue of ``E[a Φ_i Φ_j]`` (or a positive lower bound of it).
+    def galerkin_lowest(self, algebra: "GalerkinAlgebra", sign: float = 1.0) -> tuple[float, str]:
+        """The smallest eigenvalue of ``sign · E[a Φ_i Φ_j]`` over the particles (or a positive lower bound of it).
+
+        Parameters
+        ----------
+        algebra : GalerkinAlgebra
+        sign : float
+            1 for ``E[a Φ_i Φ_j]`` itself, −1 for its negative (the largest eigenvalue, negated).
 
         Returns
         -------
@@ -105,9 +117,9 @@ class ConstantCoefficient(Coefficient):
         """``|a|``."""
         return abs(float(self.value))
 
-    def galerkin_lowest(self, algebra):
-        """``a`` itself."""
-        return float(self.value), ""
+    def galerkin_lowest(self, algebra, sign=1.0):
+        """``sign · a`` itself."""
+        return float(sign * self.value), ""
 
     def sampled(self, algebra):
         """``a``, the same in every sample."""
@@ -130,11 +142,11 @@ class SpatialCoefficient(Coefficient):
         """``max_n |a(x_n)|``."""
         return float(np.abs(self.value).max())
 
-    def galerkin_lowest(self, algebra):
-        """``min_n a(x_n)`` and the particle where it occurs."""
-        k = int(np.argmin(self.value))
+    def galerkin_lowest(self, algebra, sign=1.0):
+        """``min_n sign · a(x_n)`` and the particle where it occurs."""
+        k = int(np.argmin(sign * self.value))
         x = algebra.problem.particles.x[k].round(4).tolist()
-        return float(self.value[k]), f" at particle {k} (x = {x})"
+        return float(sign * self.value[k]), f" at particle {k} (x = {x})"
 
     def sampled(self, algebra):
         """``a(x_n)`` as a column (N, 1), the same in every sample."""
@@ -193,9 +205,9 @@ class RandomCoefficient(Coefficient):
         mat = self.matrix(algebra)
         return float(np.abs(np.linalg.eigvalsh(0.5 * (mat + mat.T))).max())
 
-    def galerkin_lowest(self, algebra):
-        """The smallest eigenvalue of the symmetric part of ``E[a Φ_i Φ_j]``."""
-        mat = self.matrix(algebra)
+    def galerkin_lowest(self, algebra, sign=1.0):
+        """The smallest eigenvalue of the symmetric part of ``sign · E[a Φ_i Φ_j]``."""
+        mat = sign * self.matrix(algebra)
         return float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min()), ""
 
     def sampled(self, algebra):
@@ -283,9 +295,10 @@ class FieldCoefficient(Coefficient):
             bound = max(bound, float(np.abs(eig).max()))
         return bound
 
-    def galerkin_lowest(self, algebra):
-        """The per-particle bound ``ā_n − Σ_m |c_nm| ρ_m`` (ρ_m: the largest Gauss node), exact where ≤ 0."""
+    def galerkin_lowest(self, algebra, sign=1.0):
+        """The bound ``sign · ā_n − Σ_m |c_nm| ρ_m`` per particle (ρ_m the largest Gauss node), exact where ≤ 0."""
         mean, modes, mats = self._per_mode(algebra)
+        mean, modes = sign * mean, sign * modes
         rho = np.array([np.abs(np.linalg.eigvalsh(m)).max() for m in mats])
         bound = mean - np.abs(modes) @ rho
         low, k = float(bound.min()), int(np.argmin(bound))
@@ -304,3 +317,43 @@ class FieldCoefficient(Coefficient):
         """``ā(x_n) + Σ_m c_nm ξ_{s,m}``: an (N, S) array."""
         modes = algebra.problem.operators.kl_expansion(self.name).modes
         return self.mean(algebra.problem)[:, None] + modes @ algebra.xi[:, list(self.dims)].T
+
+
+def input_law(problem, name: str) -> dict:
+    """The law of the random input ``name`` as the scene gives it, for messages.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its scene holds ``stochastic.inputs.<name>``.
+    name : str
+        A random input of the scene.
+
+    Returns
+    -------
+    dict
+        ``text`` (e.g. ``"Uniform(-0.01, 0.01)"``), ``lower`` and ``upper`` (the range of
+        its values; ``lower`` is None for a law unbounded below, such as a Normal, and
+        ``upper`` None for one unbounded above) and ``known`` (False where chaospy
+        cannot bound the law: then both are None).
+    """
+    table = dict(problem.scene.data["stochastic"]["inputs"][name])
+    kind = table.pop("dist")
+    dist = make_distribution(f"stochastic.inputs.{name}", dict(table, dist=kind))
+    try:       # positional where the keys are the law's leading parameters, in order: Uniform(-0.01, 0.01)
+        order = list(inspect.signature(type(dist)).parameters)
+    except (TypeError, ValueError):
+        order = []
+    keys = sorted(table, key=lambda k: order.index(k) if k in order else len(order))
+    if keys == order[:len(keys)]:
+        text = f"{kind}({', '.join(f'{table[k]:g}' for k in keys)})"
+    else:
+        text = f"{kind}({', '.join(f'{k}={v:g}' for k, v in table.items())})"
+    try:
+        lo, hi = (float(np.ravel(b)[0]) for b in (dist.lower, dist.upper))
+        # chaospy truncates an unbounded law far out in its tails: there its cdf is not 0 (or 1)
+        below = float(np.ravel(dist.cdf(lo))[0]) == 0.0
+        above = float(np.ravel(dist.cdf(hi))[0]) == 1.0
+    except Exception:           # a law chaospy cannot bound: say nothing about its range
+        return {"text": text, "lower": None, "upper": None, "known": False}
+    return {"text": text, "lower": lo if below else None, "upper": hi if above else None, "known": True}

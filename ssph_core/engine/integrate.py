@@ -312,7 +312,10 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     # one pass per step: ‖u‖² is non-finite iff some entry is, and bounds every |u_i|
     if scale is None:
         scale = float(np.abs(u).max()) if flat else 1.0
-    limit2 = (growth_limit * max(1.0, scale)) ** 2 * max(flat, 1)
+    try:
+        limit2 = (growth_limit * max(1.0, scale)) ** 2 * max(flat, 1)
+    except OverflowError:          # |u0| beyond ~1e150: no finite bound; non-finite states still stop the run
+        limit2 = float("inf")
     if stored is not None:
         out = list(stored)
     else:

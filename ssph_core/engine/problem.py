@@ -53,26 +53,30 @@ class Problem:
 
     Raises
     ------
+    PluginError
+        For an operator that breaks the plugin contract (see
+        :meth:`~ssph_core.contract.terms.Operator.terms`): a right-hand-side
+        key that is not a declared field, a term that uses an undeclared field
+        or parameter, a derivative along an axis beyond the operator's dims.
     SceneError
-        For a term that uses an undeclared field or an axis the scene lacks,
-        a parameter binding that is not allowed, or a constant or spatial
-        parameter that is not finite.
+        For a term along an axis the scene lacks, a parameter binding that is
+        not allowed, or a constant or spatial parameter that is not finite.
     """
 
     def __init__(self, scene: Scene, include_unused: bool = False, particles=None, kl_expansions=None):
         self.scene = scene
         reg = registry()
         data = scene.data
-        self.operator = reg.get("operators", data["operator"], "operator")()
+        # the plugin's declaration, checked against the contract (Operator.terms): a term naming an
+        # undeclared field or parameter, or an axis beyond the operator's dims, is a PluginError
+        op_cls = reg.get("operators", data["operator"], "operator")
+        self.operator = op_cls()
         self.fields = tuple(self.operator.fields)
-        self.terms = MappingProxyType({f: tuple(ts) for f, ts in self.operator.terms().items()})
+        plugin = reg.entries["operators"][data["operator"]].plugin
+        self.terms = MappingProxyType({f: tuple(ts) for f, ts in self.operator.terms(plugin).items()})
         for f, terms in self.terms.items():
             for term in terms:
                 for factor in term.factors:
-                    for name in factor.fields:
-                        if name not in self.fields:
-                            raise SceneError(f"operator {data['operator']!r}: term {term} of field {f!r} uses "
-                                             f"unknown field {name!r}")
                     if isinstance(factor, Derivative) and factor.axis >= scene.dim:
                         raise SceneError(f"operator {data['operator']!r}: term {term} differentiates along axis "
                                          f"{factor.axis} in a {scene.dim}-D scene")

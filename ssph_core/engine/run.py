@@ -5,12 +5,16 @@ run and passes it here; the :class:`~.problem.Problem` stays what the scene
 defined.  :func:`march` integrates one state (PC coefficients or a batch of
 samples, Alg. 3) with the scene's integrator, split into diffusion and the
 rest where the scene asks (Strang), substepped where the diffusion limit
-needs it; a blow-up is reported with the spectrum's verdict.  An initial
-state that is not finite is refused before the first step
-(:func:`check_finite`), naming the ``initial.<field>`` key and where.
+needs it; a blow-up is reported with the spectrum's verdict
+(:func:`with_prediction`), which never suggests a step at or above the one
+that failed.  An initial state that is not finite is refused before the first
+step (:func:`check_finite`), naming the ``initial.<field>`` key and where, and
+so is a diffusion term whose diffusivity can be negative
+(:meth:`~.algebra.Algebra.check_diffusion`).
 """
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
 
@@ -25,6 +29,8 @@ from .rhs import build_rhs, splits
 AUTO_SAFETY = 0.8
 #: ``time.substeps = "auto"`` keeps each substep below this fraction of the diffusion limit.
 SUBSTEP_SAFETY = 0.9
+#: ``time.substeps = "auto"`` refuses to split one step into more substeps than this.
+MAX_SUBSTEPS = 10**6
 
 
 @dataclass
@@ -79,17 +85,20 @@ def resolve_dt(problem: Problem, algebra, u0: np.ndarray, state: RunState) -> No
     StabilityError
         When no step is stable (the linearised operator itself has growing modes).
     SceneError
-        When ``u0`` is not finite (:func:`check_finite`).
+        When ``u0`` is not finite (:func:`check_finite`), or a diffusion term's
+        diffusivity can be negative (:meth:`~.algebra.Algebra.check_diffusion`).
     """
     if problem.scene.data["time"]["dt"] != "auto" or state.resolved_dt is not None:
         return
     check_finite(problem, algebra, u0)
-    from .stability import estimate
+    algebra.check_diffusion()
+    from .stability import estimate, remedies
     est = estimate(problem, algebra, u0)
     if est["dt_max"] <= 0:
         raise StabilityError(f"time.dt = 'auto': no stable step exists for the {est['integrator']} integrator "
                              f"(largest Re λ = {est['max_real_part']:.3g}: the semi-discrete operator itself "
-                             f"has growing modes)")
+                             f"has growing modes, so no step, however small, keeps the growth over the run "
+                             f"within {est['growth_allowed']:g}×); try {remedies(problem, algebra, shorter=True)}")
     state.resolved_dt = AUTO_SAFETY * est["dt_max"]
     state.stability = dict(est, dt_used=state.resolved_dt, safety=AUTO_SAFETY)
 
@@ -117,7 +126,12 @@ def substeps_for(problem: Problem, dt: float, limit: dict | None) -> tuple[int, 
     """Substeps of ``dt`` that keep below :data:`SUBSTEP_SAFETY` × a diffusion ``limit`` (or 1, None)."""
     if limit is None or dt <= SUBSTEP_SAFETY * limit["dt_max"]:
         return 1, None
-    k = int(np.ceil(dt / (SUBSTEP_SAFETY * limit["dt_max"])))
+    steps = dt / (SUBSTEP_SAFETY * limit["dt_max"]) if limit["dt_max"] > 0 else float("inf")
+    if not steps <= MAX_SUBSTEPS:
+        raise StabilityError(f"time.substeps = 'auto': the diffusion terms (|λ| ≤ {limit['rate']:.3g}) need a step "
+                             f"of {limit['dt_max']:.3g}, more than {MAX_SUBSTEPS:g} substeps of time.dt = {dt:g}; "
+                             f"lower the diffusivity or particles.n, or check the scene's parameters")
+    k = int(np.ceil(steps))
     return k, dict(limit, substeps=k, dt_step=dt / k,
                    reason=f"time.dt = {dt:g} exceeds the diffusion limit {limit['dt_max']:.3g} of the "
                           f"{problem.scene.data['time']['integrator']} integrator (|λ| ≤ {limit['rate']:.3g}); "
@@ -164,13 +178,15 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     Raises
     ------
     SceneError
-        When ``u0`` is not finite (:func:`check_finite`), before any step.
+        When ``u0`` is not finite (:func:`check_finite`), or a diffusion term's
+        diffusivity can be negative (:meth:`~.algebra.Algebra.check_diffusion`), before any step.
     StabilityError
-        On a blow-up, with the predicted stable step and the largest term.
+        On a blow-up, with the predicted stable step and the largest term (:func:`with_prediction`).
     Interrupted
         On SIGINT/SIGTERM, carrying the completed snapshots.
     """
     check_finite(problem, algebra, u0)
+    algebra.check_diffusion()
     tim = problem.scene.data["time"]
     n_steps, dt, snaps = grid(problem, state)
     split = splits(problem)
@@ -201,7 +217,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
                            checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0,
                            substeps=k_march)
     except StabilityError as exc:
-        raise with_prediction(exc, problem, algebra, u0) from None
+        raise with_prediction(exc, problem, algebra, u0, step=dt / k_march, dt=dt) from None
     finally:
         bar.close()
     return states, snaps * dt, dt, time.perf_counter() - t0
@@ -247,19 +263,70 @@ def check_finite(problem: Problem, algebra, u0: np.ndarray) -> None:
                      f"change it so that it is finite everywhere")
 
 
-def with_prediction(exc: StabilityError, problem: Problem, algebra, u0) -> StabilityError:
-    """Add the spectrum's verdict to a blow-up: the predicted limit and what kind of mode is fastest."""
-    from .stability import estimate
+#: The integrator's own advice at the end of a blow-up message, replaced where the spectrum says more.
+_STEP_ADVICE = re.compile(r" \(try time\.dt = [^,()]*, or time\.dt = 'auto'\)$")
+
+
+def with_prediction(exc: StabilityError, problem: Problem, algebra, u0, step: float | None = None,
+                    dt: float | None = None) -> StabilityError:
+    """Add the spectrum's verdict to a blow-up: the predicted limit, what kind of mode is fastest, what to try.
+
+    The advice never suggests a step at or above the one that failed: where the
+    limit predicted at t = 0 is at or above it, the message says that the
+    linearised prediction does not explain the blow-up (a nonlinear
+    instability) and suggests half the step, a stabilisation or a lower order
+    instead; where the linearised operator itself has growing modes, that no
+    step helps.
+
+    Parameters
+    ----------
+    exc : StabilityError
+        The integrator's error.
+    problem : Problem
+    algebra : Algebra
+    u0 : ndarray
+        The initial state (the spectrum is taken there).
+    step : float, optional
+        The integrator's step that failed (``time.dt`` over its substeps); default ``dt``.
+    dt : float, optional
+        The scene's ``time.dt`` of the run; default the scene's, where it is a number.
+
+    Returns
+    -------
+    StabilityError
+        With the same step, time and last state; ``exc`` itself where the spectrum cannot be computed.
+    """
+    from .stability import estimate, remedies
     try:
         est = estimate(problem, algebra, u0)
     except Exception:        # the estimate is advice; the blow-up itself is the error
         return exc
+    if dt is None:
+        scene_dt = problem.scene.data["time"]["dt"]
+        dt = float(scene_dt) if isinstance(scene_dt, (int, float)) else None
+    step = dt if step is None else step
     lam = complex(*est["largest_eigenvalue"])
     kind = "oscillatory (advective terms)" if abs(lam.imag) >= abs(lam.real) else "damped (diffusive terms)"
     grew = largest_term(problem, algebra, exc.last_state)
-    message = (f"{exc}. {grew}The spectrum predicts a stable limit dt ≤ {est['dt_max']:.3g} for the "
-               f"{est['integrator']} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}); "
-               f"set time.dt = {0.8 * est['dt_max']:.3g} or time.dt = 'auto'")
+    dt_max, integrator = est["dt_max"], est["integrator"]
+    base = _STEP_ADVICE.sub("", str(exc))
+    if dt_max <= 0:
+        message = (f"{base}. {grew}The linearised operator at t = 0 itself has growing modes (largest Re λ = "
+                   f"{est['max_real_part']:.3g}): no step, however small, keeps their growth over the run within "
+                   f"{est['growth_allowed']:g}×, so neither a smaller time.dt nor time.dt = 'auto' helps; try "
+                   f"{remedies(problem, algebra, shorter=True)}")
+    elif step is None or dt_max < step:
+        message = (f"{exc}. {grew}The spectrum predicts a stable limit dt ≤ {dt_max:.3g} for the "
+                   f"{integrator} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}); "
+                   f"set time.dt = {AUTO_SAFETY * dt_max:.3g} or time.dt = 'auto'")
+    else:
+        examples = ("a shock steepening, as in Burgers, or Gibbs oscillations of the truncated chaos in the random "
+                    "space" if getattr(algebra, "basis", None) is not None else "a shock steepening, as in Burgers")
+        message = (f"{base}. {grew}The spectrum at t = 0 predicts a stable limit dt ≤ {dt_max:.3g} for the "
+                   f"{integrator} integrator (the fastest mode is {kind}, |λ| = {abs(lam):.3g}), at or above the "
+                   f"step that failed ({step:.3g}): the linearised prediction does not explain this blow-up, a "
+                   f"nonlinear instability that grew during the run ({examples}); a larger step or time.dt = "
+                   f"'auto' would not help. Try {remedies(problem, algebra, dt)}")
     return StabilityError(message, step=exc.step, time=exc.time, last_state=exc.last_state)
 
 

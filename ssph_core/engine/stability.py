@@ -15,6 +15,11 @@ step dt is accepted when the fastest modes grow by at most ``growth`` over the
 whole run, ``max_k |R(λ_k dt)|^(T/dt) ≤ growth``; this also covers Heun's
 weak instability on the imaginary axis (``|1 + iy + (iy)²/2| > 1``).  The
 largest accepted dt is found by bisection.
+
+A diffusion term with a diffusivity that can be negative makes the operator
+itself unstable (growing modes at any step); :func:`diffusion_limit` and
+:func:`stability_report` refuse it first
+(:meth:`~.algebra.Algebra.check_diffusion`), or the report records it.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from ..contract.terms import Laplacian
+from ..errors import SceneError
 from .coefficients import RandomCoefficient
 from .rhs import build_rhs, warm_up
 
@@ -174,6 +180,39 @@ def estimate(problem, algebra, u0: np.ndarray, growth: float = 10.0) -> dict:
             "eigenvalues_computed": int(lam.size)}
 
 
+def remedies(problem, algebra, step: float | None = None, shorter: bool = False) -> str:
+    """What to try against an instability the step size does not explain (a phrase: "a lower order, … or …").
+
+    Parameters
+    ----------
+    problem : Problem
+        Its terms name the numerical viscosity (the parameters of terms with a Laplacian).
+    algebra : Algebra
+        A Galerkin one (with a ``basis``) adds a lower stochastic order.
+    step : float, optional
+        The scene's step that failed: half of it is suggested.
+    shorter : bool
+        Add a shorter ``time.t_end`` (growth over the run is what the criterion bounds).
+
+    Returns
+    -------
+    str
+    """
+    viscous = sorted({name for terms in problem.terms.values() for t in terms
+                      if any(isinstance(f, Laplacian) for f in t.factors) for name in t.params})
+    out = []
+    basis = getattr(algebra, "basis", None)
+    if basis is not None and basis.size > 1:      # first: a truncated chaos through shocks is the usual cause
+        out.append(f"a lower stochastic.order (now {int(basis.indices.sum(axis=1).max())})")
+    out.append(f"a stabilisation (the numerical viscosity: {', '.join(f'parameters.{n}' for n in viscous)})"
+               if viscous else "a stabilisation (a numerical viscosity, which this operator does not declare)")
+    if step:
+        out.append(f"a smaller step (time.dt = {step / 2:.3g}, half the one that failed)")
+    if shorter:
+        out.append("a shorter time.t_end")
+    return ", ".join(out[:-1]) + f" or {out[-1]}" if len(out) > 1 else out[0]
+
+
 def coupling_speeds(problem, basis) -> dict:
     """Largest |eigenvalue| of each random coefficient's Galerkin matrix (e.g. the Gauss nodes of c).
 
@@ -198,36 +237,54 @@ def coupling_speeds(problem, basis) -> dict:
     return out
 
 
-def stability_report(scene) -> dict:
+def stability_report(scene, refuse: bool = True) -> dict:
     """Predicted largest stable step vs the scene's, from the Galerkin-coupled operator's spectrum.
 
     Parameters
     ----------
     scene : Scene
         A loaded scene, at its own ``stochastic.order``.
+    refuse : bool
+        Raise the SceneError of a diffusion term whose diffusivity can be negative
+        (:meth:`~.algebra.Algebra.check_diffusion`) before the spectrum is computed, as a run
+        does; False computes the spectrum anyway and records the error as ``refused``.
 
     Returns
     -------
     dict
         The :func:`estimate` figures plus ``scene``, ``dt_scene``, ``basis_size``,
-        ``coupling_speeds`` and ``stable_at_scene_dt`` (None for ``time.dt = "auto"``).
+        ``coupling_speeds``, ``refused`` (None, or why a run refuses the scene: then no step
+        is stable), ``diffusivities`` (the parameters of the diffusion terms), ``remedies``
+        (what to try where no step is stable, :func:`remedies`) and ``stable_at_scene_dt``
+        (None for ``time.dt = "auto"``).
 
     Raises
     ------
     SceneError
-        When the scene's problem cannot be built, or a positive parameter is not positive definite.
+        When the scene's problem cannot be built, a positive parameter is not positive
+        definite, or (with ``refuse``) a diffusion term's diffusivity can be negative.
     """
     from .algebra import GalerkinAlgebra
     from .problem import Problem
     problem = Problem(scene)
     basis = problem.basis()
     algebra = GalerkinAlgebra(problem, basis)
-    warm_up(problem, algebra)
+    warm_up(problem, algebra)            # the coefficients' own checks (a positive parameter) first
+    refused = None
+    try:
+        algebra.check_diffusion()
+    except SceneError as exc:
+        if refuse:
+            raise
+        refused = str(exc)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     est = estimate(problem, algebra, u0)
     dt = scene.data["time"]["dt"]
     est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
-               stable_at_scene_dt=None if dt == "auto" else bool(dt <= est["dt_max"]))
+               refused=refused, diffusivities=sorted({n for terms in problem.terms.values() for term in terms
+                                                      if term.is_diffusion for n in term.params}),
+               remedies=remedies(problem, algebra, shorter=True),
+               stable_at_scene_dt=None if dt == "auto" else bool(refused is None and dt <= est["dt_max"]))
     return est
 
 
@@ -291,7 +348,14 @@ def diffusion_limit(problem, algebra) -> dict | None:
     dict or None
         ``dt_max``, ``rate`` (ρ(L) a_max), ``laplacian_radius`` and ``largest_diffusivity``;
         None without diffusion terms.
+
+    Raises
+    ------
+    SceneError
+        For a diffusion term whose diffusivity can be negative (the bound would mean
+        nothing: :meth:`~.algebra.Algebra.check_diffusion`).
     """
+    algebra.check_diffusion()
     rates = []
     for f, terms in problem.terms.items():
         rate = 0.0

@@ -19,11 +19,24 @@ from ..scene.loading import Scene, as_scene
 from ..output.solution import Solution
 
 
-def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool = False,
+DEFAULT_POINTS = 240
+"""Most Gauss points per germ of the exact reference when ``points`` is not given (then also capped by
+the operator's ``exact_points`` and by the node ``budget``)."""
+
+
+def exact(scene: Scene, points: int | None = None, budget: int = 40_000, last_only: bool = False,
           times=None) -> Solution:
     """Exact mean and std of a scene whose operator provides ``exact``.
 
-    Quadrature: see :func:`_reference_rule`.  A KL random field in an initial
+    Quadrature: a tensor Gauss rule over the germs (see :func:`_reference_rule`).
+    With ``points=None`` (the default) each germ without a degree cap gets at
+    most :data:`DEFAULT_POINTS`, at most the operator's ``exact_points``, and
+    fewer until the grid holds at most ``budget`` nodes; with ``points = n`` it
+    gets exactly n (neither ``exact_points`` nor ``budget`` lower it — e.g.
+    ``points=16`` for a smooth solution of one or two inputs, where the default
+    would spend up to 40,000 nodes).  A germ with a degree cap
+    (``stochastic.max_degree``) gets cap + 1 points, at most ``points``.  The
+    operator's ``exact_max_nodes`` still refuses a larger grid.  A KL random field in an initial
     condition is evaluated off the particles by Nyström interpolation of its
     modes, so the reference is exact for the truncated field.  Raises
     SSPHError when the operator has no exact solution for the scene, or a KL
@@ -34,11 +47,12 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     ----------
     scene : str or Path or Scene
         The scene; its operator's ``exact`` (or the scene's own ``[exact]`` table) gives the solution.
-    points : int
-        At most this many Gauss points per germ without a degree cap (and at most the operator's
-        ``exact_points``).
+    points : int, optional
+        Gauss points per germ without a degree cap (germs with a cap get at most this many).  None: the
+        operator's ``exact_points``, at most :data:`DEFAULT_POINTS`, lowered to fit ``budget`` — as
+        before this argument was optional.
     budget : int
-        Total number of tensor quadrature nodes aimed at.
+        Total number of tensor quadrature nodes aimed at when ``points`` is None.
     last_only : bool
         Only the last of the times.
     times : array_like, optional
@@ -62,12 +76,18 @@ def exact(scene: Scene, points: int = 240, budget: int = 40_000, last_only: bool
     scene = as_scene(scene)
     problem = Problem(scene, include_unused=True)
     op = problem.operator
+    if points is not None and (isinstance(points, bool) or not isinstance(points, (int, np.integer))
+                               or points < 1):
+        raise SSPHError(f"exact(points={points!r}): give a positive whole number of Gauss points per germ, or None")
     if problem.exact_exprs:
         return _scene_exact(problem, points, budget, times, last_only)
     if any(isinstance(c, FieldCoefficient) for c in problem.coefficients.values()):
         raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
-    points = min(points, getattr(op, "exact_points", None) or points)
-    nodes, weights = _reference_rule(problem, points, budget)
+    if points is None:
+        nodes, weights = _reference_rule(problem, min(DEFAULT_POINTS, getattr(op, "exact_points", None)
+                                                      or DEFAULT_POINTS), budget)
+    else:
+        nodes, weights = _reference_rule(problem, int(points), None)
     limit = getattr(op, "exact_max_nodes", None)
     if limit is not None and nodes.shape[0] > limit:
         raise SSPHError(f"scene {scene.name!r}: the exact reference would need {nodes.shape[0]} quadrature nodes "
@@ -156,13 +176,17 @@ def _snapshot_times(scene: Scene, times, last_only: bool) -> np.ndarray:
     return times[-1:] if last_only else times
 
 
-def _scene_exact(problem: Problem, points: int, budget: int, times, last_only: bool) -> Solution:
-    """Mean and std of the scene's own ``[exact]`` expressions (e.g. a manufactured solution)."""
+def _scene_exact(problem: Problem, points: int | None, budget: int, times, last_only: bool) -> Solution:
+    """Mean and std of the scene's own ``[exact]`` expressions (e.g. a manufactured solution).
+
+    ``points`` None: up to :data:`DEFAULT_POINTS` per germ within ``budget``; else exactly that many.
+    """
     scene = problem.scene
     missing = [f for f in problem.fields if f not in problem.exact_exprs]
     if missing:
         raise SSPHError(f"scene {scene.name!r}: [exact] gives no expression for field(s) {missing}")
-    nodes, weights = _reference_rule(problem, points, budget)
+    nodes, weights = (_reference_rule(problem, DEFAULT_POINTS, budget) if points is None
+                      else _reference_rule(problem, int(points), None))
     dims = tuple(range(len(problem.germs)))
     means, stds = [], []
     for t in _snapshot_times(scene, times, last_only):
@@ -176,16 +200,21 @@ def _scene_exact(problem: Problem, points: int, budget: int, times, last_only: b
                     meta={"method": "exact", "source": "scene [exact]", "quadrature_points": int(nodes.shape[0])})
 
 
-def _reference_rule(problem: Problem, points: int, budget: int):
+def _reference_rule(problem: Problem, points: int, budget: int | None):
     """Tensor Gauss rule for the exact reference.
 
     A germ with a declared degree cap (``stochastic.max_degree``) gets cap + 1
     points, which integrates the square of a solution of that degree exactly;
     the other germs share the rest of the ``budget``, up to ``points`` each.
+    ``budget`` None: the other germs get exactly ``points`` each, and a capped
+    germ at most ``points`` (the caller chose the number).
     """
     from ..engine.problem import UNCAPPED
     fixed = {d: problem.caps[d] + 1 for d in range(len(problem.germs)) if problem.caps[d] < UNCAPPED}
     free = [d for d in range(len(problem.germs)) if d not in fixed]
+    if budget is None:
+        fixed = {d: min(n, points) for d, n in fixed.items()}
+        return tensor_grid([problem.germs[d].gauss(fixed.get(d, points)) for d in range(len(problem.germs))])
     room = budget / max(1, int(np.prod(list(fixed.values()), dtype=float)))
     n_free = points
     while free and n_free > 2 and n_free ** len(free) > room:

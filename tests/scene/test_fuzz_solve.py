@@ -20,7 +20,7 @@ from ssph_core.errors import SSPHError
 from ssph_core.scene.loading import validate
 
 SCENES = {name: tomllib.loads(Path(e.obj).read_text()) for name, e in registry().entries["scenes"].items()
-          if not name.startswith("heat") and not name.endswith("-full")}
+          if e.origin.startswith("built-in") and not name.endswith("-full")}   # the same cases wherever it runs
 NUMBERS = st.one_of(st.integers(-10**9, 10**9), st.floats(allow_nan=True, allow_infinity=True),
                     st.sampled_from([0, -1, 1e-300, 1e300, 2**63 - 1, float("nan"), float("inf")]))
 EXPRESSIONS = st.sampled_from(["sin(x, x)", "1/(x-x)", "(-8)**(1/3)", "where(x)", "x" + "+x" * 700,
@@ -31,7 +31,17 @@ JUNK = st.one_of(st.none(), st.booleans(), NUMBERS, EXPRESSIONS, st.text(max_siz
 SMALL = {("particles", "n"): lambda dim: [24] * dim if dim == 1 else [6] * dim,
          ("time", "t_end"): lambda dim: 0.004, ("time", "snapshots"): lambda dim: 2,
          ("stochastic", "order"): lambda dim: 1}
-COUNT = {"cases": 0, "refused": 0, "ran": 0}
+COUNT = {"cases": 0, "refused": 0, "ran": 0, "large": 0}
+
+
+def _too_large(scene) -> bool:
+    """More than 4,096 particles, 4,000 steps or order 4 (the guards allow far more; a test need not run it)."""
+    tim, n = scene.data["time"], 1
+    for k in scene.data["particles"]["n"]:
+        n *= int(k)
+    steps = tim["t_end"] / tim["dt"] if isinstance(tim["dt"], (int, float)) else 1
+    substeps = tim["substeps"] if isinstance(tim["substeps"], int) else 1
+    return n > 4096 or steps * substeps > 4000 or scene.data["stochastic"]["order"] > 4
 
 
 def _paths(d, prefix=()):
@@ -71,6 +81,9 @@ def test_mutated_scenes_solve_or_raise_only_the_packages_errors(case):
     COUNT["cases"] += 1
     try:
         scene = validate(data, "<fuzz>")
+        if _too_large(scene):           # valid, but more work than a unit test should do: validated only
+            COUNT["large"] += 1
+            return
         if method == "s-sph":
             ssph_core.solve(scene)
         else:
@@ -83,4 +96,4 @@ def test_mutated_scenes_solve_or_raise_only_the_packages_errors(case):
 
 def test_report_the_fuzz_counts():
     print(f"\nfuzzed solves: {COUNT['cases']} cases, {COUNT['refused']} refused with the package's own error, "
-          f"{COUNT['ran']} ran")
+          f"{COUNT['ran']} ran, {COUNT['large']} valid but too large to run in a test")
