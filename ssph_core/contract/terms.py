@@ -695,20 +695,7 @@ class Operator(ABC):
 
         One ``field_t = ...`` per field, joined by ``"; "``; negative terms are subtracted and a
         field without terms reads ``v_t = 0``.  ``ssph list`` prints it before ``description``.
-
-        Parameters
-        ----------
-        plugin : str, optional
-            The plugin that registered it, named in the messages.
-
-        Returns
-        -------
-        str
-            E.g. ``u_t = -u * dx(u) - v * dy(u) + nu * laplacian(u); v_t = ...``.
-
-        Raises
-        ------
-        PluginError
-            As :meth:`validate`.
+        ``plugin`` is named in the messages; a declaration :meth:`validate` refuses raises its
+        PluginError.  Returns e.g. ``u_t = -u * dx(u) - v * dy(u) + nu * laplacian(u); v_t = ...``.
         """
         return "; ".join(_equation_text(f, ts) for f, ts in cls.validate(plugin).items())

@@ -18,6 +18,7 @@ import ssph_core
 from ssph_core.contract.registry import registry
 from ssph_core.errors import SSPHError
 from ssph_core.scene.loading import validate
+from test_robustness import paths          # every dotted key path of a scene table (tests/scene/)
 
 SCENES = {name: tomllib.loads(Path(e.obj).read_text()) for name, e in registry().entries["scenes"].items()
           if e.origin.startswith("built-in") and not name.endswith("-full")}   # the same cases wherever it runs
@@ -44,20 +45,13 @@ def _too_large(scene) -> bool:
     return n > 4096 or steps * substeps > 4000 or scene.data["stochastic"]["order"] > 4
 
 
-def _paths(d, prefix=()):
-    for k, v in d.items():
-        yield prefix + (k,)
-        if isinstance(v, dict):
-            yield from _paths(v, prefix + (k,))
-
-
 @st.composite
 def mutated_scene(draw):
     name = draw(st.sampled_from(sorted(SCENES)))
     data = copy.deepcopy(SCENES[name])
     touched = set()
     for _ in range(draw(st.sampled_from([0, 1, 1, 1, 2, 3]))):
-        path = draw(st.sampled_from(list(_paths(data))))
+        path = draw(st.sampled_from(list(paths(data))))
         parent = data
         for k in path[:-1]:
             parent = parent[k]
