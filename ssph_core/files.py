@@ -120,14 +120,18 @@ def prepare_dir(path, label: str = "directory") -> list[Path]:
     if str(path) == "":
         raise SSPHError(f"{label} '': an empty path; give a directory, e.g. {label} results")
     p = Path(path)
-    if p.exists() and not p.is_dir():
+    try:
+        exists = p.exists()
+    except OSError as exc:                   # a name too long, an unreadable parent
+        raise SSPHError(f"{label} {path}: cannot be used ({exc.strerror or exc}); choose another directory") from None
+    if exists and not p.is_dir():
         raise SSPHError(f"{label} {path}: exists and is not a directory; give a directory (created if missing)")
     created = []
-    for d in (p, *p.parents):
-        if d.exists():
-            break
-        created.append(d)
     try:
+        for d in (p, *p.parents):
+            if d.exists():
+                break
+            created.append(d)
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SSPHError(f"{label} {path}: cannot create the directory ({exc.strerror or exc}); "

@@ -275,7 +275,7 @@ class _DiffusionCheck:
             return
         for f, terms in self.problem.terms.items():
             for term in terms:
-                if term.is_diffusion:
+                if term.is_diffusion and term.factors[0].fields == (f,):     # a·Δf in f's own equation
                     self._check_term(f, term)
         self._diffusion_checked = True
 

@@ -174,8 +174,8 @@ def partial_dir(path: str | Path) -> Path:
     Path
         The sibling directory ``<path>.partial``.
     """
-    p = Path(path)
-    return p.with_name(p.name + ".partial")
+    p = Path(path).resolve()                 # "." and ".." have no name of their own
+    return p.parent / f"{p.name or 'root'}.partial"
 
 
 def holds_complete_run(path: str | Path) -> bool:

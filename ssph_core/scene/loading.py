@@ -8,6 +8,8 @@ operator, kernel, integrator and basis.  Overrides use the file's dotted keys
 """
 from __future__ import annotations
 
+import warnings
+
 import copy
 import difflib
 import math
@@ -467,6 +469,15 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
     SceneError
         On the first unknown, missing, mistyped or inconsistent key, naming it and what is allowed.
     """
+    try:
+        return _validated(data, source)
+    except OverflowError as exc:            # an integer beyond ~1.8e308 where a float is needed (TOML allows it)
+        raise SceneError(f"{source}: a number in the scene is too large for a double-precision float ({exc}); "
+                         f"use values below 1.8e308") from None
+
+
+def _validated(data: dict, source: str) -> Scene:
+    """:func:`validate` without the overflow translation."""
     from ..stochastic.basis import make_distribution
     from ..contract.registry import registry
     try:
@@ -523,6 +534,9 @@ def validate(data: dict, source: str = "<scene>") -> Scene:
             if name not in random_names:
                 raise SceneError(f"stochastic.max_degree.{name}: no input or field of that name; "
                                  f"known: {', '.join(sorted(random_names)) or 'none'}")
+            if cap is None:                 # _check_type lets None through for optional keys; a cap is not optional
+                raise SceneError(f"stochastic.max_degree.{name}: expected an integer ≥ 0 (the largest degree in "
+                                 f"{name}), got nothing; give a degree or remove the key")
             _check_type(f"stochastic.max_degree.{name}", Key("int", check=_at_least(0)), cap)
         for name, value in out["parameters"].items():
             if name not in op_cls.parameters:
@@ -589,7 +603,8 @@ def _check_spacing(dom: dict, part: dict, dim: int) -> None:
 
 
 def _check_steps(tim: dict) -> None:
-    """SceneError when a fixed step makes more than :data:`MAX_STEPS` integrator steps or too many snapshots."""
+    """SceneError when a fixed step makes more than :data:`MAX_STEPS` integrator steps; more snapshots than
+    steps + 1 are lowered to steps + 1 (with a warning), so that the scene records what is stored."""
     if tim["dt"] == "auto":
         return
     steps = time_steps(tim["dt"], tim["t_end"])
@@ -600,9 +615,11 @@ def _check_steps(tim: dict) -> None:
         raise SceneError(f"time.substeps = {tim['substeps']}: {steps} steps × {tim['substeps']} substeps = "
                          f"{steps * tim['substeps']:.3g} integrator steps exceed the limit of {MAX_STEPS:.0e}; "
                          f"lower time.substeps (or use \"auto\")")
-    if tim["snapshots"] > steps + 1:
-        raise SceneError(f"time.snapshots = {tim['snapshots']} exceeds the {steps} step{'s' * (steps > 1)} "
-                         f"(t_end / dt); at most {steps + 1}: lower time.snapshots or time.dt")
+    if tim["snapshots"] > steps + 1:        # a state per step at most: store that many, and say so in the scene
+        warnings.warn(f"time.snapshots = {tim['snapshots']} exceeds the {steps} step{'s' * (steps > 1)} "
+                      f"(t_end / dt): {steps + 1} snapshots are stored (time.snapshots = {steps + 1} in meta.json)",
+                      stacklevel=3)
+        tim["snapshots"] = steps + 1
 
 
 def as_scene(scene) -> Scene:

@@ -183,3 +183,29 @@ def test_burgers2d_keeps_its_own_positive_message():
     scene = ssph_core.load_scene("burgers2d-fourier-ic", {"particles.n": [8, 8], "stochastic.order": 1,
                                                           "parameters.nu": -0.01, "time.t_end": 0.01})
     refused(lambda: ssph_core.solve(scene), "parameters.nu", "must stay positive")
+
+
+class CrossDiff(Operator):
+    """u_t = nu Δu, v_t = nu Δv − nu Δu: a triangular diffusion matrix (eigenvalues nu > 0), well-posed."""
+    name = "crossdiff"
+    fields = ("u", "v")
+    parameters = {"nu": None}
+    dims = (1,)
+
+    def rhs(self):
+        u, v, nu = Field("u"), Field("v"), Param("nu")
+        return {"u": nu * laplacian(u), "v": nu * laplacian(v) - nu * laplacian(u)}
+
+
+def test_a_negative_cross_diffusion_term_is_not_anti_diffusion(tmp_path):
+    """Only ``a·Δf`` in the equation of f is checked: ``−ν Δu`` in v's equation is a coupling."""
+    mod = types.ModuleType("ssph_test_cross_diffusion")
+    mod.ssph_operators = hookimpl(lambda: [CrossDiff])
+    text = HEAT.read_text().replace("kappa", "nu").replace('k = "2 * pi"\n', "")
+    text = text.replace('operator = "heat"', 'operator = "crossdiff"')
+    path = tmp_path / "cross.toml"
+    path.write_text(text.replace("[initial]\n", "[initial]\nv = \"0.0\"\n"))
+    with plugins.activate(mod):
+        sol = ssph_core.solve(ssph_core.load_scene(str(path), {"time.t_end": 0.02, "particles.n": [32],
+                                                               "stochastic.order": 2}))
+    assert np.all(np.isfinite(sol.mean)) and np.abs(sol.mean[-1, :, 1]).max() > 0

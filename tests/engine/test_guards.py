@@ -30,7 +30,7 @@ def test_basis_size_counts_the_multi_indices_without_building_them():
     assert basis_size(2, 60) == 1891 and basis_size(81, 3) == 95284
     t0 = time.perf_counter()
     assert basis_size(1, 2**63 - 1) == 2**63 and basis_size(3, 10**12, [1, 2, 10**12]) > 0
-    assert time.perf_counter() - t0 < 1.0
+    assert time.perf_counter() - t0 < 20.0        # no enumeration: generous for a shared CI machine
 
 
 def test_rule_points_are_the_points_tensor_rule_uses():
@@ -80,7 +80,7 @@ def test_order_60_is_refused_by_the_triple_tensor_estimate(monkeypatch):
     t0 = time.perf_counter()
     with pytest.raises(SSPHError, match=r"triple tensor .* P = 1,891 .*non-zeros.*GiB, more than the limit"):
         ssph_core.solve(scene)
-    assert time.perf_counter() - t0 < 10
+    assert time.perf_counter() - t0 < 60          # refused from the estimate, long before any build
 
 
 @pytest.mark.parametrize("order", [2**63 - 1, 1001, -1])

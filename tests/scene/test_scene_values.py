@@ -26,8 +26,6 @@ BAD = {
     "zero sigma": ({"stochastic.inputs.c.sigma": 0}, ["stochastic.inputs.c.sigma = 0", "must be > 0"]),
     "negative sigma": ({"stochastic.inputs.c.sigma": -0.1}, ["stochastic.inputs.c.sigma = -0.1", "must be > 0"]),
     "too many substeps": ({"time.substeps": 100_000_000}, ["time.substeps", "exceed the limit"]),
-    "snapshots beyond the steps": ({"time.snapshots": 1000, "time.t_end": 0.05},
-                                   ["time.snapshots = 1000", "50 steps", "at most 51"]),
     "order beyond the limit": ({"stochastic.order": 2**63 - 1}, ["stochastic.order", "must be in 0"]),
     "deeply nested list": ({"particles.n": DEEP}, ["particles.n", "characters", "expected a non-empty list"]),
 }
@@ -44,8 +42,7 @@ def test_bad_values_raise_a_scene_error_naming_the_key(case):
         assert w in text
 
 
-@pytest.mark.parametrize("case", ["tiny dt", "denormal spacing", "zero sigma", "snapshots beyond the steps",
-                                  "deeply nested list"])
+@pytest.mark.parametrize("case", ["tiny dt", "denormal spacing", "zero sigma", "deeply nested list"])
 def test_cli_prints_one_line_and_exits_2(case, capsys):
     argv = ["run", "advection-gaussian", "--quiet"]
     for k, v in BAD[case][0].items():
@@ -54,6 +51,16 @@ def test_cli_prints_one_line_and_exits_2(case, capsys):
     err = capsys.readouterr().err
     assert err.startswith("ssph: error:") and err.count("\n") == 1 and "Traceback" not in err
     assert BAD[case][1][0] in err
+
+
+def test_more_snapshots_than_steps_store_one_per_step_and_say_so():
+    """1,000 snapshots of 50 steps: 51 are stored, and the scene (meta.json) says 51, with a warning."""
+    with pytest.warns(UserWarning, match=r"time.snapshots = 1000 exceeds the 50 steps .*: 51 snapshots"):
+        scene = ssph_core.load_scene("advection-gaussian", {"time.snapshots": 1000, "time.t_end": 0.05,
+                                                            "particles.n": [32], "stochastic.order": 1})
+    assert scene.data["time"]["snapshots"] == 51
+    sol = ssph_core.solve(scene)
+    assert sol.t.shape == (51,) and sol.meta["scene"]["time"]["snapshots"] == 51
 
 
 TABLES = {
