@@ -3,7 +3,7 @@
 :mod:`.problem` (what a scene defines, immutable), :mod:`.operators` (what is
 built from it, lazily, and the record of it), :mod:`.coefficients` (how a bound parameter enters a
 term, one class per kind), :mod:`.algebra` (the algebra contract and its
-Galerkin and sample implementations), :mod:`.plan` (the typed plan of a
+Galerkin and sample implementations), :mod:`.diffusion` (no negative diffusivity), :mod:`.plan` (the typed plan of a
 right-hand side, each planning optimisation a named step), :mod:`.rhs` (the executor),
 :mod:`.integrate` (time integrators, Alg. 3), :mod:`.stability` (stable steps
 from the spectrum), :mod:`.run` (one state marched: the solver-owned run
