@@ -7,6 +7,7 @@ Carlo and stochastic collocation through the same engine::
     scene = ssph_core.load_scene("advection-gaussian", overrides={"stochastic.order": 3})
     sol = ssph_core.solve(scene)
     ref = ssph_core.monte_carlo(scene, samples=5000, seed=0)
+    sol.sobol_summary("total")          # which input drives the variance (docs/sensitivity.md)
 
 A PDE plugin imports its whole API from here::
 
@@ -46,8 +47,9 @@ from .methods.reference import errors, exact, relative_l2  # noqa: E402
 from .scene.loading import Scene, load_scene  # noqa: E402
 from .output.solution import Solution  # noqa: E402
 from .methods.solvers import collocation, monte_carlo, solve  # noqa: E402
+from .methods.sensitivity import pick_freeze  # noqa: E402
 
-__all__ = ["load_scene", "solve", "monte_carlo", "collocation", "exact", "errors", "relative_l2",
+__all__ = ["load_scene", "solve", "monte_carlo", "collocation", "pick_freeze", "exact", "errors", "relative_l2",
            "Scene", "Solution", "SSPHError", "SceneError", "PluginError", "StabilityError", "Interrupted",
            # the plugin author's API
            "Operator", "Field", "Param", "Term", "dx", "dy", "dz", "laplacian", "hookimpl", "ExtremeCase"]

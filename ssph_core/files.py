@@ -13,6 +13,8 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from .errors import SSPHError
 
 
@@ -92,6 +94,40 @@ def atomic_write(path: Path, write: Callable, binary: bool = False, mode: int | 
     return path
 
 
+def atomic_write_by_path(path: Path, write: Callable[[str], None], mode: int | None = None) -> Path:
+    """As :func:`atomic_write`, for writers that open the file themselves: ``write(temporary_path)``.
+
+    Parameters
+    ----------
+    path : Path
+        The file to write.
+    write : callable
+        ``write(name)`` writes the complete contents to the file named ``name`` (it exists, empty).
+    mode : int, optional
+        The file's permissions (default :func:`default_mode`).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    mode = default_mode() if mode is None else mode
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
 def prepare_dir(path, label: str = "directory") -> list[Path]:
     """Create the output directory ``path`` if missing and prove it writable.
 
@@ -160,3 +196,16 @@ def remove_empty_dirs(dirs) -> None:
             d.rmdir()
         except OSError:
             return
+
+
+def jsonable(obj):
+    """``obj`` with numpy arrays and scalars turned into lists and Python numbers, recursively (for JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj

@@ -325,7 +325,7 @@ def cmd_mc(args) -> int:
     pool = _executor(args.workers, args.scheduler)
     try:
         sol = monte_carlo(scene, samples=args.samples, seed=args.seed, batch=args.batch,
-                          progress=not args.quiet, executor=pool)
+                          progress=not args.quiet, executor=pool, keep_samples=args.keep_samples)
     finally:
         _shutdown(pool)
     t = sol.timings
@@ -463,23 +463,55 @@ def _load_run(path: str):
 
 
 def cmd_plot(args) -> int:
-    """``ssph plot RUN_DIR``: PNG plots of a saved run (see :func:`~ssph_core.output.plotting.plot_solution`)."""
+    """``ssph plot RUN_DIR``: PNG plots of a saved run (see :func:`~ssph_core.output.plotting.plot_solution`).
+
+    With ``--sobol``, the Sobol index figures; with ``--pdf POINT``, the density at a point
+    (:mod:`ssph_core.output.uq_plots`), a Monte Carlo histogram over it from ``--mc RUN_DIR``.
+    """
     from pathlib import Path
     from ..output.plotting import plot_solution
+    from ..output.uq_plots import plot_pdf, plot_sobol
+    import numpy as np
+    from .stats import parse_point
+    if args.mc and not args.pdf:
+        raise SSPHError("--mc RUN_DIR draws a Monte Carlo histogram under --pdf POINT; give --pdf too")
     sol = _load_run(args.run_dir)
     ref = _load_run(args.reference) if args.reference else None
+    mc = _load_run(args.mc) if args.mc else None
+    points = [parse_point(p) for p in args.pdf or []]
     out = Path(args.out) if args.out else Path(args.run_dir) / "plots"
     _prepare_out(args, out, "--out" if args.out else "--out (default RUN_DIR/plots)")
-    for path in plot_solution(sol, out, times=args.times, fields=args.field, reference=ref):
+    written = []
+    if args.sobol:
+        t_index = -1 if not args.times else int(np.argmin(np.abs(sol.t - args.times[-1])))
+        written += plot_sobol(sol, out, t_index=t_index, fields=args.field)
+    for point in points:
+        written.append(plot_pdf(sol, point, out, field=(args.field or [None])[0], mc=mc))
+    if not args.sobol and not points:
+        written = plot_solution(sol, out, times=args.times, fields=args.field, reference=ref)
+    for path in written:
         print(f"wrote {path}")
     return 0
 
 
+def cmd_stats(args) -> int:
+    """``ssph stats RUN_DIR``: Sobol table and quantiles at points (see :mod:`ssph_core.cli.stats`)."""
+    from .stats import main as stats
+    return stats(args, _load_run)
+
+
 def cmd_export(args) -> int:
-    """``ssph export RUN_DIR``: legacy VTK files and a ``.vtk.series`` for ParaView."""
+    """``ssph export RUN_DIR``: legacy VTK files and a ``.vtk.series`` for ParaView, or one netCDF file."""
     from pathlib import Path
-    from ..output.vtk import export_vtk
     sol = _load_run(args.run_dir)
+    if args.format == "netcdf":
+        from ..output.netcdf import save_netcdf, xarray_module
+        xarray_module()                                   # a missing extra is said before anything is made
+        out = Path(args.out) if args.out else Path(args.run_dir)
+        _prepare_out(args, out, "--out" if args.out else "--out (default RUN_DIR)")
+        print(f"wrote {save_netcdf(sol, out)} (xarray.open_dataset reads it)")
+        return 0
+    from ..output.vtk import export_vtk
     out = Path(args.out) if args.out else Path(args.run_dir) / "vtk"
     _prepare_out(args, out, "--out" if args.out else "--out (default RUN_DIR/vtk)")
     written = export_vtk(sol, out)
@@ -607,10 +639,29 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--field", nargs="+", action="extend", metavar="F", help="fields to draw (default all)")
     pl.add_argument("--reference", metavar="RUN_DIR2", help="a second saved run (e.g. Monte Carlo) drawn alongside")
     pl.add_argument("--out", type=_directory, metavar="DIR", help="where the PNGs go (default RUN_DIR/plots)")
-    xp = sub.add_parser("export", help="export a saved run for ParaView (legacy VTK files + .vtk.series)")
+    pl.add_argument("--sobol", action="store_true",
+                    help="Sobol index curves (1-D) or maps (2-D) at the last --times (default t_end)")
+    pl.add_argument("--pdf", action="append", metavar="POINT",
+                    help="the surrogate's density at a point, e.g. x=0.25 (or x=0.25,y=0.5); repeatable")
+    pl.add_argument("--mc", metavar="RUN_DIR2", help="a Monte Carlo run with kept samples: its histogram under --pdf")
+    st = sub.add_parser("stats", help="Sobol indices (inputs × fields) and quantiles at points of a saved run")
+    st.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
+    st.add_argument("--at", action="append", metavar="POINT", help="a point, e.g. x=0.25 (or x=0.25,y=0.5); "
+                                                                   "repeatable")
+    st.add_argument("--q", nargs="+", type=float, metavar="P", help="quantile probabilities (default 0.05 0.5 0.95)")
+    st.add_argument("--exceeds", nargs="+", type=float, metavar="V", help="also print P(u > V) at the points")
+    st.add_argument("--time", type=TIME, metavar="T", help="the snapshot nearest to T (default t_end)")
+    st.add_argument("--germs", action="store_true", help="a random field's KL germs one by one")
+    st.add_argument("--samples", type=SAMPLES, default=20_000, metavar="N",
+                    help="surrogate samples for the quantiles (default 20000)")
+    st.add_argument("--seed", type=SEED, default=0, help="seed of the surrogate samples (default 0)")
+    st.add_argument("--json", action="store_true", help="print the figures as JSON")
+    xp = sub.add_parser("export", help="export a saved run: ParaView (legacy VTK + .vtk.series) or netCDF")
     xp.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")
-    xp.add_argument("--format", choices=["vtk"], default="vtk", help="output format (vtk)")
-    xp.add_argument("--out", type=_directory, metavar="DIR", help="where the files go (default RUN_DIR/vtk)")
+    xp.add_argument("--format", choices=["vtk", "netcdf"], default="vtk",
+                    help="vtk (default) or netcdf (RUN_DIR/solution.nc through xarray, an optional extra)")
+    xp.add_argument("--out", type=_directory, metavar="DIR",
+                    help="where the files go (default RUN_DIR/vtk, or RUN_DIR for netcdf)")
 
     def scene_cmd(name, help):
         """A subcommand taking a SCENE and ``--set`` overrides."""
@@ -636,6 +687,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--scheduler", metavar="ADDRESS", help="run the batches on a dask.distributed cluster")
     m.add_argument("--out", type=_directory, metavar="DIR", help="write DIR/solution.npz and DIR/meta.json")
     m.add_argument("--quiet", action="store_true")
+    m.add_argument("--keep-samples", action="store_true",
+                   help="keep every sample's solution at t_end (quantiles and densities by `ssph stats`)")
     st_ = scene_cmd("stability", "predicted largest stable time step vs the scene's")
     st_.add_argument("--json", action="store_true")
     c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
@@ -688,7 +741,8 @@ def _main(argv=None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
                "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,
-               "extreme": cmd_extreme, "plot": cmd_plot, "export": cmd_export}[args.command]
+               "extreme": cmd_extreme, "plot": cmd_plot, "export": cmd_export,
+               "stats": cmd_stats}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:

@@ -22,7 +22,7 @@ from ..errors import SceneError
 from ..particles import sph
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, DISCRETISATION, Scene
-from ..stochastic.basis import PolynomialBasis, make_distribution, multi_indices, standard_normal_germ
+from ..stochastic.basis import PolynomialBasis, input_germ, multi_indices, standard_normal_germ
 from .coefficients import (Coefficient, ConstantCoefficient, FieldCoefficient, RandomCoefficient,
                            SpatialCoefficient)
 from .operators import OperatorCache
@@ -122,10 +122,8 @@ class Problem:
         self.germs, self.germ_dims = [], {}
         for name, table in sto["inputs"].items():
             if name in used:
-                params = {k: v for k, v in table.items() if k != "dist"}
-                dist = make_distribution(f"stochastic.inputs.{name}", table)
                 self.germ_dims[name] = (len(self.germs),)
-                self.germs.append(basis_builder(name, dist, params))
+                self.germs.append(input_germ(basis_builder, name, table))
         self.unused_inputs = [n for n in self.input_names + self.field_names if n not in used]
         for name in self.field_names:
             if name in used:

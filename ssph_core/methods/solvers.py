@@ -157,7 +157,7 @@ CHUNK = 64
 DECISION_SAMPLES = 1000
 
 
-def _check_count(method: str, name: str, value, least: int, why: str) -> int:
+def check_count(method: str, name: str, value, least: int, why: str) -> int:
     """``value`` as an int when it is an integer ≥ ``least``; else an SSPHError naming ``name`` and the value."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
         raise SSPHError(f"{method}: {name} = {value!r}, but {name} must be an integer ≥ {least} ({why}); "
@@ -166,7 +166,7 @@ def _check_count(method: str, name: str, value, least: int, why: str) -> int:
 
 
 def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
-                progress: bool = False, executor=None) -> Solution:
+                progress: bool = False, executor=None, keep_samples: bool = False) -> Solution:
     """Monte Carlo through the same engine: ``samples`` seeded draws in batches.
 
     The germ samples are drawn at once from ``numpy.random.default_rng(seed)``
@@ -199,12 +199,16 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         Show a progress bar for each batch run in this process.
     executor : concurrent.futures.Executor, optional
         Runs the batches after the first :data:`CHUNK` samples; None runs them here.
+    keep_samples : bool
+        Keep every sample's solution at the last snapshot as ``Solution.samples``
+        (S, N, F), for quantiles, exceedance probabilities and densities.
 
     Returns
     -------
     Solution
         ``mean``, ``std`` and their standard errors ``mean_se``, ``std_se`` (n_t, N, F);
-        no ``coeffs``.  ``meta`` holds samples, seed, batch, workers, dt and time_stepping.
+        no ``coeffs``; ``samples`` when kept.  ``meta`` holds samples, seed, batch, workers, dt,
+        time_stepping (and ``samples_t_index`` when samples are kept).
 
     Raises
     ------
@@ -219,10 +223,10 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         On Ctrl-C or SIGTERM, also while waiting for workers; once the completed batches
         hold 2 samples or more, ``partial`` is the Solution of their statistics.
     """
-    samples = _check_count("monte_carlo", "samples", samples, 2, "at least 2 samples are needed for a standard "
+    samples = check_count("monte_carlo", "samples", samples, 2, "at least 2 samples are needed for a standard "
                                                                  "deviation")
-    batch = _check_count("monte_carlo", "batch", batch, 1, "the samples marched together as one state")
-    seed = _check_count("monte_carlo", "seed", seed, 0, "the seed of numpy.random.default_rng")
+    batch = check_count("monte_carlo", "batch", batch, 1, "the samples marched together as one state")
+    seed = check_count("monte_carlo", "seed", seed, 0, "the seed of numpy.random.default_rng")
     t_start = time.perf_counter()
     keep_large_allocations()
     scene = as_scene(scene)
@@ -232,7 +236,8 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     auto = scene.data["time"]["dt"] == "auto"
     spectrum = state_bytes(f, n, min(samples, DECISION_SAMPLES), 0, temporaries=24) if auto else 0   # ARPACK's
     check_memory(max(state_bytes(f, n, min(max(batch, 2), samples), n_snap), spectrum)
-                 + 8 * f * n * n_snap * (4 + 5 * min(samples, CHUNK)) + 16 * samples * len(problem.germs),
+                 + 8 * f * n * n_snap * (4 + 5 * min(samples, CHUNK)) + 16 * samples * len(problem.germs)
+                 + (8 * f * n * samples if keep_samples else 0),
                  f"Monte Carlo of {scene.name!r} in batches of {min(batch, samples)}",
                  "the batch size (--batch), time.snapshots or particles.n")
     rng = np.random.default_rng(seed)
@@ -248,7 +253,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     t_setup = time.perf_counter()
     meta = _meta(problem, run, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
-    state = {"sums": None, "held": [], "solve_s": 0.0, "compile_s": 0.0}
+    state = {"sums": None, "held": [], "solve_s": 0.0, "compile_s": 0.0, "kept": []}
+    if keep_samples:
+        meta["samples_t_index"] = n_snap - 1
 
     def finish(partial=None):
         sums, done = state["sums"].result()
@@ -256,10 +263,15 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         timings = {"setup_s": t_setup - t_start, "compile_s": state["compile_s"], "solve_s": state["solve_s"],
                    "total_s": time.perf_counter() - t_start}
         extra = {"partial": partial, "samples_completed": done} if partial else {}
+        kept = np.concatenate(state["kept"], axis=0)[:done] if keep_samples and state["kept"] else None
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
-                        std_se=stats[3], timings=timings,
+                        std_se=stats[3], samples=kept, timings=timings,
                         meta=dict(meta, problem=problem.describe(), time_stepping=run.stepping or {"substeps": 1},
                                   **extra))
+
+    def keep(arr):
+        if keep_samples:
+            state["kept"].append(np.moveaxis(arr[-1], -1, 0))       # (S_b, N, F) at the last snapshot
 
     def timed(seconds):
         state["solve_s"] += seconds[0]          # (solve, kernel warm-up) seconds of the batch
@@ -291,6 +303,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         while state["sums"] is None:        # here, until the first CHUNK samples have fixed the shift
             arr, seconds = _sample_batch(problem, run, xi[starts[i]:starts[i] + batch], progress, label(starts[i]))
             timed(seconds)
+            keep(arr)
             state["held"].append((starts[i], arr))
             i += 1
             if starts[i - 1] + arr.shape[-1] >= min(samples, CHUNK):
@@ -300,20 +313,70 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
             for start in starts[i:]:
                 arr, seconds = _sample_batch(problem, run, xi[start:start + batch], progress, label(start))
                 timed(seconds)
+                keep(arr)
                 state["sums"].add(_batch_pieces(arr, start, shift))
         else:
             futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], start,
-                                       shift, run.resolved_dt, run.fixed_substeps)
+                                       shift, run.resolved_dt, run.fixed_substeps, keep_samples)
                        for start in starts[i:]]
             for fut in futures:
-                pieces, seconds = fut.result()
+                pieces, seconds, last = fut.result()
                 timed(seconds)
+                if keep_samples:
+                    state["kept"].append(last)
                 state["sums"].add(pieces)
     except Interrupted as exc:
         raise interrupted(exc)
     except KeyboardInterrupt:
         raise interrupted(Interrupted("interrupted while waiting for Monte Carlo batches")) from None
     return finish()
+
+
+def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: bool = False,
+                 label: str = "samples") -> tuple[np.ndarray, dict]:
+    """The deterministic solution at given germ values, at t_end: (S, N, F), through the pointwise engine.
+
+    The time step and substeps are decided as :func:`monte_carlo` decides
+    them (``time.dt = "auto"`` from the first :data:`DECISION_SAMPLES`
+    samples, substeps over all of them), so every row is the run Monte Carlo
+    would make for that sample.
+
+    Parameters
+    ----------
+    problem : Problem
+        The scene's problem (its germs give the columns of ``xi``).
+    xi : numpy.ndarray
+        (S, p) germ values.
+    batch : int
+        Samples marched together.
+    progress : bool
+        Progress bar per batch.
+    label : str
+        The progress bar's label.
+
+    Returns
+    -------
+    states : numpy.ndarray
+        (S, N, F) at the last snapshot.
+    info : dict
+        ``dt``, ``time_stepping``, ``solve_s`` and ``compile_s``.
+    """
+    batch = check_count("final_states", "batch", batch, 1, "the samples marched together as one state")
+    run = RunState()
+    if problem.scene.data["time"]["dt"] == "auto":
+        first = SampleAlgebra(problem, xi[:DECISION_SAMPLES])
+        resolve_dt(problem, first, np.stack([first.initial(f) for f in problem.fields]), run)
+    _, dt, _ = grid(problem, run)
+    run.fixed_substeps = _sample_substeps(problem, xi, diffusion_step(problem, dt))
+    out = np.empty((xi.shape[0], problem.particles.n, len(problem.fields)))
+    solve_s = compile_s = 0.0
+    for start in range(0, xi.shape[0], batch):
+        arr, (s, c) = _sample_batch(problem, run, xi[start:start + batch], progress,
+                                    f"{label} {min(start + batch, xi.shape[0])}/{xi.shape[0]}")
+        out[start:start + arr.shape[-1]] = np.moveaxis(arr[-1], -1, 0)
+        solve_s, compile_s = solve_s + s, compile_s + c
+    return out, {"dt": dt, "time_stepping": run.stepping or {"substeps": 1}, "solve_s": solve_s,
+                 "compile_s": compile_s}
 
 
 def _sample_batch(problem: Problem, run: RunState, xi: np.ndarray, progress: bool, label: str):
@@ -448,8 +511,8 @@ def _sample_substeps(problem: Problem, xi: np.ndarray, dt: float):
 
 
 def _remote_batch(data: dict, source: str, xi: np.ndarray, start: int, shift: np.ndarray, dt=None,
-                  substeps=None):
-    """A batch (global samples from ``start``) on an executor worker: its pieces and seconds.
+                  substeps=None, keep_samples: bool = False):
+    """A batch (global samples from ``start``) on an executor worker: its pieces, seconds and kept samples.
 
     The problem is rebuilt once per worker process.
     """
@@ -462,7 +525,8 @@ def _remote_batch(data: dict, source: str, xi: np.ndarray, start: int, shift: np
         _WORKER_PROBLEMS[key] = Problem(validate(data, source))
     run = RunState(resolved_dt=dt, fixed_substeps=substeps)
     arr, seconds = _sample_batch(_WORKER_PROBLEMS[key], run, xi, False, "")
-    return _batch_pieces(arr, start, shift), seconds
+    last = np.moveaxis(arr[-1], -1, 0).copy() if keep_samples else None
+    return _batch_pieces(arr, start, shift), seconds, last
 
 
 def _sample_statistics(sums, shift, n_samples: int):
@@ -552,7 +616,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     Interrupted
         Ctrl-C or SIGTERM during a batch (no partial result).
     """
-    batch = _check_count("collocation", "batch", batch, 1, "the nodes marched together as one state")
+    batch = check_count("collocation", "batch", batch, 1, "the nodes marched together as one state")
     t_start = time.perf_counter()
     keep_large_allocations()
     scene = as_scene(scene)
@@ -589,7 +653,7 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     timings = {"setup_s": t_setup - t_start, "compile_s": compile_s, "solve_s": solve_s,
                "total_s": time.perf_counter() - t_start}
     meta = _meta(problem, run, "collocation", level=level, nodes=int(nodes.shape[0]), sparse=sparse,  # after the runs
-                 basis_size=basis.size, dt=dt, moments="quadrature",
+                 basis_size=basis.size, multi_indices=basis.indices, order=q, dt=dt, moments="quadrature",
                  time_stepping=run.stepping or {"substeps": 1})
     # mean and std are the quadrature moments (not truncated to the basis); coeffs is the PC projection
     std = np.sqrt(np.clip(second - first * first, 0.0, None))

@@ -147,7 +147,7 @@ def _time_label(t: float, req: float | None) -> str:
     return label
 
 
-def _scene_name(sol: Solution) -> str:
+def scene_name(sol: Solution) -> str:
     """The scene's name from the metadata (``solution`` if unknown)."""
     return str(sol.meta.get("scene", {}).get("name", "solution"))
 
@@ -158,12 +158,12 @@ def _ref_label(ref: Solution) -> str:
     return f"reference ({method})" if method else "reference"
 
 
-def _safe(name: str) -> str:
+def safe_name(name: str) -> str:
     """``name`` with characters unsafe in a file name replaced by ``_``."""
     return re.sub(r"[^\w.-]", "_", str(name))
 
 
-def _save(fig, canvas_cls, path: Path) -> Path:
+def save_png(fig, canvas_cls, path: Path) -> Path:
     """Render ``fig`` on an Agg canvas and write it to ``path`` as a PNG."""
     canvas_cls(fig)
     return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120), binary=True)
@@ -201,9 +201,9 @@ def _profiles(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
     ax_m.legend(fontsize="small", loc="best")
     for ax in (ax_m, ax_s):
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"{_scene_name(sol)}: {name}, mean and standard deviation")
-    path = out / f"{_safe(name)}_profiles.png"
-    return [_save(fig, Canvas, path)]
+    fig.suptitle(f"{scene_name(sol)}: {name}, mean and standard deviation")
+    path = out / f"{safe_name(name)}_profiles.png"
+    return [save_png(fig, Canvas, path)]
 
 
 # 2-D: contours ------------------------------------------------------------------------------
@@ -236,7 +236,7 @@ def lattice_of(x: np.ndarray):
     return axes, index
 
 
-def _range(*arrays) -> tuple[float, float]:
+def colour_range(*arrays) -> tuple[float, float]:
     """A finite, non-empty colour range covering all ``arrays``."""
     lo = min(float(np.nanmin(a)) for a in arrays)
     hi = max(float(np.nanmax(a)) for a in arrays)
@@ -250,7 +250,7 @@ def _range(*arrays) -> tuple[float, float]:
     return lo, hi
 
 
-def _contour(fig, ax, x, values, levels, cmap, title):
+def contour_panel(fig, ax, x, values, levels, cmap, title):
     """Filled contours of ``values`` on ``ax`` (on the lattice if there is one) with a colorbar."""
     grid = lattice_of(x)
     if grid is not None and all(len(u) > 1 for u in grid[0]):
@@ -292,20 +292,20 @@ def _contours(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
             j = _nearest(ref.t, sol.t[i])
             rows.append((ref.x, ref.mean[j, :, kr], ref.std[j, :, kr], "reference "))
             note = "" if np.isclose(ref.t[j], sol.t[i]) else f" at t = {ref.t[j]:.3f}"
-        m_levels = nice(*_range(*(r[1] for r in rows)))
-        s_levels = nice(*_range(*(r[2] for r in rows)))
+        m_levels = nice(*colour_range(*(r[1] for r in rows)))
+        s_levels = nice(*colour_range(*(r[2] for r in rows)))
         fig = Figure(figsize=_figsize(sol.x, len(rows)), layout="constrained")
         axes = fig.subplots(len(rows), 2, squeeze=False)
         for (x, mv, sv, prefix), (ax_m, ax_s) in zip(rows, axes):
-            _contour(fig, ax_m, x, mv, m_levels, "viridis", f"{prefix}mean of {name}")
-            _contour(fig, ax_s, x, sv, s_levels, "magma", f"{prefix}std of {name}")
-        title = f"{_scene_name(sol)}: {name}, {_time_label(sol.t[i], req)}"
+            contour_panel(fig, ax_m, x, mv, m_levels, "viridis", f"{prefix}mean of {name}")
+            contour_panel(fig, ax_s, x, sv, s_levels, "magma", f"{prefix}std of {name}")
+        title = f"{scene_name(sol)}: {name}, {_time_label(sol.t[i], req)}"
         if ref is not None:
             title += f"\nbottom row: {_ref_label(ref)}{note}, same colour scales"
         fig.suptitle(title)
-        fname = f"{_safe(name)}_t{sol.t[i]:.3f}.png"
+        fname = f"{safe_name(name)}_t{sol.t[i]:.3f}.png"
         if fname in used:
-            fname = f"{_safe(name)}_t{sol.t[i]:.3f}_s{i}.png"
+            fname = f"{safe_name(name)}_t{sol.t[i]:.3f}_s{i}.png"
         used.add(fname)
-        written.append(_save(fig, Canvas, out / fname))
+        written.append(save_png(fig, Canvas, out / fname))
     return written

@@ -1,9 +1,13 @@
 """Solution: positions, snapshot times, mean and std fields, coefficients, metadata.
 
 ``save(dir)`` writes ``dir/solution.npz`` (keys ``x``, ``t``, ``mean``, ``std``,
-plus ``coeffs`` / ``mean_se`` / ``std_se`` where they exist) and
+plus ``coeffs`` / ``mean_se`` / ``std_se`` / ``samples`` where they exist) and
 ``dir/meta.json``; both are written to a temporary name first and renamed, so
-a reader never sees a half-written file.  A partial solution (an interrupted
+a reader never sees a half-written file.
+
+What the expansion answers (Sobol indices, the surrogate, samples,
+quantiles, exceedance probabilities, densities) is computed by
+:mod:`.chaos`; the labelled-array view and netCDF files by :mod:`.netcdf`.  A partial solution (an interrupted
 run, ``meta["partial"]``) never replaces a complete one: saved to a directory
 that holds a complete run, it goes beside it, to ``dir.partial``.
 """
@@ -15,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_write, prepare_dir
+from ..files import atomic_write, jsonable, prepare_dir
 
-ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se")
+ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se", "samples")
 
 
 @dataclass
@@ -38,6 +42,9 @@ class Solution:
         (n_t, N, n_fields, P) PC coefficients (S-SPH and collocation).
     mean_se, std_se : numpy.ndarray, optional
         (n_t, N, n_fields) standard errors (Monte Carlo).
+    samples : numpy.ndarray, optional
+        (S, N, n_fields) Monte Carlo realisations at one snapshot
+        (``meta["samples_t_index"]``, the last), kept when asked.
     timings : dict
         setup_s, compile_s, solve_s, total_s.
     meta : dict
@@ -54,6 +61,7 @@ class Solution:
     coeffs: np.ndarray | None = None
     mean_se: np.ndarray | None = None
     std_se: np.ndarray | None = None
+    samples: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
 
@@ -71,6 +79,183 @@ class Solution:
             Its index.
         """
         return list(self.fields).index(name)
+
+    # ------------------------------------------------------------ what the expansion answers
+    def sobol(self, kind: str = "first", group_fields: bool = True) -> dict[str, np.ndarray]:
+        """Sobol indices of each input from the chaos coefficients (Sudret 2008).
+
+        Parameters
+        ----------
+        kind : {"first", "total"}
+            First-order (the input alone) or total (with every interaction).
+        group_fields : bool
+            A random field's KL germs as one input (its name), else each germ (``nu[1]``, ...).
+
+        Returns
+        -------
+        dict of str to ndarray, shape (n_t, N, n_fields)
+            Per input; NaN where the variance is 0.
+
+        Raises
+        ------
+        SSPHError
+            For a Monte Carlo run (no expansion; see :func:`ssph_core.pick_freeze`) or a bad ``kind``.
+        """
+        from .chaos import sobol
+        return sobol(self, kind, group_fields)
+
+    def sobol_summary(self, kind: str = "first", group_fields: bool = True) -> dict[str, np.ndarray]:
+        """Sobol indices over the whole domain, each particle weighted by its variance.
+
+        ``Σ_j V_G(x_j) / Σ_j Var u(x_j)``, per snapshot and field.
+
+        Parameters
+        ----------
+        kind : {"first", "total"}
+            As for :meth:`sobol`.
+        group_fields : bool
+            As for :meth:`sobol`.
+
+        Returns
+        -------
+        dict of str to ndarray, shape (n_t, n_fields)
+        """
+        from .chaos import sobol_summary
+        return sobol_summary(self, kind, group_fields)
+
+    def surrogate(self, inputs, t_index: int = -1) -> np.ndarray:
+        """The expansion evaluated at given input values: u(x_j, t, inputs).
+
+        Parameters
+        ----------
+        inputs : mapping of str to array_like
+            S values of every input the run depends on, in the scene's units
+            (``{"c": [0.05, 0.1]}``); a random field by its KL germs
+            (``"nu[1]": ...``) or by its name with an (S, M) array.
+        t_index : int
+            Snapshot (default the last).
+
+        Returns
+        -------
+        ndarray, shape (S, N, n_fields)
+
+        Raises
+        ------
+        SSPHError
+            For a run without an expansion, a missing or unknown input, or a value outside an input's support.
+        """
+        from .chaos import surrogate
+        return surrogate(self, inputs, t_index)
+
+    def sample(self, n: int, seed: int = 0, t_index: int = -1) -> np.ndarray:
+        """``n`` realisations from the surrogate (germs drawn as Monte Carlo draws them).
+
+        Parameters
+        ----------
+        n : int
+            Number of realisations.
+        seed : int
+            Seed of ``numpy.random.default_rng``.
+        t_index : int
+            Snapshot (default the last).
+
+        Returns
+        -------
+        ndarray, shape (n, N, n_fields)
+        """
+        from .chaos import sample
+        return sample(self, n, seed, t_index)
+
+    def quantiles(self, q, samples: int = 20_000, seed: int = 0, t_index: int = -1) -> np.ndarray:
+        """Quantiles at every particle, from surrogate samples (or a Monte Carlo run's kept samples).
+
+        Parameters
+        ----------
+        q : float or sequence of float
+            Probabilities in [0, 1].
+        samples : int
+            Surrogate samples (ignored for kept Monte Carlo samples).
+        seed : int
+            Seed of the draws.
+        t_index : int
+            Snapshot (default the last).
+
+        Returns
+        -------
+        ndarray, shape (len(q), N, n_fields)
+        """
+        from .chaos import quantiles
+        return quantiles(self, q, samples, seed, t_index)
+
+    def prob_exceeds(self, threshold: float, samples: int = 20_000, seed: int = 0,
+                     t_index: int = -1) -> np.ndarray:
+        """P(u > threshold) at every particle, from surrogate samples (or kept Monte Carlo samples).
+
+        Parameters
+        ----------
+        threshold : float
+            The level.
+        samples, seed, t_index
+            As for :meth:`quantiles`.
+
+        Returns
+        -------
+        ndarray, shape (N, n_fields)
+        """
+        from .chaos import prob_exceeds
+        return prob_exceeds(self, threshold, samples, seed, t_index)
+
+    def pdf(self, point, field: str | None = None, samples: int = 20_000, seed: int = 0,
+            t_index: int = -1, grid: int = 200) -> dict:
+        """Kernel density estimate (scipy's ``gaussian_kde``) of u at the particle nearest to ``point``.
+
+        Parameters
+        ----------
+        point : mapping or sequence
+            ``{"x": 0.25}`` or coordinates.
+        field : str, optional
+            Default the first field.
+        samples, seed, t_index
+            As for :meth:`quantiles`.
+        grid : int
+            Points the density is evaluated at.
+
+        Returns
+        -------
+        dict
+            ``values`` and ``density`` (grid,), ``samples``, ``particle``, ``x``, ``field``, ``t``.
+        """
+        from .chaos import density
+        return density(self, point, field, samples, seed, t_index, grid)
+
+    @classmethod
+    def from_xarray(cls, ds) -> "Solution":
+        """The Solution a Dataset made by :meth:`to_xarray` (or read from its netCDF file) holds.
+
+        Parameters
+        ----------
+        ds : xarray.Dataset
+            With the variables, coordinates and ``ssph_meta`` attribute that :meth:`to_xarray` writes.
+
+        Returns
+        -------
+        Solution
+        """
+        from .netcdf import solution_arguments
+        return cls(**solution_arguments(ds))
+
+    def to_xarray(self):
+        """The solution as an ``xarray.Dataset`` (needs the optional xarray).
+
+        Dimensions time, particle, field (and term for coefficients, sample for kept
+        samples); coordinates t, x, y, z; the metadata as attributes. See :mod:`.netcdf`.
+
+        Returns
+        -------
+        xarray.Dataset
+        """
+        from .netcdf import to_xarray
+        return to_xarray(self)
 
     @property
     def partial(self) -> bool:
@@ -132,7 +317,7 @@ class Solution:
         """
         meta = dict(self.meta, timings=self.timings, fields=list(self.fields))
         return atomic_write(Path(path) / "meta.json",
-                            lambda f: json.dump(_jsonable(meta), f, indent=2, sort_keys=True))
+                            lambda f: json.dump(jsonable(meta), f, indent=2, sort_keys=True))
 
     @classmethod
     def load(cls, path: str | Path) -> "Solution":
@@ -201,16 +386,3 @@ def holds_complete_run(path: str | Path) -> bool:
     except (OSError, ValueError):
         return True
     return not (isinstance(meta, dict) and meta.get("partial"))
-
-
-def _jsonable(obj):
-    """``obj`` with numpy arrays and scalars turned into lists and Python numbers, recursively."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj

@@ -60,6 +60,10 @@ class Germ:
         Maps germ values ξ to the physical input's values.
     family : str
         Human-readable name of the family ("Hermite", "Legendre", ...).
+    from_value : callable, optional
+        The inverse of ``to_value``: input values to germ values (what a
+        surrogate evaluated in the scene's units needs); None where the
+        basis plugin gives none.
     _rec : tuple, optional
         Internal cache of the recurrence coefficients; leave unset.
     """
@@ -68,6 +72,7 @@ class Germ:
     dist: object
     to_value: Callable[[np.ndarray], np.ndarray]
     family: str
+    from_value: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
     _rec: tuple = field(default=None, repr=False)
 
     def recurrence(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -274,16 +279,24 @@ def askey_germ(name: str, dist, params: dict) -> Germ:
     kind = type(dist).__name__
     if kind == "Normal":
         mu, sigma = params.get("mu", 0.0), params.get("sigma", 1.0)
-        return Germ(name, chaospy.Normal(0, 1), lambda xi: mu + sigma * xi, "Hermite")
+        return Germ(name, chaospy.Normal(0, 1), lambda xi: mu + sigma * xi, "Hermite",
+                    from_value=lambda v: (np.asarray(v, float) - mu) / sigma)
     if kind == "LogNormal":
         mu, sigma = params.get("mu", 0.0), params.get("sigma", 1.0)
         shift, scale = params.get("shift", 0.0), params.get("scale", 1.0)
+
+        def lognormal_germ(v):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return (np.log((np.asarray(v, float) - shift) / scale) - mu) / sigma
         return Germ(name, chaospy.Normal(0, 1),
-                    lambda xi: shift + scale * np.exp(mu + sigma * xi), "Hermite (underlying normal)")
+                    lambda xi: shift + scale * np.exp(mu + sigma * xi), "Hermite (underlying normal)",
+                    from_value=lognormal_germ)
     if kind == "Uniform":
         lo, hi = params.get("lower", 0.0), params.get("upper", 1.0)
-        return Germ(name, chaospy.Uniform(-1, 1), lambda xi: lo + (hi - lo) * (xi + 1.0) / 2.0, "Legendre")
-    return Germ(name, dist, lambda xi: xi, f"orthonormal for {kind} (Stieltjes)")
+        return Germ(name, chaospy.Uniform(-1, 1), lambda xi: lo + (hi - lo) * (xi + 1.0) / 2.0, "Legendre",
+                    from_value=lambda v: 2.0 * (np.asarray(v, float) - lo) / (hi - lo) - 1.0)
+    return Germ(name, dist, lambda xi: xi, f"orthonormal for {kind} (Stieltjes)",
+                from_value=lambda v: np.asarray(v, float))
 
 
 def standard_normal_germ(name: str) -> Germ:
@@ -299,7 +312,36 @@ def standard_normal_germ(name: str) -> Germ:
     Germ
         The standard normal germ.
     """
-    return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite")
+    return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite", from_value=lambda v: np.asarray(v, float))
+
+
+def input_germ(builder: Callable, name: str, table: dict) -> Germ:
+    """The germ of the scene input ``name`` (its table ``{dist = ..., **params}``) from a basis plugin.
+
+    The one way germs are made from scene inputs: by the problem before a
+    run, and from a saved run's metadata for its surrogate.
+
+    Parameters
+    ----------
+    builder : callable
+        A registered stochastic basis, ``builder(name, dist, params) -> Germ`` (e.g. :func:`askey_germ`).
+    name : str
+        The input's name.
+    table : dict
+        Its scene table, ``stochastic.inputs.<name>``.
+
+    Returns
+    -------
+    Germ
+        The germ the basis gives the input.
+
+    Raises
+    ------
+    SceneError
+        If the table is not a valid distribution (see :func:`make_distribution`).
+    """
+    params = {k: v for k, v in table.items() if k != "dist"}
+    return builder(name, make_distribution(f"stochastic.inputs.{name}", table), params)
 
 
 def tensor_grid(rules) -> tuple[np.ndarray, np.ndarray]:
