@@ -133,9 +133,11 @@ def _print(sol, report, q, exceeds) -> None:
     if "points" in report:
         print(f"{head}: quantiles from {report['quantile_source']}")
         cols = [f"q={p:g}" for p in q] + ["mean", "std"] + [f"P(>{v:g})" for v in exceeds]
-        print("  " + f"{'point':<22}{'field':<7}" + "".join(f"{c:>11}" for c in cols))
+        print("  " + f"{'point':<16}{'particle at':<22}{'field':<7}" + "".join(f"{c:>11}" for c in cols))
         for r in report["points"]:
-            where = ", ".join(f"{a}={v:.4g}" for a, v in zip("xyz", r["x"]))
+            asked = ",".join(f"{a}={v:g}" for a, v in r["point"].items())
+            where = asked.ljust(16) + ", ".join(f"{a}={v:.4g}" for a, v in zip("xyz", r["x"]))
+            where = where.ljust(38)
             vals = [r["quantiles"][f"{p:g}"] for p in q] + [r["mean"], r["std"]] + \
                    [r["exceeds"][f"{v:g}"] for v in exceeds]
-            print("  " + f"{where:<22}{r['field']:<7}" + "".join(f"{v:11.5g}" for v in vals))
+            print("  " + f"{where}{r['field']:<7}" + "".join(f"{v:11.5g}" for v in vals))
