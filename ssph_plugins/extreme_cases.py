@@ -6,7 +6,9 @@ from ssph_core import ExtremeCase as Case
 from ssph_core import hookimpl
 
 CASES = [
-    Case("lognormal speed, large sigma, high order", "advection-lognormal",
+    Case("heavy-tailed lognormal speed (mean 0.06, std 0.1 of c)", "advection-lognormal-heavy", {},
+         "underlying σ = 1.153, q = 5, RK4"),
+    Case("lognormal speed, large sigma, high order", "advection-lognormal-heavy",
          {"stochastic.inputs.c.sigma": 1.5, "stochastic.order": 8}, "underlying σ = 1.5, q = 8, RK4"),
     Case("Gaussian speed, sigma = 0.5", "advection-gaussian", {"stochastic.inputs.c.sigma": 0.5}, "q = 5"),
     Case("long horizon T = 5, q = 5", "advection-gaussian", {"time.t_end": 5.0}, "needed order ~ (kσt)²"),

@@ -16,7 +16,8 @@ SMALL = {"particles.n": [64], "time.dt": 4e-3, "stochastic.order": 3}
 
 
 @pytest.mark.parametrize("name, mean_tol, std_tol", [("advection-gaussian", 2e-3, 2e-2),
-                                                     ("advection-lognormal", 1e-2, 0.3),   # Hermite tail, q = 3
+                                                     ("advection-lognormal", 2e-2, 2e-2),   # c ≈ 1.07: J = 64
+                                                     ("advection-lognormal-heavy", 1e-2, 0.3),   # Hermite tail, q = 3
                                                      ("advection-random-ic", 2e-3, 3e-2)])
 def test_builtin_advection_passes_the_kit(name, mean_tol, std_tol):
     testing.check_all(ssph_core.load_scene(name, SMALL), mean_tol=mean_tol, std_tol=std_tol)

@@ -26,7 +26,8 @@ def small(name, **over):
     return ssph_core.load_scene(name, base)
 
 
-@pytest.mark.parametrize("name, integrator", [("advection-lognormal", "heun"), ("advection-gaussian", "heun"),
+@pytest.mark.parametrize("name, integrator", [("advection-lognormal-heavy", "heun"), ("advection-gaussian", "heun"),
+                                              ("advection-lognormal-heavy", "rk4"), ("advection-lognormal", "heun"),
                                               ("advection-lognormal", "rk4")])
 def test_estimate_is_conservative_on_linear_scenes(name, integrator):
     scene = small(name, time__integrator=integrator, time__dt=1e-3)
@@ -38,7 +39,7 @@ def test_estimate_is_conservative_on_linear_scenes(name, integrator):
 
 
 def test_auto_dt_picks_a_safe_step_and_says_so():
-    scene = small("advection-lognormal", time__integrator="heun", time__dt="auto", particles__n=[512])
+    scene = small("advection-lognormal-heavy", time__integrator="heun", time__dt="auto", particles__n=[512])
     sol = ssph_core.solve(scene)
     st = sol.meta["stability"]
     assert st["dt_used"] == pytest.approx(0.8 * st["dt_max"]) and sol.meta["dt"] <= st["dt_used"]

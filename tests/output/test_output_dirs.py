@@ -86,7 +86,7 @@ def test_prepare_dir(tmp_path):
 
 def test_out_made_for_a_failed_run_is_removed(tmp_path):
     out = tmp_path / "new" / "run"
-    assert main(["run", "advection-lognormal", "--quiet", "--set", "time.integrator='heun'", "--set",
+    assert main(["run", "advection-lognormal-heavy", "--quiet", "--set", "time.integrator='heun'", "--set",
                  "particles.n=[128]", "--set", "time.dt=0.01", "--out", str(out)]) == 1     # unstable
     assert not (tmp_path / "new").exists()
 

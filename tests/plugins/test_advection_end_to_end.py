@@ -46,6 +46,17 @@ def test_lognormal_speed_against_gauss_hermite(small):
     sol = ssph_core.solve(scene)
     ref = ssph_core.exact(scene)
     e = errors(sol, ref)
+    # c ≈ 1.07 carries u0 18× as far as the Gaussian scene's 0.06: at J = 128, dt = 2e-3 the spatial
+    # error (2e-3) dominates from q = 2 on; order 1 misses the std
+    assert e["mean"] < 5e-3 and e["std"] < 5e-3
+    assert errors(ssph_core.solve(scene, order=1), ref)["std"] > 10 * e["std"]
+
+
+def test_heavy_tailed_lognormal_speed_against_gauss_hermite(small):
+    scene = small("advection-lognormal-heavy", stochastic__order=3)
+    sol = ssph_core.solve(scene)
+    ref = ssph_core.exact(scene)
+    e = errors(sol, ref)
     assert e["mean"] < 1e-2 and e["std"] < 0.25     # order 3: the Hermite tail truncation dominates std
     assert errors(ssph_core.solve(scene, order=6), ref)["std"] < e["std"]
 
@@ -102,7 +113,7 @@ def test_solution_save_load_roundtrip(small, tmp_path):
 
 def test_unstable_run_stops_with_error_not_nans(small, tmp_path):
     from ssph_core.cli.commands import main
-    scene = "advection-lognormal"
+    scene = "advection-lognormal-heavy"
     code = main(["run", scene, "--quiet", "--set", "time.integrator='heun'", "--set", "particles.n=[128]",
                  "--set", "time.dt=0.01", "--out", str(tmp_path / "o")])
     assert code == 1
@@ -161,23 +172,30 @@ def test_compare_cli_reports_matched_order_and_median_times(capsys):
     assert out["ratio_mc_over_ssph"] == pytest.approx(mc["solve_s"] / out["ssph"]["solve_s"])
 
 
-def test_lognormal_with_a_light_tail_meets_1e_3():
-    """The lognormal path (Hermite germ of the underlying normal, dense E[c Φ_i Φ_l]) converges where
-    the expansion does: chaospy's LogNormal(mu=0.06, sigma=0.1) literally (c has mean 1.07, std 0.107;
-    the other reading of the paper's LN(0.06, 0.1)) at the paper's discretisation, q = 5."""
-    scene = ssph_core.load_scene("advection-lognormal", {"stochastic.inputs.c.mu": 0.06,
-                                                         "stochastic.inputs.c.sigma": 0.1})
+def test_the_lognormal_scene_meets_1e_3_at_the_paper_discretisation():
+    """advection-lognormal reads LN(0.06, 0.1) as chaospy's LogNormal(mu=0.06, sigma=0.1), the
+    underlying normal's parameters (c has mean 1.067, std 0.107); the lognormal path (Hermite germ of
+    the underlying normal, dense E[c Φ_i Φ_l]) meets 1e-3 in mean and std at the paper's J = 512,
+    dt = 1e-3, q = 5 with the scene's RK4."""
+    scene = ssph_core.load_scene("advection-lognormal")
+    c = scene.data["stochastic"]["inputs"]["c"]
+    assert (c["dist"], c["mu"], c["sigma"]) == ("LogNormal", 0.06, 0.1)
+    assert scene.data["stochastic"]["order"] == 5 and scene.data["time"]["dt"] == 1e-3
+    assert scene.data["particles"]["n"] == [512] and scene.data["time"]["t_end"] == 0.5
     e = errors(ssph_core.solve(scene), ssph_core.exact(scene, last_only=True))
     assert e["mean"] <= 1e-3 and e["std"] <= 1e-3
 
 
 def test_polynomials_in_the_heavy_tailed_lognormal_itself_stall():
-    """Why the scene keeps the Hermite germ (DESIGN.md §2): the lognormal (underlying σ = 1.153) is
-    moment-indeterminate, and the L2 projection of the exact solution onto orthonormal polynomials
-    in c itself stops improving (std error ≈ 0.22 from q = 3 on), while the Hermite projection in
-    the underlying normal keeps falling (5.6e-2 at q = 5, 2.4e-2 at q = 9)."""
+    """Why the lognormal scenes keep the Hermite germ (DESIGN.md §2): the heavy-tailed lognormal of
+    advection-lognormal-heavy (underlying σ = 1.153) is moment-indeterminate, and the L2 projection
+    of the exact solution onto orthonormal polynomials in c itself stops improving (std error ≈ 0.22
+    from q = 3 on), while the Hermite projection in the underlying normal keeps falling (5.6e-2 at
+    q = 5, 2.4e-2 at q = 9)."""
     from scipy.special import roots_hermitenorm
-    mu, sigma = -3.4779786904000076, 1.152881584240091
+    c = ssph_core.load_scene("advection-lognormal-heavy").data["stochastic"]["inputs"]["c"]
+    mu, sigma = c["mu"], c["sigma"]
+    assert (mu, sigma) == (-3.4779786904000076, 1.152881584240091)
     xi, w = roots_hermitenorm(300)
     w = w / w.sum()
     c = np.exp(mu + sigma * xi)

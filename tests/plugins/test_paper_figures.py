@@ -14,8 +14,15 @@ def test_advection_gaussian_meets_1e_4():
     assert e["mean"] <= 1e-4 and e["std"] <= 1e-4
 
 
-def test_advection_lognormal_mean_and_the_hermite_truncation_floor():
+def test_advection_lognormal_meets_1e_3():
+    """c = exp(0.06 + 0.1 ξ) (chaospy's LogNormal(0.06, 0.1)) at the paper's q = 5, dt = 1e-3, RK4."""
     scene = ssph_core.load_scene("advection-lognormal")
+    e = errors(ssph_core.solve(scene), ssph_core.exact(scene, last_only=True))
+    assert e["mean"] <= 1e-3 and e["std"] <= 1e-3
+
+
+def test_heavy_tailed_lognormal_mean_and_the_hermite_truncation_floor():
+    scene = ssph_core.load_scene("advection-lognormal-heavy")
     e = errors(ssph_core.solve(scene), ssph_core.exact(scene, last_only=True))
     assert e["mean"] <= 3e-3
     # std is bounded below by the Hermite truncation of the exact solution (5.6e-2 at q = 5)
