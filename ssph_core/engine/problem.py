@@ -22,6 +22,7 @@ from ..errors import SceneError
 from ..particles import sph
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, DISCRETISATION, Scene
+from ..stochastic import index_sets
 from ..stochastic.basis import PolynomialBasis, input_germ, multi_indices, standard_normal_germ
 from .coefficients import (Coefficient, ConstantCoefficient, FieldCoefficient, RandomCoefficient,
                            SpatialCoefficient)
@@ -284,8 +285,34 @@ class Problem:
         """
         return any(sum(len(f.fields) for f in t.factors) >= 2 for terms in self.terms.values() for t in terms)
 
-    def basis(self, order: int | None = None) -> PolynomialBasis:
-        """The PC basis at ``order`` (default: the scene's), total degree capped per germ (Eq. 11).
+    def basis(self, order: int | None = None, indices: np.ndarray | None = None) -> PolynomialBasis:
+        """The PC basis at ``order`` (default: the scene's) over the scene's index set, capped per germ.
+
+        ``stochastic.index_set``: total degree (Eq. 11), anisotropic total
+        degree (:meth:`germ_weights`) or hyperbolic cross; for ``"adaptive"``
+        the total-degree set of ``order`` (the largest the enrichment may
+        reach; the solver passes each pass's set as ``indices``).
+
+        Parameters
+        ----------
+        order : int, optional
+        indices : ndarray, optional
+            An explicit downward-closed set (P, p) instead of the scene's.
+
+        Returns
+        -------
+        PolynomialBasis
+            Cached per order (per set for explicit ``indices``).
+        """
+        if indices is not None:
+            indices = np.asarray(indices, dtype=np.int64)
+            return self.operators.memo(("basis", "explicit", indices.shape, indices.tobytes()),
+                                       lambda: PolynomialBasis(self.germs, indices))
+        order = self.scene.data["stochastic"]["order"] if order is None else int(order)
+        return self.operators.memo(("basis", order), lambda: PolynomialBasis(self.germs, self.index_set(order)))
+
+    def index_set(self, order: int | None = None) -> np.ndarray:
+        """The multi-indices of the scene's ``stochastic.index_set`` up to ``order`` (see :meth:`basis`).
 
         Parameters
         ----------
@@ -293,13 +320,46 @@ class Problem:
 
         Returns
         -------
-        PolynomialBasis
-            Cached per order.
+        ndarray of int64, shape (P, p)
         """
-        order = self.scene.data["stochastic"]["order"] if order is None else int(order)
+        sto = self.scene.data["stochastic"]
+        order = sto["order"] if order is None else int(order)
         caps = [min(c, order) for c in self.caps]
-        return self.operators.memo(("basis", order),
-                                   lambda: PolynomialBasis(self.germs, multi_indices(len(self.germs), order, caps)))
+        kind, p = sto["index_set"], len(self.germs)
+        if kind == "anisotropic":
+            return index_sets.anisotropic(p, order, self.germ_weights(), caps)
+        if kind == "hyperbolic":
+            return index_sets.hyperbolic(p, order, sto["q_norm"], caps)
+        return multi_indices(p, order, caps)
+
+    def germ_weights(self) -> np.ndarray:
+        """Anisotropy weights per germ (``stochastic.weights``), before normalisation to a smallest of 1.
+
+        An input's weight is its entry in ``stochastic.weights`` (default 1).
+        A field's KL germ m gets ``w · √(λ_1 / λ_m)``: the field's entry ``w``
+        (default 1) scaled by how much less variance the mode carries than
+        the first; a list gives each mode's weight instead.
+
+        Returns
+        -------
+        ndarray, shape (p,)
+        """
+        given = self.scene.data["stochastic"]["weights"]
+        out = np.ones(len(self.germs))
+        for name, dims in self.germ_dims.items():
+            value = given.get(name, 1.0)
+            if name in self.field_names:
+                lam = np.asarray(self.operators.kl_expansion(name).eigenvalues, float)
+                if isinstance(value, list):
+                    if len(value) != len(dims):
+                        raise SceneError(f"stochastic.weights.{name}: {len(value)} weights for the field's "
+                                         f"{len(dims)} KL modes; give one per mode or a single number")
+                    out[list(dims)] = value
+                else:
+                    out[list(dims)] = float(value) * np.sqrt(lam[0] / np.maximum(lam, lam[0] * 1e-300))
+            else:
+                out[dims[0]] = float(value)
+        return out
 
     def describe(self) -> dict:
         """What the scene resolved to, for metadata.

@@ -254,6 +254,23 @@ def check_lattice(scene, support: float) -> None:
 
 
 # ------------------------------------------------------------------------ S-SPH
+def set_size(problem, order: int) -> int:
+    """P of the scene's index set at ``order``, without building the basis.
+
+    Total degree (and adaptive, whose largest set it is) by
+    :func:`~ssph_core.stochastic.basis.basis_size`; anisotropic and
+    hyperbolic sets, subsets of it, by enumerating them.
+    """
+    p = len(problem.germs)
+    if problem.scene.data["stochastic"]["index_set"] in ("anisotropic", "hyperbolic"):
+        try:
+            return int(problem.index_set(order).shape[0])
+        except ValueError as exc:
+            raise SSPHError(f"stochastic.index_set = {problem.scene.data['stochastic']['index_set']!r} at order "
+                            f"{order}: {exc}; lower stochastic.order") from None
+    return basis_size(p, order, _degrees(problem, order))
+
+
 def _degrees(problem, order: int) -> list[int]:
     """The basis' highest degree per germ at ``order``: ``min(cap, order)``."""
     return [min(int(c), order) for c in problem.caps]
@@ -322,7 +339,7 @@ def check_galerkin(problem, order: int, snapshots: int) -> int:
                         f"give stochastic.order (or the order argument) in that range")
     name, p = problem.scene.name, len(problem.germs)
     f, n = len(problem.fields), problem.particles.n
-    size = basis_size(p, order, _degrees(problem, order))
+    size = set_size(problem, order)
     matrices = 8 * size ** 2 * (p + 3 if problem.needs_product() else 3)
     check_memory(state_bytes(f, n, size, snapshots) + matrices,
                  f"S-SPH of {name!r} with {p} random inputs (germs) at order {order} (P = {size:,} basis functions)",
@@ -443,7 +460,7 @@ def check_collocation(problem, level: int, order: int, sparse: bool, batch: int,
     if nodes > MAX_GRID_NODES:
         raise SSPHError(f"collocation of {name!r} at level {level} needs {text} nodes over {p} germs, more than "
                         f"the limit of {MAX_GRID_NODES:.3g}; lower {knobs}")
-    size = basis_size(p, order, _degrees(problem, order))
+    size = set_size(problem, order)
     f, n = len(problem.fields), problem.particles.n
     check_memory(8 * nodes * (2 * p + 10) + 8 * min(batch, nodes) * size
                  + state_bytes(f, n, min(batch, nodes), snapshots) + 8 * f * n * snapshots * (size + 2),

@@ -25,7 +25,8 @@ from ..engine.runtime import keep_large_allocations
 from ..errors import Interrupted, SSPHError
 from ..output.solution import Solution
 from ..scene.loading import as_scene
-from ..stochastic.basis import tensor_grid
+from ..stochastic import index_sets
+from ..stochastic.basis import multi_indices, tensor_grid
 
 
 def _versions() -> dict:
@@ -98,11 +99,57 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     t_start = time.perf_counter()
     keep_large_allocations()
     scene = as_scene(scene)
-    problem, run = Problem(scene), RunState()
+    problem = Problem(scene)
     n_snap = problem.scene.data["time"]["snapshots"]
     q = int(scene.data["stochastic"]["order"] if order is None else order)
     check_galerkin(problem, q, n_snap)        # the order, P, the state, matrices, projections: before the basis
-    basis = problem.basis(order)
+    if scene.data["stochastic"]["index_set"] != "adaptive":
+        return _galerkin_run(problem, problem.basis(order), t_start, progress, checkpoint_dir, checkpoint_every,
+                             checkpoint_steps, resume)
+    # adaptive: enrichment passes (no checkpoints), the last one's run is the result when it adds nothing
+    cfg = scene.data["stochastic"]["adaptive"]
+    caps = [min(c, q) for c in problem.caps]
+    indices = multi_indices(len(problem.germs), min(cfg["start"], q), caps)
+    history = []
+    for n_pass in range(cfg["passes"] + 1):
+        sol = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, None,
+                            checkpoint_every, checkpoint_steps, False)
+        shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
+        grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+        history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
+                        "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]],
+                                                           default=0.0)),
+                        "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])), "added": len(added),
+                        "germ_total_share": _germ_shares(problem, indices, sol.coeffs)})
+        if not added:
+            reason = (f"converged: every term holding ≥ {cfg['tolerance']:g} of the variance has its forward "
+                      f"neighbours in the set (or at total degree {q} / the caps)")
+            break
+        indices = grown
+    else:
+        reason = f"stopped after {cfg['passes']} enrichment passes (stochastic.adaptive.passes); the final set is run"
+        sol = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, checkpoint_dir,
+                            checkpoint_every, checkpoint_steps, resume)
+    sol.meta["index_set"] = {"kind": "adaptive", "tolerance": cfg["tolerance"], "max_order": q,
+                             "passes": history, "why": reason, "basis_size": int(sol.coeffs.shape[-1])}
+    sol.timings["adaptive_passes_s"] = float(sum(h["solve_s"] for h in history))
+    sol.timings["total_s"] = time.perf_counter() - t_start
+    return sol
+
+
+def _germ_shares(problem: Problem, indices: np.ndarray, coeffs: np.ndarray) -> dict:
+    """Each germ's total share of the variance at t_end (variance-weighted over particles, largest field)."""
+    from ..stochastic.sensitivity import germ_groups, spatial_summary
+    groups = germ_groups([g.name for g in problem.germs], (), group_fields=False)
+    summary = spatial_summary(coeffs[-1], indices, groups, "total", axis=0)   # (F,) each
+    return {k: float(np.nanmax(v)) if np.any(np.isfinite(v)) else 0.0 for k, v in summary.items()}
+
+
+def _galerkin_run(problem: Problem, basis, t_start: float, progress: bool, checkpoint_dir, checkpoint_every,
+                  checkpoint_steps, resume) -> Solution:
+    """One S-SPH run of ``problem`` on ``basis`` (see :func:`solve`)."""
+    scene, run = problem.scene, RunState()
+    n_snap = scene.data["time"]["snapshots"]
     check_triple(problem, basis, n_snap)      # the triple tensor's non-zeros (estimated) and the run's work
     algebra = GalerkinAlgebra(problem, basis)
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
@@ -112,7 +159,8 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     resolve_dt(problem, algebra, u0, run)
     t_stability = time.perf_counter()
     meta = _meta(problem, run, "s-sph", order=int(basis.indices.sum(axis=1).max()) if basis.size else 0,
-                 basis_size=basis.size, multi_indices=basis.indices)
+                 basis_size=basis.size, multi_indices=basis.indices,
+                 index_set=_index_set_meta(problem))
 
     def finish(states, times, solve_s, partial=None):
         coeffs = np.stack(states).transpose(0, 2, 1, 3)            # (n_t, N, F, P)
@@ -143,6 +191,18 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     if ckpt is not None:
         meta["checkpoints_written"] = ckpt.written
     return finish(states, times, solve_s)
+
+
+def _index_set_meta(problem: Problem) -> dict:
+    """What the scene's index set is, for ``meta["index_set"]`` (the adaptive loop adds its passes)."""
+    sto = problem.scene.data["stochastic"]
+    out = {"kind": sto["index_set"]}
+    if sto["index_set"] == "anisotropic":
+        out["weights"] = dict(zip([g.name for g in problem.germs],
+                                  index_sets.normalised_weights(problem.germ_weights()).tolist()))
+    elif sto["index_set"] == "hyperbolic":
+        out["q_norm"] = sto["q_norm"]
+    return out
 
 
 #: Monte Carlo sums its samples in chunks of this many, aligned to the global sample index: each

@@ -48,6 +48,8 @@ class Key:
 
 REQUIRED = object()
 FREE = "free"  # a table whose keys are names chosen by the user
+#: The multi-index sets ``stochastic.index_set`` names (see :mod:`ssph_core.stochastic.index_sets`).
+INDEX_SETS = ("total", "anisotropic", "hyperbolic", "adaptive")
 
 #: Most integrator steps a run may take: ``ceil(t_end / dt)`` steps, times ``time.substeps``.
 MAX_STEPS = 10**8
@@ -164,6 +166,19 @@ SCHEMA: dict[str, Any] = {
                      f"must be in 0 … {MAX_ORDER}; give a total degree in that range",
                      "maximum total degree q (Eq. 11)"),
         "basis": Key("str", "askey"),
+        "index_set": Key("str", "total", lambda v: None if v in INDEX_SETS else
+                         f"allowed: {', '.join(INDEX_SETS)}",
+                         "which multi-indices up to stochastic.order: 'total' (Eq. 11), 'anisotropic' "
+                         "(stochastic.weights), 'hyperbolic' (stochastic.q_norm) or 'adaptive' "
+                         "(stochastic.adaptive)"),
+        "weights": FREE,
+        "q_norm": Key("float", 0.5, _fraction, "hyperbolic cross: (Σ α_d^s)^(1/s) ≤ q with s = q_norm"),
+        "adaptive": {
+            "tolerance": Key("float", 1e-3, lambda v: None if 0 < v < 1 else "must be in (0, 1)",
+                             "refine the neighbours of every term holding at least this share of the variance"),
+            "start": Key("int", 1, _at_least(1), "total degree of the first pass"),
+            "passes": Key("int", 4, _at_least(1), "most enrichment passes after the first"),
+        },
         "max_degree": FREE,
         "inputs": FREE,
         "fields": FREE,
@@ -419,6 +434,22 @@ def _check_type(key: str, spec: Key, value):
     return value
 
 
+def _check_weights(sto: dict, random_names: set) -> None:
+    """``stochastic.weights``: input or field names, each a positive number (a field: or one per KL mode)."""
+    for name, value in sto["weights"].items():
+        key = f"stochastic.weights.{name}"
+        if name not in random_names:
+            raise SceneError(f"{key}: no input or field of that name; known: {', '.join(sorted(random_names)) or 'none'}")
+        values = value if isinstance(value, list) and name in sto["fields"] else [value]
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise SceneError(f"{key} = {short(value)}: expected a positive number"
+                                 + (" (or a list of one per KL mode)" if name in sto["fields"] else ""))
+    if sto["weights"] and sto["index_set"] != "anisotropic":
+        raise SceneError(f"stochastic.weights: only used by stochastic.index_set = 'anisotropic' "
+                         f"(the scene has {sto['index_set']!r}); remove the weights or set the index set")
+
+
 def _validate_table(prefix: str, table: Any, schema: dict) -> dict:
     """``table`` checked against ``schema`` (unknown keys refused), defaults filled in."""
     if not isinstance(table, dict):
@@ -538,6 +569,7 @@ def _validated(data: dict, source: str) -> Scene:
                 raise SceneError(f"stochastic.max_degree.{name}: expected an integer ≥ 0 (the largest degree in "
                                  f"{name}), got nothing; give a degree or remove the key")
             _check_type(f"stochastic.max_degree.{name}", Key("int", check=_at_least(0)), cap)
+        _check_weights(sto, random_names)
         for name, value in out["parameters"].items():
             if name not in op_cls.parameters:
                 near = difflib.get_close_matches(name, op_cls.parameters, n=1)

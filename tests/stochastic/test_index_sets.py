@@ -1,0 +1,168 @@
+"""Index sets beyond total degree: their shape, downward closure, Galerkin tensors by brute force, enrichment."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import ssph_core
+from ssph_core import SceneError
+from ssph_core.stochastic import index_sets
+from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices, \
+    standard_normal_germ, tensor_grid
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 5), st.integers(0, 5), st.lists(st.floats(1.0, 4.0), min_size=5, max_size=5),
+       st.floats(0.2, 1.0))
+def test_sets_are_downward_closed_subsets_of_total_degree(p, q, weights, s):
+    total = multi_indices(p, q)
+    np.testing.assert_array_equal(index_sets.separable_set(p, [lambda n: n] * p, q), total)
+    np.testing.assert_array_equal(index_sets.hyperbolic(p, q, 1.0), total)
+    rows = {tuple(r) for r in total.tolist()}
+    for idx in (index_sets.anisotropic(p, q, weights[:p]), index_sets.hyperbolic(p, q, s)):
+        assert index_sets.is_downward_closed(idx) and idx[0].sum() == 0
+        assert {tuple(r) for r in idx.tolist()} <= rows
+        np.testing.assert_array_equal(index_sets.canonical_order(idx[::-1]), idx)
+        # every axis keeps the degree its weight allows
+    w = index_sets.normalised_weights(weights[:p])
+    aniso = index_sets.anisotropic(p, q, weights[:p])
+    for d in range(p):
+        assert aniso[:, d].max() == int(np.floor(q / w[d] + 1e-12))
+
+
+def test_the_definitions_on_small_cases():
+    assert index_sets.anisotropic(2, 4, [1, 2]).tolist() == \
+        [[0, 0], [1, 0], [0, 1], [2, 0], [1, 1], [0, 2], [3, 0], [2, 1], [4, 0]]
+    assert index_sets.hyperbolic(2, 4, 0.5).tolist() == \
+        [[0, 0], [1, 0], [0, 1], [2, 0], [1, 1], [0, 2], [3, 0], [0, 3], [4, 0], [0, 4]]
+    assert not index_sets.is_downward_closed(np.array([[0, 0], [0, 2]]))
+    with pytest.raises(ValueError):
+        index_sets.hyperbolic(2, 3, 1.5)
+    with pytest.raises(ValueError):
+        index_sets.anisotropic(2, 3, [1.0, -1.0])
+
+
+def brute_force_basis(basis, nodes):
+    """Φ_α at (Q, p) nodes, straight from each germ's recurrence."""
+    out = np.ones((nodes.shape[0], basis.size))
+    for d, g in enumerate(basis.germs):
+        table = g.evaluate(nodes[:, d], int(basis.degree[d]))
+        out *= table[:, basis.indices[:, d]]
+    return out
+
+
+@pytest.mark.parametrize("make", [lambda: index_sets.hyperbolic(3, 4, 0.6),
+                                  lambda: index_sets.anisotropic(3, 4, [1.0, 1.5, 2.5]),
+                                  lambda: index_sets.enrich(multi_indices(3, 1), np.array([0, 1, 0, 0.5]), 0.4, 4)[0]])
+def test_galerkin_tensors_of_any_downward_closed_set_match_brute_force_quadrature(make):
+    """Triple products, couplings E[a Φ_i Φ_j] and E[ξ Φ_i Φ_j] on a non-total set, against a full
+    tensor Gauss rule of the three germs (exact for these degrees) summed directly."""
+    indices = make()
+    assert index_sets.is_downward_closed(indices)
+    germs = [standard_normal_germ("a"),
+             askey_germ("b", make_distribution("b", {"dist": "Uniform", "lower": 0.0, "upper": 2.0}),
+                        {"lower": 0.0, "upper": 2.0}),
+             askey_germ("c", make_distribution("c", {"dist": "Beta", "alpha": 2.0, "beta": 3.0}),
+                        {"alpha": 2.0, "beta": 3.0})]
+    basis = PolynomialBasis(germs, indices)
+    nodes, weights = tensor_grid([g.gauss(12) for g in germs])
+    phi = brute_force_basis(basis, nodes)
+    np.testing.assert_allclose(phi.T @ (weights[:, None] * phi), np.eye(basis.size), atol=1e-12)
+    full = np.einsum("q,qi,qj,qk->ijk", weights, phi, phi, phi)
+    i, j, k, v = basis.triple_tensor()
+    mine = np.zeros_like(full)
+    mine[i, j, k] = v
+    np.testing.assert_allclose(mine, full, atol=1e-12)
+    a = 1.0 + nodes[:, 0] ** 2 + 0.5 * nodes[:, 1]                # degree 2 in germ a, 1 in germ b
+    expected = phi.T @ ((weights * a)[:, None] * phi)
+    got = basis.coupling_matrix(lambda g: 1.0 + g["a"] ** 2 + 0.5 * g["b"], [0, 1], physical=False)
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+    np.testing.assert_allclose(basis.linear_coupling(2).toarray(), phi.T @ ((weights * nodes[:, 2])[:, None] * phi),
+                               atol=1e-12)
+
+
+def test_enrichment_adds_only_what_keeps_the_set_downward_closed():
+    start = multi_indices(2, 1)                                  # 00, 10, 01
+    grown, added = index_sets.enrich(start, np.array([0.0, 0.9, 1e-6]), 1e-3, order=5)
+    assert set(added) == {(2, 0), (1, 1)}         # the neighbours of (1, 0); (0, 1) is below the tolerance
+    assert index_sets.is_downward_closed(grown)
+    grown, added = index_sets.enrich(start, np.array([0.0, 0.9, 0.5]), 1e-3, order=5, caps=[5, 0])
+    assert (0, 2) not in added and (1, 1) not in added and (2, 0) in added
+    same, none = index_sets.enrich(start, np.array([0.0, 0.5, 0.5]), 1e-3, order=1)
+    assert none == [] and np.array_equal(same, start)
+
+
+def test_variance_shares():
+    c = np.zeros((2, 3, 3))                     # (F = 2, N = 3, P = 3)
+    c[0, :, 1] = 1.0
+    c[1, :, 2] = 2.0
+    c[1, :, 1] = 1.0
+    shares = index_sets.variance_shares(c)
+    assert shares[0] == 0 and shares[1] == pytest.approx(1.0) and shares[2] == pytest.approx(0.8)
+
+
+# ----------------------------------------------------------------------------------- scenes
+@pytest.mark.parametrize("over, message", [
+    ({"stochastic.index_set": "sparse"}, "allowed: total, anisotropic, hyperbolic, adaptive"),
+    ({"stochastic.index_set": "anisotropic", "stochastic.weights.d": 2.0}, "stochastic.weights.d: no input"),
+    ({"stochastic.index_set": "anisotropic", "stochastic.weights.c": -1.0}, "expected a positive number"),
+    ({"stochastic.weights.c": 2.0}, "only used by stochastic.index_set = 'anisotropic'"),
+    ({"stochastic.index_set": "hyperbolic", "stochastic.q_norm": 0.0}, "stochastic.q_norm"),
+    ({"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 2.0}, "stochastic.adaptive.tolerance"),
+    ({"stochastic.adaptive.start": 0}, "stochastic.adaptive.start"),
+])
+def test_scene_keys_are_checked(over, message):
+    with pytest.raises(SceneError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        ssph_core.load_scene("advection-random-ic", over)
+
+
+def test_anisotropic_weights_shape_the_basis_and_are_recorded(small):
+    scene = small("advection-random-ic", stochastic__order=4, **{"stochastic.index_set": "anisotropic",
+                                                                 "stochastic.weights": {"beta": 4.0}})
+    sol = ssph_core.solve(scene)
+    idx = np.asarray(sol.meta["multi_indices"])
+    assert idx[:, 2].max() == 1 and idx[:, 0].max() == 4           # beta: degree ≤ 4 / 4
+    assert sol.meta["index_set"] == {"kind": "anisotropic", "weights": {"c": 1.0, "alpha": 1.0, "beta": 4.0}}
+    e = ssph_core.errors(sol, ssph_core.exact(scene, last_only=True))
+    assert e["mean"] < 1e-3 and e["std"] < 2e-2
+
+
+def test_field_weights_follow_the_kl_eigenvalues(small):
+    scene = small("advection-random-field", stochastic__order=3, **{"stochastic.index_set": "anisotropic"})
+    from ssph_core.engine.problem import Problem
+    problem = Problem(scene)
+    lam = problem.operators.kl_expansion("u0").eigenvalues
+    w = problem.germ_weights()
+    np.testing.assert_allclose(w[1:], np.sqrt(lam[0] / lam))
+    assert w[0] == 1.0
+    listed = small("advection-random-field", **{"stochastic.index_set": "anisotropic",
+                                                "stochastic.weights.u0": [1, 2, 3]})
+    with pytest.raises(SceneError, match="3 weights for the field's 5 KL modes"):
+        Problem(listed).germ_weights()
+
+
+def test_adaptive_set_converges_and_says_why(small):
+    scene = small("advection-random-ic", stochastic__order=5, **{"stochastic.index_set": "adaptive",
+                                                                 "stochastic.adaptive.tolerance": 1e-4})
+    sol = ssph_core.solve(scene)
+    record = sol.meta["index_set"]
+    assert record["kind"] == "adaptive" and record["why"].startswith("converged")
+    sizes = [p["basis_size"] for p in record["passes"]]
+    assert sizes[0] == 4 and sizes == sorted(sizes) and record["basis_size"] == sizes[-1] == sol.coeffs.shape[-1]
+    assert record["passes"][-1]["added"] == 0 and set(record["passes"][0]["germ_total_share"]) == {"c", "alpha", "beta"}
+    idx = np.asarray(sol.meta["multi_indices"])
+    assert index_sets.is_downward_closed(idx) and len(idx) < 56       # fewer terms than total degree 5
+    full = ssph_core.solve(small("advection-random-ic", stochastic__order=5))
+    ref = ssph_core.exact(scene, last_only=True)
+    e_adapt, e_full = ssph_core.errors(sol, ref), ssph_core.errors(full, ref)
+    assert e_adapt["std"] < 3 * e_full["std"] + 1e-4 and e_adapt["mean"] < 3 * e_full["mean"] + 1e-5
+    # a Solution keeps working with the set it was run on
+    assert set(sol.sobol_summary("total")) == {"c", "alpha", "beta"}
+
+
+def test_adaptive_stops_after_its_passes(small):
+    scene = small("advection-random-ic", stochastic__order=5, **{"stochastic.index_set": "adaptive",
+                                                                 "stochastic.adaptive.tolerance": 1e-8,
+                                                                 "stochastic.adaptive.passes": 1})
+    sol = ssph_core.solve(scene)
+    assert sol.meta["index_set"]["why"].startswith("stopped after 1 enrichment passes")
+    assert len(sol.meta["index_set"]["passes"]) == 2
