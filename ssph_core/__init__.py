@@ -46,10 +46,10 @@ from .contract.terms import Field, Operator, Param, Term, dx, dy, dz, laplacian 
 from .methods.reference import errors, exact, relative_l2  # noqa: E402
 from .scene.loading import Scene, load_scene  # noqa: E402
 from .output.solution import Solution  # noqa: E402
-from .methods.solvers import collocation, monte_carlo, solve  # noqa: E402
+from .methods.solvers import collocation, monte_carlo, regression, solve  # noqa: E402
 from .methods.sensitivity import pick_freeze  # noqa: E402
 
-__all__ = ["load_scene", "solve", "monte_carlo", "collocation", "pick_freeze", "exact", "errors", "relative_l2",
+__all__ = ["load_scene", "solve", "monte_carlo", "collocation", "regression", "pick_freeze", "exact", "errors", "relative_l2",
            "Scene", "Solution", "SSPHError", "SceneError", "PluginError", "StabilityError", "Interrupted",
            # the plugin author's API
            "Operator", "Field", "Param", "Term", "dx", "dy", "dz", "laplacian", "hookimpl", "ExtremeCase"]

@@ -353,7 +353,7 @@ def cmd_mc(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo and collocation."""
+    """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo, collocation and regression chaos."""
     from ..methods.compare import compare
     scene = _load(args)
     out = compare(scene, args.samples, args.seed, reference=args.reference,
@@ -365,7 +365,7 @@ def cmd_compare(args) -> int:
     if "reference_band" in out:
         print(f"  reference's own standard-error band: mean {out['reference_band']['mean']:.3e}, "
               f"std {out['reference_band']['std']:.3e}")
-    for key in ("ssph", "monte_carlo", "collocation"):
+    for key in ("ssph", "monte_carlo", "collocation", "regression"):
         d = out[key]
         errs = f"mean {d['error_mean']:.3e}, std {d['error_std']:.3e}" if "error_mean" in d else "(reference)"
         print(f"  {key:<12} solve {d['solve_s']:9.4f} s   error {errs}")
@@ -623,7 +623,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("bench", help="Galerkin product kernel throughput next to numpy's dgemm rate")
     ex = sub.add_parser("extreme", help="the extreme-case suite: predicted vs observed stable dt, outcome, error")
     ex.add_argument("--no-bisect", action="store_true", help="skip the observed-dt bisection (faster)")
-    rp = sub.add_parser("report", help="error against run time: S-SPH orders, MC sample counts, collocation levels")
+    rp = sub.add_parser("report", help="error against run time: S-SPH orders, MC sample counts, collocation levels, "
+                                               "regression orders")
     rp.add_argument("scenes", nargs="+", metavar="SCENE")
     rp.add_argument("--out", required=True, type=_directory, metavar="DIR",
                     help="write DIR/report.csv, report.md, error_vs_time.png")
@@ -691,7 +692,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep every sample's solution at t_end (quantiles and densities by `ssph stats`)")
     st_ = scene_cmd("stability", "predicted largest stable time step vs the scene's")
     st_.add_argument("--json", action="store_true")
-    c = scene_cmd("compare", "S-SPH vs Monte Carlo vs collocation: errors and time ratios")
+    c = scene_cmd("compare", "S-SPH vs Monte Carlo, collocation and regression chaos: errors and time ratios")
     c.add_argument("--samples", type=SAMPLES, required=True, metavar="N",
                    help="Monte Carlo samples (at least 2)")
     c.add_argument("--seed", type=SEED, default=0, help="seed of the draws, 0 to 2**63 - 1 (default 0)")

@@ -1,4 +1,4 @@
-"""S-SPH against Monte Carlo and collocation in one process (``ssph compare``)."""
+"""S-SPH against Monte Carlo, collocation and regression chaos in one process (``ssph compare``)."""
 from __future__ import annotations
 
 import time
@@ -7,7 +7,7 @@ import numpy as np
 
 from ..errors import SSPHError
 from .reference import errors, exact, mc_band
-from .solvers import collocation, monte_carlo, solve
+from .solvers import collocation, monte_carlo, regression, solve
 
 
 def try_exact(scene):
@@ -124,7 +124,7 @@ def monte_carlo_reference(scene, samples: int, seed: int = 0, executor=None):
 
 def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | None = None,
             reference_samples: int | None = None, workers: int = 1) -> dict:
-    """S-SPH vs Monte Carlo (and collocation) in one process; errors and time ratios.
+    """S-SPH vs Monte Carlo (and collocation, regression chaos) in one process; errors and time ratios.
 
     The reference every error is measured against (``reference``, else the
     scene's ``compare.reference``):
@@ -145,7 +145,8 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     ``matched`` is the lowest order whose mean and std errors are both no
     worse than Monte Carlo's.  Solve times of S-SPH runs under
     ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
-    the Monte Carlo and collocation runs are timed once.
+    the Monte Carlo, collocation and regression runs are timed once (regression: at the scene's order,
+    oversampled 2× on a scrambled Sobol design, :func:`~.solvers.regression`).
 
     Parameters
     ----------
@@ -168,7 +169,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     -------
     dict
         ``scene``, ``reference`` (its label), ``samples``, ``seed``, ``kl``; one entry each for
-        ``ssph``, ``monte_carlo`` and ``collocation`` (method, solve_s, total_s, error_mean,
+        ``ssph``, ``monte_carlo``, ``collocation`` and ``regression`` (method, solve_s, total_s, error_mean,
         error_std where measured), the S-SPH ``orders``, ``ratio_mc_over_ssph`` and
         ``ssph_vs_mc``; ``reference_band``, ``exact_errors`` and ``matched`` where they apply.
 
@@ -187,6 +188,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
         sweep[order] = _timed_solve(scene, order)
     main = sweep.get(q) or _timed_solve(scene, q)
     col = collocation(scene)
+    reg = regression(scene)
     out = {"scene": scene.name, "reference": label, "samples": samples, "seed": seed,
            "kl": main.meta["problem"]["kl"]}
     if ref_band is not None:
@@ -206,11 +208,12 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     out["ssph"] = dict(entry(main, "s-sph"), order=q, basis_size=main.meta["basis_size"])
     out["monte_carlo"] = dict(entry(mc, "monte-carlo"), band_mean=band["mean"], band_std=band["std"])
     out["collocation"] = dict(entry(col, "collocation"), nodes=col.meta["nodes"])
+    out["regression"] = dict(entry(reg, "regression"), samples=reg.meta["samples"], sampling=reg.meta["sampling"])
     out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
     out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
     if exact_too is not None:
         out["exact_errors"] = {name: errors(sol, exact_too) for name, sol in
-                               [("monte_carlo", mc), ("collocation", col)] +
+                               [("monte_carlo", mc), ("collocation", col), ("regression", reg)] +
                                [(f"ssph_order_{o}", s) for o, s in sweep.items()]}
     if ref is not None:
         emc = errors(mc, ref)

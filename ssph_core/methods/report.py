@@ -1,8 +1,9 @@
 """Error against run time: ``ssph report SCENE... --out DIR``.
 
 For each scene, S-SPH is swept over orders, Monte Carlo over sample counts
-(several seeds, so its error has a band) and stochastic collocation over
-levels.  Every run's error is measured against the best reference the scene
+(several seeds, so its error has a band), stochastic collocation over
+levels and regression chaos (least squares, oversampled 2× on a scrambled
+Sobol design) over orders.  Every run's error is measured against the best reference the scene
 has — the scene's ``compare.reference`` (an independent Monte Carlo run of
 ``compare.reference_samples`` where it says ``"monte-carlo"``, as for
 ``ssph compare``), else the exact solution where the operator provides one,
@@ -14,7 +15,8 @@ needs matplotlib, the ``plot`` extra).
 
 Speed-up at matched accuracy: for each Monte Carlo sample count (median error
 over the seeds) the cheapest S-SPH run (resp. collocation run) whose mean and
-std errors are both no worse, and the ratio of solve times.
+std errors are both no worse (likewise collocation and regression runs), and
+the ratio of solve times.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from ..errors import SSPHError
 from ..files import atomic_write
 from .reference import errors, exact
 from ..scene.loading import load_scene
-from .solvers import collocation, monte_carlo, solve
+from .solvers import collocation, monte_carlo, regression, solve
 
 FULL = {"orders": (1, 2, 3, 4, 5), "samples": (10, 50, 200, 1000, 5000), "seeds": (0, 1, 2),
         "levels": (1, 2, 3, 4, 5)}
@@ -41,7 +43,7 @@ class Row:
     Parameters
     ----------
     scene, method, setting : str
-        Scene name, method (``"s-sph"``, ``"collocation"``, ``"monte-carlo"``) and its setting,
+        Scene name, method (``"s-sph"``, ``"collocation"``, ``"regression"``, ``"monte-carlo"``) and its setting,
         e.g. ``"order 2"`` or ``"200 samples, seed 1"``.
     error_mean, error_std : float
         Relative L2 errors of mean and std at t_end.
@@ -88,7 +90,7 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
     Returns
     -------
     rows : list of Row
-        One per run: S-SPH orders, collocation levels, Monte Carlo sample counts × seeds.
+        One per run: S-SPH orders, collocation levels, regression orders, Monte Carlo sample counts × seeds.
     reference : str
         The reference the errors were measured against.
 
@@ -107,6 +109,9 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
         runs[("s-sph", f"order {q}")] = solve(scene, order=q)
     for level in plan["levels"]:
         runs[("collocation", f"level {level}")] = collocation(scene, level=level)
+    for q in plan["orders"]:
+        reg = regression(scene, order=q)
+        runs[("regression", f"order {q}, {reg.meta['samples']} samples")] = reg
     for n in plan["samples"]:
         for seed in plan["seeds"]:
             runs[("monte-carlo", f"{n} samples, seed {seed}")] = monte_carlo(scene, samples=n, seed=seed,
@@ -137,7 +142,7 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
     -------
     list of dict
         Per sample count: ``samples``, the medians ``mc_error_mean``, ``mc_error_std`` and
-        ``mc_solve_s``, and under ``"s-sph"`` and ``"collocation"`` the match
+        ``mc_solve_s``, and under ``"s-sph"``, ``"collocation"`` and ``"regression"`` the match
         ``{"setting", "solve_s", "speedup"}``, or None where no run is as accurate.
     """
     out = []
@@ -150,7 +155,7 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
         es = statistics.median(r.error_std for r in group)
         ts = statistics.median(r.solve_s for r in group)
         entry = {"samples": n, "mc_error_mean": em, "mc_error_std": es, "mc_solve_s": ts}
-        for method in ("s-sph", "collocation"):
+        for method in ("s-sph", "collocation", "regression"):
             ok = [r for r in rows if r.method == method and r.error_mean <= em and r.error_std <= es]
             if ok:
                 best = min(ok, key=lambda r: r.solve_s)
@@ -199,14 +204,15 @@ def write(out: Path, results: dict) -> list[Path]:
                          f"{r.compile_s:.4f} | {r.solve_s:.4f} |")
         lines += ["", "Speed-up at matched accuracy (median over the Monte Carlo seeds):", "",
                   "| MC samples | MC mean / std error | MC solve s | S-SPH match | S-SPH speed-up | "
-                  "collocation match | collocation speed-up |", "|---|---|---|---|---|---|---|"]
+                  "collocation match | collocation speed-up | regression match | regression speed-up |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for m in matched_speedups(rows):
             def cell(x):
                 return ("—", "not reached") if x is None else (f"{x['setting']} ({x['solve_s']:.4f} s)",
                                                                f"{x['speedup']:.1f}×")
-            s, c = cell(m["s-sph"]), cell(m["collocation"])
+            s, c, g = cell(m["s-sph"]), cell(m["collocation"]), cell(m["regression"])
             lines.append(f"| {m['samples']} | {m['mc_error_mean']:.2e} / {m['mc_error_std']:.2e} | "
-                         f"{m['mc_solve_s']:.3f} | {s[0]} | {s[1]} | {c[0]} | {c[1]} |")
+                         f"{m['mc_solve_s']:.3f} | {s[0]} | {s[1]} | {c[0]} | {c[1]} | {g[0]} | {g[1]} |")
         lines.append("")
     written.append(atomic_write(out / "report.md", lambda f: f.write("\n".join(lines))))
     png = _plot(out / "error_vs_time.png", results)
@@ -225,7 +231,8 @@ def _plot(path: Path, results: dict) -> Path | None:
         return None
     n = len(results)
     fig, axes = plt.subplots(n, 2, figsize=(10, 3.6 * n), squeeze=False)
-    style = {"s-sph": ("o-", "C0"), "collocation": ("s--", "C2"), "monte-carlo": ("^:", "C3")}
+    style = {"s-sph": ("o-", "C0"), "collocation": ("s--", "C2"), "regression": ("d-.", "C1"),
+             "monte-carlo": ("^:", "C3")}
     for row_axes, (name, (rows, ref)) in zip(axes, results.items()):
         for ax, stat in zip(row_axes, ("mean", "std")):
             for method, (marker, colour) in style.items():

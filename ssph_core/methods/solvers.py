@@ -393,8 +393,10 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
 
 
 def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: bool = False,
-                 label: str = "samples") -> tuple[np.ndarray, dict]:
+                 label: str = "samples", last_only: bool = True) -> tuple[np.ndarray, dict]:
     """The deterministic solution at given germ values, at t_end: (S, N, F), through the pointwise engine.
+
+    With ``last_only=False`` every snapshot: (n_t, N, F, S).
 
     The time step and substeps are decided as :func:`monte_carlo` decides
     them (``time.dt = "auto"`` from the first :data:`DECISION_SAMPLES`
@@ -413,13 +415,15 @@ def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: 
         Progress bar per batch.
     label : str
         The progress bar's label.
+    last_only : bool
+        Keep only the last snapshot (default), else all of them.
 
     Returns
     -------
     states : numpy.ndarray
-        (S, N, F) at the last snapshot.
+        (S, N, F) at the last snapshot, or (n_t, N, F, S) at every snapshot.
     info : dict
-        ``dt``, ``time_stepping``, ``solve_s`` and ``compile_s``.
+        ``dt``, ``time_stepping``, ``solve_s``, ``compile_s`` and the snapshot times ``times``.
     """
     batch = check_count("final_states", "batch", batch, 1, "the samples marched together as one state")
     run = RunState()
@@ -428,15 +432,20 @@ def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: 
         resolve_dt(problem, first, np.stack([first.initial(f) for f in problem.fields]), run)
     _, dt, _ = grid(problem, run)
     run.fixed_substeps = _sample_substeps(problem, xi, diffusion_step(problem, dt))
-    out = np.empty((xi.shape[0], problem.particles.n, len(problem.fields)))
+    _, _, snaps = grid(problem, run)
+    n, f, m = problem.particles.n, len(problem.fields), xi.shape[0]
+    out = np.empty((m, n, f)) if last_only else np.empty((len(snaps), n, f, m))
     solve_s = compile_s = 0.0
-    for start in range(0, xi.shape[0], batch):
+    for start in range(0, m, batch):
         arr, (s, c) = _sample_batch(problem, run, xi[start:start + batch], progress,
-                                    f"{label} {min(start + batch, xi.shape[0])}/{xi.shape[0]}")
-        out[start:start + arr.shape[-1]] = np.moveaxis(arr[-1], -1, 0)
+                                    f"{label} {min(start + batch, m)}/{m}")
+        if last_only:
+            out[start:start + arr.shape[-1]] = np.moveaxis(arr[-1], -1, 0)
+        else:
+            out[..., start:start + arr.shape[-1]] = arr
         solve_s, compile_s = solve_s + s, compile_s + c
     return out, {"dt": dt, "time_stepping": run.stepping or {"substeps": 1}, "solve_s": solve_s,
-                 "compile_s": compile_s}
+                 "compile_s": compile_s, "times": snaps * dt}
 
 
 def _sample_batch(problem: Problem, run: RunState, xi: np.ndarray, progress: bool, label: str):
@@ -719,3 +728,106 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
     std = np.sqrt(np.clip(second - first * first, 0.0, None))
     return Solution(problem.particles.x, times, first, std, problem.fields, coeffs=coeffs,
                     timings=timings, meta=meta)
+
+
+#: Sample designs of :func:`regression`: scipy.stats.qmc's scrambled Sobol and Halton sequences, Latin
+#: hypercube, or plain random numbers; all seeded, mapped to the germs by their inverse CDFs.
+REGRESSION_SAMPLING = ("sobol", "halton", "lhs", "random")
+
+
+def _design_uniforms(kind: str, samples: int, dim: int, seed: int) -> np.ndarray:
+    """``samples`` points in [0, 1)^dim of the design ``kind`` (see :data:`REGRESSION_SAMPLING`)."""
+    if dim == 0:
+        return np.zeros((samples, 0))
+    if kind == "random":
+        return np.random.default_rng(seed).random((samples, dim))
+    from scipy.stats import qmc
+    import warnings
+    engine = {"sobol": qmc.Sobol, "halton": qmc.Halton, "lhs": qmc.LatinHypercube}[kind](d=dim, seed=seed)
+    with warnings.catch_warnings():            # Sobol's balance warning for sample counts not a power of 2
+        warnings.simplefilter("ignore", UserWarning)
+        return np.clip(engine.random(samples), 1e-12, 1 - 1e-12)
+
+
+def regression(scene, order: int | None = None, oversampling: float = 2.0, seed: int = 0, batch: int = 1000,
+               progress: bool = False, sampling: str = "sobol") -> Solution:
+    """Non-intrusive regression chaos: least squares on the S-SPH basis over a seeded sample design.
+
+    ``S = ceil(oversampling · P)`` germ samples of the design ``sampling``
+    (default a scrambled Sobol sequence; see :data:`REGRESSION_SAMPLING`),
+    mapped by each germ's inverse CDF; the deterministic discretisation is run at
+    each (the same pointwise engine), and the coefficients minimise
+    ``Σ_s |u(ξ_s) − Σ_α û_α Φ_α(ξ_s)|²`` for every particle, field and
+    snapshot at once (``numpy.linalg.lstsq`` on the S × P design matrix);
+    mean and std follow from the coefficients as for S-SPH (Eq. 20).
+
+    Parameters
+    ----------
+    scene : str or Path or Scene
+        As for :func:`solve`.
+    order : int, optional
+        Total degree (of the scene's index set); default ``stochastic.order``.
+    oversampling : float
+        Samples per basis function (at least 1; 2 by default).
+    seed : int
+        Seed of the samples.
+    batch : int
+        Samples marched together.
+    progress : bool
+        Progress bars.
+    sampling : str
+        The sample design, one of :data:`REGRESSION_SAMPLING`.
+
+    Returns
+    -------
+    Solution
+        ``mean``, ``std`` and ``coeffs`` (n_t, N, F, P); ``meta`` with ``samples``, ``sampling``, ``oversampling``, ``seed``,
+        the design matrix's ``condition`` number and the relative ``residual`` of the fit.
+
+    Raises
+    ------
+    SSPHError
+        For ``oversampling`` below 1, an unknown ``sampling``, or runs that would not fit in memory.
+    """
+    if sampling not in REGRESSION_SAMPLING:
+        raise SSPHError(f"regression: sampling = {sampling!r}; allowed: {', '.join(REGRESSION_SAMPLING)}")
+    if isinstance(oversampling, bool) or not isinstance(oversampling, (int, float)) or not oversampling >= 1:
+        raise SSPHError(f"regression: oversampling = {oversampling!r}, but it must be a number ≥ 1 (samples per "
+                        f"basis function; 2 is the usual choice)")
+    seed = check_count("regression", "seed", seed, 0, "the seed of numpy.random.default_rng")
+    t_start = time.perf_counter()
+    keep_large_allocations()
+    scene = as_scene(scene)
+    problem = Problem(scene)
+    q = int(scene.data["stochastic"]["order"] if order is None else order)
+    n_snap = scene.data["time"]["snapshots"]
+    check_galerkin(problem, q, n_snap)
+    basis = problem.basis(q)
+    samples = int(np.ceil(oversampling * basis.size))
+    f, n = len(problem.fields), problem.particles.n
+    check_memory(state_bytes(f, n, min(batch, samples), n_snap) + 8 * f * n * n_snap * (samples + basis.size + 2)
+                 + 16 * samples * basis.size,
+                 f"regression chaos of {scene.name!r} with {samples} samples (P = {basis.size})",
+                 "stochastic.order, the oversampling, time.snapshots or particles.n")
+    u = _design_uniforms(sampling, samples, len(problem.germs), seed)
+    xi = np.empty_like(u)
+    for d, g in enumerate(problem.germs):
+        xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
+    t_setup = time.perf_counter()
+    states, info = final_states(problem, xi, batch, progress, f"{scene.name} regression", last_only=False)
+    t_fit = time.perf_counter()
+    design = basis.evaluate(xi)                                           # (S, P)
+    values = states.reshape(-1, samples).T                                # (S, n_t N F)
+    coef, *_ = np.linalg.lstsq(design, values, rcond=None)               # (P, n_t N F)
+    residual = float(np.linalg.norm(design @ coef - values) / max(np.linalg.norm(values), 1e-300))
+    coeffs = np.moveaxis(coef.reshape(basis.size, *states.shape[:-1]), 0, -1)   # (n_t, N, F, P)
+    fit_s = time.perf_counter() - t_fit
+    timings = {"setup_s": t_setup - t_start, "compile_s": info["compile_s"], "solve_s": info["solve_s"] + fit_s,
+               "fit_s": fit_s, "total_s": time.perf_counter() - t_start}
+    meta = _meta(problem, RunState(), "regression", order=q, basis_size=basis.size, multi_indices=basis.indices,
+                 index_set=_index_set_meta(problem), samples=samples, sampling=sampling,
+                 oversampling=float(oversampling), seed=seed,
+                 condition=float(np.linalg.cond(design)), residual=residual, dt=info["dt"],
+                 time_stepping=info["time_stepping"])
+    return Solution(problem.particles.x, info["times"], basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
+                    problem.fields, coeffs=coeffs, timings=timings, meta=meta)

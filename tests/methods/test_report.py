@@ -11,7 +11,7 @@ def test_quick_report_writes_csv_markdown_and_png(tmp_path, capsys):
     assert main(["report", "advection-gaussian", "--quick", "--out", str(tmp_path), *TINY]) == 0
     rows = list(csv.DictReader(open(tmp_path / "report.csv")))
     methods = {r["method"] for r in rows}
-    assert methods == {"s-sph", "collocation", "monte-carlo"} and rows[0]["reference"] == "exact"
+    assert methods == {"s-sph", "collocation", "regression", "monte-carlo"} and rows[0]["reference"] == "exact"
     assert all(float(r["solve_s"]) > 0 and float(r["error_mean"]) >= 0 for r in rows)
     md = (tmp_path / "report.md").read_text()
     assert "Speed-up at matched accuracy" in md and "advection-gaussian" in md
