@@ -1,0 +1,73 @@
+"""S-SPH against its non-intrusive peers on the 2-D scenes: sparse-grid collocation and regression chaos.
+
+    python docs/validation/peers.py [--n 64] [--scenes ...] [--mc-samples 20]
+
+Reference: S-SPH, total degree 4.  For each scene, in one process: S-SPH at
+total degree 2 and 3 and with the adaptive index set (tolerance 1e-3, up to
+degree 3); Smolyak sparse-grid collocation at levels 2 and 3; regression chaos
+(2x oversampled, scrambled Sobol) at degrees 2 and 3; Monte Carlo's
+per-sample solve time from a short run, extrapolated to 5,000 samples (stated
+as such).  Prints errors (relative L2 at t_end, largest over the fields),
+solve times, and for each peer the cheapest S-SPH run at least as accurate in
+both mean and std, with the solve-time ratio.
+"""
+import argparse
+
+import numpy as np
+
+import ssph_core
+
+
+def rel(a, b):
+    return max(float(np.linalg.norm(a[-1, :, f] - b[-1, :, f]) / np.linalg.norm(b[-1, :, f]))
+               for f in range(a.shape[-1]))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=64)
+    ap.add_argument("--scenes", nargs="+", default=["burgers2d-fourier-ic", "burgers2d-random-viscosity"])
+    ap.add_argument("--mc-samples", type=int, default=20)
+    args = ap.parse_args()
+    for name in args.scenes:
+        scene = ssph_core.load_scene(name, {"particles.n": [args.n, args.n]})
+        adaptive = ssph_core.load_scene(name, {"particles.n": [args.n, args.n], "stochastic.index_set": "adaptive"})
+        ref = ssph_core.solve(scene, order=4)
+        runs = [("S-SPH total q = 2", ssph_core.solve(scene, order=2)),
+                ("S-SPH total q = 3", ssph_core.solve(scene, order=3)),
+                ("S-SPH adaptive 1e-3, q ≤ 3", ssph_core.solve(adaptive, order=3)),
+                ("sparse grid level 2", ssph_core.collocation(scene, level=2, order=2, sparse=True)),
+                ("sparse grid level 3", ssph_core.collocation(scene, level=3, order=3, sparse=True)),
+                ("regression q = 2", ssph_core.regression(scene, order=2)),
+                ("regression q = 3", ssph_core.regression(scene, order=3))]
+        mc = ssph_core.monte_carlo(scene, samples=args.mc_samples, seed=0)
+        per_sample = mc.timings["solve_s"] / args.mc_samples
+        print(f"\n{name} at {args.n}², t = {ref.t[-1]:g}; reference S-SPH total q = 4 (P = {ref.coeffs.shape[-1]}, "
+              f"solve {ref.timings['solve_s']:.1f} s)")
+        print(f"{'run':<30}{'P / nodes':>10}{'mean err':>11}{'std err':>11}{'solve s':>10}")
+        rows = []
+        for label, sol in runs:
+            size = sol.meta.get("nodes") or sol.meta.get("samples") if not label.startswith("S-SPH") else \
+                sol.coeffs.shape[-1]
+            em, es = rel(sol.mean, ref.mean), rel(sol.std, ref.std)
+            rows.append((label, em, es, sol.timings["solve_s"]))
+            print(f"{label:<30}{size:>10}{em:11.2e}{es:11.2e}{sol.timings['solve_s']:10.2f}")
+        print(f"Monte Carlo: {per_sample:.3f} s per sample (from {args.mc_samples} samples); 5,000 samples "
+              f"extrapolated: {5000 * per_sample:.0f} s")
+        ssph = [r for r in rows if r[0].startswith("S-SPH")]
+        for label, em, es, ts in rows:
+            if label.startswith("S-SPH"):
+                continue
+            ok = [r for r in ssph if r[1] <= em and r[2] <= es]
+            if ok:
+                best = min(ok, key=lambda r: r[3])
+                print(f"  {label}: matched by {best[0]} ({best[3]:.2f} s): {ts / best[3]:.1f}x")
+            else:
+                print(f"  {label}: no S-SPH run of the list is as accurate in both")
+        best = min(ssph, key=lambda r: r[3])
+        print(f"  Monte Carlo 5,000 (extrapolated) against the fastest S-SPH run ({best[0]}, errors "
+              f"{best[1]:.1e} / {best[2]:.1e}): {5000 * per_sample / best[3]:.0f}x")
+
+
+if __name__ == "__main__":
+    main()
