@@ -482,11 +482,14 @@ def cmd_plot(args) -> int:
     out = Path(args.out) if args.out else Path(args.run_dir) / "plots"
     _prepare_out(args, out, "--out" if args.out else "--out (default RUN_DIR/plots)")
     written = []
+    if args.reference and (args.sobol or points):
+        raise SSPHError("--reference draws a second run beside the mean and std plots, not with --sobol or --pdf")
+    t_index = -1 if not args.times else int(np.argmin(np.abs(sol.t - args.times[-1])))
     if args.sobol:
-        t_index = -1 if not args.times else int(np.argmin(np.abs(sol.t - args.times[-1])))
         written += plot_sobol(sol, out, t_index=t_index, fields=args.field)
     for point in points:
-        written.append(plot_pdf(sol, point, out, field=(args.field or [None])[0], mc=mc))
+        for name in (args.field or [None]):
+            written.append(plot_pdf(sol, point, out, field=name, mc=mc, t_index=t_index))
     if not args.sobol and not points:
         written = plot_solution(sol, out, times=args.times, fields=args.field, reference=ref)
     for path in written:

@@ -56,27 +56,32 @@ def _time_index(sol, time) -> int:
     return int(np.argmin(np.abs(np.asarray(sol.t) - time)))
 
 
+def _number(value: float):
+    """``value``, or None where it is NaN (JSON has no NaN)."""
+    return None if value != value else value
+
+
 def sobol_table(sol, k: int, group_fields: bool = True) -> list[dict]:
-    """Rows ``{input, field, first, total}`` of the spatial summary at snapshot ``k``."""
+    """Rows ``{input, field, first, total}`` of the spatial summary at snapshot ``k`` (None: no variance)."""
     first = sol.sobol_summary("first", group_fields)
     total = sol.sobol_summary("total", group_fields)
-    return [{"input": name, "field": f, "first": float(first[name][k, fi]), "total": float(total[name][k, fi])}
+    return [{"input": name, "field": f, "first": _number(float(first[name][k, fi])),
+             "total": _number(float(total[name][k, fi]))}
             for fi, f in enumerate(sol.fields) for name in first]
 
 
-def point_rows(sol, points, k: int, q, exceeds, samples: int, seed: int) -> list[dict]:
-    """Rows of quantiles, mean, std and exceedance at each point (nearest particle)."""
-    from ..output.chaos import nearest_particle
-    quant = sol.quantiles(q, samples=samples, seed=seed, t_index=k)
-    probs = [sol.prob_exceeds(v, samples=samples, seed=seed, t_index=k) for v in exceeds]
+def point_rows(sol, particles, points, k: int, q, exceeds, samples: int, seed: int) -> list[dict]:
+    """Rows of quantiles, mean, std and exceedance at each point's nearest particle (one draw for all)."""
+    from ..output.chaos import values_at
+    values = values_at(sol, particles, samples=samples, seed=seed, t_index=k)     # (S, points, F)
+    quant = np.quantile(values, q, axis=0)
     rows = []
-    for point in points:
-        j = nearest_particle(sol, point)
+    for c, (point, j) in enumerate(zip(points, particles)):
         for fi, f in enumerate(sol.fields):
-            rows.append({"point": point, "particle": j, "x": np.asarray(sol.x[j]).tolist(), "field": f,
+            rows.append({"point": point, "particle": int(j), "x": np.asarray(sol.x[j]).tolist(), "field": f,
                          "mean": float(sol.mean[k, j, fi]), "std": float(sol.std[k, j, fi]),
-                         "quantiles": {f"{p:g}": float(quant[i, j, fi]) for i, p in enumerate(q)},
-                         "exceeds": {f"{v:g}": float(pr[j, fi]) for v, pr in zip(exceeds, probs)}})
+                         "quantiles": {f"{p:g}": float(quant[i, c, fi]) for i, p in enumerate(q)},
+                         "exceeds": {f"{v:g}": float(np.mean(values[:, c, fi] > v)) for v in exceeds}})
     return rows
 
 
@@ -87,18 +92,29 @@ def main(args, load_run) -> int:
     q = args.q or [0.05, 0.5, 0.95]
     if any(not 0 <= p <= 1 for p in q):
         raise SSPHError(f"--q {' '.join(map(str, q))}: probabilities must be in [0, 1]")
+    from ..output.chaos import check_threshold, nearest_particle
     points = [parse_point(p) for p in (args.at or [])]
-    exceeds = args.exceeds or []
+    particles = [nearest_particle(sol, p) for p in points]         # a bad point is an error, before any work
+    exceeds = [check_threshold(v) for v in (args.exceeds or [])]
     method = sol.meta.get("method", "?")
     scene = sol.meta.get("scene", {}).get("name", "?")
     report: dict = {"scene": scene, "method": method, "t": float(sol.t[k]), "notes": []}
+    if sol.partial:
+        report["notes"].append(f"a partial run: {sol.meta['partial'].get('reason', 'interrupted')}")
     try:
         report["sobol"] = sobol_table(sol, k, group_fields=not args.germs)
+        unused = sol.meta.get("problem", {}).get("unused_inputs", [])
+        if unused:
+            report["notes"].append(f"the run does not depend on {', '.join(unused)} (their indices are 0)")
+        if not report["sobol"]:
+            report["notes"].append("the run has no random inputs: it is deterministic (no Sobol indices)")
+        elif all(r["first"] is None for r in report["sobol"]):
+            report["notes"].append(f"no variance at t = {sol.t[k]:g}: the Sobol indices are undefined")
     except SSPHError as exc:
         report["notes"].append(f"Sobol indices: {exc}")
     if points:
         try:
-            report["points"] = point_rows(sol, points, k, q, exceeds, args.samples, args.seed)
+            report["points"] = point_rows(sol, particles, points, k, q, exceeds, args.samples, args.seed)
             report["quantile_source"] = (f"{sol.samples.shape[0]} kept Monte Carlo samples"
                                          if sol.coeffs is None else
                                          f"{args.samples} surrogate samples, seed {args.seed}")
@@ -108,7 +124,7 @@ def main(args, load_run) -> int:
         hint = "" if points else "; give --at POINT for quantiles at a point"
         raise SSPHError("; ".join(report["notes"]) + hint)
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(report, indent=2, allow_nan=False))
     else:
         _print(sol, report, q, exceeds)
     return 0
@@ -117,17 +133,21 @@ def main(args, load_run) -> int:
 def _print(sol, report, q, exceeds) -> None:
     """The human-readable report."""
     head = f"{report['scene']} ({report['method']}), t = {report['t']:g}"
-    if "sobol" in report:
+    if report.get("sobol"):
         n = sol.mean.shape[1]
         print(f"{head}: Sobol indices, variance-weighted over the {n} particles")
         width = max([len("input")] + [len(r["input"]) for r in report["sobol"]])
         fw = max([len("field")] + [len(f) for f in sol.fields])
         print(f"  {'input':<{width}}  {'field':<{fw}}  {'first':>7}  {'total':>7}")
+        def cell(v):
+            return f"{'—':>7}" if v is None else f"{v:7.4f}"
         for r in report["sobol"]:
-            print(f"  {r['input']:<{width}}  {r['field']:<{fw}}  {r['first']:7.4f}  {r['total']:7.4f}")
+            print(f"  {r['input']:<{width}}  {r['field']:<{fw}}  {cell(r['first'])}  {cell(r['total'])}")
         for f in sol.fields:
-            s = sum(r["first"] for r in report["sobol"] if r["field"] == f)
-            print(f"  sum of first-order indices ({f}): {s:.4f} (1 − sum = the share of interactions)")
+            firsts = [r["first"] for r in report["sobol"] if r["field"] == f]
+            if firsts and None not in firsts:
+                print(f"  sum of first-order indices ({f}): {sum(firsts):.4f} (1 − sum = the share of "
+                      f"interactions)")
     for note in report["notes"]:
         print(f"{head}: {note}")
     if "points" in report:

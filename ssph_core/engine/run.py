@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SceneError, SSPHError, StabilityError
+from . import filters
 from .integrate import Progress, integrate, strang_split, time_grid
 from .problem import Problem
 from .rhs import build_rhs, splits
@@ -203,6 +204,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     else:
         state.stepping = info
         rhs, step, k_march = build_rhs(problem, algebra), problem.integrator, k
+    step = _with_filter(problem, algebra, step, dt / k_march)
     start, current, stored = 0, u0, None
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
@@ -221,6 +223,16 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     finally:
         bar.close()
     return states, snaps * dt, dt, time.perf_counter() - t0
+
+
+def _with_filter(problem: Problem, algebra, step, dt: float):
+    """The step followed by the scene's coefficient filter (:mod:`.filters`) in the Galerkin algebra."""
+    cfg = problem.scene.data["stochastic"]["filter"]
+    basis = getattr(algebra, "basis", None)
+    if basis is None:
+        return step
+    sigma = filters.factors(cfg["kind"], cfg["strength"], cfg["order"], basis.indices, dt)
+    return step if sigma is None else filters.filtered(step, sigma)
 
 
 def check_finite(problem: Problem, algebra, u0: np.ndarray) -> None:

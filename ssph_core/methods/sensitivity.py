@@ -16,7 +16,9 @@ standard error of a ratio of means, ``sd(a − R b) / (√n · mean b)``.  The
 spatial summary sums numerator and denominator over the particles before
 the ratio (variance-weighted, as
 :func:`~ssph_core.stochastic.sensitivity.spatial_summary`).  The cost is
-``n (2 + number of groups)`` deterministic runs.
+``n (2 + number of groups)`` deterministic runs, all with one time
+discretisation (an automatic step or substep count is decided over every
+row of every matrix).
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from ..engine.problem import Problem
 from ..engine.resources import check_memory
 from ..scene.loading import as_scene
 from ..stochastic.sensitivity import germ_groups
-from .solvers import check_count, final_states
+from .solvers import check_count, final_states, sample_run_state
 
 
 @dataclass
@@ -112,7 +114,9 @@ def pick_freeze(scene, samples: int = 1000, seed: int = 0, batch: int = 1000, gr
     problem = Problem(scene)
     n, f, p = problem.particles.n, len(problem.fields), len(problem.germs)
     groups = germ_groups([g.name for g in problem.germs], problem.field_names, group_fields)
-    check_memory(8 * n * f * samples * 5 + 8 * 3 * samples * p,
+    n_snap = scene.data["time"]["snapshots"]
+    check_memory(8 * n * f * samples * 5 + 8 * (3 + len(groups)) * samples * p
+                 + 8 * n * f * min(batch, samples) * (n_snap + 8),
                  f"pick-freeze Sobol estimates of {scene.name!r} with {samples} samples",
                  "the number of samples or particles.n")
     rng = np.random.default_rng(seed)
@@ -121,18 +125,22 @@ def pick_freeze(scene, samples: int = 1000, seed: int = 0, batch: int = 1000, gr
     for d, g in enumerate(problem.germs):
         xi[:, :, d] = np.asarray(g.dist.inv(u[:, :, d].ravel())).reshape(2, samples)
     a_mat, b_mat = xi
-    y_a, info = final_states(problem, a_mat, batch, progress, f"{scene.name} pick-freeze A")
-    y_b, _ = final_states(problem, b_mat, batch, progress, f"{scene.name} pick-freeze B")
+    mixed = {}
+    for name, cols in groups.items():
+        mixed[name] = a_mat.copy()
+        mixed[name][:, list(cols)] = b_mat[:, list(cols)]
+    # one time discretisation for every matrix (an automatic dt or substep count decided over all rows)
+    run = sample_run_state(problem, np.concatenate([a_mat, b_mat, *mixed.values()]))
+    y_a, info = final_states(problem, a_mat, batch, progress, f"{scene.name} pick-freeze A", run=run)
+    y_b, _ = final_states(problem, b_mat, batch, progress, f"{scene.name} pick-freeze B", run=run)
     f0 = 0.5 * (y_a.mean(axis=0) + y_b.mean(axis=0))
     var_terms = 0.5 * ((y_a - f0) ** 2 + (y_b - f0) ** 2)                 # (n, N, F)
     out = {k: {} for k in ("first", "total", "first_se", "total_se")}
     summary = {"first": {}, "total": {}}
     summary_se = {"first": {}, "total": {}}
     runs = 2 * samples
-    for name, cols in groups.items():
-        mixed = a_mat.copy()
-        mixed[:, list(cols)] = b_mat[:, list(cols)]
-        y_g, _ = final_states(problem, mixed, batch, progress, f"{scene.name} pick-freeze {name}")
+    for name in groups:
+        y_g, _ = final_states(problem, mixed[name], batch, progress, f"{scene.name} pick-freeze {name}", run=run)
         runs += samples
         terms = {"first": (y_b - f0) * (y_g - y_a), "total": 0.5 * (y_a - y_g) ** 2}
         for kind, a in terms.items():

@@ -313,7 +313,8 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     t_setup = time.perf_counter()
     meta = _meta(problem, run, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
-    state = {"sums": None, "held": [], "solve_s": 0.0, "compile_s": 0.0, "kept": []}
+    state = {"sums": None, "held": [], "solve_s": 0.0, "compile_s": 0.0,
+             "kept": np.empty((samples, n, f)) if keep_samples else None}
     if keep_samples:
         meta["samples_t_index"] = n_snap - 1
 
@@ -323,15 +324,15 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         timings = {"setup_s": t_setup - t_start, "compile_s": state["compile_s"], "solve_s": state["solve_s"],
                    "total_s": time.perf_counter() - t_start}
         extra = {"partial": partial, "samples_completed": done} if partial else {}
-        kept = np.concatenate(state["kept"], axis=0)[:done] if keep_samples and state["kept"] else None
+        kept = state["kept"][:done] if keep_samples else None
         return Solution(problem.particles.x, snaps * dt, *stats[:2], problem.fields, mean_se=stats[2],
                         std_se=stats[3], samples=kept, timings=timings,
                         meta=dict(meta, problem=problem.describe(), time_stepping=run.stepping or {"substeps": 1},
                                   **extra))
 
-    def keep(arr):
-        if keep_samples:
-            state["kept"].append(np.moveaxis(arr[-1], -1, 0))       # (S_b, N, F) at the last snapshot
+    def keep(start, arr):
+        if keep_samples:                                           # (S_b, N, F) at the last snapshot, copied
+            state["kept"][start:start + arr.shape[-1]] = np.moveaxis(arr[-1], -1, 0)
 
     def timed(seconds):
         state["solve_s"] += seconds[0]          # (solve, kernel warm-up) seconds of the batch
@@ -363,7 +364,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
         while state["sums"] is None:        # here, until the first CHUNK samples have fixed the shift
             arr, seconds = _sample_batch(problem, run, xi[starts[i]:starts[i] + batch], progress, label(starts[i]))
             timed(seconds)
-            keep(arr)
+            keep(starts[i], arr)
             state["held"].append((starts[i], arr))
             i += 1
             if starts[i - 1] + arr.shape[-1] >= min(samples, CHUNK):
@@ -373,17 +374,17 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
             for start in starts[i:]:
                 arr, seconds = _sample_batch(problem, run, xi[start:start + batch], progress, label(start))
                 timed(seconds)
-                keep(arr)
+                keep(start, arr)
                 state["sums"].add(_batch_pieces(arr, start, shift))
         else:
             futures = [executor.submit(_remote_batch, scene.data, scene.source, xi[start:start + batch], start,
                                        shift, run.resolved_dt, run.fixed_substeps, keep_samples)
                        for start in starts[i:]]
-            for fut in futures:
+            for start, fut in zip(starts[i:], futures):
                 pieces, seconds, last = fut.result()
                 timed(seconds)
                 if keep_samples:
-                    state["kept"].append(last)
+                    state["kept"][start:start + last.shape[0]] = last
                 state["sums"].add(pieces)
     except Interrupted as exc:
         raise interrupted(exc)
@@ -392,8 +393,34 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     return finish()
 
 
+def sample_run_state(problem: Problem, xi: np.ndarray) -> RunState:
+    """The time discretisation Monte Carlo would choose for the samples ``xi`` (see :func:`final_states`).
+
+    ``time.dt = "auto"`` from the first :data:`DECISION_SAMPLES` samples, the
+    substeps over all of them; pass it to several :func:`final_states` calls
+    so that they all march with the same steps.
+
+    Parameters
+    ----------
+    problem : Problem
+    xi : numpy.ndarray
+        (S, p) germ values: every sample the runs will take.
+
+    Returns
+    -------
+    RunState
+    """
+    run = RunState()
+    if problem.scene.data["time"]["dt"] == "auto":
+        first = SampleAlgebra(problem, xi[:DECISION_SAMPLES])
+        resolve_dt(problem, first, np.stack([first.initial(f) for f in problem.fields]), run)
+    _, dt, _ = grid(problem, run)
+    run.fixed_substeps = _sample_substeps(problem, xi, diffusion_step(problem, dt))
+    return run
+
+
 def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: bool = False,
-                 label: str = "samples", last_only: bool = True) -> tuple[np.ndarray, dict]:
+                 label: str = "samples", last_only: bool = True, run: RunState | None = None) -> tuple[np.ndarray, dict]:
     """The deterministic solution at given germ values, at t_end: (S, N, F), through the pointwise engine.
 
     With ``last_only=False`` every snapshot: (n_t, N, F, S).
@@ -417,6 +444,8 @@ def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: 
         The progress bar's label.
     last_only : bool
         Keep only the last snapshot (default), else all of them.
+    run : RunState, optional
+        The time discretisation from :func:`sample_run_state` (default: decided for ``xi``).
 
     Returns
     -------
@@ -426,13 +455,8 @@ def final_states(problem: Problem, xi: np.ndarray, batch: int = 1000, progress: 
         ``dt``, ``time_stepping``, ``solve_s``, ``compile_s`` and the snapshot times ``times``.
     """
     batch = check_count("final_states", "batch", batch, 1, "the samples marched together as one state")
-    run = RunState()
-    if problem.scene.data["time"]["dt"] == "auto":
-        first = SampleAlgebra(problem, xi[:DECISION_SAMPLES])
-        resolve_dt(problem, first, np.stack([first.initial(f) for f in problem.fields]), run)
-    _, dt, _ = grid(problem, run)
-    run.fixed_substeps = _sample_substeps(problem, xi, diffusion_step(problem, dt))
-    _, _, snaps = grid(problem, run)
+    run = sample_run_state(problem, xi) if run is None else run
+    _, dt, snaps = grid(problem, run)
     n, f, m = problem.particles.n, len(problem.fields), xi.shape[0]
     out = np.empty((m, n, f)) if last_only else np.empty((len(snaps), n, f, m))
     solve_s = compile_s = 0.0

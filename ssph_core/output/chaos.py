@@ -168,8 +168,14 @@ def germ_values(sol, inputs: Mapping[str, Sequence[float]], basis: PolynomialBas
     unused = set(sol.meta.get("problem", {}).get("unused_inputs", []))
     columns: dict[str, np.ndarray] = {}
     for key, values in inputs.items():
-        arr = np.asarray(values, dtype=float)
+        try:
+            arr = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            raise SSPHError(f"inputs[{key!r}]: expected numbers, got {type(values).__name__}") from None
         if key in names:
+            if arr.ndim > 1:
+                raise SSPHError(f"inputs[{key!r}]: expected a number or a 1-D sequence of S values, got an "
+                                f"array of shape {arr.shape}")
             columns[key] = arr.reshape(-1)
         elif key in sto.get("fields", {}) and key not in unused:
             field_germs = [n for n in names if n.split("[")[0] == key]
@@ -196,14 +202,19 @@ def germ_values(sol, inputs: Mapping[str, Sequence[float]], basis: PolynomialBas
         if germ.from_value is None:
             raise SSPHError(f"inputs[{germ.name!r}]: the basis {sto.get('basis')!r} gives this germ no map "
                             f"from input values (Germ.from_value); give it one to use the surrogate")
-        xi[:, d] = germ.from_value(values)
+        with np.errstate(all="ignore"):
+            xi[:, d] = germ.from_value(values)
         bad = ~np.isfinite(xi[:, d])
-        lo, hi = (float(b) for b in np.ravel(germ.dist.lower)[:1].tolist() + np.ravel(germ.dist.upper)[:1].tolist())
-        bad |= (xi[:, d] < lo - 1e-12 * max(1.0, abs(lo))) | (xi[:, d] > hi + 1e-12 * max(1.0, abs(hi)))
+        # outside the law's support: Hermite germs (normal and lognormal inputs) have none to leave;
+        # other germs are held to chaospy's bounds (numerical truncations for unbounded laws other
+        # than these, e.g. a gamma's upper bound)
+        if not germ.family.startswith("Hermite"):
+            lo, hi = (float(b) for b in np.ravel(germ.dist.lower)[:1].tolist() + np.ravel(germ.dist.upper)[:1].tolist())
+            bad |= (xi[:, d] < lo - 1e-12 * max(1.0, abs(lo))) | (xi[:, d] > hi + 1e-12 * max(1.0, abs(hi)))
         if bad.any():
             v = values[np.argmax(bad)]
             raise SSPHError(f"inputs[{germ.name!r}] = {v:g}: outside the support of the input's law "
-                            f"({germ.family} germ in [{lo:g}, {hi:g}]); the expansion is not defined there")
+                            f"({germ.family} germ); the expansion is not defined there")
     return xi
 
 
@@ -303,11 +314,41 @@ def prob_exceeds(sol, threshold: float, samples: int = DEFAULT_SAMPLES, seed: in
 
     See :meth:`~.solution.Solution.prob_exceeds`.
     """
-    threshold = float(threshold)
-    if not np.isfinite(threshold):
-        raise SSPHError(f"threshold = {threshold}: expected a finite number")
+    threshold = check_threshold(threshold)
     return _reduce(sol, lambda v: np.mean(v > threshold, axis=0), samples, seed, t_index,
                    "exceedance probabilities")
+
+
+def check_threshold(threshold) -> float:
+    """``threshold`` as a float, or an SSPHError when it is not one finite number."""
+    if isinstance(threshold, bool) or np.ndim(threshold) != 0:
+        raise SSPHError(f"threshold = {threshold!r}: expected one finite number")
+    try:
+        value = float(threshold)
+    except (TypeError, ValueError):
+        raise SSPHError(f"threshold = {threshold!r}: expected one finite number") from None
+    if not np.isfinite(value):
+        raise SSPHError(f"threshold = {threshold}: expected a finite number")
+    return value
+
+
+def values_at(sol, particles: Sequence[int], samples: int = DEFAULT_SAMPLES, seed: int = 0,
+              t_index: int = -1) -> np.ndarray:
+    """Samples of the solution at a few particles: (S, len(particles), F), surrogate or kept Monte Carlo.
+
+    The same draws as :func:`quantiles` and :func:`prob_exceeds` make at those particles, without
+    evaluating the others.
+    """
+    return _reduce(subset(sol, particles), lambda v: v, samples, seed, t_index, "samples at points")
+
+
+def subset(sol, particles: Sequence[int]):
+    """A copy of ``sol`` that holds only the given particles (the same snapshots, fields and metadata)."""
+    from dataclasses import replace
+    cut = np.asarray(particles, dtype=np.int64)
+    pick = (lambda a, axis: None if a is None else np.take(a, cut, axis=axis))
+    return replace(sol, x=sol.x[cut], mean=pick(sol.mean, 1), std=pick(sol.std, 1), coeffs=pick(sol.coeffs, 1),
+                   mean_se=pick(sol.mean_se, 1), std_se=pick(sol.std_se, 1), samples=pick(sol.samples, 1))
 
 
 def nearest_particle(sol, point: Mapping[str, float] | Sequence[float]) -> int:
@@ -343,7 +384,9 @@ def density(sol, point, field: str | None = None, samples: int = DEFAULT_SAMPLES
     fi = 0 if field is None else sol.field_index(field) if field in sol.fields else None
     if fi is None:
         raise SSPHError(f"field {field!r}: the solution's fields are {', '.join(sol.fields)}")
-    values = _reduce(_one_particle(sol, j), lambda v: v, samples, seed, t_index, "the density")[:, 0, fi]
+    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or grid < 2:
+        raise SSPHError(f"grid = {grid!r}: expected an integer ≥ 2 (points the density is evaluated at)")
+    values = values_at(sol, [j], samples, seed, t_index)[:, 0, fi]
     spread = float(np.std(values))
     if not spread > 1e-14 * max(1.0, float(np.max(np.abs(values)))):
         raise SSPHError(f"the law of {sol.fields[fi]} at x = {np.asarray(sol.x[j]).tolist()} is a point mass "
@@ -354,13 +397,3 @@ def density(sol, point, field: str | None = None, samples: int = DEFAULT_SAMPLES
     u = np.linspace(lo - pad, hi + pad, int(grid))
     return {"values": u, "density": kde(u), "samples": values, "particle": j,
             "x": np.asarray(sol.x[j], float).ravel(), "field": sol.fields[fi], "t": float(sol.t[t_index])}
-
-
-def _one_particle(sol, j: int):
-    """A view of ``sol`` holding particle ``j`` only (for the density's samples)."""
-    from dataclasses import replace
-    cut = slice(j, j + 1)
-    return replace(sol, x=sol.x[cut], mean=sol.mean[:, cut], std=sol.std[:, cut],
-                   coeffs=None if sol.coeffs is None else sol.coeffs[:, cut],
-                   mean_se=None, std_se=None,
-                   samples=None if getattr(sol, "samples", None) is None else sol.samples[:, cut])

@@ -76,7 +76,7 @@ def to_xarray(sol):
     if sol.coeffs is not None:
         data["coeffs"] = (("time", "particle", "field", "term"), sol.coeffs)
         germs = [str(g["name"]) for g in sol.meta.get("problem", {}).get("germs", [])]
-        if sol.meta.get("multi_indices") is not None:
+        if sol.meta.get("multi_indices") is not None and germs:    # no germs: no zero-length dimension
             idx = np.asarray(sol.meta["multi_indices"], dtype=np.int32).reshape(sol.coeffs.shape[-1], len(germs))
             coords["germ"] = ("germ", germs)
             coords["multi_index"] = (("term", "germ"), idx)

@@ -138,8 +138,15 @@ def plot_pdf(sol, point, out_dir, field: str | None = None, mc=None,
     est = sol.pdf(point, field=field, samples=samples, seed=seed, t_index=t_index)
     hist = None
     if mc is not None:
+        if mc.meta.get("method") != "monte-carlo":
+            raise SSPHError(f"--mc: that run is {mc.meta.get('method', 'not a Monte Carlo run')!r}, not a Monte "
+                            f"Carlo run; give one made by `ssph mc --keep-samples`")
         if mc.samples is None:
             raise SSPHError("--mc: that Monte Carlo run kept no samples; run it with `ssph mc --keep-samples`")
+        kept = int(mc.meta.get("samples_t_index", len(mc.t) - 1))
+        if not np.isclose(float(mc.t[kept]), est["t"], rtol=1e-9, atol=1e-12):
+            raise SSPHError(f"--mc: its samples are at t = {float(mc.t[kept]):g}, the density at t = {est['t']:g}; "
+                            f"give --times {float(mc.t[kept]):g} (or a Monte Carlo run to the same time)")
         j = nearest_particle(mc, point)
         if not np.allclose(mc.x[j], est["x"]):
             raise SSPHError(f"--mc: its particle nearest to the point is at {mc.x[j].tolist()}, the run's at "

@@ -179,6 +179,14 @@ SCHEMA: dict[str, Any] = {
             "start": Key("int", 1, _at_least(1), "total degree of the first pass"),
             "passes": Key("int", 4, _at_least(1), "most enrichment passes after the first"),
         },
+        "filter": {
+            "kind": Key("str", "none", lambda v: None if v in ("none", "exponential", "l2") else
+                        "allowed: none, exponential, l2",
+                        "S-SPH: damp the high-degree coefficients after every step (filtered stochastic Galerkin)"),
+            "strength": Key("float", 0.0, lambda v: None if v >= 0 and math.isfinite(v) else
+                            "must be a finite number ≥ 0", "λ, per unit time"),
+            "order": Key("int", 4, _at_least(1), "s of the exponential filter exp(−λ Δt (|α|/q)^(2s))"),
+        },
         "max_degree": FREE,
         "inputs": FREE,
         "fields": FREE,

@@ -91,3 +91,39 @@ def test_kept_samples_match_the_saved_statistics(runs):
     mc = Solution.load(runs / "mc")
     assert mc.samples.shape == (400, 64, 1)
     np.testing.assert_allclose(mc.samples.mean(axis=0), mc.mean[-1], atol=1e-13)
+
+
+def test_user_errors_in_stats_are_errors(runs, tmp_path, capsys):
+    assert main(["stats", str(runs / "ssph"), "--at", "x=0.25", "--exceeds", "nan"]) == 2
+    assert "threshold" in capsys.readouterr().err
+    assert main(["run", "burgers2d-random-viscosity", "--quiet", "--out", str(tmp_path / "b"), "--set",
+                 "particles.n=[8,8]", "--set", "stochastic.order=1", "--set", "time.t_end=0.02"]) == 0
+    assert main(["stats", str(tmp_path / "b"), "--at", "x=0.25"]) == 2
+    assert "give the coordinates x, y" in capsys.readouterr().err
+
+
+def test_deterministic_and_unused_inputs_are_said(tmp_path, capsys):
+    assert main(["run", "advection-random-ic", "--quiet", "--out", str(tmp_path / "d"), *SMALL, "--set",
+                 "initial.u=sin(2*pi*x)", "--set", "parameters.c=0.06"]) == 0
+    capsys.readouterr()
+    assert main(["stats", str(tmp_path / "d"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)                       # strict JSON: no NaN
+    assert report["sobol"] == [] and any("deterministic" in n for n in report["notes"])
+    assert any("does not depend on c, alpha, beta" in n for n in report["notes"])
+    assert main(["run", "advection-random-ic", "--quiet", "--out", str(tmp_path / "o"), *SMALL, "--set",
+                 "stochastic.order=0"]) == 0
+    capsys.readouterr()
+    assert main(["stats", str(tmp_path / "o"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+    assert all(r["first"] is None for r in report["sobol"]) and any("no variance" in n for n in report["notes"])
+
+
+def test_pdf_overlay_needs_samples_at_the_same_time(runs, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    assert main(["plot", str(runs / "ssph"), "--pdf", "x=0.25", "--mc", str(runs / "mc"), "--times", "0.25",
+                 "--out", str(tmp_path)]) == 2
+    assert "its samples are at t = 0.5" in capsys.readouterr().err
+    assert main(["plot", str(runs / "ssph"), "--pdf", "x=0.25", "--mc", str(runs / "ssph"),
+                 "--out", str(tmp_path)]) == 2
+    assert "not a Monte Carlo run" in capsys.readouterr().err
+    assert main(["plot", str(runs / "ssph"), "--pdf", "x=0.25", "--times", "0.25", "--out", str(tmp_path)]) == 0

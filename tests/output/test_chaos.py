@@ -196,3 +196,21 @@ def test_germ_maps_invert_each_other():
         germ = askey_germ("a", make_distribution("a", table), params)
         xi = np.asarray(germ.dist.inv(np.linspace(0.01, 0.99, 25))).ravel()
         np.testing.assert_allclose(germ.from_value(germ.to_value(xi)), xi, rtol=1e-12, atol=1e-12)
+
+
+def test_unbounded_laws_are_not_cut_at_chaospys_numerical_bounds(random_ic):
+    _, sol = random_ic
+    far = {"c": [0.06 + 0.1 * 8.5], "alpha": [0.25], "beta": [6.28]}         # 8.5 σ: beyond chaospy's ±8.22
+    assert np.all(np.isfinite(sol.surrogate(far)))
+    with pytest.raises(SSPHError, match="1-D sequence"):
+        sol.surrogate({"c": [[0.06, 0.07]], "alpha": [0.25, 0.25], "beta": [6.28, 6.28]})
+    with pytest.raises(SSPHError, match="one finite number"):
+        sol.prob_exceeds(np.array([0.1]))
+    with pytest.raises(SSPHError, match="grid"):
+        sol.pdf({"x": 0.25}, grid=0)
+
+
+def test_pick_freeze_marches_every_matrix_with_one_step(small):
+    scene = small("advection-random-ic", particles__n=[32], **{"time.dt": "auto"})
+    pf = ssph_core.pick_freeze(scene, samples=50, seed=0)
+    assert pf.meta["dt"] > 0 and all(np.all(np.isfinite(v)) for v in pf.summary["total"].values())

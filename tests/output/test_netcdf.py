@@ -91,3 +91,12 @@ def test_meshio_reads_the_vtk_export(run2d, tmp_path):
                                        rtol=1e-15, atol=0)
             np.testing.assert_allclose(mesh.point_data[f"{name}_std"].ravel()[order], sol.std[k, mine, f],
                                        rtol=1e-15, atol=0)
+
+
+def test_a_run_without_random_inputs_round_trips(tmp_path, small):
+    scene = small("advection-random-ic", **{"initial.u": "sin(2*pi*x)", "parameters.c": 0.06, "time.t_end": 0.02})
+    sol = ssph_core.solve(scene)
+    from ssph_core.output.netcdf import save_netcdf
+    with xr.open_dataset(save_netcdf(sol, tmp_path)) as ds:
+        assert "germ" not in ds.dims
+        np.testing.assert_array_equal(ds["coeffs"].values, sol.coeffs)
