@@ -266,10 +266,36 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         self.columns = basis.size
         self._apply = {}
         self.triple = None
-        if problem.needs_product():
+        self.node_algebra = None
+        if problem.scene.data["stochastic"]["products"] == "quadrature":
+            self._quadrature_products()
+        elif problem.needs_product():
             i, j, k, v = basis.triple_tensor()
             self.triple = TripleProduct(i, j, k, v, basis.size)
             problem.operators.record("triple_tensor")
+
+    def _quadrature_products(self) -> None:
+        """``stochastic.products = "quadrature"``: the right-hand side at tensor Gauss nodes, projected.
+
+        ``rhs_G(U) = Σ_q w_q rhs(u(ξ_q)) Φ(ξ_q)`` with ``u(ξ_q) = Σ_α û_α Φ_α(ξ_q)``:
+        the pointwise right-hand side (a :class:`SampleAlgebra` at the nodes) projected onto the basis.
+        Each germ gets ``⌊(m + 1) q_d / 2⌋ + 1`` points, q_d the basis' degree in it and m the most field
+        factors a term multiplies (:meth:`~.problem.Problem.product_degree`), so every polynomial
+        nonlinearity is projected exactly, with no intermediate product truncated to the basis (the
+        pairwise Galerkin products truncate ``u·u`` before multiplying it by ``Δu``).  Every node is a
+        sample of the pointwise scheme, and ``Σ_q w_q u_q · rhs_q`` is the basis' energy rate: a term that
+        dissipates for every sample (a viscosity ν(u) ≥ 0) dissipates in the projected system too.
+        """
+        from ..stochastic.basis import tensor_grid
+        m = self.problem.product_degree()
+        points = [int((m + 1) * int(d)) // 2 + 1 for d in self.basis.degree]
+        nodes, weights = tensor_grid([g.gauss(n) for g, n in zip(self.basis.germs, points)]) \
+            if self.basis.dim else (np.zeros((1, 0)), np.ones(1))
+        self.quadrature_points = points
+        self.node_algebra = SampleAlgebra(self.problem, nodes)
+        self.node_values = np.ascontiguousarray(self.basis.evaluate(nodes).T)        # (P, Q): U @ it → nodes
+        self.node_projection = np.ascontiguousarray(weights[:, None] * self.basis.evaluate(nodes))   # (Q, P)
+        self.problem.operators.record("quadrature_products")
 
     def _memo(self, key, tag, build):
         """``build()`` once per ``key``; ``tag`` recorded as built when it runs."""

@@ -276,6 +276,15 @@ class Problem:
                              f"inputs, not on both (declare a random field instead)")
         return RandomCoefficient(pname, expr, self.dims_of(names))
 
+    def product_degree(self) -> int:
+        """The most field factors any term multiplies together (1 for a linear problem).
+
+        Returns
+        -------
+        int
+        """
+        return max([sum(len(f.fields) for f in t.factors) for terms in self.terms.values() for t in terms] or [1])
+
     def needs_product(self) -> bool:
         """Whether any term multiplies two field factors (needs the triple tensor).
 

@@ -381,6 +381,20 @@ def check_triple(problem, basis, snapshots: int) -> None:
         With the estimate, the limit and the knobs.
     """
     name, size = problem.scene.name, basis.size
+    if problem.scene.data["stochastic"]["products"] == "quadrature":
+        m = problem.product_degree()
+        nodes = math.prod(int((m + 1) * int(d)) // 2 + 1 for d in basis.degree)
+        if nodes > MAX_GRID_NODES:
+            raise SSPHError(f"S-SPH of {name!r} with stochastic.products = 'quadrature': a tensor Gauss rule of "
+                            f"{nodes:.3g} nodes over {basis.dim} germs exceeds the limit of {MAX_GRID_NODES:.3g}; "
+                            f"use stochastic.products = 'galerkin', a lower order or fewer random inputs")
+        f, n = len(problem.fields), problem.particles.n
+        check_memory(state_bytes(f, n, nodes, 0, temporaries=24) + state_bytes(f, n, size, snapshots)
+                     + 16 * nodes * size,
+                     f"S-SPH of {name!r}: the right-hand side at {nodes:,} quadrature nodes (stochastic.products = "
+                     f"'quadrature')", "stochastic.order or the number of random inputs, or stochastic.products = "
+                                       "'galerkin'")
+        return
     nnz = basis.triple_nonzeros() if problem.needs_product() else 0
     if nnz:
         check_memory(TRIPLE_BYTES * nnz + state_bytes(len(problem.fields), problem.particles.n, size, snapshots),

@@ -62,6 +62,14 @@ def build_rhs(problem: Problem, algebra, part: str = "all",
     SceneError
         From a coefficient's checks (e.g. a viscosity that is not positive).
     """
+    nodes = getattr(algebra, "node_algebra", None)
+    if nodes is not None:            # stochastic.products = "quadrature": pointwise at the nodes, projected
+        inner = execute(plan_rhs(problem, nodes, part, terms), problem, nodes)
+        to_nodes, projection = algebra.node_values, algebra.node_projection
+
+        def projected(t, U):
+            return inner(t, U @ to_nodes) @ projection
+        return projected
     return execute(plan_rhs(problem, algebra, part, terms), problem, algebra)
 
 
@@ -245,6 +253,8 @@ def warm_up(problem: Problem, algebra) -> None:
     algebra : Algebra
     """
     algebra.prepare_kernels()
+    if getattr(algebra, "node_algebra", None) is not None:
+        algebra.node_algebra.prepare_kernels()
     zero = np.zeros((len(problem.fields), problem.particles.n, algebra.columns))
     for part in ("diffusion", "rest") if splits(problem) else ("all",):      # the parts engine.run builds
         build_rhs(problem, algebra, part)(0.0, zero)

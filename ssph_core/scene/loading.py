@@ -179,6 +179,11 @@ SCHEMA: dict[str, Any] = {
             "start": Key("int", 1, _at_least(1), "total degree of the first pass"),
             "passes": Key("int", 4, _at_least(1), "most enrichment passes after the first"),
         },
+        "products": Key("str", "galerkin", lambda v: None if v in ("galerkin", "quadrature") else
+                        "allowed: galerkin, quadrature",
+                        "S-SPH nonlinear terms: 'galerkin' (pairwise products through E[Φ_i Φ_j Φ_k], App. B) or "
+                        "'quadrature' (the pointwise right-hand side at tensor Gauss nodes, projected: exact for "
+                        "polynomial nonlinearities, dissipative wherever every sample is)"),
         "filter": {
             "kind": Key("str", "none", lambda v: None if v in ("none", "exponential", "l2") else
                         "allowed: none, exponential, l2",
