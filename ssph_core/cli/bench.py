@@ -8,7 +8,15 @@
   — the generic kernel and, for bases up to ``generated.MAX_SIZE``, the
   kernels generated for the tensor (:mod:`ssph_core.stochastic.generated`) — next to
 * numpy's dgemm rate on the same machine (a square matrix product), so the
-  kernel's efficiency reads as a fraction of the BLAS peak.
+  kernel's efficiency reads as a fraction of the BLAS peak, and its copy
+  bandwidth (``numpy.copyto`` of 256 MiB: bytes read + written per second);
+* one 2-D right-hand side (``burgers2d-fourier-ic``, 128², q = 3 by default)
+  against its bound: every sparse-operator and triple-product kernel call of
+  one evaluation is counted (multiply-adds, and the bytes it must move: the
+  operator or tensor, its inputs and its output, once each), and the bound
+  is ``Σ max(bytes / bandwidth, multiply-adds / dgemm rate)`` over the
+  calls, measured in the same process.  numpy's element-wise passes between
+  the kernels (sums, scalings) are not counted, so the bound is a lower one.
 """
 from __future__ import annotations
 
@@ -99,6 +107,148 @@ def product_rates(repeat: int = 3) -> list[dict]:
     return rows
 
 
+def copy_bandwidth(size_mib: int = 256, repeat: int = 3) -> float:
+    """Bytes per second ``numpy.copyto`` moves (read + write) for ``size_mib`` MiB arrays.
+
+    Parameters
+    ----------
+    size_mib : int
+        Size of each array.
+    repeat : int
+        Timings taken; the best counts.
+
+    Returns
+    -------
+    float
+    """
+    n = size_mib * 2**20 // 8
+    a, b = np.ones(n), np.empty(n)
+    return 2 * a.nbytes / _best(lambda: np.copyto(b, a), repeat, min_time=0.1)
+
+
+class KernelCounter:
+    """Counts the multiply-adds and bytes of the sparse-operator and triple-product calls made inside it.
+
+    A context manager that wraps :class:`~ssph_core.particles.spmm.SparseOperator` ``apply`` /
+    ``apply_right`` and :class:`~ssph_core.stochastic.products.TripleProduct` calls; ``calls`` lists
+    ``(kind, multiply_adds, bytes)`` per call (nested calls counted once, at the outermost).
+    """
+
+    def __init__(self):
+        self.calls: list[tuple[str, float, float]] = []
+        self._depth = 0
+        self._saved = []
+
+    def _wrap(self, cls, name, count):
+        original = getattr(cls, name)
+        counter = self
+
+        def wrapped(obj, *args, **kwargs):
+            counter._depth += 1
+            try:
+                result = original(obj, *args, **kwargs)
+            finally:
+                counter._depth -= 1
+            if counter._depth == 0:
+                counter.calls.append(count(obj, args, result))
+            return result
+        self._saved.append((cls, name, original))
+        setattr(cls, name, wrapped)
+
+    def __enter__(self):
+        from ..particles.spmm import SparseOperator
+
+        def spmm(op, args, result):
+            x = np.asarray(args[0])
+            cols = x.shape[1] if x.ndim == 2 else 1
+            return "sparse operator", op.nnz * cols, op.nnz * 12 + x.nbytes + np.asarray(result).nbytes
+
+        def spmm_right(op, args, result):
+            x, right = np.asarray(args[0]), np.asarray(args[1])
+            cols = x.shape[1] if x.ndim == 2 else 1
+            return ("sparse operator × coupling", op.nnz * cols + x.shape[0] * cols * right.shape[1],
+                    op.nnz * 12 + x.nbytes + right.nbytes + np.asarray(result).nbytes)
+
+        def triple_call(tp, args, result):
+            x = np.asarray(args[0])
+            return "triple product", tp.nnz * x.shape[0], 3 * x.nbytes
+
+        def triple_sum(tp, args, result):
+            pairs = args[0]
+            n, size = np.asarray(pairs[0][0]).shape
+            return "triple product", tp.nnz * n * len(pairs), (2 * len(pairs) + 1) * 8 * n * size
+
+        def triple_sums(tp, args, result):
+            xs, ys = args[0], args[1]
+            n, size = np.asarray(xs[0]).shape
+            k = sum(len(row) for row in ys)
+            return "triple product", tp.nnz * n * k, (len(xs) + k + len(ys)) * 8 * n * size
+
+        self._wrap(SparseOperator, "apply", spmm)
+        self._wrap(SparseOperator, "apply_right", spmm_right)
+        self._wrap(TripleProduct, "__call__", triple_call)
+        self._wrap(TripleProduct, "sum", triple_sum)
+        self._wrap(TripleProduct, "sums", triple_sums)
+        return self
+
+    def __exit__(self, *exc):
+        for cls, name, original in reversed(self._saved):
+            setattr(cls, name, original)
+        self._saved.clear()
+        return False
+
+
+def rhs_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3, repeat: int = 5,
+              gemm: float | None = None, bandwidth: float | None = None) -> dict:
+    """One S-SPH right-hand side of ``scene`` at n × n particles, timed, against its counted bound.
+
+    Parameters
+    ----------
+    scene : str
+        A 2-D built-in scene.
+    n : int
+        Particles per axis.
+    order : int
+        Total degree.
+    repeat : int
+        Evaluations timed; the best counts.
+    gemm, bandwidth : float, optional
+        Measured rates (default: measured here).
+
+    Returns
+    -------
+    dict
+        ``seconds`` (best evaluation), ``multiply_adds``, ``bytes``, ``bound_s``, ``calls`` (count by kind),
+        ``P``, ``particles``, and the rates used.
+    """
+    import ssph_core
+    from ..engine.algebra import GalerkinAlgebra
+    from ..engine.problem import Problem
+    from ..engine.rhs import build_rhs, splits, warm_up
+    gemm = dgemm_rate() if gemm is None else gemm
+    bandwidth = copy_bandwidth() if bandwidth is None else bandwidth
+    problem = Problem(ssph_core.load_scene(scene, {"particles.n": [n, n]}))
+    algebra = GalerkinAlgebra(problem, problem.basis(order))
+    warm_up(problem, algebra)
+    U = np.stack([algebra.initial(f) for f in problem.fields])
+    parts = [build_rhs(problem, algebra, part) for part in (("diffusion", "rest") if splits(problem) else ("all",))]
+
+    def evaluate():
+        for rhs in parts:
+            rhs(0.0, U)
+    seconds = _best(evaluate, repeat, min_time=0.05)
+    with KernelCounter() as counter:
+        evaluate()
+    fma = sum(c[1] for c in counter.calls)
+    moved = sum(c[2] for c in counter.calls)
+    bound = sum(max(b / bandwidth, f / gemm) for _, f, b in counter.calls)
+    kinds: dict[str, int] = {}
+    for kind, _, _ in counter.calls:
+        kinds[kind] = kinds.get(kind, 0) + 1
+    return {"scene": scene, "particles": n * n, "P": algebra.basis.size, "seconds": seconds, "multiply_adds": fma,
+            "bytes": moved, "bound_s": bound, "calls": kinds, "gemm": gemm, "bandwidth": bandwidth}
+
+
 def main() -> int:
     """Print the dgemm rate and every kernel's throughput (``ssph bench``).
 
@@ -108,7 +258,9 @@ def main() -> int:
         Exit code 0.
     """
     gemm = dgemm_rate()
-    print(f"numpy dgemm (1500 x 1500): {gemm / 1e9:.2f} G multiply-adds/s")
+    bandwidth = copy_bandwidth()
+    print(f"numpy dgemm (1500 x 1500): {gemm / 1e9:.2f} G multiply-adds/s; copy bandwidth (256 MiB): "
+          f"{bandwidth / 1e9:.1f} GB/s")
     for r in product_rates():
         print(f"triple product, {r['case']}: N = {r['particles']}, P = {r['P']}, nnz = {r['nnz']}:")
         for name in ("generic", "generated", "generated_square"):
@@ -118,4 +270,10 @@ def main() -> int:
                       f"multiply-adds/s ({100 * k['fma_per_s'] / gemm:.1f} % of dgemm)")
     print("(multiply-adds: tensor non-zeros x particles per call; the square kernel, x * x, does about half "
           "of them and is counted at the full number)")
+    r = rhs_bound(gemm=gemm, bandwidth=bandwidth)
+    calls = ", ".join(f"{v} {k}" for k, v in r["calls"].items())
+    print(f"one right-hand side, {r['scene']}, {r['particles']} particles, P = {r['P']}: {r['seconds'] * 1e3:.1f} ms; "
+          f"counted kernels ({calls}): {r['multiply_adds'] / 1e6:.0f} M multiply-adds, {r['bytes'] / 1e6:.0f} MB "
+          f"moved; bound {r['bound_s'] * 1e3:.1f} ms (each call at the slower of the two rates): "
+          f"{r['seconds'] / r['bound_s']:.1f}x the bound")
     return 0

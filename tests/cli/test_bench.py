@@ -1,0 +1,36 @@
+"""``ssph bench``'s accounting: counted multiply-adds and bytes of a right-hand side, and its bound."""
+import numpy as np
+import pytest
+
+from ssph_core.cli import bench
+from ssph_core.particles.spmm import SparseOperator
+import scipy.sparse as sp
+
+
+def test_the_counter_counts_each_kernel_call_once_and_restores_the_methods():
+    mat = sp.random(50, 50, density=0.1, random_state=0, format="csr")
+    op = SparseOperator(mat)
+    x = np.random.default_rng(0).random((50, 7))
+    original = SparseOperator.apply
+    with bench.KernelCounter() as counter:
+        op @ x
+        op.apply(x)
+        op.apply_right(x, np.eye(7))
+    assert SparseOperator.apply is original
+    kinds = [c[0] for c in counter.calls]
+    assert kinds == ["sparse operator", "sparse operator", "sparse operator × coupling"]
+    assert counter.calls[0][1] == mat.nnz * 7
+    assert counter.calls[0][2] == mat.nnz * 12 + 2 * x.nbytes
+
+
+def test_rhs_bound_on_a_small_2d_scene():
+    r = bench.rhs_bound(n=16, order=2, repeat=2, gemm=2e10, bandwidth=2e10)
+    assert r["particles"] == 256 and r["P"] == 21
+    assert r["calls"]["triple product"] >= 1 and r["calls"]["sparse operator"] >= 2
+    assert r["multiply_adds"] > 0 and r["bytes"] > 0
+    assert r["bound_s"] == pytest.approx(max(r["bytes"], r["multiply_adds"]) / 2e10, rel=1.0)
+    assert r["seconds"] > 0
+
+
+def test_copy_bandwidth_is_a_rate():
+    assert bench.copy_bandwidth(size_mib=8, repeat=1) > 1e8
