@@ -100,7 +100,7 @@ def _sobol_maps(Figure, sol, idx, k, fi):
     """2-D: one column per input, first-order map above total, on a shared 0–1 scale."""
     names = list(idx["first"])
     cols = max(1, len(names))
-    fig = Figure(figsize=(3.4 * cols + 1, 6.6), layout="constrained")
+    fig = Figure(figsize=(max(3.4 * cols + 1, 7.5), 6.6), layout="constrained")     # room for the title
     axes = fig.subplots(2, cols, squeeze=False)
     levels = np.linspace(0.0, 1.0, 11)
     for j, name in enumerate(names):

@@ -110,7 +110,7 @@ def test_compare_against_a_monte_carlo_reference_of_the_same_discretisation(caps
     out = json.loads(capsys.readouterr().out)
     assert out["reference"].startswith("monte-carlo (90 samples, seed %d)" % REFERENCE_SEED)
     assert 0 < out["reference_band"]["std"] < out["monte_carlo"]["band_std"]     # 3x the samples: a tighter band
-    assert set(out["exact_errors"]) == {"monte_carlo", "collocation", "ssph_order_1", "ssph_order_2"}
+    assert set(out["exact_errors"]) == {"monte_carlo", "collocation", "regression", "ssph_order_1", "ssph_order_2"}
     # the errors are against the reference run, recomputed here from the same seeds
     scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [64], "stochastic.order": 2,
                                                          "time.t_end": 0.3})
