@@ -77,21 +77,10 @@ def atomic_write(path: Path, write: Callable, binary: bool = False, mode: int | 
     Path
         ``path``.
     """
-    path = Path(path)
-    mode = default_mode() if mode is None else mode
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
+    def fill(name: str) -> None:
+        with open(name, "wb" if binary else "w") as f:
             write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_by_path(path, fill, mode)
 
 
 def atomic_write_by_path(path: Path, write: Callable[[str], None], mode: int | None = None) -> Path:
