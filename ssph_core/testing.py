@@ -353,6 +353,10 @@ def check_galerkin_projection(scene, order: int = 2, seed: int = 0, rtol: float 
     phi = basis.evaluate(nodes)
     samples = U @ phi.T                                      # (F, N, Q)
     gal = GalerkinAlgebra(problem, basis)
+    if gal.node_algebra is not None:     # stochastic.products = "quadrature": every term is projected untruncated
+        for f in problem.terms:
+            low[f], high[f] = low[f] + high[f], []
+        report["pointwise"], report["truncated"] = report["pointwise"] + report["truncated"], []
     comparisons = [("pointwise", low, SampleAlgebra(problem, nodes))]
     if any(high.values()):
         comparisons.append(("truncated", high, _TruncatedSamples(problem, basis, nodes, weights)))

@@ -12,7 +12,8 @@
   bandwidth (``numpy.copyto`` of 256 MiB: bytes read + written per second);
 * one 2-D right-hand side (``burgers2d-fourier-ic``, 128², q = 3 by default)
   against its bound: every sparse-operator and triple-product kernel call of
-  one evaluation is counted (multiply-adds, and the bytes it must move: the
+  one evaluation is counted (the couplings of random coefficients and KL
+  fields are not: for a scene with them the bound is lower still) (multiply-adds, and the bytes it must move: the
   operator or tensor, its inputs and its output, once each), and the bound
   is ``Σ max(bytes / bandwidth, multiply-adds / dgemm rate)`` over the
   calls, measured in the same process.  numpy's element-wise passes between

@@ -279,9 +279,10 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
 
         ``rhs_G(U) = Σ_q w_q rhs(u(ξ_q)) Φ(ξ_q)`` with ``u(ξ_q) = Σ_α û_α Φ_α(ξ_q)``:
         the pointwise right-hand side (a :class:`SampleAlgebra` at the nodes) projected onto the basis.
-        Each germ gets ``⌊(m + 1) q_d / 2⌋ + 1`` points, q_d the basis' degree in it and m the most field
-        factors a term multiplies (:meth:`~.problem.Problem.product_degree`), so every polynomial
-        nonlinearity is projected exactly, with no intermediate product truncated to the basis (the
+        Each germ gets ``⌊(m + 1) q_d / 2⌋ + 1`` points, q_d the basis' degree in it and m a term's largest
+        degree in the fields and random coefficients (:meth:`~.problem.Problem.product_degree`), so every
+        polynomial nonlinearity with coefficients linear in the germs (normal inputs, KL fields) is
+        projected exactly, with no intermediate product truncated to the basis (the
         pairwise Galerkin products truncate ``u·u`` before multiplying it by ``Δu``).  Every node is a
         sample of the pointwise scheme, and ``Σ_q w_q u_q · rhs_q`` is the basis' energy rate: a term that
         dissipates for every sample (a viscosity ν(u) ≥ 0) dissipates in the projected system too.

@@ -277,13 +277,18 @@ class Problem:
         return RandomCoefficient(pname, expr, self.dims_of(names))
 
     def product_degree(self) -> int:
-        """The most field factors any term multiplies together (1 for a linear problem).
+        """The largest degree of a term in the fields and random coefficients (1 for u_t = D u).
+
+        Each field factor counts 1 and each random coefficient 1 (exact for a coefficient linear in
+        its germs: a normal input, a KL field); the quadrature products need it.
 
         Returns
         -------
         int
         """
-        return max([sum(len(f.fields) for f in t.factors) for terms in self.terms.values() for t in terms] or [1])
+        return max([sum(len(f.fields) for f in t.factors)
+                    + sum(1 for p in t.params if self.coefficients[p].random)
+                    for terms in self.terms.values() for t in terms] or [1])
 
     def needs_product(self) -> bool:
         """Whether any term multiplies two field factors (needs the triple tensor).

@@ -22,7 +22,7 @@ from ..engine.resources import check_collocation, check_galerkin, check_memory, 
 from ..engine.rhs import warm_up
 from ..engine.run import RunState, diffusion_step, grid, march, resolve_dt, substeps_for
 from ..engine.runtime import keep_large_allocations
-from ..errors import Interrupted, SSPHError
+from ..errors import Interrupted, SSPHError, StabilityError
 from ..output.solution import Solution
 from ..scene.loading import as_scene
 from ..stochastic import index_sets
@@ -110,29 +110,40 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     cfg = scene.data["stochastic"]["adaptive"]
     caps = [min(c, q) for c in problem.caps]
     indices = multi_indices(len(problem.germs), min(cfg["start"], q), caps)
-    history = []
-    for n_pass in range(cfg["passes"] + 1):
-        sol = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, None,
-                            checkpoint_every, checkpoint_steps, False)
+    history, sol = [], None
+    for n_pass in range(cfg["passes"] + 1):          # the first pass, then at most `passes` enrichments
+        try:
+            run = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, None,
+                                checkpoint_every, checkpoint_steps, False)
+        except StabilityError as exc:
+            if sol is None:
+                raise StabilityError(f"adaptive index set, first pass (P = {indices.shape[0]}): {exc}") from None
+            reason = (f"pass {n_pass} (P = {indices.shape[0]}) blew up ({str(exc).split(';')[0]}); the result is "
+                      f"pass {n_pass - 1}'s")
+            history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "blew_up": str(exc)})
+            break
+        sol = run
         shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
         grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+        last = n_pass == cfg["passes"]
         history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
                         "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]],
                                                            default=0.0)),
-                        "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])), "added": len(added),
-                        "germ_total_share": _germ_shares(problem, indices, sol.coeffs)})
+                        "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])),
+                        "would_add": len(added), "germ_total_share": _germ_shares(problem, indices, sol.coeffs)})
         if not added:
             reason = (f"converged: every term holding ≥ {cfg['tolerance']:g} of the variance has its forward "
                       f"neighbours in the set (or at total degree {q} / the caps)")
             break
+        if last:
+            reason = (f"stopped after {cfg['passes']} enrichment passes (stochastic.adaptive.passes) with "
+                      f"{len(added)} terms still worth adding")
+            break
         indices = grown
-    else:
-        reason = f"stopped after {cfg['passes']} enrichment passes (stochastic.adaptive.passes); the final set is run"
-        sol = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, checkpoint_dir,
-                            checkpoint_every, checkpoint_steps, resume)
     sol.meta["index_set"] = {"kind": "adaptive", "tolerance": cfg["tolerance"], "max_order": q,
-                             "passes": history, "why": reason, "basis_size": int(sol.coeffs.shape[-1])}
-    sol.timings["adaptive_passes_s"] = float(sum(h["solve_s"] for h in history))
+                             "passes": history, "why": reason, "basis_size": int(sol.coeffs.shape[-1]),
+                             "checkpoints": "none: each pass runs from t = 0 (--resume restarts the passes)"}
+    sol.timings["adaptive_passes_s"] = float(sum(h.get("solve_s", 0.0) for h in history))
     sol.timings["total_s"] = time.perf_counter() - t_start
     return sol
 
@@ -848,8 +859,11 @@ def regression(scene, order: int | None = None, oversampling: float = 2.0, seed:
     fit_s = time.perf_counter() - t_fit
     timings = {"setup_s": t_setup - t_start, "compile_s": info["compile_s"], "solve_s": info["solve_s"] + fit_s,
                "fit_s": fit_s, "total_s": time.perf_counter() - t_start}
+    index_set = _index_set_meta(problem)
+    if index_set["kind"] == "adaptive":          # regression fits the largest set the enrichment may reach
+        index_set = {"kind": "total", "note": "stochastic.index_set = 'adaptive' applies to S-SPH only"}
     meta = _meta(problem, RunState(), "regression", order=q, basis_size=basis.size, multi_indices=basis.indices,
-                 index_set=_index_set_meta(problem), samples=samples, sampling=sampling,
+                 index_set=index_set, samples=samples, sampling=sampling,
                  oversampling=float(oversampling), seed=seed,
                  condition=float(np.linalg.cond(design)), residual=residual, dt=info["dt"],
                  time_stepping=info["time_stepping"])

@@ -57,3 +57,20 @@ def test_quadrature_products_project_the_cubic_viscosity_exactly(small):
     for sol in (pairwise, nodes):
         e = ssph_core.errors(sol, mc)
         assert e["mean"] < 3e-2 and e["std"] < 3e-2, e          # MC-2000 noise is about 1e-2
+
+
+def test_quadrature_products_count_random_coefficients_in_the_degree():
+    """Fisher-KPP's r·u·u with a random rate: degree 3 in the fields and coefficients, so the rule is
+    exact, and the testing kit's projection check (every term untruncated) passes."""
+    fisher = pytest.importorskip("ssph_fisher")
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.problem import Problem
+    from ssph_core.testing import check_galerkin_projection
+    scene = ssph_core.load_scene("fisher-kpp-random-rate", {"particles.n": [32], "stochastic.order": 3,
+                                                "stochastic.products": "quadrature"})
+    problem = Problem(scene)
+    assert problem.product_degree() == 3
+    algebra = GalerkinAlgebra(problem, problem.basis(3))
+    assert algebra.quadrature_points == [7]
+    report = check_galerkin_projection(scene, rtol=1e-10)
+    assert report["truncated"] == []

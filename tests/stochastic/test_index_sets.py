@@ -148,7 +148,7 @@ def test_adaptive_set_converges_and_says_why(small):
     assert record["kind"] == "adaptive" and record["why"].startswith("converged")
     sizes = [p["basis_size"] for p in record["passes"]]
     assert sizes[0] == 4 and sizes == sorted(sizes) and record["basis_size"] == sizes[-1] == sol.coeffs.shape[-1]
-    assert record["passes"][-1]["added"] == 0 and set(record["passes"][0]["germ_total_share"]) == {"c", "alpha", "beta"}
+    assert record["passes"][-1]["would_add"] == 0 and set(record["passes"][0]["germ_total_share"]) == {"c", "alpha", "beta"}
     idx = np.asarray(sol.meta["multi_indices"])
     assert index_sets.is_downward_closed(idx) and len(idx) < 56       # fewer terms than total degree 5
     full = ssph_core.solve(small("advection-random-ic", stochastic__order=5))
@@ -164,5 +164,23 @@ def test_adaptive_stops_after_its_passes(small):
                                                                  "stochastic.adaptive.tolerance": 1e-8,
                                                                  "stochastic.adaptive.passes": 1})
     sol = ssph_core.solve(scene)
-    assert sol.meta["index_set"]["why"].startswith("stopped after 1 enrichment passes")
-    assert len(sol.meta["index_set"]["passes"]) == 2
+    record = sol.meta["index_set"]
+    assert record["why"].startswith("stopped after 1 enrichment passes")
+    assert len(record["passes"]) == 2 and record["passes"][-1]["basis_size"] == sol.coeffs.shape[-1]
+    assert sol.timings["adaptive_passes_s"] == pytest.approx(sum(p["solve_s"] for p in record["passes"]))
+
+
+def test_a_pass_that_blows_up_returns_the_last_stable_one(small):
+    scene = small("burgers1d-random-ic", particles__n=[128], **{
+        "time.dt": 1e-3, "stochastic.order": 9, "stochastic.index_set": "adaptive",
+        "stochastic.adaptive.tolerance": 1e-9, "stochastic.adaptive.start": 5, "stochastic.adaptive.passes": 4})
+    sol = ssph_core.solve(scene)
+    record = sol.meta["index_set"]
+    assert "blew up" in record["why"] and "blew_up" in record["passes"][-1]
+    assert sol.coeffs.shape[-1] == record["passes"][-2]["basis_size"] and np.all(np.isfinite(sol.coeffs))
+
+
+def test_regression_records_the_set_it_fits(small):
+    scene = small("advection-random-ic", stochastic__order=2, **{"stochastic.index_set": "adaptive"})
+    reg = ssph_core.regression(scene)
+    assert reg.meta["index_set"]["kind"] == "total" and reg.coeffs.shape[-1] == 10
