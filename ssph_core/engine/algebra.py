@@ -288,8 +288,7 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         dissipates for every sample (a viscosity ν(u) ≥ 0) dissipates in the projected system too.
         """
         from ..stochastic.basis import tensor_grid
-        m = self.problem.product_degree()
-        points = [int((m + 1) * int(d)) // 2 + 1 for d in self.basis.degree]
+        points = self.problem.quadrature_points(self.basis.degree)
         nodes, weights = tensor_grid([g.gauss(n) for g, n in zip(self.basis.germs, points)]) \
             if self.basis.dim else (np.zeros((1, 0)), np.ones(1))
         self.quadrature_points = points

@@ -290,6 +290,22 @@ class Problem:
                     + sum(1 for p in t.params if self.coefficients[p].random)
                     for terms in self.terms.values() for t in terms] or [1])
 
+    def quadrature_points(self, degrees) -> list[int]:
+        """Gauss points per germ that project this problem's terms exactly (``stochastic.products =
+        "quadrature"``): ``⌊(m + 1) q_d / 2⌋ + 1`` for a basis of degree q_d in germ d, m = :meth:`product_degree`.
+
+        Parameters
+        ----------
+        degrees : sequence of int
+            The basis' highest degree in each germ.
+
+        Returns
+        -------
+        list of int
+        """
+        m = self.product_degree()
+        return [int((m + 1) * int(d)) // 2 + 1 for d in degrees]
+
     def needs_product(self) -> bool:
         """Whether any term multiplies two field factors (needs the triple tensor).
 

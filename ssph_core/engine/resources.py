@@ -382,8 +382,7 @@ def check_triple(problem, basis, snapshots: int) -> None:
     """
     name, size = problem.scene.name, basis.size
     if problem.scene.data["stochastic"]["products"] == "quadrature":
-        m = problem.product_degree()
-        nodes = math.prod(int((m + 1) * int(d)) // 2 + 1 for d in basis.degree)
+        nodes = math.prod(problem.quadrature_points(basis.degree))
         if nodes > MAX_GRID_NODES:
             raise SSPHError(f"S-SPH of {name!r} with stochastic.products = 'quadrature': a tensor Gauss rule of "
                             f"{nodes:.3g} nodes over {basis.dim} germs exceeds the limit of {MAX_GRID_NODES:.3g}; "

@@ -30,6 +30,7 @@ import numpy as np
 from ..engine.problem import Problem
 from ..engine.resources import check_memory
 from ..scene.loading import as_scene
+from ..stochastic.basis import germs_from_uniforms
 from ..stochastic.sensitivity import germ_groups
 from .solvers import check_count, final_states, sample_run_state
 
@@ -119,12 +120,7 @@ def pick_freeze(scene, samples: int = 1000, seed: int = 0, batch: int = 1000, gr
                  + 8 * n * f * min(batch, samples) * (n_snap + 8),
                  f"pick-freeze Sobol estimates of {scene.name!r} with {samples} samples",
                  "the number of samples or particles.n")
-    rng = np.random.default_rng(seed)
-    u = rng.random((2, samples, p))
-    xi = np.empty_like(u)
-    for d, g in enumerate(problem.germs):
-        xi[:, :, d] = np.asarray(g.dist.inv(u[:, :, d].ravel())).reshape(2, samples)
-    a_mat, b_mat = xi
+    a_mat, b_mat = germs_from_uniforms(problem.germs, np.random.default_rng(seed).random((2, samples, p)))
     mixed = {}
     for name, cols in groups.items():
         mixed[name] = a_mat.copy()

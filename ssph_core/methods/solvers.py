@@ -26,7 +26,7 @@ from ..errors import Interrupted, SSPHError, StabilityError
 from ..output.solution import Solution
 from ..scene.loading import as_scene
 from ..stochastic import index_sets
-from ..stochastic.basis import multi_indices, tensor_grid
+from ..stochastic.basis import germs_from_uniforms, multi_indices, tensor_grid
 
 
 def _versions() -> dict:
@@ -301,7 +301,7 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     t_start = time.perf_counter()
     keep_large_allocations()
     scene = as_scene(scene)
-    problem, run = Problem(scene), RunState()
+    problem = Problem(scene)
     n_snap = problem.scene.data["time"]["snapshots"]
     f, n = len(problem.fields), problem.particles.n
     auto = scene.data["time"]["dt"] == "auto"
@@ -311,16 +311,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
                  + (8 * f * n * samples if keep_samples else 0),
                  f"Monte Carlo of {scene.name!r} in batches of {min(batch, samples)}",
                  "the batch size (--batch), time.snapshots or particles.n")
-    rng = np.random.default_rng(seed)
-    u = rng.random((samples, len(problem.germs)))
-    xi = np.empty_like(u)
-    for d, g in enumerate(problem.germs):
-        xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
-    if auto:          # the step from the spectrum of the first DECISION_SAMPLES samples, whatever the batch
-        first_samples = SampleAlgebra(problem, xi[:DECISION_SAMPLES])
-        resolve_dt(problem, first_samples, np.stack([first_samples.initial(f) for f in problem.fields]), run)
+    xi = germs_from_uniforms(problem.germs, np.random.default_rng(seed).random((samples, len(problem.germs))))
+    run = sample_run_state(problem, xi)      # dt and substeps decided on DECISION_SAMPLES groups, whatever the batch
     _, dt, snaps = grid(problem, run)
-    run.fixed_substeps = _sample_substeps(problem, xi, diffusion_step(problem, dt))
     t_setup = time.perf_counter()
     meta = _meta(problem, run, "monte-carlo", samples=samples, seed=seed, batch=batch, dt=dt,
                  workers=getattr(executor, "_max_workers", 1) if executor is not None else 1)
@@ -844,10 +837,7 @@ def regression(scene, order: int | None = None, oversampling: float = 2.0, seed:
                  + 16 * samples * basis.size,
                  f"regression chaos of {scene.name!r} with {samples} samples (P = {basis.size})",
                  "stochastic.order, the oversampling, time.snapshots or particles.n")
-    u = _design_uniforms(sampling, samples, len(problem.germs), seed)
-    xi = np.empty_like(u)
-    for d, g in enumerate(problem.germs):
-        xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
+    xi = germs_from_uniforms(problem.germs, _design_uniforms(sampling, samples, len(problem.germs), seed))
     t_setup = time.perf_counter()
     states, info = final_states(problem, xi, batch, progress, f"{scene.name} regression", last_only=False)
     t_fit = time.perf_counter()

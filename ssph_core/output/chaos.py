@@ -29,7 +29,7 @@ import numpy as np
 
 from ..contract.registry import registry
 from ..errors import SSPHError
-from ..stochastic.basis import PolynomialBasis, input_germ, standard_normal_germ
+from ..stochastic.basis import PolynomialBasis, germs_from_uniforms, input_germ, standard_normal_germ
 from ..stochastic.sensitivity import KINDS, germ_groups, sobol_indices, spatial_summary
 
 #: Surrogate samples taken by default for quantiles, exceedance probabilities and densities.
@@ -238,12 +238,7 @@ def evaluate(phi: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
 
 def draw_germs(basis: PolynomialBasis, n: int, seed: int) -> np.ndarray:
     """``n`` seeded germ samples (n, p): inverse CDF of uniform draws, as Monte Carlo draws them."""
-    rng = np.random.default_rng(seed)
-    u = rng.random((n, basis.dim))
-    xi = np.empty_like(u)
-    for d, g in enumerate(basis.germs):
-        xi[:, d] = np.asarray(g.dist.inv(u[:, d])).ravel()
-    return xi
+    return germs_from_uniforms(basis.germs, np.random.default_rng(seed).random((n, basis.dim)))
 
 
 def _check_samples(n, what: str = "samples") -> int:

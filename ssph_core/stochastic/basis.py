@@ -344,6 +344,32 @@ def input_germ(builder: Callable, name: str, table: dict) -> Germ:
     return builder(name, make_distribution(f"stochastic.inputs.{name}", table), params)
 
 
+def germs_from_uniforms(germs: Sequence[Germ], u: np.ndarray) -> np.ndarray:
+    """Germ values from uniform numbers in [0, 1): column d through germ d's inverse CDF.
+
+    How every sampling method draws its germs (Monte Carlo, regression designs,
+    pick-freeze matrices, surrogate samples), so that the same uniforms give
+    the same samples everywhere.
+
+    Parameters
+    ----------
+    germs : sequence of Germ
+        The p germs.
+    u : ndarray, shape (..., p)
+        Uniform numbers.
+
+    Returns
+    -------
+    ndarray
+        Shaped like ``u``.
+    """
+    u = np.asarray(u, float)
+    xi = np.empty_like(u)
+    for d, g in enumerate(germs):
+        xi[..., d] = np.asarray(g.dist.inv(u[..., d].ravel())).reshape(u.shape[:-1])
+    return xi
+
+
 def tensor_grid(rules) -> tuple[np.ndarray, np.ndarray]:
     """Tensor product of 1-D rules [(nodes, weights), ...] → (nodes (Q, d), weights (Q,)).
 

@@ -22,6 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .basis import PolynomialBasis
+
 #: The two kinds of Sobol index.
 KINDS = ("first", "total")
 #: A KL germ's name: the field's name and the mode number, ``nu[3]``.
@@ -123,7 +125,7 @@ def sobol_indices(coeffs: np.ndarray, indices: np.ndarray, groups: dict[str, tup
     -------
     dict of str to ndarray, shape coeffs.shape[:-1]
     """
-    total = np.sum(np.asarray(coeffs, float)[..., 1:] ** 2, axis=-1)
+    total = PolynomialBasis.variance(np.asarray(coeffs, float))
     with np.errstate(divide="ignore", invalid="ignore"):
         return {name: np.where(total > 0, v / total, np.nan)
                 for name, v in partial_variances(coeffs, indices, groups, kind).items()}
@@ -151,7 +153,7 @@ def spatial_summary(coeffs: np.ndarray, indices: np.ndarray, groups: dict[str, t
     dict of str to ndarray
         ``coeffs.shape[:-1]`` without ``axis`` (NaN where the total variance is 0 at every point).
     """
-    total = np.sum(np.sum(np.asarray(coeffs, float)[..., 1:] ** 2, axis=-1), axis=axis)
+    total = np.sum(PolynomialBasis.variance(np.asarray(coeffs, float)), axis=axis)
     out = {}
     with np.errstate(divide="ignore", invalid="ignore"):
         for name, v in partial_variances(coeffs, indices, groups, kind).items():
