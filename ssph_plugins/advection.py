@@ -17,6 +17,7 @@ class Advection(Operator):
     fields = ("u",)
     parameters = {"c": None}
     dims = (1,)
+    velocity = ("-c",)         # u_t = c u_x transports with -c: particles.motion = "mean" moves them with -E[c]
     description = "u_t = c u_x (Eq. 31), periodic; u(x, t) = u0(x + c t)"
 
     def rhs(self):

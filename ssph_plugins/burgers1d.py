@@ -46,6 +46,7 @@ class Burgers1D(Operator):
     fields = ("u",)
     parameters = {"nu_quad": 0.0, "nu_linear": 0.0}
     dims = (1,)
+    velocity = ("u",)          # particles.motion = "mean" moves the particles with its mean
     description = ("u_t + u u_x = (nu(u) u_x)_x (Eq. 35 with a numerical viscosity "
                    "nu(u) = nu_linear + nu_quad u^2), periodic")
 
@@ -79,7 +80,9 @@ def hopf_lax(u0, xs: np.ndarray, t: float, chunk: int = 64) -> np.ndarray:
     ``u0(x=array (K, 1))`` returns (K, Q): the initial data of Q samples.
     """
     xs = np.asarray(xs, float)
-    spacing = np.min(np.diff(np.sort(xs))) / 2 if xs.size > 1 else 1e-3
+    # half the mean spacing (on a lattice the spacing itself): moving particles crowd at a shock, and a grid
+    # as fine as their closest pair would be enormous; Newton's refinement below makes the minimiser exact
+    spacing = (xs.max() - xs.min()) / (xs.size - 1) / 2 if xs.size > 1 else 1e-3
     probe = np.linspace(xs.min(), xs.max(), 4 * xs.size)[:, None]
     speed = float(np.max(np.abs(u0(x=probe))))
     pad = t * speed + 4 * spacing

@@ -27,6 +27,7 @@ class Burgers2D(Operator):
     parameters = {"nu": 0.05}
     positive = ("nu",)
     dims = (2,)
+    velocity = ("u", "v")          # particles.motion = "mean" moves the particles with its mean
     description = "u_t + u.grad u = nu lap u (Eq. 41), vector (u, v); nu constant, random or a KL field"
 
     def rhs(self):

@@ -20,7 +20,7 @@ ALLOWED = {name: BASE for name in BASE} | {
     "contract": BASE,
     "particles": BASE,
     "stochastic": BASE,
-    "output": BASE | {"contract", "stochastic"},
+    "output": BASE | {"contract", "stochastic", "particles"},
     "scene": BASE | {"contract", "stochastic"},
     "engine": BASE | {"contract", "scene", "particles", "stochastic"},
     "methods": BASE | {"contract", "scene", "particles", "stochastic", "engine", "output"},

@@ -171,10 +171,10 @@ class _Kept:
         ``meta.json`` is rewritten when the solution was saved.
         """
         import time
-        from ..methods.reference import errors, exact
+        from ..methods.reference import errors, exact_like
         self.reference_start = start = time.perf_counter()
         try:
-            ref = exact(scene, last_only=True)
+            ref = exact_like(self.sol, scene, last_only=True)
         except SSPHError as exc:
             e, outcome = None, {"status": "none", "reason": str(exc)}
         else:

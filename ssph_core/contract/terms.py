@@ -432,7 +432,7 @@ def _equation_text(field: str, terms) -> str:
 
 
 def _check_declaration(cls, where: str) -> None:
-    """The class attributes ``name``, ``fields``, ``parameters``, ``dims``, ``positive``; PluginError otherwise."""
+    """The class attributes ``name``, ``fields``, ``parameters``, ``dims``, ``positive``, ``velocity``; PluginError otherwise."""
     name = getattr(cls, "name", None)
     if not isinstance(name, str) or not name:
         raise PluginError(f"{where}: name = {name!r} must be a non-empty str (the scene's operator = \"...\")")
@@ -468,6 +468,22 @@ def _check_declaration(cls, where: str) -> None:
         if p not in params:
             raise PluginError(f"{where}: positive names {p!r}, which is not declared{_near(p, params)}; "
                               f"parameters = {_names(params)}")
+    velocity = cls.velocity
+    if isinstance(velocity, str) or not isinstance(velocity, (tuple, list)):
+        hint = f"; write velocity = ({velocity!r},)" if isinstance(velocity, str) else ""
+        raise PluginError(f"{where}: velocity = {velocity!r} must be a tuple of field or parameter names, one "
+                          f"per axis{hint}")
+    for v in velocity:
+        if isinstance(v, str) and v.startswith("-"):
+            v = v[1:]
+        if not isinstance(v, str) or (v not in fields and v not in params):
+            known = tuple(fields) + tuple(params)
+            raise PluginError(f"{where}: velocity names {v!r}, which is neither a declared field nor a "
+                              f"parameter{_near(v, known) if isinstance(v, str) else ''}; fields = "
+                              f"{tuple(fields)!r}, parameters = {_names(params)}")
+    if velocity and len(velocity) < max(dims):
+        raise PluginError(f"{where}: velocity = {tuple(velocity)!r} has {len(velocity)} component(s) but the "
+                          f"operator runs in up to {max(dims)}-D (dims = {tuple(dims)!r}); give one per axis")
 
 
 def _check_term(cls, term, field: str, where: str) -> None:
@@ -543,6 +559,14 @@ class Operator(ABC):
         Parameters that must stay positive (a viscosity, a diffusivity): the
         core refuses a binding whose Galerkin matrix ``E[a Φ_i Φ_j]`` is not
         positive definite at some particle, or a sample where a ≤ 0.
+    velocity : tuple of str
+        The transport velocity, one name per axis: a field (Burgers: ``("u",)``,
+        ``("u", "v")``) or a parameter, with a leading ``-`` for its negative
+        (``u_t = c u_x`` transports with −c: ``("-c",)``).  With
+        ``particles.motion = "mean"`` the particles move with its mean (paper
+        Alg. 3, lines 13 and 22) and the core adds ``w·∇f`` to every field's
+        right-hand side (the ALE form, :mod:`ssph_core.engine.motion`); empty
+        (the default): the particles of this PDE cannot move.
     """
 
     name: ClassVar[str]
@@ -551,6 +575,7 @@ class Operator(ABC):
     dims: ClassVar[tuple] = (1, 2, 3)
     description: ClassVar[str] = ""
     positive: ClassVar[tuple] = ()
+    velocity: ClassVar[tuple] = ()
 
     @abstractmethod
     def rhs(self) -> dict:

@@ -18,6 +18,8 @@ can be negative (:class:`~.diffusion.DiffusionCheck`, their shared mixin).
 """
 from __future__ import annotations
 
+import copy
+
 import os
 from typing import Callable, Protocol, Sequence, runtime_checkable
 
@@ -227,6 +229,19 @@ class Algebra(Protocol):
     def prepare_kernels(self) -> None:
         """Choose and compile the kernels this algebra will call (before a run's timer starts)."""
 
+    def moved(self, problem: Problem, column: int | None = None) -> "Algebra":
+        """The same algebra on moved particles (``problem`` from :meth:`Problem.moved`), for moving runs.
+
+        ``column``: where each column moves on its own (:meth:`transport` keeps the columns), the one column
+        to keep; the Galerkin algebra's columns move together and take no ``column``.
+        """
+
+    def transport(self, arr: np.ndarray) -> np.ndarray:
+        """The velocity the particles move with, from a velocity's array (N, C) in this algebra.
+
+        (N, 1) for one shared motion (the Galerkin mean), (N, C) for one per column (samples).
+        """
+
 
 class _BoundaryAndForcing:
     """Wall data and forcing of a scene, in an algebra's columns (its ``_data`` projects or samples)."""
@@ -296,6 +311,29 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         self.node_values = np.ascontiguousarray(self.basis.evaluate(nodes).T)        # (P, Q): U @ it → nodes
         self.node_projection = np.ascontiguousarray(weights[:, None] * self.basis.evaluate(nodes))   # (Q, P)
         self.problem.operators.record("quadrature_products")
+
+    #: ``_apply`` keys whose values do not depend on the particles (kept by :meth:`moved`).
+    PARTICLE_FREE = ("matrix", "linear", "rule")
+
+    def moved(self, problem: Problem) -> "GalerkinAlgebra":
+        """This algebra for the same basis on moved particles (``problem`` from :meth:`Problem.moved`).
+
+        The triple tensor and the random inputs' couplings ``E[a Φ_i Φ_j]``,
+        ``E[ξ_m Φ_i Φ_j]`` are kept; whatever depends on the positions (a field's or a
+        spatial coefficient's coupling, projected data, positivity checks) is rebuilt on request.
+        """
+        new = copy.copy(self)
+        new.problem = problem
+        new._apply = {k: v for k, v in self._apply.items()
+                      if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+        if self.node_algebra is not None:
+            new.node_algebra = self.node_algebra.moved(problem)
+        return new
+
+    @staticmethod
+    def transport(arr: np.ndarray) -> np.ndarray:
+        """The velocity particles move with, from a velocity's PC coefficients (N, P): its mean, (N, 1)."""
+        return arr[:, :1]
 
     def _memo(self, key, tag, build):
         """``build()`` once per ``key``; ``tag`` recorded as built when it runs."""
@@ -527,6 +565,15 @@ class SampleAlgebra(_BoundaryAndForcing, DiffusionCheck):
         self.columns = self.xi.shape[0]
         self._values = {name: c.sampled(self) for name, c in problem.coefficients.items()}
         self._fns = {}
+
+    def moved(self, problem: Problem, column: int | None = None) -> "SampleAlgebra":
+        """The same samples on moved particles (``problem`` from :meth:`Problem.moved`); only ``column``'s if given."""
+        return SampleAlgebra(problem, self.xi if column is None else self.xi[column:column + 1])
+
+    @staticmethod
+    def transport(arr: np.ndarray) -> np.ndarray:
+        """The velocity particles move with, from a velocity's samples (N, S): each sample's own."""
+        return arr
 
     def coefficient_bound(self, name: str) -> float:
         """The largest |a| over particles and samples (see :meth:`Algebra.coefficient_bound`)."""

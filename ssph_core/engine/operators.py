@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from ..contract.terms import Derivative, Laplacian
 from ..particles import sph
 from ..particles.spmm import SparseOperator
-from ..particles.walls import GhostLayer, WallOperator, ghost_layer, with_ghosts
+from ..particles.walls import GhostLayer, WallOperator, ghost_layer, mirror_ghosts, with_ghosts
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, Scene
 from ..stochastic.kl import KLExpansion, fourier_field, karhunen_loeve
@@ -38,14 +38,45 @@ class OperatorCache:
         Per axis, whether it has Dirichlet walls (ghost particles).
     kl : dict, optional
         Precomputed KL expansions by field name (e.g. permuted with the particles).
+    lattice : bool
+        Whether the particles are the scene's cell-centred lattice (its ghost layer is
+        built from the lattice indices); False for moved particles (ghosts mirrored from
+        the positions, :func:`~ssph_core.particles.walls.mirror_ghosts`).
     """
 
-    def __init__(self, scene: Scene, particles, kernel, wall_axes, kl: dict | None = None):
+    #: Memo keys whose values do not depend on the particles (shared by :meth:`moved` caches).
+    PARTICLE_FREE = ("basis",)
+
+    def __init__(self, scene: Scene, particles, kernel, wall_axes, kl: dict | None = None, lattice: bool = True):
         self.scene, self.particles, self.kernel, self.wall_axes = scene, particles, kernel, list(wall_axes)
         self.coords = COORDS[: scene.dim]
         self.kl: dict[str, KLExpansion] = dict(kl or {})
         self.built: list[str] = []
         self._cache: dict = {}
+        self.lattice = lattice
+
+    def moved(self, particles, kl: dict) -> "OperatorCache":
+        """A cache for the same scene on moved particles: nothing particle-dependent is kept.
+
+        The PC bases (and their tensors) are shared, and so is :attr:`built` (what a
+        moving run builds is recorded with the rest).
+
+        Parameters
+        ----------
+        particles : ParticleSet
+            The moved particles (same count and order).
+        kl : dict
+            The random fields' expansions at the moved particles.
+
+        Returns
+        -------
+        OperatorCache
+        """
+        new = OperatorCache(self.scene, particles, self.kernel, self.wall_axes, kl, lattice=False)
+        new.built = self.built
+        new._cache = {k: v for k, v in self._cache.items()
+                      if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+        return new
 
     def record(self, tag: str) -> None:
         """Note that ``tag`` (e.g. ``"gradient"``, ``"coupling:nu"``) was built; each tag is kept once.
@@ -156,6 +187,8 @@ class OperatorCache:
         if not any(self.wall_axes):
             return None
         radius = self.kernel.support * self.particles.h
+        if not self.lattice:
+            return self.memo("ghosts", lambda: mirror_ghosts(self.particles, self.wall_axes, radius))
         return self.memo("ghosts", lambda: ghost_layer(self.particles, self.scene.data["particles"]["n"],
                                                        self.wall_axes, radius), tag="ghosts")
 

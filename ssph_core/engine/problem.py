@@ -108,6 +108,16 @@ class Problem:
         self.forcing_exprs = {f: parse(v, f"forcing.{f}", timed) for f, v in data["forcing"].items()}
         self.exact_exprs = {f: parse(v, f"exact.{f}", timed) for f, v in data["exact"].items()}
         self.wall_axes = tuple(not per and dom["walls"] == "dirichlet" for per in dom["periodic"])
+        self.on_lattice = particles is None        # the scene's own lattice (moved fields interpolate on it)
+        self.moves = part["motion"] != "fixed"
+        if part["h"] == "adaptive" and not self.moves:
+            raise SceneError("particles.h = 'adaptive' follows the volumes of moving particles; with "
+                             "particles.motion = 'fixed' they never change (use particles.h = 'fixed', or "
+                             "particles.motion = 'mean')")
+        if self.moves and not self.operator.velocity:
+            raise SceneError(f"particles.motion = {part['motion']!r}: operator {data['operator']!r} declares no "
+                             f"transport velocity (Operator.velocity), so its particles cannot move; use "
+                             f"particles.motion = 'fixed'")
         self.operators = OperatorCache(scene, self.particles, self.kernel, self.wall_axes, kl_expansions)
         used_params = {p for terms in self.terms.values() for t in terms for p in t.params}
         used = set()
@@ -144,6 +154,73 @@ class Problem:
             raise AttributeError(f"Problem is immutable (setting {name!r}); run state belongs to the solver's "
                                  f"RunState, built operators to problem.operators")
         super().__setattr__(name, value)
+
+    def moved(self, x: np.ndarray, volume: np.ndarray | None = None) -> "Problem":
+        """The same problem on moved particles (paper Alg. 3, line 15: the operators at new positions).
+
+        Everything that depends on the positions is rebuilt on request by a new
+        operator cache (:meth:`~.operators.OperatorCache.moved`): neighbours, ghosts,
+        SPH operators, spatial coefficients; the random fields' modes are
+        interpolated to the new positions (:meth:`field_modes_at`).  Germs, terms,
+        bases and their tensors are shared.
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, d)
+            Positions, in particle order; periodic axes are wrapped into the box.
+        volume : ndarray, shape (N,), optional
+            Particle volumes (default: unchanged).  With ``particles.h = "adaptive"`` each
+            particle's smoothing length follows its volume, ``h_i = h_factor · V_i^(1/d)``.
+
+        Returns
+        -------
+        Problem
+        """
+        p = self.particles
+        x = np.array(x, float).reshape(p.x.shape)
+        for a in range(p.dim):
+            if p.periodic[a]:
+                length = p.upper[a] - p.lower[a]
+                x[:, a] = p.lower[a] + np.mod(x[:, a] - p.lower[a], length)
+        volume = p.volume if volume is None else np.asarray(volume, float)
+        h, h_local = p.h, None
+        if self.scene.data["particles"]["h"] == "adaptive":       # h_i = h_factor · V_i^(1/d)
+            h_local = self.scene.data["particles"]["h_factor"] * volume ** (1.0 / p.dim)
+            h = float(h_local.max())
+        particles = sph.ParticleSet(x, volume, h, p.lower, p.upper, p.periodic, h_local)
+        kl = {name: self.field_modes_at(name, x) for name in self.operators.kl}
+        new = object.__new__(Problem)
+        state = {k: v for k, v in self.__dict__.items() if k != "_frozen"}
+        state.update(particles=particles, operators=self.operators.moved(particles, kl))
+        new.__dict__.update(state)
+        new.__dict__["coefficients"] = MappingProxyType({n: new._coefficient(n) for n in self.coefficients})
+        new.__dict__["_frozen"] = True
+        return new
+
+    def field_modes_at(self, name: str, x: np.ndarray):
+        """Random field ``name``'s expansion at points ``x`` (N, d), for moved particles.
+
+        Fourier fields are evaluated exactly; KL modes are interpolated linearly on
+        the scene's lattice where the problem's particles are that lattice (cheap,
+        and exact to O(dx²) for modes as smooth as their correlation length), else
+        by Nyström interpolation (:meth:`~ssph_core.stochastic.kl.KLExpansion.modes_at`).
+
+        Returns
+        -------
+        KLExpansion
+            With ``modes`` at ``x`` (its ``x`` the new points; no Nyström weights).
+        """
+        import dataclasses
+        kl = self.operators.kl_expansion(name)
+        if kl.series is None and self.on_lattice:
+            from scipy.interpolate import RegularGridInterpolator
+            p, n = self.particles, [int(k) for k in self.scene.data["particles"]["n"]]
+            axes = [p.lower[a] + (np.arange(m) + 0.5) * (p.upper[a] - p.lower[a]) / m for a, m in enumerate(n)]
+            grid = kl.modes.reshape(*n, kl.modes.shape[1])
+            modes = RegularGridInterpolator(axes, grid, method="linear", bounds_error=False, fill_value=None)(x)
+        else:
+            modes = kl.modes_at(x)
+        return dataclasses.replace(kl, modes=np.ascontiguousarray(modes), x=np.asarray(x, float), weights=None)
 
     @property
     def built(self) -> list[str]:

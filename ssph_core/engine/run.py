@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SceneError, SSPHError, StabilityError
-from . import filters
+from ..errors import Interrupted, SceneError, SSPHError, StabilityError
+from . import filters, motion
 from .integrate import Progress, integrate, strang_split, time_grid
 from .problem import Problem
 from .rhs import build_rhs, splits
@@ -48,12 +48,16 @@ class RunState:
         The substeps or splitting chosen by the last :func:`march`.
     fixed_substeps : tuple or None
         ``(k, info)`` decided once for all batches of a Monte Carlo run.
+    positions : list or None
+        Moving particles (``particles.motion``): the positions (N, d, C) at each snapshot of
+        the last :func:`march` (column 0 where the motion is shared), else None.
     """
 
     resolved_dt: float | None = None
     stability: dict | None = None
     stepping: dict | None = None
     fixed_substeps: tuple | None = None
+    positions: list | None = None
 
 
 def grid(problem: Problem, state: RunState):
@@ -198,14 +202,19 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
                                      f"{dt / (2 * k):.3g} per half step, the rest once per dt = {dt:g}"
                                      + (f" (diffusion limit {info['dt_max']:.3g} of the {tim['integrator']} "
                                         f"integrator)" if info else ""))
-        rhs = build_rhs(problem, algebra, "rest")
-        step = strang_split(problem.integrator, rhs, build_rhs(problem, algebra, "diffusion"), k)
+        shared = motion.MovedProblems() if problem.moves else None
+        rhs = _rhs(problem, algebra, "rest", shared)
+        step = strang_split(problem.integrator, rhs, _rhs(problem, algebra, "diffusion", shared), k)
         k_march = 1
     else:
         state.stepping = info
-        rhs, step, k_march = build_rhs(problem, algebra), problem.integrator, k
+        rhs, step, k_march = _rhs(problem, algebra, "all"), problem.integrator, k
     step = _with_filter(problem, algebra, step, dt / k_march)
+    names = problem.fields
     start, current, stored = 0, u0, None
+    if problem.moves:                     # positions and volumes marched with the fields (engine.motion)
+        current = motion.augment(problem, algebra, u0)
+        names = problem.fields + motion.POSITION_NAMES[:problem.scene.dim] + ("volume",)
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
         found = checkpoint.load(k) if resume else None
@@ -214,15 +223,35 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     bar = Progress(label, n_steps * k_march, enabled=progress, first=start)
     t0 = time.perf_counter()
     try:
-        states = integrate(rhs, current, step, dt / k_march, n_steps * k_march, snaps * k_march, problem.fields,
+        states = integrate(rhs, current, step, dt / k_march, n_steps * k_march, snaps * k_march, names,
                            tim["integrator"], progress=bar, start_step=start, stored=stored,
-                           checkpoint=checkpoint, scale=float(np.abs(u0).max()) if u0.size else 1.0,
+                           checkpoint=checkpoint, scale=float(np.abs(current).max()) if u0.size else 1.0,
                            substeps=k_march)
     except StabilityError as exc:
+        if problem.moves and exc.last_state is not None:
+            exc = StabilityError(str(exc), step=exc.step, time=exc.time, last_state=exc.last_state[:len(u0)])
         raise with_prediction(exc, problem, algebra, u0, step=dt / k_march, dt=dt) from None
+    except Interrupted as exc:
+        exc.states = _fields_only(problem, state, exc.states)
+        raise
     finally:
         bar.close()
-    return states, snaps * dt, dt, time.perf_counter() - t0
+    return _fields_only(problem, state, states), snaps * dt, dt, time.perf_counter() - t0
+
+
+def _rhs(problem: Problem, algebra, part: str, shared=None):
+    """The right-hand side of one part of the terms: on fixed particles, or moving them (:mod:`.motion`)."""
+    return motion.moving_rhs(problem, algebra, part, shared) if problem.moves else build_rhs(problem, algebra, part)
+
+
+def _fields_only(problem: Problem, state: RunState, states: list) -> list:
+    """The fields of moving snapshot states; their positions go to ``state.positions``."""
+    if not problem.moves or states is None:
+        state.positions = None
+        return states
+    parts = [motion.split(problem, s) for s in states]
+    state.positions = [x for _, x in parts]
+    return [u for u, _ in parts]
 
 
 def _with_filter(problem: Problem, algebra, step, dt: float):

@@ -25,7 +25,7 @@ the operator's ``exact_points`` and by the node ``budget``)."""
 
 
 def exact(scene: Scene, points: int | None = None, budget: int = 40_000, last_only: bool = False,
-          times=None) -> Solution:
+          times=None, positions=None) -> Solution:
     """Exact mean and std of a scene whose operator provides ``exact``.
 
     Quadrature: a tensor Gauss rule over the germs (see :func:`_reference_rule`).
@@ -57,6 +57,9 @@ def exact(scene: Scene, points: int | None = None, budget: int = 40_000, last_on
         Only the last of the times.
     times : array_like, optional
         Times to evaluate at, instead of the scene's snapshot times.
+    positions : array_like, shape (n_times, N, d), optional
+        Where the particles are at each time (a moving run's ``Solution.positions``;
+        :func:`exact_like` passes them); default the scene's particles.
 
     Returns
     -------
@@ -80,7 +83,7 @@ def exact(scene: Scene, points: int | None = None, budget: int = 40_000, last_on
                                or points < 1):
         raise SSPHError(f"exact(points={points!r}): give a positive whole number of Gauss points per germ, or None")
     if problem.exact_exprs:
-        return _scene_exact(problem, points, budget, times, last_only)
+        return _scene_exact(problem, points, budget, times, last_only, positions)
     if any(isinstance(c, FieldCoefficient) for c in problem.coefficients.values()):
         raise SSPHError(f"scene {scene.name!r}: no exact solution (a KL random field is a coefficient)")
     if points is None:
@@ -150,17 +153,51 @@ def exact(scene: Scene, points: int | None = None, budget: int = 40_000, last_on
 
     initial = {f: initial_for(f) for f in problem.fields}
     times = _snapshot_times(scene, times, last_only)
+    moved = _positions_for(positions, times, x)
     means, stds = [], []
-    for t in times:
-        sol = op.exact(x, float(t), values, initial)
+    for j, t in enumerate(times):
+        sol = op.exact(x if moved is None else moved[j], float(t), values, initial)
         if sol is None:
             raise SSPHError(f"operator {scene.data['operator']!r} has no exact solution for scene {scene.name!r}")
         m = np.stack([sol[f] @ weights for f in problem.fields], axis=-1)
         v = np.stack([((sol[f] - (sol[f] @ weights)[:, None]) ** 2) @ weights for f in problem.fields], axis=-1)
         means.append(m)
         stds.append(np.sqrt(np.clip(v, 0, None)))
-    return Solution(x, times, np.stack(means), np.stack(stds), problem.fields,
+    return Solution(x, times, np.stack(means), np.stack(stds), problem.fields, positions=moved,
                     meta={"method": "exact", "quadrature_points": int(nodes.shape[0])})
+
+
+def _positions_for(positions, times, x) -> np.ndarray | None:
+    """``positions`` checked against the times and the particles: (n_t, N, d), or None."""
+    if positions is None:
+        return None
+    arr = np.asarray(positions, float)
+    if arr.shape != (len(times),) + x.shape:
+        raise SSPHError(f"exact(positions=...): shape {arr.shape}, expected (times, particles, dims) = "
+                        f"{(len(times),) + x.shape}")
+    return arr
+
+
+def exact_like(sol: Solution, scene, last_only: bool = True, **kwargs) -> Solution:
+    """The exact reference at a solution's times and, where its particles move, at its positions.
+
+    Parameters
+    ----------
+    sol : Solution
+    scene : str or Path or Scene
+        The scene ``sol`` ran.
+    last_only : bool
+        Only its last snapshot.
+    **kwargs
+        Passed to :func:`exact` (``points``, ``budget``).
+
+    Returns
+    -------
+    Solution
+    """
+    cut = slice(-1, None) if last_only else slice(None)
+    positions = None if sol.positions is None else sol.positions[cut]
+    return exact(scene, times=sol.t[cut], positions=positions, **kwargs)
 
 
 def _snapshot_times(scene: Scene, times, last_only: bool) -> np.ndarray:
@@ -176,7 +213,8 @@ def _snapshot_times(scene: Scene, times, last_only: bool) -> np.ndarray:
     return times[-1:] if last_only else times
 
 
-def _scene_exact(problem: Problem, points: int | None, budget: int, times, last_only: bool) -> Solution:
+def _scene_exact(problem: Problem, points: int | None, budget: int, times, last_only: bool,
+                 positions=None) -> Solution:
     """Mean and std of the scene's own ``[exact]`` expressions (e.g. a manufactured solution).
 
     ``points`` None: up to :data:`DEFAULT_POINTS` per germ within ``budget``; else exactly that many.
@@ -189,14 +227,16 @@ def _scene_exact(problem: Problem, points: int | None, budget: int, times, last_
                       else _reference_rule(problem, int(points), None))
     dims = tuple(range(len(problem.germs)))
     means, stds = [], []
-    for t in _snapshot_times(scene, times, last_only):
-        vals = [problem.evaluate(problem.exact_exprs[f], nodes, dims, t=float(t)) for f in problem.fields]
+    moved = _positions_for(positions, _snapshot_times(scene, times, last_only), problem.particles.x)
+    for j, t in enumerate(_snapshot_times(scene, times, last_only)):
+        at = None if moved is None else moved[j]
+        vals = [problem.evaluate(problem.exact_exprs[f], nodes, dims, x=at, t=float(t)) for f in problem.fields]
         m = np.stack([v @ weights for v in vals], axis=-1)
         var = np.stack([((v - (v @ weights)[:, None]) ** 2) @ weights for v in vals], axis=-1)
         means.append(m)
         stds.append(np.sqrt(np.clip(var, 0, None)))
     return Solution(problem.particles.x, _snapshot_times(scene, times, last_only), np.stack(means),
-                    np.stack(stds), problem.fields,
+                    np.stack(stds), problem.fields, positions=moved,
                     meta={"method": "exact", "source": "scene [exact]", "quadrature_points": int(nodes.shape[0])})
 
 
@@ -258,6 +298,11 @@ def errors(sol: Solution, ref: Solution, index: int = -1) -> dict:
     dict
         ``{"mean": float, "std": float}``, each from :func:`relative_l2`.
     """
+    if (sol.positions is not None or ref.positions is not None) and \
+            not np.allclose(sol.x_at(index), ref.x_at(index), rtol=0.0, atol=1e-9):
+        raise SSPHError("errors(): the solution and the reference are not at the same particle positions (a "
+                        "moving run against a fixed one?); evaluate the reference at the run's positions "
+                        "(methods.reference.exact_like) or interpolate one onto the other (Solution.on_points)")
     return {"mean": relative_l2(sol.mean[index], ref.mean[index]),
             "std": relative_l2(sol.std[index], ref.std[index])}
 

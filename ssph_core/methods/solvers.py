@@ -179,7 +179,7 @@ def _galerkin_run(problem: Problem, basis, t_start: float, progress: bool, check
                    "stability_s": t_stability - t_compile, "solve_s": solve_s,
                    "total_s": time.perf_counter() - t_start}
         return Solution(problem.particles.x, times, basis.mean(coeffs), np.sqrt(basis.variance(coeffs)),
-                        problem.fields, coeffs=coeffs, timings=timings,
+                        problem.fields, coeffs=coeffs, timings=timings, positions=moved_positions(run, len(states)),
                         meta=dict(meta, problem=problem.describe(), **({"partial": partial} if partial else {})))
 
     ckpt = None
@@ -202,6 +202,13 @@ def _galerkin_run(problem: Problem, basis, t_start: float, progress: bool, check
     if ckpt is not None:
         meta["checkpoints_written"] = ckpt.written
     return finish(states, times, solve_s)
+
+
+def moved_positions(run: RunState, count: int) -> np.ndarray | None:
+    """The (n_t, N, d) positions of a moving Galerkin run's first ``count`` snapshots, or None when fixed."""
+    if run.positions is None:
+        return None
+    return np.stack([x[:, :, 0] for x in run.positions[:count]])
 
 
 def _index_set_meta(problem: Problem) -> dict:
@@ -495,7 +502,20 @@ def _sample_batch(problem: Problem, run: RunState, xi: np.ndarray, progress: boo
     compile_s = time.perf_counter() - t_compile
     states, _, _, seconds = march(problem, algebra, u0, run, progress, label)
     arr = np.stack(states).transpose(0, 2, 1, 3)
+    if run.positions is not None:        # moving particles: each sample onto the lattice (particles.interpolate)
+        arr = _onto_lattice(problem, arr, run.positions)
     return (arr[..., :1] if single else arr), (seconds, compile_s)
+
+
+def _onto_lattice(problem: Problem, arr: np.ndarray, positions: list) -> np.ndarray:
+    """Samples (n_t, N, F, S) at their own moved positions (N, d, S) per snapshot, interpolated to the lattice."""
+    from ..particles.interpolate import onto
+    p = problem.particles
+    out = np.empty_like(arr)
+    for j, x in enumerate(positions):
+        for s in range(arr.shape[-1]):
+            out[j, :, :, s] = onto(x[:, :, s], arr[j, :, :, s], p.x, p.lower, p.upper, p.periodic)
+    return out
 
 
 def _sequential_mean(arr: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..files import atomic_write, jsonable, prepare_dir
 
-ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se", "samples")
+ARRAYS = ("x", "t", "mean", "std", "coeffs", "mean_se", "std_se", "samples", "positions")
 
 
 @dataclass
@@ -31,7 +31,8 @@ class Solution:
     Parameters
     ----------
     x : numpy.ndarray
-        (N, d) particle positions.
+        (N, d) particle positions: the initial ones where the particles move
+        (``positions`` holds them per snapshot).
     t : numpy.ndarray
         (n_t,) snapshot times, first 0, last t_end.
     mean, std : numpy.ndarray
@@ -45,6 +46,10 @@ class Solution:
     samples : numpy.ndarray, optional
         (S, N, n_fields) Monte Carlo realisations at one snapshot
         (``meta["samples_t_index"]``, the last), kept when asked.
+    positions : numpy.ndarray, optional
+        (n_t, N, d) the particles' positions at each snapshot, for a run whose particles
+        move (``particles.motion = "mean"``); None where they stay at ``x``.  Use
+        :meth:`x_at` for the positions of one snapshot either way.
     timings : dict
         setup_s, compile_s, solve_s, total_s.
     meta : dict
@@ -64,6 +69,20 @@ class Solution:
     samples: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    positions: np.ndarray | None = None
+
+    def x_at(self, t_index: int = -1) -> np.ndarray:
+        """The particle positions (N, d) at snapshot ``t_index``: ``positions[t_index]``, or ``x`` when fixed.
+
+        Parameters
+        ----------
+        t_index : int
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        return self.x if self.positions is None else self.positions[t_index]
 
     def field_index(self, name: str) -> int:
         """Position of a field in the last axis of ``mean``, ``std`` and ``coeffs``.
@@ -79,6 +98,38 @@ class Solution:
             Its index.
         """
         return list(self.fields).index(name)
+
+    def on_points(self, points: np.ndarray, box=None) -> "Solution":
+        """This solution's mean, std (and coefficients) interpolated linearly to fixed ``points`` at every snapshot.
+
+        For comparing a moving run with a fixed one (or with Monte Carlo, whose moving samples are
+        reported on the scene's lattice): :func:`ssph_core.particles.interpolate.onto`.
+
+        Parameters
+        ----------
+        points : ndarray, shape (M, d)
+        box : tuple, optional
+            ``(lower, upper, periodic)``; default from ``meta["scene"]["domain"]``.
+
+        Returns
+        -------
+        Solution
+            At ``points``, ``positions`` None; Monte Carlo standard errors and kept samples are dropped.
+        """
+        from dataclasses import replace
+        from ..particles.interpolate import onto
+        if box is None:
+            dom = self.meta["scene"]["domain"]
+            box = (dom["lower"], dom["upper"], dom["periodic"])
+        points = np.asarray(points, float)
+
+        def carry(arr):
+            if arr is None:
+                return None
+            return np.stack([onto(self.x_at(j), arr[j], points, *box) for j in range(len(self.t))])
+        return replace(self, x=points, mean=carry(self.mean), std=carry(self.std), coeffs=carry(self.coeffs),
+                       mean_se=None, std_se=None, samples=None, positions=None,
+                       meta=dict(self.meta, interpolated="linear, from the moving particles (Solution.on_points)"))
 
     # ------------------------------------------------------------ what the expansion answers
     def sobol(self, kind: str = "first", group_fields: bool = True) -> dict[str, np.ndarray]:

@@ -43,6 +43,11 @@ def normalisation(sigma: float, h: float, power: int) -> float:
     SceneError
         Naming h and the power, and what to change.
     """
+    if np.ndim(h):                      # per-pair lengths (particles.h = "adaptive"): check the extremes
+        hp = np.asarray(h, float) ** power
+        for value in (np.min(h), np.max(h)):
+            normalisation(sigma, float(value), power)
+        return sigma / hp
     try:
         hp = h ** power
     except OverflowError:

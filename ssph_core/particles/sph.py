@@ -49,6 +49,10 @@ class ParticleSet:
         Corners of the domain box.
     periodic : ndarray of bool, shape (d,)
         Which axes wrap around.
+    h_local : ndarray, shape (N,), optional
+        Per-particle smoothing lengths (``particles.h = "adaptive"`` with moving
+        particles); a pair then uses ``h_ij = (h_i + h_j)/2`` (:func:`pair_h`) and ``h``
+        is their largest.  None: every particle has ``h``.
     """
 
     x: np.ndarray           # (N, d)
@@ -57,6 +61,7 @@ class ParticleSet:
     lower: np.ndarray
     upper: np.ndarray
     periodic: np.ndarray
+    h_local: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -125,8 +130,29 @@ def pairs_for(particles: ParticleSet, kernel: Kernel) -> Pairs:
     Pairs
         From :func:`ssph_core.particles.neighbors.neighbor_pairs`.
     """
-    return neighbor_pairs(particles.x, kernel.support * particles.h,
-                          particles.lower, particles.upper, particles.periodic)
+    pairs = neighbor_pairs(particles.x, kernel.support * particles.h,
+                           particles.lower, particles.upper, particles.periodic)
+    if particles.h_local is None:
+        return pairs
+    keep = pairs.r < kernel.support * pair_h(particles, pairs)
+    return Pairs(pairs.i[keep], pairs.j[keep], pairs.dx[keep], pairs.r[keep])
+
+
+def pair_h(particles: ParticleSet, pairs: Pairs):
+    """The smoothing length of each pair: ``h``, or ``(h_i + h_j)/2`` with per-particle lengths.
+
+    Parameters
+    ----------
+    particles : ParticleSet
+    pairs : Pairs
+
+    Returns
+    -------
+    float or ndarray, shape (n_pairs,)
+    """
+    if particles.h_local is None:
+        return particles.h
+    return 0.5 * (particles.h_local[pairs.i] + particles.h_local[pairs.j])
 
 
 def kernel_gradients(particles: ParticleSet, kernel: Kernel, pairs: Pairs) -> np.ndarray:
@@ -146,7 +172,7 @@ def kernel_gradients(particles: ParticleSet, kernel: Kernel, pairs: Pairs) -> np
     ndarray, shape (n_pairs, d)
         The kernel gradient with respect to ``x_i``.
     """
-    dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
+    dwdr = kernel.dW(pairs.r, pair_h(particles, pairs), particles.dim)
     return (dwdr / np.where(pairs.r > 0, pairs.r, 1.0))[:, None] * pairs.dx
 
 
@@ -307,7 +333,7 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     pairs = rows_of(pairs, n_rows)
     n = particles.n
     rows = n if n_rows is None else n_rows
-    dwdr = kernel.dW(pairs.r, particles.h, particles.dim)
+    dwdr = kernel.dW(pairs.r, pair_h(particles, pairs), particles.dim)
     # x_ij · ∇_i W_ij / r² = W'(r) / r
     w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
     if normalise:

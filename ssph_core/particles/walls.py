@@ -147,6 +147,67 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
     return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]), (-1.0) ** m_count, points, coef)
 
 
+def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLayer:
+    """Mirror ghosts of particles anywhere in the box (moving particles): the same layer for any positions.
+
+    Every real particle closer than ``radius`` to the walls of a set M of wall
+    axes (one side per axis) gets a ghost mirrored through those walls, with
+    the sign and wall-data coefficients of :func:`ghost_layer`; on a
+    cell-centred lattice this is the lattice's own ghost layer (the same ghosts,
+    in another order).
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        The real particles, inside the box.
+    wall_axes : sequence of bool, length d
+        Which axes have walls (at both ends).
+    radius : float
+        Kernel support.
+
+    Returns
+    -------
+    GhostLayer
+    """
+    d = particles.dim
+    lo, hi, x = particles.lower, particles.upper, particles.x
+    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
+    walls = [a for a in range(d) if wall_axes[a]]
+    gx, gm, gside = [], [], []        # ghost positions, mirrors, per-axis side (-1 low, +1 high, 0 not mirrored)
+    for n_axes in range(1, len(walls) + 1):
+        for axes in itertools.combinations(walls, n_axes):
+            for sides in itertools.product((-1, 1), repeat=n_axes):
+                gap2 = np.zeros(x.shape[0])
+                side = np.zeros((x.shape[0], d), int)
+                ghost = x.copy()
+                for a, s in zip(axes, sides):
+                    wall = lo[a] if s < 0 else hi[a]
+                    gap2 += (x[:, a] - wall) ** 2
+                    ghost[:, a] = 2.0 * wall - x[:, a]
+                    side[:, a] = s
+                near = np.flatnonzero(gap2 < radius * radius)
+                gx.append(ghost[near])
+                gm.append(near)
+                gside.append(side[near])
+    if not gx or sum(len(m) for m in gm) == 0:
+        z = np.zeros((0, d))
+        return GhostLayer(z, np.zeros(0, int), z, np.zeros(0), np.zeros((len(subsets), 0, d)),
+                          np.zeros((0, len(subsets))))
+    gx, mirror, side = np.concatenate(gx), np.concatenate(gm), np.concatenate(gside)
+    beyond = side != 0
+    wall_coord = np.where(side < 0, lo, hi)
+    m_count = beyond.sum(axis=1)
+    points = np.empty((len(subsets), gx.shape[0], d))
+    coef = np.zeros((gx.shape[0], len(subsets)))
+    for s, subset in enumerate(subsets):
+        sub = np.asarray(subset)
+        points[s] = np.where(sub, wall_coord, x[mirror])
+        inside = np.all(beyond | ~sub, axis=1)
+        size = int(sub.sum())
+        coef[:, s] = np.where(inside, (-1.0) ** (m_count - size) * 2.0 ** size, 0.0)
+    return GhostLayer(gx, mirror, 0.5 * (gx + x[mirror]), (-1.0) ** m_count, points, coef)
+
+
 def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
     """Real particles followed by the ghosts (same volumes, same h).
 
@@ -160,11 +221,13 @@ def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
     Returns
     -------
     ParticleSet
-        N + G particles, each ghost with the first real particle's volume.
+        N + G particles, each ghost with its mirror's volume.
     """
-    vol = np.full(ghosts.n, particles.volume[0]) if particles.n else np.zeros(ghosts.n)
+    vol = particles.volume[ghosts.mirror] if particles.n else np.zeros(ghosts.n)
+    h_local = None if particles.h_local is None else np.concatenate([particles.h_local,
+                                                                      particles.h_local[ghosts.mirror]])
     return ParticleSet(np.concatenate([particles.x, ghosts.x]), np.concatenate([particles.volume, vol]),
-                       particles.h, particles.lower, particles.upper, particles.periodic)
+                       particles.h, particles.lower, particles.upper, particles.periodic, h_local)
 
 
 @dataclass

@@ -147,6 +147,12 @@ SCHEMA: dict[str, Any] = {
         "correction": Key("bool", True, doc="gradient correction B of Eq. 27-28"),
         "laplacian": Key("str", "brookshaw", lambda v: None if v in ("brookshaw", "gradient_twice")
                          else "allowed: brookshaw, gradient_twice"),
+        "motion": Key("str", "fixed", lambda v: None if v in ("fixed", "mean") else "allowed: fixed, mean",
+                      "'fixed' (Eulerian particles) or 'mean': the particles move with the mean of the "
+                      "operator's transport velocity (paper Alg. 3, lines 13, 15, 22; ALE form)"),
+        "h": Key("str", "fixed", lambda v: None if v in ("fixed", "adaptive") else "allowed: fixed, adaptive",
+                 "moving particles: 'fixed' keeps h = h_factor · dx; 'adaptive' gives each particle "
+                 "h_i = h_factor · V_i^(1/d) from its volume, so compressions and expansions keep their neighbours"),
     },
     "time": {
         "dt": Key("dt", REQUIRED, _positive, 'a step > 0, or "auto" (from the operator\'s spectrum)'),

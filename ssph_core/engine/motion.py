@@ -1,0 +1,196 @@
+"""Moving particles (paper Alg. 3, lines 13, 15 and 22) in the arbitrary Lagrangian–Eulerian form.
+
+Algorithm 3 moves the particles with the mean velocity, ``x̃_j = x_j + Δt û_j0``
+(predictor, line 13), rebuilds the neighbours at the predicted positions
+(line 15) and corrects ``x_j ← x_j + Δt/2 (û_j0ⁿ + û_j0ⁿ⁺¹)`` (line 22), but
+evaluates the same right-hand side.  Along a path moving with a velocity w the
+time derivative is ``du/dt = ∂u/∂t + w·∇u``, so taken literally that changes
+the PDE.  The consistent form, built here, adds ``w·∇f`` to every field's
+right-hand side::
+
+    d f_j/dt = R_f(u; x) + w_j · (∇f)_j,     d x_j/dt = w_j,     d V_j/dt = V_j (∇·w)_j
+
+with the operator's declared transport velocity (:attr:`Operator.velocity
+<ssph_core.contract.terms.Operator.velocity>`): its mean in the Galerkin
+algebra (the particles of an S-SPH run are deterministic), each sample's own in
+a sampling one (plain Lagrangian SPH per sample).  The volumes ``V = m/ρ``
+follow the continuity equation, so a particle keeps its mass.  ``w = 0`` is the
+fixed-particle scheme exactly; for 1-D Burgers at order 0 the two gradient
+terms cancel and every particle keeps its value along its characteristic.
+
+The state the integrator marches is the fields followed by the d coordinates
+and the volumes, ``(F + d + 1, N, C)``: positions and volumes in column 0 where
+the motion is shared (Galerkin; the other columns stay zero), in every column
+where each column moves on its own (samples).  Every stage of every integrator
+(Heun's predictor and corrector as Alg. 3; SSP-RK3, RK4 the same way) rebuilds
+the neighbours, ghosts and SPH operators at its own positions
+(:meth:`~.problem.Problem.moved`); a fixed-particle scene builds none of this.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..contract.terms import Derivative
+from ..errors import SSPHError
+from ..particles.walls import WallOperator
+from .plan import plan_rhs
+from .problem import Problem
+
+#: Names of the extra state rows, after the fields, in the messages of a blow-up.
+POSITION_NAMES = ("x-position", "y-position", "z-position")
+
+
+def extra_rows(problem: Problem) -> int:
+    """How many rows a moving state has beyond the fields (d coordinates and the volume; 0 when fixed)."""
+    return problem.scene.dim + 1 if problem.moves else 0
+
+
+def shared_motion(algebra) -> bool:
+    """Whether every column moves with one velocity (Galerkin: the mean) rather than one per column."""
+    return algebra.transport(np.zeros((1, algebra.columns))).shape[1] == 1
+
+
+def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
+    """The moving state ``(F + d + 1, N, C)``: ``u0`` followed by the initial positions and volumes.
+
+    Parameters
+    ----------
+    problem : Problem
+    algebra : Algebra
+    u0 : ndarray, shape (F, N, C)
+
+    Returns
+    -------
+    ndarray
+    """
+    d, n, c = problem.scene.dim, problem.particles.n, u0.shape[2]
+    extra = np.zeros((d + 1, n, c))
+    rows = np.concatenate([problem.particles.x.T, problem.particles.volume[None, :]])     # (d + 1, N)
+    if shared_motion(algebra):
+        extra[:, :, 0] = rows
+    else:
+        extra[:] = rows[:, :, None]
+    return np.concatenate([np.asarray(u0, float), extra])
+
+
+def split(problem: Problem, state: np.ndarray):
+    """A moving state's fields ``(F, N, C)`` and its positions ``(N, d, C)`` (wrapped into periodic boxes)."""
+    f, d = len(problem.fields), problem.scene.dim
+    x = np.array(state[f:f + d].transpose(1, 0, 2))
+    p = problem.particles
+    for a in range(d):
+        if p.periodic[a]:
+            x[:, a] = p.lower[a] + np.mod(x[:, a] - p.lower[a], p.upper[a] - p.lower[a])
+    return state[:f], x
+
+
+class MovedProblems:
+    """The last moved problems and algebras, by position: stages at the same positions build once.
+
+    A Strang-split step's diffusion half steps do not move the particles, and the first
+    stage of the advection step is at the positions the first half step ended at; one
+    cache shared by the parts' right-hand sides builds each set of operators once.
+    """
+
+    def __init__(self, keep: int = 2):
+        self.keep, self.entries = keep, []
+
+    def get(self, problem: Problem, algebra, x: np.ndarray, volume: np.ndarray, column):
+        """``(moved problem, moved algebra)`` at ``x`` and ``volume`` (for ``column``, where each moves alone)."""
+        key = (column, x.tobytes(), volume.tobytes())
+        for k, value in self.entries:
+            if k == key:
+                return value
+        moved = problem.moved(x, volume)
+        value = (moved, algebra.moved(moved) if column is None else algebra.moved(moved, column))
+        self.entries = [(key, value)] + self.entries[:self.keep - 1]
+        return value
+
+
+def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblems | None = None):
+    """``rhs(t, state)`` of a moving state (see the module docstring) for one part of the terms.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its particles are the initial ones; each stage moves them.
+    algebra : Algebra
+    part : {"all", "diffusion", "rest"}
+        As for :func:`~.rhs.build_rhs`.  The particles move, and ``w·∇f`` is added, in
+        "all" and "rest"; the diffusion part of a split step acts at the current
+        positions without moving them.
+    cache : MovedProblems, optional
+        Shared by the parts of a split step (default: one of its own).
+
+    Returns
+    -------
+    callable
+    """
+    from .rhs import execute
+    fields, dim = problem.fields, problem.scene.dim
+    nf = len(fields)
+    moves = part != "diffusion"
+    shared = shared_motion(algebra)
+    velocity = tuple(problem.operator.velocity[:dim])
+    problem.operators.record("motion:mean")
+    cache = MovedProblems() if cache is None else cache
+
+    def stage(t, u, x, volume, column=None):
+        """The fields' right-hand side at positions x (N, d) and the rates of x and V."""
+        if not (np.isfinite(x).all() and np.isfinite(volume).all() and (volume > 0).all()):
+            bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(volume) & (volume > 0)))
+            raise SSPHError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
+                            f"{volume[bad[0]]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
+                            f"time.dt, or particles.motion = 'fixed')")
+        moved, alg = cache.get(problem, algebra, x, volume, column)
+        out = execute(plan_rhs(moved, alg, part), moved, alg)(t, u)
+        if not moves:
+            return out, None, None
+        ops = moved.operators
+        grads = {}
+
+        def grad(k, a):
+            """∂_a of field k (walls: its ghosts' data included)."""
+            if (k, a) not in grads:
+                op = ops.fast_operator(Derivative((fields[k],), a))
+                grads[k, a] = (op.apply(u[k], alg.boundary(fields[k], t)) if isinstance(op, WallOperator)
+                               else op @ u[k])
+            return grads[k, a]
+
+        w, div = [], np.zeros((problem.particles.n, 1 if shared or column is not None else u.shape[2]))
+        for a, declared in enumerate(velocity):
+            sign, name = (-1.0, declared[1:]) if declared.startswith("-") else (1.0, declared)
+            if name in fields:
+                k = fields.index(name)
+                w.append(sign * alg.transport(u[k]))
+                div = div + sign * alg.transport(grad(k, a))
+            else:
+                arr = alg.coefficient_fn(name)(alg.one())
+                w.append(sign * alg.transport(arr))
+                op = ops.fast_operator(Derivative((fields[0],), a))
+                d_arr = op.apply(arr, None) if isinstance(op, WallOperator) else op @ arr
+                div = div + sign * alg.transport(d_arr)
+        for k in range(nf):
+            for a in range(dim):
+                out[k] += w[a] * grad(k, a)
+        return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
+
+    def rhs(t, state):
+        u = state[:nf]
+        out = np.zeros_like(state)
+        if shared:
+            x, volume = state[nf:nf + dim, :, 0].T, state[nf + dim, :, 0]
+            out[:nf], dx, div = stage(t, u, x, volume)
+            if moves:
+                out[nf:nf + dim, :, 0] = dx
+                out[nf + dim, :, 0] = volume * div[:, 0]
+            return out
+        for c in range(state.shape[2]):
+            x, volume = state[nf:nf + dim, :, c].T, state[nf + dim, :, c]
+            out[:nf, :, c:c + 1], dx, div = stage(t, u[:, :, c:c + 1], x, volume, column=c)
+            if moves:
+                out[nf:nf + dim, :, c] = dx.reshape(dim, -1)
+                out[nf + dim, :, c] = volume * div[:, 0]
+        return out
+
+    return rhs
