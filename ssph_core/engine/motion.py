@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contract.terms import Derivative
-from ..errors import SSPHError
+from ..errors import SceneError, SSPHError, StabilityError
 from ..particles.walls import WallOperator
 from .plan import plan_rhs
 from .problem import Problem
@@ -142,8 +142,15 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
             raise SSPHError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
                             f"{volume[bad[0]]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
                             f"time.dt, or particles.motion = 'fixed')")
-        moved, alg = cache.get(problem, algebra, x, volume, column)
-        out = execute(plan_rhs(moved, alg, part), moved, alg)(t, u)
+        try:
+            moved, alg = cache.get(problem, algebra, x, volume, column)
+            out = execute(plan_rhs(moved, alg, part), moved, alg)(t, u)
+        except SceneError as exc:          # e.g. a particle that lost its neighbours in an expansion
+            which = "" if column is None else f" (column {column}: each sample moves with its own velocity)"
+            raise StabilityError(f"moving particles at t = {t:.6g}{which}: {exc}. The motion spread or crowded "
+                                 f"the particles beyond what h = {problem.particles.h:.3g} covers; try "
+                                 f"particles.h = 'adaptive' (with a smaller time.dt), a larger particles.h_factor, "
+                                 f"or particles.motion = 'fixed'", time=t) from None
         if not moves:
             return out, None, None
         ops = moved.operators

@@ -73,6 +73,8 @@ def to_xarray(sol):
     for name in ("mean_se", "std_se"):
         if getattr(sol, name) is not None:
             data[name] = (("time", "particle", "field"), getattr(sol, name))
+    if sol.positions is not None:          # moving particles: where each particle is at each snapshot
+        data["positions"] = (("time", "particle", "axis"), sol.positions)
     if sol.coeffs is not None:
         data["coeffs"] = (("time", "particle", "field", "term"), sol.coeffs)
         germs = [str(g["name"]) for g in sol.meta.get("problem", {}).get("germs", [])]
@@ -125,8 +127,8 @@ def solution_arguments(ds) -> dict:
         raise SSPHError(f"the dataset is not an ssph solution: it has no {', '.join(missing)}")
     axes = [a for a in "xyz" if a in ds.coords]
     x = np.stack([np.asarray(ds[a].values, float) for a in axes], axis=1)
-    arrays = {k: np.asarray(ds[k].values, float) for k in ("mean", "std", "coeffs", "mean_se", "std_se", "samples")
-              if k in ds.variables}
+    arrays = {k: np.asarray(ds[k].values, float) for k in ("mean", "std", "coeffs", "mean_se", "std_se", "samples",
+                                                           "positions") if k in ds.variables}
     meta = json.loads(ds.attrs.get("ssph_meta", "{}"))
     timings = json.loads(ds.attrs.get("ssph_timings", "{}"))
     fields = tuple(str(f) for f in np.asarray(ds["field"].values).tolist())

@@ -174,16 +174,14 @@ def save_png(fig, canvas_cls, path: Path) -> Path:
 def _profiles(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
     """The 1-D figure of one field: mean ± std and std at the picked times."""
     k = sol.field_index(name)
-    order = np.argsort(sol.x[:, 0], kind="stable")
-    x = sol.x[order, 0]
     fig = Figure(figsize=(8, 6.4), layout="constrained")
     ax_m, ax_s = fig.subplots(2, 1, sharex=True)
     colours = [f"C{j % 10}" for j in range(len(picks))]
     if ref is not None:
         kr = ref.field_index(name)
-        ro = np.argsort(ref.x[:, 0], kind="stable")
-        xr = ref.x[ro, 0]
     for (i, req), c in zip(picks, colours):
+        order = np.argsort(sol.x_at(i)[:, 0], kind="stable")     # moving particles: this snapshot's positions
+        x = sol.x_at(i)[order, 0]
         m, s = sol.mean[i, order, k], sol.std[i, order, k]
         label = _time_label(sol.t[i], req)
         ax_m.fill_between(x, m - s, m + s, color=c, alpha=0.2, linewidth=0)
@@ -191,6 +189,8 @@ def _profiles(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
         ax_s.plot(x, s, color=c, lw=1.6, label=label)
         if ref is not None:
             j = _nearest(ref.t, sol.t[i])
+            ro = np.argsort(ref.x_at(j)[:, 0], kind="stable")
+            xr = ref.x_at(j)[ro, 0]
             ax_m.plot(xr, ref.mean[j, ro, kr], color="k", lw=1.0, ls="--", alpha=0.8)
             ax_s.plot(xr, ref.std[j, ro, kr], color="k", lw=1.0, ls="--", alpha=0.8)
     if ref is not None:
@@ -287,10 +287,10 @@ def _contours(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
     written = []
     for i, req in picks:
         m, s = sol.mean[i, :, k], sol.std[i, :, k]
-        rows = [(sol.x, m, s, "")]
+        rows = [(sol.x_at(i), m, s, "")]
         if ref is not None:
             j = _nearest(ref.t, sol.t[i])
-            rows.append((ref.x, ref.mean[j, :, kr], ref.std[j, :, kr], "reference "))
+            rows.append((ref.x_at(j), ref.mean[j, :, kr], ref.std[j, :, kr], "reference "))
             note = "" if np.isclose(ref.t[j], sol.t[i]) else f" at t = {ref.t[j]:.3f}"
         m_levels = nice(*colour_range(*(r[1] for r in rows)))
         s_levels = nice(*colour_range(*(r[2] for r in rows)))

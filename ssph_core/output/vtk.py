@@ -8,8 +8,9 @@ dataset.  Every field gives two point-data scalars, ``{field}_mean`` and
 
 Particles on a uniform tensor lattice (in any order) are written as
 ``STRUCTURED_POINTS`` (dimensions, origin, spacing; values in VTK's order,
-x fastest, then y, then z); any other particle set as ``POLYDATA`` with one
-vertex per particle.  Files are written to a temporary name and renamed.
+x fastest, then y, then z); any other particle set (moving particles, at
+their positions of each snapshot) as an ``UNSTRUCTURED_GRID`` of one vertex
+cell per particle, which ParaView and meshio both read.  Files are written to a temporary name and renamed.
 """
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ def export_vtk(sol: Solution, out_dir) -> list[Path]:
         raise SSPHError(f"VTK export needs 1-, 2- or 3-D particle positions, got shape {x.shape}")
     out = Path(out_dir)
     prepare_dir(out, "out_dir")                  # created, and proved writable, before any file
-    grid = _uniform_lattice(x)
+    grid = _uniform_lattice(x) if sol.positions is None else None     # moving particles: points per snapshot
     names = [_safe(f) for f in sol.fields]
     if len(set(names)) != len(names):
         raise SSPHError(f"field names {', '.join(sol.fields)} clash once made safe for VTK")
@@ -73,12 +74,14 @@ def export_vtk(sol: Solution, out_dir) -> list[Path]:
         else:
             order = np.arange(x.shape[0])
             pts = np.zeros((x.shape[0], 3))
-            pts[:, :x.shape[1]] = x
-            buf.write("DATASET POLYDATA\n")
+            pts[:, :x.shape[1]] = sol.x_at(k)
+            buf.write("DATASET UNSTRUCTURED_GRID\n")
             buf.write(f"POINTS {x.shape[0]} double\n")
             np.savetxt(buf, pts, fmt="%.17g")
-            buf.write(f"VERTICES {x.shape[0]} {2 * x.shape[0]}\n")
+            buf.write(f"CELLS {x.shape[0]} {2 * x.shape[0]}\n")
             np.savetxt(buf, np.stack([np.ones(x.shape[0], int), np.arange(x.shape[0])], axis=1), fmt="%d")
+            buf.write(f"CELL_TYPES {x.shape[0]}\n")        # 1 = VTK_VERTEX
+            np.savetxt(buf, np.ones(x.shape[0], int), fmt="%d")
         buf.write(f"POINT_DATA {x.shape[0]}\n")
         for f, name in enumerate(names):
             for stat, arr in (("mean", sol.mean), ("std", sol.std)):

@@ -61,9 +61,9 @@ def read_vtk(path):
             n = int(words[1])
             head["POINTS"] = np.loadtxt(lines[i + 1:i + 1 + n]).reshape(n, 3)
             i += 1 + n
-        elif words[0] == "VERTICES":
+        elif words[0] in ("CELLS", "CELL_TYPES"):
             n = int(words[1])
-            head["VERTICES"] = np.loadtxt(lines[i + 1:i + 1 + n], dtype=int).reshape(n, 2)
+            head[words[0]] = np.loadtxt(lines[i + 1:i + 1 + n], dtype=int).reshape(n, -1)
             i += 1 + n
         elif words[0] == "POINT_DATA":
             head["n"] = int(words[1])
@@ -157,15 +157,16 @@ def test_vtk_structured_points_round_trip(tmp_path, shuffle):
         assert np.allclose(arrays[f"{name}_std"], sol.std[2, at, f], rtol=0, atol=1e-14)
 
 
-def test_vtk_scattered_points_are_polydata(tmp_path):
+def test_vtk_scattered_points_are_vertex_cells(tmp_path):
     rng = np.random.default_rng(2)
     x = rng.uniform(0, 1, size=(50, 2))
     sol = Solution(x=x, t=np.array([0.0]), mean=x[None, :, :1].copy(), std=np.zeros((1, 50, 1)))
     export_vtk(sol, tmp_path)
     head, arrays = read_vtk(tmp_path / "solution_0000.vtk")
-    assert head["dataset"] == "POLYDATA"
+    assert head["dataset"] == "UNSTRUCTURED_GRID"
     assert np.allclose(head["POINTS"][:, :2], x) and np.all(head["POINTS"][:, 2] == 0)
-    assert np.array_equal(head["VERTICES"], np.stack([np.ones(50, int), np.arange(50)], axis=1))
+    assert np.array_equal(head["CELLS"], np.stack([np.ones(50, int), np.arange(50)], axis=1))
+    assert np.array_equal(head["CELL_TYPES"].ravel(), np.ones(50, int))
     assert np.allclose(arrays["u_mean"], x[:, 0])
 
 

@@ -1,0 +1,157 @@
+"""Moving particles (particles.motion = "mean", paper Alg. 3 lines 13, 15, 22) in the ALE form."""
+import numpy as np
+import pytest
+
+from ssph_core import Field, Operator, dx
+from ssph_core.contract.registry import registry
+from ssph_core.errors import PluginError, SceneError, SSPHError
+from ssph_core.methods.reference import errors, exact_like
+from ssph_core.methods.solvers import final_states, monte_carlo, solve
+from ssph_core.output.solution import Solution
+from ssph_core.engine.problem import Problem
+from ssph_core.scene.loading import load_scene
+
+BURGERS_DETERMINISTIC = {"stochastic.order": 0, "time.t_end": 0.15, "initial.u": "sin(2*pi*x)",
+                         "parameters.nu_linear": 0.0, "parameters.nu_quad": 0.0, "time.snapshots": 4}
+
+
+def test_burgers_particles_keep_their_values_along_the_characteristics():
+    """u_t + u u_x = 0 at order 0 before the shock: w·∇u cancels u ∂x u, each particle keeps u0 (≥ 10× better)."""
+    errs = {}
+    for motion in ("fixed", "mean"):
+        scene = load_scene("burgers1d-random-ic", overrides=dict(BURGERS_DETERMINISTIC, **{"particles.motion": motion}))
+        sol = solve(scene)
+        errs[motion] = errors(sol, exact_like(sol, scene))["mean"]
+        if motion == "mean":
+            assert sol.positions.shape == (4, 512, 1)
+            np.testing.assert_allclose(sol.mean[-1], sol.mean[0], rtol=0, atol=1e-13)
+            assert not np.allclose(sol.positions[-1], sol.positions[0])
+        else:
+            assert sol.positions is None
+    assert errs["mean"] * 10 <= errs["fixed"], errs
+
+
+def test_advection_with_moving_particles_meets_the_closed_form():
+    scene = load_scene("advection-gaussian", overrides={"particles.motion": "mean"})
+    sol = solve(scene)
+    e = errors(sol, exact_like(sol, scene))
+    assert e["mean"] <= 1e-4 and e["std"] <= 1e-4, e
+    # u_t = c u_x transports with -c: the particles moved left by E[c] t (wrapped into [0, 1))
+    shift = (sol.x[:, 0] - sol.positions[-1, :, 0]) % 1.0
+    np.testing.assert_allclose(shift, 0.06 * 0.5, atol=1e-12)
+
+
+def test_zero_mean_velocity_is_the_fixed_scheme():
+    """w = −E[c] = 0: the ALE term, the motion and the volume rates vanish; the run equals the fixed one."""
+    over = {"stochastic.inputs.c.mu": 0.0, "time.t_end": 0.05, "time.snapshots": 2}
+    fixed = solve(load_scene("advection-random-ic", overrides=over))
+    moving = solve(load_scene("advection-random-ic", overrides=dict(over, **{"particles.motion": "mean"})))
+    np.testing.assert_allclose(moving.coeffs, fixed.coeffs, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(moving.positions[-1], fixed.x)
+
+
+def test_a_monte_carlo_sample_moves_as_the_deterministic_galerkin_run():
+    """Order 0 with deterministic data is plain Lagrangian SPH; so is each Monte Carlo sample (onto the lattice)."""
+    scene = load_scene("burgers1d-random-ic", overrides={
+        "particles.motion": "mean", "stochastic.order": 0, "time.t_end": 0.05, "time.snapshots": 2,
+        "initial.u": "0.25 * sin(2*pi*x) + 0 * alpha"})
+    galerkin = solve(scene).on_points(Problem(scene).particles.x)
+    mc = monte_carlo(scene, samples=2, batch=2)
+    np.testing.assert_allclose(mc.mean[-1], galerkin.mean[-1], rtol=0, atol=1e-13)
+
+
+def test_monte_carlo_samples_move_with_their_own_velocity():
+    scene = load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "particles.n": [128],
+                                                         "time.t_end": 0.05, "time.snapshots": 2})
+    problem = Problem(scene)
+    xi = np.array([[-1.5, 0.0], [1.5, 0.0]])
+    states, _ = final_states(problem, xi, last_only=True)
+    single = [final_states(problem, xi[k:k + 1], last_only=True)[0][0] for k in range(2)]
+    np.testing.assert_allclose(states[0], single[0], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(states[1], single[1], rtol=0, atol=1e-13)
+    assert not np.allclose(states[0], states[1])
+
+
+def test_a_fixed_scene_builds_nothing_of_the_motion():
+    sol = solve(load_scene("advection-gaussian", overrides={"time.t_end": 0.01, "time.snapshots": 2}))
+    assert "motion:mean" not in sol.meta["problem"]["built"] and sol.positions is None
+    moving = solve(load_scene("advection-gaussian", overrides={"time.t_end": 0.01, "time.snapshots": 2,
+                                                               "particles.motion": "mean"}))
+    assert "motion:mean" in moving.meta["problem"]["built"]
+
+
+def test_walls_with_moving_particles_stay_finite_and_inside():
+    scene = load_scene("burgers2d-random-viscosity", overrides={
+        "particles.motion": "mean", "particles.n": [12, 12], "stochastic.order": 1, "time.t_end": 0.05,
+        "time.snapshots": 2})
+    sol = solve(scene)
+    assert np.isfinite(sol.mean).all() and np.isfinite(sol.std).all()
+    x = sol.positions[-1]
+    assert (x > 0).all() and (x < 1).all()
+    assert not np.allclose(x, sol.x)
+
+
+def test_positions_round_trip_and_mismatched_positions_are_refused(tmp_path):
+    scene = load_scene("burgers1d-random-ic", overrides=dict(BURGERS_DETERMINISTIC, **{"particles.motion": "mean",
+                                                                                      "particles.n": [64]}))
+    sol = solve(scene)
+    back = Solution.load(sol.save(tmp_path / "run"))
+    np.testing.assert_array_equal(back.positions, sol.positions)
+    np.testing.assert_array_equal(back.x_at(-1), sol.positions[-1])
+    fixed = solve(load_scene("burgers1d-random-ic", overrides=dict(BURGERS_DETERMINISTIC, **{"particles.n": [64]})))
+    with pytest.raises(SSPHError, match="not at the same particle positions"):
+        errors(sol, fixed)
+    assert errors(sol.on_points(fixed.x), fixed)["mean"] < 5e-2      # two discretisations of one solution
+
+
+def test_the_scene_and_the_contract_refuse_what_cannot_move(tmp_path):
+    import types
+    from ssph_core import hookimpl
+    from ssph_core.contract import registry as plugins
+
+    with pytest.raises(SceneError, match="particles.motion"):
+        load_scene("burgers1d-random-ic", overrides={"particles.motion": "lagrangian"})
+    with pytest.raises(SceneError, match="particles.h = 'adaptive'"):
+        Problem(load_scene("burgers1d-random-ic", overrides={"particles.h": "adaptive"}))
+
+    class Still(Operator):
+        name = "still"
+        fields = ("u",)
+        dims = (1,)
+
+        def rhs(self):
+            return {"u": -dx(Field("u"))}
+
+    mod = types.ModuleType("still_plugin")
+    mod.ssph_operators = hookimpl(lambda: [Still])
+    scene = tmp_path / "still.toml"
+    scene.write_text('name = "still"\noperator = "still"\n[domain]\nlower = [0.0]\nupper = [1.0]\n'
+                     'periodic = [true]\n[particles]\nn = [16]\nmotion = "mean"\n[time]\ndt = 0.01\n'
+                     't_end = 0.1\n[stochastic]\norder = 0\n[initial]\nu = "sin(2*pi*x)"\n')
+    with plugins.activate(mod):
+        with pytest.raises(SceneError, match="declares no transport velocity"):
+            Problem(load_scene(str(scene)))
+    for bad, match in [(("w",), "neither a declared field"), ("u", "must be a tuple")]:
+        with pytest.raises(PluginError, match=match):
+            type("Bad", (Still,), {"velocity": bad})().terms("test")
+    assert type("Good", (Still,), {"velocity": ("-u",)})().terms("test")
+    with pytest.raises(PluginError, match="one per axis"):
+        type("TwoD", (Still,), {"velocity": ("u",), "dims": (2,)})().terms("test")
+
+
+def test_moving_runs_plot_export_and_read_back(tmp_path):
+    pytest.importorskip("matplotlib")
+    from ssph_core.output.plotting import plot_solution
+    from ssph_core.output.vtk import export_vtk
+    scene = load_scene("burgers2d-random-viscosity", overrides={
+        "particles.motion": "mean", "particles.n": [10, 10], "stochastic.order": 1, "time.t_end": 0.02,
+        "time.snapshots": 2})
+    sol = solve(scene)
+    assert plot_solution(sol, tmp_path / "plots")
+    files = export_vtk(sol, tmp_path / "vtk")
+    meshio = pytest.importorskip("meshio")
+    last = meshio.read(tmp_path / "vtk" / f"solution_{len(sol.t) - 1:04d}.vtk")
+    np.testing.assert_allclose(last.points[:, :2], sol.positions[-1])
+    xr = pytest.importorskip("xarray")
+    back = Solution.from_xarray(sol.to_xarray())
+    np.testing.assert_array_equal(back.positions, sol.positions)
