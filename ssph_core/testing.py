@@ -65,7 +65,7 @@ from .engine.algebra import GalerkinAlgebra, SampleAlgebra
 from .engine.rhs import build_rhs
 from .engine.problem import Problem
 from .errors import SSPHError
-from .methods.reference import errors, exact
+from .methods.reference import errors, exact_like
 from .output.solution import Solution
 from .scene.loading import DISCRETISATION, Scene, load_scene, validate
 from .stochastic.basis import make_distribution, tensor_grid
@@ -477,7 +477,8 @@ def check_exact(scene, mean_tol: float = 1e-3, std_tol: float = 1e-2) -> dict:
     """
     from .methods.solvers import solve
     scene = _scene(scene)
-    e = errors(solve(scene), exact(scene, last_only=True))
+    sol = solve(scene)
+    e = errors(sol, exact_like(sol, scene))
     assert e["mean"] <= mean_tol and e["std"] <= std_tol, (
         f"S-SPH differs from the exact solution of {scene.data['operator']!r}: relative L2 mean "
         f"{e['mean']:.3g} (allowed {mean_tol:g}), std {e['std']:.3g} (allowed {std_tol:g})")

@@ -10,6 +10,11 @@ from .reference import errors, exact, mc_band
 from .solvers import collocation, monte_carlo, regression, solve
 
 
+def _no_worse(e: dict, than: dict) -> bool:
+    """Whether both errors of ``e`` are at most those of ``than``."""
+    return e["mean"] <= than["mean"] and e["std"] <= than["std"]
+
+
 def try_exact(scene):
     """The exact reference at t_end where the scene has one, else None (its error is not raised).
 
@@ -197,7 +202,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     band = mc_band(mc, base)
 
     def entry(sol, method):
-        e = errors(sol, base) if sol is not mc or ref is not None else None
+        e = errors(sol, base, align=True) if sol is not mc or ref is not None else None
         d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
         if "solve_s_runs" in sol.timings:
             d["solve_s_runs"] = sol.timings["solve_s_runs"]
@@ -212,20 +217,20 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
     out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
     if exact_too is not None:
-        out["exact_errors"] = {name: errors(sol, exact_too) for name, sol in
+        out["exact_errors"] = {name: errors(sol, exact_too, align=True) for name, sol in
                                [("monte_carlo", mc), ("collocation", col), ("regression", reg)] +
                                [(f"ssph_order_{o}", s) for o, s in sweep.items()]}
     if ref is not None:
-        emc = errors(mc, ref)
+        emc = errors(mc, ref, align=True)
         ok = [o for o, s in sweep.items()
-              if errors(s, ref)["mean"] <= emc["mean"] and errors(s, ref)["std"] <= emc["std"]]
+              if _no_worse(errors(s, ref, align=True), emc)]
         if ok:
             o = min(ok)
             out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,
                                   ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
         else:
             out["matched"] = None
-    vs_mc = errors(main, mc)
+    vs_mc = errors(main, mc, align=True)
     mc_band_own = mc_band(mc)
     out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],
                          "band_mean": mc_band_own["mean"], "band_std": mc_band_own["std"],

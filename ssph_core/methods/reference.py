@@ -281,7 +281,7 @@ def relative_l2(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b)) / (den if den > 0 else 1.0)
 
 
-def errors(sol: Solution, ref: Solution, index: int = -1) -> dict:
+def errors(sol: Solution, ref: Solution, index: int = -1, align: bool = False) -> dict:
     """Relative L2 errors of mean and std at snapshot ``index`` (default: the last).
 
     Parameters
@@ -292,19 +292,48 @@ def errors(sol: Solution, ref: Solution, index: int = -1) -> dict:
         The reference, on the same particles and fields.
     index : int
         Snapshot of both (their ``t`` axis).
+    align : bool
+        Where one of them has moving particles (``positions``) and they are not at the same
+        points: interpolate it onto the other's points (:meth:`Solution.on_points`) instead of
+        refusing; ``ssph compare`` and ``ssph report`` do so (moving Monte Carlo samples are
+        reported on the lattice, so runs of every method meet there).
 
     Returns
     -------
     dict
         ``{"mean": float, "std": float}``, each from :func:`relative_l2`.
+
+    Raises
+    ------
+    SSPHError
+        Without ``align``, for solutions at different positions.
     """
     if (sol.positions is not None or ref.positions is not None) and \
             not np.allclose(sol.x_at(index), ref.x_at(index), rtol=0.0, atol=1e-9):
-        raise SSPHError("errors(): the solution and the reference are not at the same particle positions (a "
-                        "moving run against a fixed one?); evaluate the reference at the run's positions "
-                        "(methods.reference.exact_like) or interpolate one onto the other (Solution.on_points)")
+        if not align:
+            raise SSPHError("errors(): the solution and the reference are not at the same particle positions (a "
+                            "moving run against a fixed one?); evaluate the reference at the run's positions "
+                            "(methods.reference.exact_like), interpolate one onto the other (Solution.on_points), "
+                            "or pass align=True")
+        box = _box(sol, ref)
+        if ref.positions is None:
+            sol = sol.on_points(ref.x, box)
+        elif sol.positions is None:
+            ref = ref.on_points(sol.x, box)
+        else:
+            sol = sol.on_points(ref.x_at(index), box)
+            ref = ref.on_points(ref.x_at(index), box)
     return {"mean": relative_l2(sol.mean[index], ref.mean[index]),
             "std": relative_l2(sol.std[index], ref.std[index])}
+
+
+def _box(*sols: Solution) -> tuple:
+    """The domain box ``(lower, upper, periodic)`` from the first solution whose metadata has the scene."""
+    for s in sols:
+        dom = s.meta.get("scene", {}).get("domain")
+        if dom:
+            return dom["lower"], dom["upper"], dom["periodic"]
+    raise SSPHError("errors(align=True): neither solution's metadata has its scene's domain")
 
 
 def mc_band(mc: Solution, ref: Solution | None = None, index: int = -1) -> dict:

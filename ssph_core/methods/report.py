@@ -67,7 +67,7 @@ class Row:
 
 def _row(scene, method, setting, sol, ref) -> Row:
     """The :class:`Row` of one run ``sol`` measured against ``ref``."""
-    e = errors(sol, ref)
+    e = errors(sol, ref, align=True)
     t = sol.timings
     return Row(scene, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
                t["solve_s"], t["total_s"])

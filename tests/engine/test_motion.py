@@ -3,7 +3,6 @@ import numpy as np
 import pytest
 
 from ssph_core import Field, Operator, dx
-from ssph_core.contract.registry import registry
 from ssph_core.errors import PluginError, SceneError, SSPHError
 from ssph_core.methods.reference import errors, exact_like
 from ssph_core.methods.solvers import final_states, monte_carlo, solve
@@ -148,10 +147,23 @@ def test_moving_runs_plot_export_and_read_back(tmp_path):
         "time.snapshots": 2})
     sol = solve(scene)
     assert plot_solution(sol, tmp_path / "plots")
-    files = export_vtk(sol, tmp_path / "vtk")
+    assert len(export_vtk(sol, tmp_path / "vtk")) == len(sol.t) + 1
     meshio = pytest.importorskip("meshio")
     last = meshio.read(tmp_path / "vtk" / f"solution_{len(sol.t) - 1:04d}.vtk")
     np.testing.assert_allclose(last.points[:, :2], sol.positions[-1])
-    xr = pytest.importorskip("xarray")
+    pytest.importorskip("xarray")
     back = Solution.from_xarray(sol.to_xarray())
     np.testing.assert_array_equal(back.positions, sol.positions)
+
+
+def test_a_moving_run_resumes_from_its_checkpoint_bit_identically(tmp_path, monkeypatch):
+    """The positions and volumes are part of the checkpointed state; the partial run carries its positions."""
+    from test_checkpoint_validation import interrupted_run
+    scene = load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "stochastic.order": 2,
+                                                         "particles.n": [64], "time.t_end": 0.03})
+    whole = solve(scene)
+    interrupted_run(monkeypatch, scene, tmp_path, stop=13, every=4)
+    monkeypatch.undo()
+    resumed = solve(scene, checkpoint_dir=tmp_path, resume=True)
+    np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
+    np.testing.assert_array_equal(resumed.positions, whole.positions)
