@@ -18,6 +18,10 @@ follow the continuity equation, so a particle keeps its mass.  ``w = 0`` is the
 fixed-particle scheme exactly; for 1-D Burgers at order 0 the two gradient
 terms cancel and every particle keeps its value along its characteristic.
 
+An optional particle-shifting velocity (``particles.shifting``, :func:`shift_velocity`)
+keeps the particles regular where the flow compresses and expands them; the ALE
+term accounts for it, so the PDE solved does not change.
+
 The state the integrator marches is the fields followed by the d coordinates
 and the volumes, ``(F + d + 1, N, C)``: positions and volumes in column 0 where
 the motion is shared (Galerkin; the other columns stay zero), in every column
@@ -107,6 +111,31 @@ class MovedProblems:
         return value
 
 
+def shift_velocity(moved: Problem, w: list, strength: float) -> list:
+    """The particle-shifting velocity ``w_s = −A h max|w| ∇C`` (Fickian shifting, Lind et al. 2012), per axis (N, 1).
+
+    ``C_i = V̄ Σ_j W_ij`` is the particle concentration (1 on a regular
+    distribution; ``V̄`` the mean volume: the particles' own volumes follow the
+    compression and would hide it) and ``∇C_i = V̄ Σ_j ∇_i W_ij`` over the real and ghost neighbours,
+    so particles drift from crowded to sparse regions; with the ALE term the shift
+    needs no separate correction of the fields.  ``A`` is ``particles.shifting``;
+    ``max|w|`` the largest transport speed (a velocity scale, so the shift is one
+    too), at least 1e-12.
+    """
+    from ..particles import sph
+    ops = moved.operators
+    pairs = ops.pairs()
+    gradw = sph.kernel_gradients(ops.all_particles(), ops.kernel, pairs)
+    n = moved.particles.n
+    h = moved.particles.h if moved.particles.h_local is None else moved.particles.h_local[:, None]
+    speed = max(max(float(np.abs(wa).max()) for wa in w), 1e-12)
+    out = []
+    for a in range(moved.scene.dim):
+        grad_c = float(np.mean(moved.particles.volume)) * np.bincount(pairs.i, gradw[:, a], minlength=n)[:, None]
+        out.append(-strength * h * speed * grad_c)
+    return out
+
+
 def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblems | None = None):
     """``rhs(t, state)`` of a moving state (see the module docstring) for one part of the terms.
 
@@ -134,12 +163,13 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     velocity = tuple(problem.operator.velocity[:dim])
     problem.operators.record("motion:mean")
     cache = MovedProblems() if cache is None else cache
+    shifting = float(problem.scene.data["particles"]["shifting"])
 
     def stage(t, u, x, volume, column=None):
         """The fields' right-hand side at positions x (N, d) and the rates of x and V."""
         if not (np.isfinite(x).all() and np.isfinite(volume).all() and (volume > 0).all()):
             bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(volume) & (volume > 0)))
-            raise SSPHError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
+            raise StabilityError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
                             f"{volume[bad[0]]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
                             f"time.dt, or particles.motion = 'fixed')")
         try:
@@ -177,6 +207,11 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
                 op = ops.fast_operator(Derivative((fields[0],), a))
                 d_arr = op.apply(arr, None) if isinstance(op, WallOperator) else op @ arr
                 div = div + sign * alg.transport(d_arr)
+        if shifting > 0:                  # w += w_s (the ALE term below accounts for it: the PDE is unchanged)
+            for a, wa in enumerate(shift_velocity(moved, w, shifting)):
+                w[a] = w[a] + wa
+                op = ops.fast_operator(Derivative((fields[0],), a))
+                div = div + (op.apply(wa, None) if isinstance(op, WallOperator) else op @ wa)
         for k in range(nf):
             for a in range(dim):
                 out[k] += w[a] * grad(k, a)

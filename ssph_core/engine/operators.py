@@ -200,7 +200,7 @@ class OperatorCache:
         Pairs
         """
         rows = None if self.ghosts() is None else self.particles.n
-        return self.memo("pairs", lambda: sph.rows_of(sph.pairs_for(self._all_particles(), self.kernel), rows),
+        return self.memo("pairs", lambda: sph.rows_of(sph.pairs_for(self.all_particles(), self.kernel), rows),
                          tag="neighbours")
 
     def _walled(self, full):
@@ -208,14 +208,15 @@ class OperatorCache:
         ghosts = self.ghosts()
         return full if ghosts is None else WallOperator.split(full, self.particles.n, ghosts.mirror, ghosts.sign)
 
-    def _all_particles(self):
+    def all_particles(self):
+        """The real particles followed by the ghosts (the real ones alone without walls)."""
         ghosts = self.ghosts()
         return self.particles if ghosts is None else with_ghosts(self.particles, ghosts)
 
     def _full_gradient(self) -> list[sp.csr_matrix]:
         """Gradient rows of the real particles over real + ghost particles."""
         corr = self.scene.data["particles"]["correction"]
-        return self.memo("grad_full", lambda: sph.gradient(self._all_particles(), self.kernel, corr, self.pairs(),
+        return self.memo("grad_full", lambda: sph.gradient(self.all_particles(), self.kernel, corr, self.pairs(),
                                                            n_rows=self.particles.n), tag="gradient")
 
     def gradient(self) -> list:
@@ -250,7 +251,7 @@ class OperatorCache:
             if "laplacian" not in self._cache:
                 kind = self.scene.data["particles"]["laplacian"]
                 if kind == "brookshaw":
-                    full = sph.laplacian_brookshaw(self._all_particles(), self.kernel, self.pairs(),
+                    full = sph.laplacian_brookshaw(self.all_particles(), self.kernel, self.pairs(),
                                                    n_rows=self.particles.n)
                 elif self.ghosts() is None:
                     full = sph.laplacian_gradient_twice(self._full_gradient())

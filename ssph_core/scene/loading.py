@@ -150,6 +150,9 @@ SCHEMA: dict[str, Any] = {
         "motion": Key("str", "fixed", lambda v: None if v in ("fixed", "mean") else "allowed: fixed, mean",
                       "'fixed' (Eulerian particles) or 'mean': the particles move with the mean of the "
                       "operator's transport velocity (paper Alg. 3, lines 13, 15, 22; ALE form)"),
+        "shifting": Key("float", 0.0, lambda v: None if v >= 0 and math.isfinite(v) else "must be ≥ 0",
+                        "moving particles: A of the Fickian particle shift w_s = −A h max|w| ∇C (Lind et al. "
+                        "2012), which keeps them regular in compressions and expansions; 0 = off"),
         "h": Key("str", "fixed", lambda v: None if v in ("fixed", "adaptive") else "allowed: fixed, adaptive",
                  "moving particles: 'fixed' keeps h = h_factor · dx; 'adaptive' gives each particle "
                  "h_i = h_factor · V_i^(1/d) from its volume, so compressions and expansions keep their neighbours"),
