@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contract.terms import Derivative
-from ..errors import SceneError, SSPHError, StabilityError
+from ..errors import SceneError, StabilityError
 from ..particles.walls import WallOperator
 from .plan import plan_rhs
 from .problem import Problem
@@ -134,6 +134,43 @@ def shift_velocity(moved: Problem, w: list, strength: float) -> list:
         grad_c = float(np.mean(moved.particles.volume)) * np.bincount(pairs.i, gradw[:, a], minlength=n)[:, None]
         out.append(-strength * h * speed * grad_c)
     return out
+
+
+def spacing(problem: Problem, x: np.ndarray) -> tuple[float, float]:
+    """The smallest and largest nearest-neighbour distance of particles at ``x`` (N, d), periodic axes wrapped."""
+    from scipy.spatial import cKDTree
+    p = problem.particles
+    length = p.upper - p.lower
+    shifted = np.asarray(x, float) - p.lower
+    if p.periodic.any():
+        shifted = np.where(p.periodic, np.mod(shifted, length), shifted)
+        tree = cKDTree(shifted, boxsize=np.where(p.periodic, length, 0.0))
+    else:
+        tree = cKDTree(shifted)
+    d, _ = tree.query(shifted, k=2)
+    return float(d[:, 1].min()), float(d[:, 1].max())
+
+
+def describe(problem: Problem, positions: list) -> dict:
+    """What a moving Galerkin run did with its particles, for ``meta["motion"]``.
+
+    Parameters
+    ----------
+    problem : Problem
+    positions : list of ndarray, shape (N, d, C)
+        The snapshot positions (column 0: the shared motion).
+
+    Returns
+    -------
+    dict
+        The settings and, per snapshot, the smallest and largest particle spacing (the lattice's is ``dx``).
+    """
+    part = problem.scene.data["particles"]
+    gaps = [spacing(problem, x[:, :, 0]) for x in positions]
+    return {"kind": part["motion"], "velocity": list(problem.operator.velocity[:problem.scene.dim]),
+            "h": part["h"], "shifting": part["shifting"], "spacing_min": [g[0] for g in gaps],
+            "spacing_max": [g[1] for g in gaps],
+            "form": "ALE: w·∇f added to every field, volumes by continuity (engine/motion.py)"}
 
 
 def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblems | None = None):

@@ -167,3 +167,12 @@ def test_a_moving_run_resumes_from_its_checkpoint_bit_identically(tmp_path, monk
     resumed = solve(scene, checkpoint_dir=tmp_path, resume=True)
     np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
     np.testing.assert_array_equal(resumed.positions, whole.positions)
+
+
+def test_a_moving_run_reports_its_particle_spacing():
+    scene = load_scene("burgers1d-random-ic", overrides=dict(BURGERS_DETERMINISTIC, **{"particles.motion": "mean",
+                                                                                      "particles.n": [64]}))
+    motion = solve(scene).meta["motion"]
+    assert motion["kind"] == "mean" and motion["velocity"] == ["u"]
+    assert motion["spacing_min"][0] == pytest.approx(1 / 64) == motion["spacing_max"][0]
+    assert motion["spacing_min"][-1] < 1 / 64 < motion["spacing_max"][-1]     # compressed and expanded

@@ -1,0 +1,81 @@
+"""Moving particles (particles.motion = "mean", issue 18): the figures of docs/stability.md#moving-particles.
+
+    python docs/validation/moving.py [--only 1d|2d] [--n2d 64]
+
+1. deterministic inviscid Burgers (order 0, u0 = sin 2πx, no stabilisation) to t = 0.15 against the
+   method of characteristics, fixed against moving particles;
+2. advection-gaussian against its closed form;
+3. burgers1d-random-ic at T = 0.2 and 0.5 against the exact entropy solution (fixed, moving, moving with
+   particle shifting), with the smallest and largest particle spacing at T and the solve times;
+4. both 2-D scenes at --n2d² (q = 3): finite, the particles near the walls, fixed against moving, solve times
+   measured one after the other in this process.
+"""
+import argparse
+
+import numpy as np
+
+from ssph_core.methods.reference import errors, exact_like, relative_l2
+from ssph_core.methods.solvers import solve
+from ssph_core.scene.loading import load_scene
+
+
+def one_d():
+    over = {"stochastic.order": 0, "time.t_end": 0.15, "initial.u": "sin(2*pi*x)", "parameters.nu_linear": 0.0,
+            "parameters.nu_quad": 0.0}
+    print("1. deterministic Burgers, u0 = sin 2πx, order 0, no stabilisation, t = 0.15, J = 512, dt = 1e-3")
+    for motion in ("fixed", "mean"):
+        scene = load_scene("burgers1d-random-ic", overrides=dict(over, **{"particles.motion": motion}))
+        sol = solve(scene)
+        e = errors(sol, exact_like(sol, scene))
+        print(f"   {motion:5s}: relative L2 of u against the characteristics {e['mean']:.3e}, "
+              f"solve {sol.timings['solve_s']:.2f} s")
+    print("2. advection-gaussian (q = 5, J = 512) against the closed form at t = 0.5")
+    for motion in ("fixed", "mean"):
+        scene = load_scene("advection-gaussian", overrides={"particles.motion": motion})
+        sol = solve(scene)
+        e = errors(sol, exact_like(sol, scene))
+        print(f"   {motion:5s}: mean {e['mean']:.3e}, std {e['std']:.3e}, solve {sol.timings['solve_s']:.2f} s")
+    print("3. burgers1d-random-ic (q = 5, J = 512, dt = 1e-3) against the exact entropy solution")
+    print("   T     particles               mean err   std err    min spacing  max spacing  solve")
+    for t_end in (0.2, 0.5):
+        for label, extra in (("fixed", {}), ("mean", {"particles.motion": "mean"}),
+                             ("mean + shifting 2", {"particles.motion": "mean", "particles.shifting": 2.0})):
+            scene = load_scene("burgers1d-random-ic", overrides=dict(extra, **{"time.t_end": t_end}))
+            sol = solve(scene)
+            e = errors(sol, exact_like(sol, scene))
+            motion = sol.meta.get("motion", {"spacing_min": [1 / 512], "spacing_max": [1 / 512]})   # fixed: dx
+            lo, hi = motion["spacing_min"][-1], motion["spacing_max"][-1]
+            print(f"   {t_end:.1f}  {label:22s}  {e['mean']:.3e}  {e['std']:.3e}  {lo:.3e}    {hi:.3e}    "
+                  f"{sol.timings['solve_s']:.2f} s  finite: {bool(np.isfinite(sol.mean).all())}")
+
+
+def two_d(n):
+    print(f"4. 2-D scenes at {n}², q = 3, T = 0.5 (fixed, then moving, one after the other)")
+    for name in ("burgers2d-fourier-ic", "burgers2d-random-viscosity"):
+        runs = {}
+        for motion in ("fixed", "mean"):
+            runs[motion] = solve(load_scene(name, overrides={"particles.motion": motion, "particles.n": [n, n]}))
+        fixed, moving = runs["fixed"], runs["mean"]
+        x = moving.x_at(-1)
+        dx = 1.0 / n
+        near = np.min(np.minimum(x, 1.0 - x), axis=1) < 1.5 * dx          # the particles next to a wall
+        near_f = np.min(np.minimum(fixed.x, 1.0 - fixed.x), axis=1) < 1.5 * dx
+        on = moving.on_points(fixed.x)
+        print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, moving {moving.timings['solve_s']:.1f} s "
+              f"({moving.timings['solve_s'] / fixed.timings['solve_s']:.1f}x); moving finite: "
+              f"{bool(np.isfinite(moving.mean).all() and np.isfinite(moving.std).all())}; all particles inside the "
+              f"walls: {bool(((x > 0) & (x < 1)).all())}, nearest to a wall {np.min(np.minimum(x, 1 - x)):.4f}")
+        print(f"      max |mean u| next to the walls (within 1.5 dx): moving {np.abs(moving.mean[-1][near]).max():.4f}"
+              f", fixed {np.abs(fixed.mean[-1][near_f]).max():.4f}; moving against fixed on the lattice: mean "
+              f"{relative_l2(on.mean[-1], fixed.mean[-1]):.3e}, std {relative_l2(on.std[-1], fixed.std[-1]):.3e}")
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", choices=("1d", "2d"))
+    ap.add_argument("--n2d", type=int, default=64)
+    args = ap.parse_args()
+    if args.only != "2d":
+        one_d()
+    if args.only != "1d":
+        two_d(args.n2d)
