@@ -19,7 +19,7 @@ import numpy as np
 from ..contract.cases import ExtremeCase
 from ..contract.registry import registry
 from ..errors import SceneError, SSPHError, StabilityError
-from ..methods.reference import errors, exact
+from ..methods.reference import errors, exact_like
 from ..scene.loading import load_scene
 from ..methods.solvers import solve
 from ..engine.stability import stability_report
@@ -133,7 +133,7 @@ def run_case(case: ExtremeCase, bisect: bool = True) -> dict:
         out["solve_s"] = sol.timings["solve_s"]
         if case.exact_applies:
             try:
-                e = errors(sol, exact(scene, last_only=True))
+                e = errors(sol, exact_like(sol, scene))
                 out["error_mean"], out["error_std"] = e["mean"], e["std"]
             except SSPHError as exc:
                 out["error_note"] = str(exc)
@@ -160,7 +160,7 @@ def run_case(case: ExtremeCase, bisect: bool = True) -> dict:
                 out["solve_s_auto"] = sol.timings["solve_s"]
                 if case.exact_applies:
                     try:
-                        e = errors(sol, exact(auto, times=sol.t[-1:]))
+                        e = errors(sol, exact_like(sol, auto))
                         out["error_mean"], out["error_std"] = e["mean"], e["std"]
                     except SSPHError as exc:
                         out["error_note"] = str(exc)

@@ -312,8 +312,11 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         self.node_projection = np.ascontiguousarray(weights[:, None] * self.basis.evaluate(nodes))   # (Q, P)
         self.problem.operators.record("quadrature_products")
 
-    #: ``_apply`` keys whose values do not depend on the particles (kept by :meth:`moved`).
-    PARTICLE_FREE = ("matrix", "linear", "rule")
+    #: ``_apply`` keys kept by :meth:`moved`: values that do not depend on the particles, and the positivity
+    #: checks (``"positive"``): a moved random field's modes are interpolated linearly from the checked
+    #: particles (:meth:`Problem.field_modes_at`), and a convex combination of positive definite Galerkin
+    #: matrices is positive definite.
+    PARTICLE_FREE = ("matrix", "linear", "rule", "positive")
 
     def moved(self, problem: Problem) -> "GalerkinAlgebra":
         """This algebra for the same basis on moved particles (``problem`` from :meth:`Problem.moved`).

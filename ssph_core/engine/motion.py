@@ -8,13 +8,14 @@ time derivative is ``du/dt = ∂u/∂t + w·∇u``, so taken literally that chan
 the PDE.  The consistent form, built here, adds ``w·∇f`` to every field's
 right-hand side::
 
-    d f_j/dt = R_f(u; x) + w_j · (∇f)_j,     d x_j/dt = w_j,     d V_j/dt = V_j (∇·w)_j
+    d f_j/dt = R_f(u; x) + w_j · (∇f)_j,     d x_j/dt = w_j,     d ln V_j/dt = (∇·w)_j
 
 with the operator's declared transport velocity (:attr:`Operator.velocity
 <ssph_core.contract.terms.Operator.velocity>`): its mean in the Galerkin
 algebra (the particles of an S-SPH run are deterministic), each sample's own in
 a sampling one (plain Lagrangian SPH per sample).  The volumes ``V = m/ρ``
-follow the continuity equation, so a particle keeps its mass.  ``w = 0`` is the
+follow the continuity equation, so a particle keeps its mass; their logarithm is
+marched, so they stay positive whatever the step.  ``w = 0`` is the
 fixed-particle scheme exactly; for 1-D Burgers at order 0 the two gradient
 terms cancel and every particle keeps its value along its characteristic.
 
@@ -23,7 +24,7 @@ keeps the particles regular where the flow compresses and expands them; the ALE
 term accounts for it, so the PDE solved does not change.
 
 The state the integrator marches is the fields followed by the d coordinates
-and the volumes, ``(F + d + 1, N, C)``: positions and volumes in column 0 where
+and the log-volumes, ``(F + d + 1, N, C)``: positions and log-volumes in column 0 where
 the motion is shared (Galerkin; the other columns stay zero), in every column
 where each column moves on its own (samples).  Every stage of every integrator
 (Heun's predictor and corrector as Alg. 3; SSP-RK3, RK4 the same way) rebuilds
@@ -55,7 +56,7 @@ def shared_motion(algebra) -> bool:
 
 
 def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
-    """The moving state ``(F + d + 1, N, C)``: ``u0`` followed by the initial positions and volumes.
+    """The moving state ``(F + d + 1, N, C)``: ``u0`` followed by the initial positions and log-volumes.
 
     Parameters
     ----------
@@ -69,7 +70,7 @@ def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
     """
     d, n, c = problem.scene.dim, problem.particles.n, u0.shape[2]
     extra = np.zeros((d + 1, n, c))
-    rows = np.concatenate([problem.particles.x.T, problem.particles.volume[None, :]])     # (d + 1, N)
+    rows = np.concatenate([problem.particles.x.T, np.log(problem.particles.volume)[None, :]])     # (d + 1, N)
     if shared_motion(algebra):
         extra[:, :, 0] = rows
     else:
@@ -256,20 +257,22 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
 
     def rhs(t, state):
         u = state[:nf]
+        with np.errstate(over="ignore"):        # a log-volume that blew up is reported by stage()
+            volumes = np.exp(state[nf + dim])
         out = np.zeros_like(state)
         if shared:
-            x, volume = state[nf:nf + dim, :, 0].T, state[nf + dim, :, 0]
+            x, volume = state[nf:nf + dim, :, 0].T, volumes[:, 0]
             out[:nf], dx, div = stage(t, u, x, volume)
             if moves:
                 out[nf:nf + dim, :, 0] = dx
-                out[nf + dim, :, 0] = volume * div[:, 0]
+                out[nf + dim, :, 0] = div[:, 0]
             return out
         for c in range(state.shape[2]):
-            x, volume = state[nf:nf + dim, :, c].T, state[nf + dim, :, c]
+            x, volume = state[nf:nf + dim, :, c].T, volumes[:, c]
             out[:nf, :, c:c + 1], dx, div = stage(t, u[:, :, c:c + 1], x, volume, column=c)
             if moves:
                 out[nf:nf + dim, :, c] = dx.reshape(dim, -1)
-                out[nf + dim, :, c] = volume * div[:, 0]
+                out[nf + dim, :, c] = div[:, 0]
         return out
 
     return rhs

@@ -202,7 +202,9 @@ class Problem:
 
         Fourier fields are evaluated exactly; KL modes are interpolated linearly on
         the scene's lattice where the problem's particles are that lattice (cheap,
-        and exact to O(dx²) for modes as smooth as their correlation length), else
+        and exact to O(dx²) for modes as smooth as their correlation length; between
+        the outermost cell centres and a wall the edge value is kept, so that every
+        value is a convex combination of values the positivity check saw), else
         by Nyström interpolation (:meth:`~ssph_core.stochastic.kl.KLExpansion.modes_at`).
 
         Returns
@@ -217,7 +219,9 @@ class Problem:
             p, n = self.particles, [int(k) for k in self.scene.data["particles"]["n"]]
             axes = [p.lower[a] + (np.arange(m) + 0.5) * (p.upper[a] - p.lower[a]) / m for a, m in enumerate(n)]
             grid = kl.modes.reshape(*n, kl.modes.shape[1])
-            modes = RegularGridInterpolator(axes, grid, method="linear", bounds_error=False, fill_value=None)(x)
+            # clamped to the lattice's hull: every value a convex combination of the checked ones
+            inside = np.stack([np.clip(x[:, a], axes[a][0], axes[a][-1]) for a in range(len(n))], axis=1)
+            modes = RegularGridInterpolator(axes, grid, method="linear")(inside)
         else:
             modes = kl.modes_at(x)
         return dataclasses.replace(kl, modes=np.ascontiguousarray(modes), x=np.asarray(x, float), weights=None)

@@ -214,7 +214,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     start, current, stored = 0, u0, None
     if problem.moves:                     # positions and volumes marched with the fields (engine.motion)
         current = motion.augment(problem, algebra, u0)
-        names = problem.fields + motion.POSITION_NAMES[:problem.scene.dim] + ("volume",)
+        names = problem.fields + motion.POSITION_NAMES[:problem.scene.dim] + ("log-volume",)
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
         found = checkpoint.load(k) if resume else None

@@ -244,6 +244,8 @@ def rows_of(pairs: Pairs, n_rows: int | None) -> Pairs:
     if n_rows is None:
         return pairs
     keep = pairs.i < n_rows
+    if keep.all():               # already the rows' pairs (e.g. OperatorCache.pairs): no copies
+        return pairs
     return Pairs(pairs.i[keep], pairs.j[keep], pairs.dx[keep], pairs.r[keep])
 
 
