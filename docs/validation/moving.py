@@ -7,8 +7,8 @@
 2. advection-gaussian against its closed form;
 3. burgers1d-random-ic at T = 0.2 and 0.5 against the exact entropy solution (fixed, moving, moving with
    particle shifting), with the smallest and largest particle spacing at T and the solve times;
-4. both 2-D scenes at --n2d² (q = 3): finite, the particles near the walls, fixed against moving, solve times
-   measured one after the other in this process.
+4. both 2-D scenes at --n2d² (q = 3): finite, the particles inside the walls, fixed and moving against a
+   fixed run at twice the resolution, solve times measured one after the other in this process.
 """
 import argparse
 
@@ -50,24 +50,26 @@ def one_d():
 
 
 def two_d(n):
-    print(f"4. 2-D scenes at {n}², q = 3, T = 0.5 (fixed, then moving, one after the other)")
+    print(f"4. 2-D scenes at {n}², q = 3, T = 0.5: fixed, then moving, one after the other; both against a fixed "
+          f"run at {2 * n}² (the reference, interpolated linearly to each run's positions; points within 0.1 of "
+          f"a wall left out, where the moving particles' hull ends)")
     for name in ("burgers2d-fourier-ic", "burgers2d-random-viscosity"):
         runs = {}
         for motion in ("fixed", "mean"):
             runs[motion] = solve(load_scene(name, overrides={"particles.motion": motion, "particles.n": [n, n]}))
+        fine = solve(load_scene(name, overrides={"particles.n": [2 * n, 2 * n]}))
         fixed, moving = runs["fixed"], runs["mean"]
         x = moving.x_at(-1)
-        dx = 1.0 / n
-        near = np.min(np.minimum(x, 1.0 - x), axis=1) < 1.5 * dx          # the particles next to a wall
-        near_f = np.min(np.minimum(fixed.x, 1.0 - fixed.x), axis=1) < 1.5 * dx
-        on = moving.on_points(fixed.x)
         print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, moving {moving.timings['solve_s']:.1f} s "
               f"({moving.timings['solve_s'] / fixed.timings['solve_s']:.1f}x); moving finite: "
-              f"{bool(np.isfinite(moving.mean).all() and np.isfinite(moving.std).all())}; all particles inside the "
-              f"walls: {bool(((x > 0) & (x < 1)).all())}, nearest to a wall {np.min(np.minimum(x, 1 - x)):.4f}")
-        print(f"      max |mean u| next to the walls (within 1.5 dx): moving {np.abs(moving.mean[-1][near]).max():.4f}"
-              f", fixed {np.abs(fixed.mean[-1][near_f]).max():.4f}; moving against fixed on the lattice: mean "
-              f"{relative_l2(on.mean[-1], fixed.mean[-1]):.3e}, std {relative_l2(on.std[-1], fixed.std[-1]):.3e}")
+              f"{bool(np.isfinite(moving.mean).all() and np.isfinite(moving.std).all())}; every particle inside "
+              f"the walls: {bool(((x > 0) & (x < 1)).all())} (nearest {np.min(np.minimum(x, 1 - x)):.4f})")
+        for label, sol in (("fixed", fixed), ("moving", moving)):
+            pts = sol.x_at(-1)
+            inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
+            ref = fine.on_points(pts)
+            print(f"      {label:6s} against {2 * n}² fixed: mean {relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}"
+                  f", std {relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}")
 
 
 if __name__ == "__main__":
