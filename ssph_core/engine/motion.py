@@ -259,7 +259,8 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         u = state[:nf]
         with np.errstate(over="ignore"):        # a log-volume that blew up is reported by stage()
             volumes = np.exp(state[nf + dim])
-        out = np.zeros_like(state)
+        out = np.empty_like(state)              # every row is written below (zero columns included)
+        out[nf:] = 0.0
         if shared:
             x, volume = state[nf:nf + dim, :, 0].T, volumes[:, 0]
             out[:nf], dx, div = stage(t, u, x, volume)

@@ -309,10 +309,11 @@ class OperatorCache:
             mat = self.derivative_matrix(factor)
             if scale != 1.0:
                 mat = mat.scaled(scale) if isinstance(mat, WallOperator) else (scale * mat).tocsr()
+            copy = self.lattice          # moved particles' matrices are rebuilt every stage and held here only
             if isinstance(mat, WallOperator):
-                mat = WallOperator(SparseOperator(mat.interior), SparseOperator(mat.raw), SparseOperator(mat.ghost),
-                                   mat.rows, mat.mirror)
+                mat = WallOperator(SparseOperator(mat.interior, copy=copy), SparseOperator(mat.raw, copy=copy),
+                                   SparseOperator(mat.ghost, copy=copy), mat.rows, mat.mirror)
             else:
-                mat = SparseOperator(mat)
+                mat = SparseOperator(mat, copy=copy)
             self._cache[key] = mat
         return self._cache[key]

@@ -765,6 +765,8 @@ def collocation(scene, level: int | None = None, order: int | None = None, spars
         states, times, dt, s = march(problem, algebra, u0, run, progress, f"{scene.name} collocation")
         solve_s += s
         arr = np.stack(states).transpose(0, 2, 1, 3)                          # (n_t, N, F, Q_b)
+        if run.positions is not None:     # moving particles: each node onto the lattice (particles.interpolate)
+            arr = _onto_lattice(problem, arr, run.positions)
         proj = weights[part][:, None] * basis.evaluate(nodes[part])          # (Q_b, P)
         c = arr @ proj                                                        # (n_t, N, F, P)
         coeffs = c if coeffs is None else coeffs + c

@@ -386,12 +386,15 @@ class SparseOperator:
     ----------
     matrix : sparse matrix, array_like or SparseOperator, shape (N, M)
         The matrix (copied; a SparseOperator's own matrix is taken).
+    copy : bool
+        False: a CSR ``matrix`` that nothing else will change becomes ``self.matrix`` itself (the kernels
+        still take their own arrays); the operators of moving particles, rebuilt at every stage, skip a copy.
     """
 
-    def __init__(self, matrix):
+    def __init__(self, matrix, copy: bool = True):
         if isinstance(matrix, SparseOperator):
             matrix = matrix.matrix
-        self.matrix = sp.csr_matrix(matrix, copy=True)
+        self.matrix = sp.csr_matrix(matrix, copy=copy)
         self.matrix.sum_duplicates()
         self.shape = self.matrix.shape
         self._real = _is_real(self.matrix.dtype)

@@ -176,3 +176,14 @@ def test_a_moving_run_reports_its_particle_spacing():
     assert motion["kind"] == "mean" and motion["velocity"] == ["u"]
     assert motion["spacing_min"][0] == pytest.approx(1 / 64) == motion["spacing_max"][0]
     assert motion["spacing_min"][-1] < 1 / 64 < motion["spacing_max"][-1]     # compressed and expanded
+
+
+def test_collocation_nodes_move_on_their_own_and_agree_with_galerkin():
+    from ssph_core.methods.solvers import collocation
+    scene = load_scene("advection-gaussian", overrides={"particles.motion": "mean", "particles.n": [256],
+                                                        "time.t_end": 0.1, "time.snapshots": 2, "stochastic.order": 3})
+    col = collocation(scene, level=6)
+    assert col.positions is None                     # every node's particles went elsewhere: on the lattice
+    gal = solve(scene).on_points(col.x)
+    e = errors(gal, col)          # both interpolated linearly from their own positions, O(dx²) apart
+    assert e["mean"] < 1e-3 and e["std"] < 1e-3, e
