@@ -116,6 +116,12 @@ def cmd_run(args) -> int:
             st_ = sol.meta["stability"]
             print(f"time.dt = auto: predicted stable limit {st_['dt_max']:.4g}, used {st_['dt_used']:.4g} "
                   f"({st_['integrator']})")
+        if "motion" in sol.meta:
+            mo = sol.meta["motion"]
+            print(f"particles moved with the mean of {', '.join(mo['velocity'])} (ALE form): spacing at t_end "
+                  f"{mo['spacing_min'][-1]:.3g} … {mo['spacing_max'][-1]:.3g} (at t = 0: {mo['spacing_min'][0]:.3g})"
+                  + (f"; neighbours came within {mo['steps_to_crossing_min']:.3g} steps of meeting"
+                     if "steps_to_crossing_min" in mo else ""))
         for line in _kl_lines(sol):
             print(line)
         if kept.written:

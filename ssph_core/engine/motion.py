@@ -152,7 +152,7 @@ def spacing(problem: Problem, x: np.ndarray) -> tuple[float, float]:
     return float(d[:, 1].min()), float(d[:, 1].max())
 
 
-def describe(problem: Problem, positions: list) -> dict:
+def describe(problem: Problem, positions: list, crossing: list | None = None, dt: float | None = None) -> dict:
     """What a moving Galerkin run did with its particles, for ``meta["motion"]``.
 
     Parameters
@@ -160,6 +160,10 @@ def describe(problem: Problem, positions: list) -> dict:
     problem : Problem
     positions : list of ndarray, shape (N, d, C)
         The snapshot positions (column 0: the shared motion).
+    crossing : list of float, optional
+        :func:`crossing_time` of every stage of the run.
+    dt : float, optional
+        The step, to compare with the smallest crossing time.
 
     Returns
     -------
@@ -168,7 +172,12 @@ def describe(problem: Problem, positions: list) -> dict:
     """
     part = problem.scene.data["particles"]
     gaps = [spacing(problem, x[:, :, 0]) for x in positions]
-    return {"kind": part["motion"], "velocity": list(problem.operator.velocity[:problem.scene.dim]),
+    extra = {}
+    if crossing:
+        extra["crossing_time_min"] = float(min(crossing))
+        if dt is not None:
+            extra["steps_to_crossing_min"] = float(min(crossing) / dt)
+    return {**extra, "kind": part["motion"], "velocity": list(problem.operator.velocity[:problem.scene.dim]),
             "h": part["h"], "shifting": part["shifting"], "spacing_min": [g[0] for g in gaps],
             "spacing_max": [g[1] for g in gaps],
             "form": "ALE: w·∇f added to every field, volumes by continuity (engine/motion.py)"}
@@ -202,6 +211,7 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     problem.operators.record("motion:mean")
     cache = MovedProblems() if cache is None else cache
     shifting = float(problem.scene.data["particles"]["shifting"])
+    crossing = []                                    # per stage: how soon two neighbours would meet
 
     def stage(t, u, x, volume, column=None):
         """The fields' right-hand side at positions x (N, d) and the rates of x and V."""
@@ -253,6 +263,7 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         for k in range(nf):
             for a in range(dim):
                 out[k] += w[a] * grad(k, a)
+        crossing.append(crossing_time(moved, w))
         return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
 
     def rhs(t, state):
@@ -276,4 +287,24 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
                 out[nf + dim, :, c] = div[:, 0]
         return out
 
+    rhs.crossing = crossing
     return rhs
+
+
+def crossing_time(moved: Problem, w: list) -> float:
+    """The shortest time in which two neighbouring real particles would meet at their current velocities.
+
+    ``min r_ij / c_ij`` over the pairs closing in, ``c_ij = −(x_i − x_j)·(w_i − w_j) / r_ij``: a step
+    longer than this lets particles pass each other (the Lagrangian step limit of the current particles;
+    ``meta["motion"]`` reports its smallest value over the run against the step).  inf where none close in.
+    """
+    pairs = moved.operators.pairs()
+    real = pairs.j < moved.particles.n
+    i, j, dx, r = pairs.i[real], pairs.j[real], pairs.dx[real], pairs.r[real]
+    closing = np.zeros(i.size)
+    for a, wa in enumerate(w):
+        v = wa[:, 0]
+        closing -= dx[:, a] * (v[i] - v[j])
+    closing /= np.where(r > 0, r, 1.0)
+    fast = closing > 0
+    return float(np.min(r[fast] / closing[fast])) if fast.any() else float("inf")

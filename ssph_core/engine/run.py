@@ -51,6 +51,9 @@ class RunState:
     positions : list or None
         Moving particles (``particles.motion``): the positions (N, d, C) at each snapshot of
         the last :func:`march` (column 0 where the motion is shared), else None.
+    crossing : list or None
+        Moving particles: the crossing time (:func:`~.motion.crossing_time`) of every stage of the
+        last :func:`march` that moved them.
     """
 
     resolved_dt: float | None = None
@@ -58,6 +61,7 @@ class RunState:
     stepping: dict | None = None
     fixed_substeps: tuple | None = None
     positions: list | None = None
+    crossing: list | None = None
 
 
 def grid(problem: Problem, state: RunState):
@@ -236,6 +240,8 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         raise
     finally:
         bar.close()
+    if problem.moves:
+        state.crossing = list(getattr(rhs, "crossing", [])) or None
     return _fields_only(problem, state, states), snaps * dt, dt, time.perf_counter() - t0
 
 

@@ -187,3 +187,11 @@ def test_collocation_nodes_move_on_their_own_and_agree_with_galerkin():
     gal = solve(scene).on_points(col.x)
     e = errors(gal, col)          # both interpolated linearly from their own positions, O(dx²) apart
     assert e["mean"] < 1e-3 and e["std"] < 1e-3, e
+
+
+def test_the_run_reports_how_close_neighbours_came_to_meeting():
+    """Before the shock the closing speed is at most max|u0'| = 2π: neighbours meet no sooner than t = 1/(2π)."""
+    scene = load_scene("burgers1d-random-ic", overrides=dict(BURGERS_DETERMINISTIC, **{"particles.motion": "mean"}))
+    motion = solve(scene).meta["motion"]
+    assert 0.0 < motion["crossing_time_min"] <= 1 / (2 * np.pi) + 1e-9
+    assert motion["steps_to_crossing_min"] == pytest.approx(motion["crossing_time_min"] / 1e-3)
