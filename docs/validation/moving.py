@@ -49,16 +49,17 @@ def one_d():
                   f"{sol.timings['solve_s']:.2f} s  finite: {bool(np.isfinite(sol.mean).all())}")
 
 
-def two_d(n):
+def two_d(n, fine_reference=True):
+    ref = f"{2 * n}²" if fine_reference else f"{n}²"
     print(f"4. 2-D scenes at {n}², q = 3, T = 0.5: fixed, then moving, one after the other; both against a fixed "
-          f"run at {2 * n}² (the reference, interpolated linearly to each run's positions; points within 0.1 of "
+          f"run at {ref} (the reference, interpolated linearly to each run's positions; points within 0.1 of "
           f"a wall left out, where the moving particles' hull ends)")
     for name in ("burgers2d-fourier-ic", "burgers2d-random-viscosity"):
         runs = {}
         for motion in ("fixed", "mean"):
             runs[motion] = solve(load_scene(name, overrides={"particles.motion": motion, "particles.n": [n, n]}))
-        fine = solve(load_scene(name, overrides={"particles.n": [2 * n, 2 * n]}))
         fixed, moving = runs["fixed"], runs["mean"]
+        fine = solve(load_scene(name, overrides={"particles.n": [2 * n, 2 * n]})) if fine_reference else fixed
         x = moving.x_at(-1)
         print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, moving {moving.timings['solve_s']:.1f} s "
               f"({moving.timings['solve_s'] / fixed.timings['solve_s']:.1f}x); moving finite: "
@@ -68,7 +69,7 @@ def two_d(n):
             pts = sol.x_at(-1)
             inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
             ref = fine.on_points(pts)
-            print(f"      {label:6s} against {2 * n}² fixed: mean {relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}"
+            print(f"      {label:6s} against {ref} fixed: mean {relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}"
                   f", std {relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}")
 
 
@@ -76,8 +77,10 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("1d", "2d"))
     ap.add_argument("--n2d", type=int, default=64)
+    ap.add_argument("--reference", choices=("fine", "same"), default="fine",
+                    help="2-D reference: a fixed run at twice the resolution (default), or the fixed run itself")
     args = ap.parse_args()
     if args.only != "2d":
         one_d()
     if args.only != "1d":
-        two_d(args.n2d)
+        two_d(args.n2d, args.reference == "fine")

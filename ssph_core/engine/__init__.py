@@ -5,7 +5,8 @@ built from it, lazily, and the record of it), :mod:`.coefficients` (how a bound 
 term, one class per kind), :mod:`.algebra` (the algebra contract and its
 Galerkin and sample implementations), :mod:`.diffusion` (no negative diffusivity), :mod:`.plan` (the typed plan of a
 right-hand side, each planning optimisation a named step), :mod:`.rhs` (the executor),
-:mod:`.integrate` (time integrators, Alg. 3), :mod:`.stability` (stable steps
+:mod:`.integrate` (time integrators, Alg. 3), :mod:`.motion` (moving particles, Alg. 3
+lines 13, 15, 22, in the ALE form), :mod:`.stability` (stable steps
 from the spectrum), :mod:`.run` (one state marched: the solver-owned run
 state, substeps, splitting, checkpoints), :mod:`.checkpoint`,
 :mod:`.resources` (memory guards), :mod:`.runtime` (allocator settings).  A new kind of term, a

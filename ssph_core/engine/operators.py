@@ -304,7 +304,9 @@ class OperatorCache:
         SparseOperator or WallOperator
             A wall operator's parts are each a :class:`~ssph_core.particles.spmm.SparseOperator`.
         """
-        key = ("fast", factor, float(scale))
+        # one operator per kind and axis: ∂x u, ∂x v and ∂x(u²) apply the same matrix
+        kind = ("d", factor.axis) if isinstance(factor, Derivative) else ("laplacian",)
+        key = ("fast", kind, float(scale))
         if key not in self._cache:
             mat = self.derivative_matrix(factor)
             if scale != 1.0:
