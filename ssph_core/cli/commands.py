@@ -431,6 +431,10 @@ def cmd_stability(args) -> int:
     else:
         verdict = "stable" if r["stable_at_scene_dt"] else "UNSTABLE: lower time.dt or use time.dt = 'auto'"
     print(f"  time.dt = auto → {verdict}" if auto else f"  scene dt = {r['dt_scene']:g}: {verdict}")
+    if scene.data["particles"]["motion"] != "fixed":
+        print("  particles.motion = 'mean': this is the spectrum of the initial particles; a run records how soon "
+              "neighbours came to meeting at its step (meta.json → motion.steps_to_crossing_min, below 1: they "
+              "pass each other within a step)")
     return 0
 
 
