@@ -78,7 +78,7 @@ def point_rows(sol, particles, points, k: int, q, exceeds, samples: int, seed: i
     rows = []
     for c, (point, j) in enumerate(zip(points, particles)):
         for fi, f in enumerate(sol.fields):
-            rows.append({"point": point, "particle": int(j), "x": np.asarray(sol.x[j]).tolist(), "field": f,
+            rows.append({"point": point, "particle": int(j), "x": np.asarray(sol.x_at(k)[j]).tolist(), "field": f,
                          "mean": float(sol.mean[k, j, fi]), "std": float(sol.std[k, j, fi]),
                          "quantiles": {f"{p:g}": float(quant[i, c, fi]) for i, p in enumerate(q)},
                          "exceeds": {f"{v:g}": float(np.mean(values[:, c, fi] > v)) for v in exceeds}})
@@ -94,7 +94,7 @@ def main(args, load_run) -> int:
         raise SSPHError(f"--q {' '.join(map(str, q))}: probabilities must be in [0, 1]")
     from ..output.chaos import check_threshold, nearest_particle
     points = [parse_point(p) for p in (args.at or [])]
-    particles = [nearest_particle(sol, p) for p in points]         # a bad point is an error, before any work
+    particles = [nearest_particle(sol, p, k) for p in points]      # a bad point is an error, before any work
     exceeds = [check_threshold(v) for v in (args.exceeds or [])]
     method = sol.meta.get("method", "?")
     scene = sol.meta.get("scene", {}).get("name", "?")

@@ -313,9 +313,9 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         self.problem.operators.record("quadrature_products")
 
     #: ``_apply`` keys kept by :meth:`moved`: values that do not depend on the particles, and the positivity
-    #: checks (``"positive"``): a moved random field's modes are interpolated linearly from the checked
-    #: particles (:meth:`Problem.field_modes_at`), and a convex combination of positive definite Galerkin
-    #: matrices is positive definite.
+    #: checks (``"positive"``) of random inputs and fields: a moved random field's modes are interpolated
+    #: linearly from the checked particles (:meth:`Problem.field_modes_at`), and a convex combination of
+    #: positive definite Galerkin matrices is positive definite (a spatial coefficient is checked again).
     PARTICLE_FREE = ("matrix", "linear", "rule", "positive")
 
     def moved(self, problem: Problem) -> "GalerkinAlgebra":
@@ -327,8 +327,10 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         """
         new = copy.copy(self)
         new.problem = problem
+        kinds = {n: c.kind for n, c in self.problem.coefficients.items()}
         new._apply = {k: v for k, v in self._apply.items()
-                      if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+                      if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE
+                      and not (k[0] == "positive" and kinds.get(k[1]) == "spatial")}    # re-checked where it moved
         if self.node_algebra is not None:
             new.node_algebra = self.node_algebra.moved(problem)
         return new

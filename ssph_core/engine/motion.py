@@ -38,7 +38,6 @@ import numpy as np
 from ..contract.terms import Derivative
 from ..errors import SceneError, StabilityError
 from ..particles.walls import WallOperator
-from .plan import plan_rhs
 from .problem import Problem
 
 #: Names of the extra state rows, after the fields, in the messages of a blow-up.
@@ -202,8 +201,10 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     -------
     callable
     """
-    from .rhs import execute
+    from .rhs import build_rhs
     fields, dim = problem.fields, problem.scene.dim
+    lower, upper = problem.particles.lower, problem.particles.upper
+    periodic = np.asarray(problem.particles.periodic, bool)
     nf = len(fields)
     moves = part != "diffusion"
     shared = shared_motion(algebra)
@@ -218,11 +219,19 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         if not (np.isfinite(x).all() and np.isfinite(volume).all() and (volume > 0).all()):
             bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(volume) & (volume > 0)))
             raise StabilityError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
-                            f"{volume[bad[0]]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
-                            f"time.dt, or particles.motion = 'fixed')")
+                                 f"{volume[bad[0]]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
+                                 f"time.dt, or particles.motion = 'fixed')", time=t)
+        outside = np.flatnonzero(np.any(~periodic & ((x < lower) | (x > upper)), axis=1))
+        if outside.size:
+            k = int(outside[0])
+            raise StabilityError(f"moving particles: particle {k} left the box through a wall at t = {t:.6g} "
+                                 f"(x = {x[k].round(6).tolist()}, domain {lower.tolist()} … {upper.tolist()}); the "
+                                 f"mean velocity carries it out (wall data with in- or outflow, or too long a "
+                                 f"time.dt): particles.motion = 'mean' needs a velocity without flow through the "
+                                 f"walls; use particles.motion = 'fixed' or a smaller time.dt", time=t)
         try:
             moved, alg = cache.get(problem, algebra, x, volume, column)
-            out = execute(plan_rhs(moved, alg, part), moved, alg)(t, u)
+            out = build_rhs(moved, alg, part)(t, u)
         except SceneError as exc:          # e.g. a particle that lost its neighbours in an expansion
             which = "" if column is None else f" (column {column}: each sample moves with its own velocity)"
             raise StabilityError(f"moving particles at t = {t:.6g}{which}: {exc}. The motion spread or crowded "
@@ -252,14 +261,12 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
             else:
                 arr = alg.coefficient_fn(name)(alg.one())
                 w.append(sign * alg.transport(arr))
-                op = ops.fast_operator(Derivative((fields[0],), a))
-                d_arr = op.apply(arr, None) if isinstance(op, WallOperator) else op @ arr
-                div = div + sign * alg.transport(d_arr)
+                # a coefficient has no wall condition: its ghosts carry it evenly (a constant has no divergence)
+                div = div + sign * alg.transport(wall_derivative(ops, arr, a, odd_axis=None))
         if shifting > 0:                  # w += w_s (the ALE term below accounts for it: the PDE is unchanged)
             for a, wa in enumerate(shift_velocity(moved, w, shifting)):
                 w[a] = w[a] + wa
-                op = ops.fast_operator(Derivative((fields[0],), a))
-                div = div + (op.apply(wa, None) if isinstance(op, WallOperator) else op @ wa)
+                div = div + wall_derivative(ops, wa, a, odd_axis=a)     # no shift through a wall
         for k in range(nf):
             for a in range(dim):
                 out[k] += w[a] * grad(k, a)
@@ -289,6 +296,26 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
 
     rhs.crossing = crossing
     return rhs
+
+
+def wall_derivative(ops, arr: np.ndarray, axis: int, odd_axis: int | None) -> np.ndarray:
+    """``∂_axis`` of a velocity component over the real particles and ghosts that mirror it.
+
+    A ghost carries the mirrored value with the sign of a reflection: odd across the
+    walls normal to ``odd_axis`` (a vector's component there: no flow through the wall),
+    even across the others (None: even everywhere, for a coefficient that has no wall
+    condition).  Without walls, the plain operator.
+    """
+    op = ops.fast_operator(Derivative(("_",), axis))      # one matrix per axis, whatever the field
+    if not isinstance(op, WallOperator):
+        return op @ arr
+    ghosts = ops.ghosts()
+    parity = np.ones(ghosts.n)
+    if odd_axis is not None:
+        flipped = np.abs(ghosts.x[:, odd_axis] - ops.particles.x[ghosts.mirror, odd_axis]) > 0
+        parity[flipped] = -1.0
+    # D [u; S u + d] with S the odd extension's signs: d = (parity − sign) u_mirror gives parity · u_mirror
+    return op.apply(arr, (parity - ghosts.sign)[:, None] * arr[ghosts.mirror])
 
 
 def crossing_time(moved: Problem, w: list) -> float:

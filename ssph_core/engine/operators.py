@@ -174,7 +174,10 @@ class OperatorCache:
         dict
         """
         p = self.particles
-        return {"h": p.h, "dx": float((p.upper[0] - p.lower[0]) / self.scene.data["particles"]["n"][0])}
+        dx = float((p.upper[0] - p.lower[0]) / self.scene.data["particles"]["n"][0])
+        # the scene's h (h_factor · dx), also for moved particles whose own h adapts (particles.h = "adaptive")
+        h = p.h if self.lattice else float(self.scene.data["particles"]["h_factor"] * dx)
+        return {"h": h, "dx": dx}
 
     def ghosts(self) -> GhostLayer | None:
         """The ghost particles of the Dirichlet walls (built once).
@@ -251,8 +254,10 @@ class OperatorCache:
             if "laplacian" not in self._cache:
                 kind = self.scene.data["particles"]["laplacian"]
                 if kind == "brookshaw":
+                    # moved particles: without its first moment (exact on linear fields on any particles)
                     full = sph.laplacian_brookshaw(self.all_particles(), self.kernel, self.pairs(),
-                                                   n_rows=self.particles.n)
+                                                   n_rows=self.particles.n,
+                                                   gradient=None if self.lattice else self._full_gradient())
                 elif self.ghosts() is None:
                     full = sph.laplacian_gradient_twice(self._full_gradient())
                 else:

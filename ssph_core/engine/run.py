@@ -232,6 +232,8 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
                            checkpoint=checkpoint, scale=float(np.abs(current).max()) if u0.size else 1.0,
                            substeps=k_march)
     except StabilityError as exc:
+        if problem.moves and exc.step is None:       # the motion's own verdict (engine.motion): no spectrum advice
+            raise
         if problem.moves and exc.last_state is not None:
             exc = StabilityError(str(exc), step=exc.step, time=exc.time, last_state=exc.last_state[:len(u0)])
         raise with_prediction(exc, problem, algebra, u0, step=dt / k_march, dt=dt) from None

@@ -6,7 +6,7 @@ import time
 import numpy as np
 
 from ..errors import SSPHError
-from .reference import errors, exact, mc_band
+from .reference import errors, errors_against, exact, mc_band
 from .solvers import collocation, monte_carlo, regression, solve
 
 
@@ -202,7 +202,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     band = mc_band(mc, base)
 
     def entry(sol, method):
-        e = errors(sol, base, align=True) if sol is not mc or ref is not None else None
+        e = errors_against(sol, base, scene) if sol is not mc or ref is not None else None
         d = {"method": method, "solve_s": sol.timings["solve_s"], "total_s": sol.timings["total_s"]}
         if "solve_s_runs" in sol.timings:
             d["solve_s_runs"] = sol.timings["solve_s_runs"]
@@ -217,13 +217,13 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     out["ratio_mc_over_ssph"] = mc.timings["solve_s"] / main.timings["solve_s"]
     out["orders"] = [dict(entry(s, "s-sph"), order=o) for o, s in sweep.items()]
     if exact_too is not None:
-        out["exact_errors"] = {name: errors(sol, exact_too, align=True) for name, sol in
+        out["exact_errors"] = {name: errors_against(sol, exact_too, scene) for name, sol in
                                [("monte_carlo", mc), ("collocation", col), ("regression", reg)] +
                                [(f"ssph_order_{o}", s) for o, s in sweep.items()]}
     if ref is not None:
         emc = errors(mc, ref, align=True)
         ok = [o for o, s in sweep.items()
-              if _no_worse(errors(s, ref, align=True), emc)]
+              if _no_worse(errors_against(s, ref, scene), emc)]
         if ok:
             o = min(ok)
             out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,

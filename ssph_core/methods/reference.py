@@ -327,6 +327,38 @@ def errors(sol: Solution, ref: Solution, index: int = -1, align: bool = False) -
             "std": relative_l2(sol.std[index], ref.std[index])}
 
 
+def errors_against(sol: Solution, ref: Solution, scene, index: int = -1) -> dict:
+    """:func:`errors` of a run against a reference of ``scene``, the way ``ssph compare`` and ``report`` need it.
+
+    A moving run (``sol.positions``) against the exact reference gets the exact solution at
+    its own positions (:func:`exact_like`) rather than an interpolation of itself onto the
+    lattice, whose O(dx²) floor would hide its accuracy; against anything else (Monte Carlo,
+    whose moving samples are reported on the lattice) it is interpolated (``align=True``).
+
+    Parameters
+    ----------
+    sol, ref : Solution
+    scene : str or Path or Scene
+        The scene both ran.
+    index : int
+        The snapshot (of both).
+
+    Returns
+    -------
+    dict
+    """
+    if sol.positions is not None and ref.positions is None and ref.meta.get("method") == "exact":
+        at = exact_like(sol, scene, last_only=False)
+        j = _nearest_time(at.t, float(ref.t[index]))
+        return errors(sol, at, index=j)
+    return errors(sol, ref, index, align=True)
+
+
+def _nearest_time(t: np.ndarray, value: float) -> int:
+    """The index of the time in ``t`` nearest to ``value``."""
+    return int(np.argmin(np.abs(np.asarray(t, float) - value)))
+
+
 def _box(*sols: Solution) -> tuple:
     """The domain box ``(lower, upper, periodic)`` from the first solution whose metadata has the scene."""
     for s in sols:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ..errors import SSPHError
 from ..files import atomic_write
-from .reference import errors, exact
+from .reference import errors_against, exact
 from ..scene.loading import load_scene
 from .solvers import collocation, monte_carlo, regression, solve
 
@@ -66,10 +66,10 @@ class Row:
 
 
 def _row(scene, method, setting, sol, ref) -> Row:
-    """The :class:`Row` of one run ``sol`` measured against ``ref``."""
-    e = errors(sol, ref, align=True)
+    """The :class:`Row` of one run ``sol`` of ``scene`` (a Scene) measured against ``ref``."""
+    e = errors_against(sol, ref, scene)
     t = sol.timings
-    return Row(scene, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
+    return Row(scene.name, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
                t["solve_s"], t["total_s"])
 
 
@@ -126,7 +126,7 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
         except SSPHError:
             key = ("s-sph", f"order {max(plan['orders'])}")
             ref, ref_name = runs[key], f"S-SPH {key[1]} (highest-fidelity run of the sweep)"
-    rows = [_row(scene.name, m, s, sol, ref) for (m, s), sol in runs.items()]
+    rows = [_row(scene, m, s, sol, ref) for (m, s), sol in runs.items()]
     return rows, ref_name
 
 

@@ -343,10 +343,11 @@ def subset(sol, particles: Sequence[int]):
     cut = np.asarray(particles, dtype=np.int64)
     pick = (lambda a, axis: None if a is None else np.take(a, cut, axis=axis))
     return replace(sol, x=sol.x[cut], mean=pick(sol.mean, 1), std=pick(sol.std, 1), coeffs=pick(sol.coeffs, 1),
-                   mean_se=pick(sol.mean_se, 1), std_se=pick(sol.std_se, 1), samples=pick(sol.samples, 1))
+                   mean_se=pick(sol.mean_se, 1), std_se=pick(sol.std_se, 1), samples=pick(sol.samples, 1),
+                   positions=pick(sol.positions, 1))
 
 
-def nearest_particle(sol, point: Mapping[str, float] | Sequence[float]) -> int:
+def nearest_particle(sol, point: Mapping[str, float] | Sequence[float], t_index: int = -1) -> int:
     """The particle nearest to ``point`` ({"x": 0.25, "y": 0.5} or a sequence of coordinates).
 
     Raises
@@ -354,7 +355,7 @@ def nearest_particle(sol, point: Mapping[str, float] | Sequence[float]) -> int:
     SSPHError
         For a coordinate the solution lacks, or too few coordinates.
     """
-    x = np.asarray(sol.x, float).reshape(len(sol.x), -1)
+    x = np.asarray(sol.x_at(t_index), float).reshape(len(sol.x), -1)     # moving particles: where they are then
     names = "xyz"[: x.shape[1]]
     if isinstance(point, Mapping):
         unknown = [k for k in point if k not in names]
@@ -375,7 +376,7 @@ def density(sol, point, field: str | None = None, samples: int = DEFAULT_SAMPLES
     See :meth:`~.solution.Solution.pdf`.
     """
     from scipy.stats import gaussian_kde
-    j = nearest_particle(sol, point)
+    j = nearest_particle(sol, point, t_index)
     fi = 0 if field is None else sol.field_index(field) if field in sol.fields else None
     if fi is None:
         raise SSPHError(f"field {field!r}: the solution's fields are {', '.join(sol.fields)}")
@@ -384,11 +385,11 @@ def density(sol, point, field: str | None = None, samples: int = DEFAULT_SAMPLES
     values = values_at(sol, [j], samples, seed, t_index)[:, 0, fi]
     spread = float(np.std(values))
     if not spread > 1e-14 * max(1.0, float(np.max(np.abs(values)))):
-        raise SSPHError(f"the law of {sol.fields[fi]} at x = {np.asarray(sol.x[j]).tolist()} is a point mass "
+        raise SSPHError(f"the law of {sol.fields[fi]} at x = {np.asarray(sol.x_at(t_index)[j]).tolist()} is a point mass "
                         f"at {values[0]:g}: no density")
     kde = gaussian_kde(values)
     lo, hi = float(values.min()), float(values.max())
     pad = 0.1 * (hi - lo)
     u = np.linspace(lo - pad, hi + pad, int(grid))
     return {"values": u, "density": kde(u), "samples": values, "particle": j,
-            "x": np.asarray(sol.x[j], float).ravel(), "field": sol.fields[fi], "t": float(sol.t[t_index])}
+            "x": np.asarray(sol.x_at(t_index)[j], float).ravel(), "field": sol.fields[fi], "t": float(sol.t[t_index])}

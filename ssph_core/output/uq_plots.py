@@ -77,8 +77,8 @@ def plot_sobol(sol, out_dir, t_index: int = -1, fields=None) -> list[Path]:
 
 def _sobol_curves(Figure, sol, idx, k, fi):
     """1-D: first (solid) and total (dashed) index of each input along x; the variance below."""
-    order = np.argsort(sol.x[:, 0], kind="stable")
-    x = sol.x[order, 0]
+    order = np.argsort(sol.x_at(k)[:, 0], kind="stable")     # moving particles: at snapshot k
+    x = sol.x_at(k)[order, 0]
     fig = Figure(figsize=(8, 6.4), layout="constrained")
     ax, ax_v = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
     for j, name in enumerate(idx["first"]):
@@ -106,7 +106,7 @@ def _sobol_maps(Figure, sol, idx, k, fi):
     for j, name in enumerate(names):
         for row, kind in enumerate(("first", "total")):
             values = np.nan_to_num(np.clip(idx[kind][name][k, :, fi], 0.0, 1.0))
-            contour_panel(fig, axes[row, j], sol.x, values, levels, "viridis", f"{name}: {kind}")
+            contour_panel(fig, axes[row, j], sol.x_at(k), values, levels, "viridis", f"{name}: {kind}")
     return fig
 
 
@@ -147,9 +147,9 @@ def plot_pdf(sol, point, out_dir, field: str | None = None, mc=None,
         if not np.isclose(float(mc.t[kept]), est["t"], rtol=1e-9, atol=1e-12):
             raise SSPHError(f"--mc: its samples are at t = {float(mc.t[kept]):g}, the density at t = {est['t']:g}; "
                             f"give --times {float(mc.t[kept]):g} (or a Monte Carlo run to the same time)")
-        j = nearest_particle(mc, point)
-        if not np.allclose(mc.x[j], est["x"]):
-            raise SSPHError(f"--mc: its particle nearest to the point is at {mc.x[j].tolist()}, the run's at "
+        j = nearest_particle(mc, point, kept)
+        if not np.allclose(mc.x_at(kept)[j], est["x"]):
+            raise SSPHError(f"--mc: its particle nearest to the point is at {mc.x_at(kept)[j].tolist()}, the run's at "
                             f"{est['x'].tolist()}: not the same particles")
         hist = mc.samples[:, j, mc.field_index(est["field"])]
     out = Path(out_dir)

@@ -301,7 +301,8 @@ def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
 
 
 def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | None = None,
-                        normalise: bool = True, n_rows: int | None = None) -> sp.csr_matrix:
+                        normalise: bool = True, n_rows: int | None = None,
+                        gradient: list | None = None) -> sp.csr_matrix:
     """The Brookshaw SPH Laplacian as a CSR matrix.
 
     With ``normalise`` (the default) each row is rescaled so that the operator
@@ -324,6 +325,13 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
         Rescale each row to be exact on ``|x − x_i|²`` (default True).
     n_rows : int, optional
         Build rows for the first ``n_rows`` particles only (default N).
+    gradient : list of scipy.sparse.csr_matrix, optional
+        The (corrected) gradient on the same particles and rows.  Given, the operator's
+        first moment is removed: ``L − Σ_a diag(m_a) G_a`` with ``m_i = Σ_j L_ij (x_j − x_i)``,
+        which makes it exact on linear fields on any particle distribution.  On a
+        lattice ``m = 0``; on irregular (moved) particles ``m_i = O(1)`` and the plain
+        operator's error stops falling with resolution (on sin 2πx over smoothly
+        displaced particles 2.8e-3 … 2.0e-3 at J = 64 … 512), the corrected one's falls.
 
     Returns
     -------
@@ -343,7 +351,13 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
         w = w * (2.0 * particles.dim / second_moment)[pairs.i]
     off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
     diag = -np.asarray(off.sum(axis=1)).ravel()
-    return (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
+    lap = (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
+    if gradient is None:
+        return lap
+    for a, g in enumerate(gradient):            # m_a,i = Σ_j L_ij (x_j − x_i)_a, with x_i − x_j = pairs.dx
+        m = np.bincount(pairs.i, w * pairs.dx[:, a], minlength=rows)
+        lap = lap - sp.diags(m, 0, shape=(rows, rows)) @ g
+    return lap.tocsr()
 
 
 def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ssph_core import Field, Operator, dx
-from ssph_core.errors import PluginError, SceneError, SSPHError
+from ssph_core.errors import PluginError, SceneError, SSPHError, StabilityError
 from ssph_core.methods.reference import errors, exact_like
 from ssph_core.methods.solvers import final_states, monte_carlo, solve
 from ssph_core.output.solution import Solution
@@ -195,3 +195,70 @@ def test_the_run_reports_how_close_neighbours_came_to_meeting():
     motion = solve(scene).meta["motion"]
     assert 0.0 < motion["crossing_time_min"] <= 1 / (2 * np.pi) + 1e-9
     assert motion["steps_to_crossing_min"] == pytest.approx(motion["crossing_time_min"] / 1e-3)
+
+
+def test_the_brookshaw_laplacian_of_moved_particles_converges():
+    """Without its first moment (OperatorCache on moved particles) it keeps second order on irregular particles."""
+    from ssph_core.contract.terms import Laplacian
+    errs = []
+    for n in (64, 128):
+        problem = Problem(load_scene("burgers1d-random-ic", overrides={"particles.n": [n], "particles.motion": "mean"}))
+        x0 = problem.particles.x[:, 0]
+        x = x0 + 0.05 * np.sin(2 * np.pi * x0) / (2 * np.pi)           # a smooth compression and expansion
+        volume = (1 + 0.05 * np.cos(2 * np.pi * x0)) / n
+        lap = problem.moved(x[:, None], volume).operators.derivative_matrix(Laplacian(("u",)))
+        f = np.sin(2 * np.pi * x)
+        errs.append(np.linalg.norm(lap @ f + (2 * np.pi) ** 2 * f) / np.linalg.norm((2 * np.pi) ** 2 * f))
+    assert errs[1] < errs[0] / 3.5 and errs[1] < 5e-4, errs
+
+
+def test_quadrature_products_move_too():
+    over = {"particles.n": [64], "time.t_end": 0.05, "time.snapshots": 2, "stochastic.order": 2,
+            "stochastic.products": "quadrature"}
+    fixed = solve(load_scene("burgers1d-random-ic", overrides=over))
+    moving = solve(load_scene("burgers1d-random-ic", overrides=dict(over, **{"particles.motion": "mean"})))
+    assert errors(moving.on_points(fixed.x), fixed)["mean"] < 1e-2
+
+
+def test_a_coefficient_velocity_has_no_divergence_at_walls():
+    """u_t = c u_x in a walled box: constant c moves every particle alike and changes no volume."""
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    scene = load_scene("advection-gaussian", overrides={
+        "particles.n": [32], "particles.motion": "mean", "stochastic.order": 1, "domain.periodic": [False],
+        "domain.walls": "dirichlet", "boundary.u": "sin(2*pi*(x + c*t))", "particles.shifting": 0.5})
+    problem = Problem(scene)
+    algebra = GalerkinAlgebra(problem, problem.basis(1))
+    state = motion.augment(problem, algebra, np.stack([algebra.initial(f) for f in problem.fields]))
+    rate = motion.moving_rhs(problem, algebra)(0.0, state)
+    np.testing.assert_allclose(rate[1, :, 0], -0.06, atol=1e-12)     # no shift on a regular lattice either
+    np.testing.assert_allclose(rate[2, :, 0], 0.0, atol=1e-12)
+
+
+def test_a_particle_carried_through_a_wall_is_a_stability_error():
+    scene = load_scene("burgers2d-manufactured", overrides={"particles.n": [16, 16], "time.t_end": 0.2,
+                                                            "time.snapshots": 2, "stochastic.order": 0,
+                                                            "particles.motion": "mean"})
+    with pytest.raises(StabilityError, match="left the box through a wall"):
+        solve(scene)
+
+
+def test_point_statistics_of_a_moving_run_are_where_the_particles_are():
+    from ssph_core.output.chaos import nearest_particle
+    scene = load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "time.t_end": 0.05,
+                                                         "particles.n": [64], "time.snapshots": 2})
+    sol = solve(scene)
+    j = nearest_particle(sol, {"x": 0.3})
+    assert j == int(np.argmin(np.abs(sol.positions[-1, :, 0] - 0.3))) != int(np.argmin(np.abs(sol.x[:, 0] - 0.3)))
+    assert nearest_particle(sol, {"x": 0.3}, 0) == int(np.argmin(np.abs(sol.x[:, 0] - 0.3)))
+    assert sol.pdf({"x": 0.3}, samples=500)["x"][0] == pytest.approx(sol.positions[-1, j, 0])
+
+
+def test_compare_measures_a_moving_run_at_its_own_positions():
+    from ssph_core.methods.reference import errors_against, exact
+    scene = load_scene("advection-gaussian", overrides={"particles.n": [64], "time.t_end": 0.05, "stochastic.order": 2,
+                                                        "particles.motion": "mean", "time.snapshots": 2})
+    sol = solve(scene)
+    own = errors(sol, exact_like(sol, scene))
+    assert errors_against(sol, exact(scene, last_only=True), scene) == own
+    assert errors(sol, exact(scene, last_only=True), align=True)["mean"] > 100 * own["mean"]    # interpolation floor
