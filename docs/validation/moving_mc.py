@@ -27,9 +27,12 @@ ap.add_argument("--t-end", type=float, default=0.2)
 ap.add_argument("--seed", type=int, default=12345)
 ap.add_argument("--out", default="moving-mc")
 ap.add_argument("--from", dest="source", help="read the chunks saved in this folder instead of running")
+ap.add_argument("--h", choices=("fixed", "adaptive"), default="adaptive",
+                help="particles.h of both runs (default adaptive: a sample's expansion fan keeps its neighbours)")
 args = ap.parse_args()
 
-scene = load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "time.t_end": args.t_end})
+scene = load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "time.t_end": args.t_end,
+                                                    "particles.h": args.h})
 problem = Problem(scene)
 if args.source is None:
     out = Path(args.out)
@@ -53,7 +56,7 @@ se_std = np.sqrt(np.maximum(((samples - mc_mean) ** 4).mean(axis=0) - mc_std ** 
 t0 = time.perf_counter()
 sol = solve(scene)
 lattice = sol.on_points(problem.particles.x)
-print(f"burgers1d-random-ic, T = {args.t_end}, J = 512, moving particles: S-SPH q = 5 (solve "
+print(f"burgers1d-random-ic, T = {args.t_end}, J = 512, moving particles (particles.h = {args.h}): S-SPH q = 5 (solve "
       f"{sol.timings['solve_s']:.2f} s) against Monte Carlo with {m} samples, both on the lattice")
 band_mean = np.linalg.norm(se_mean) / np.linalg.norm(mc_mean)
 band_std = np.linalg.norm(se_std) / np.linalg.norm(mc_std)

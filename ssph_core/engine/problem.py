@@ -170,7 +170,9 @@ class Problem:
             Positions, in particle order; periodic axes are wrapped into the box.
         volume : ndarray, shape (N,), optional
             Particle volumes (default: unchanged).  With ``particles.h = "adaptive"`` each
-            particle's smoothing length follows its volume, ``h_i = h_factor · V_i^(1/d)``.
+            particle's smoothing length follows its volume where the flow spreads the particles,
+            ``h_i = h_factor · max(V_i, V⁰_i)^(1/d)`` (V⁰ the initial volume): an expansion keeps its
+            neighbours, a compression keeps the scene's h (and with it the diffusion terms' step limit).
 
         Returns
         -------
@@ -184,8 +186,8 @@ class Problem:
                 x[:, a] = p.lower[a] + np.mod(x[:, a] - p.lower[a], length)
         volume = p.volume if volume is None else np.asarray(volume, float)
         h, h_local = p.h, None
-        if self.scene.data["particles"]["h"] == "adaptive":       # h_i = h_factor · V_i^(1/d)
-            h_local = self.scene.data["particles"]["h_factor"] * volume ** (1.0 / p.dim)
+        if self.scene.data["particles"]["h"] == "adaptive":       # h_i = h_factor · max(V_i, V⁰_i)^(1/d)
+            h_local = self.scene.data["particles"]["h_factor"] * np.maximum(volume, p.volume) ** (1.0 / p.dim)
             h = float(h_local.max())
         particles = sph.ParticleSet(x, volume, h, p.lower, p.upper, p.periodic, h_local)
         kl = {name: self.field_modes_at(name, x) for name in self.operators.kl}

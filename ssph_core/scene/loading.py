@@ -155,7 +155,7 @@ SCHEMA: dict[str, Any] = {
                         "2012), which keeps them regular in compressions and expansions; 0 = off"),
         "h": Key("str", "fixed", lambda v: None if v in ("fixed", "adaptive") else "allowed: fixed, adaptive",
                  "moving particles: 'fixed' keeps h = h_factor · dx; 'adaptive' gives each particle "
-                 "h_i = h_factor · V_i^(1/d) from its volume, so compressions and expansions keep their neighbours"),
+                 "h_i = h_factor · max(V_i, V⁰_i)^(1/d), so particles the flow spreads keep their neighbours"),
     },
     "time": {
         "dt": Key("dt", REQUIRED, _positive, 'a step > 0, or "auto" (from the operator\'s spectrum)'),
