@@ -21,8 +21,9 @@ CASES = [
          {"stochastic.inputs.alpha.mu": 0.5, "stochastic.inputs.alpha.sigma": 0.2, "stochastic.order": 3},
          "α ~ N(0.5, 0.2)"),
     Case("moving particles through the mean shock (T = 1)", "burgers1d-random-ic",
-         {"particles.motion": "mean", "time.t_end": 1.0, "stochastic.order": 3},
-         "particles.motion = mean, q = 3: the particles crowd 9× at x = 0.5 and spread in the fan at x = 0 ≡ 1"),
+         {"particles.motion": "mean", "particles.h": "adaptive", "time.t_end": 1.0, "stochastic.order": 3},
+         "particles.motion = mean, adaptive h, q = 3: the particles collapse onto the mean shock at x = 0.5 and "
+         "spread 2.7× in the fan at x = 0 ≡ 1 (with a fixed h they lose their neighbours there at t = 0.84)"),
     Case("many inputs: 15 KL modes at order 2", "advection-random-field",
          {"stochastic.fields.u0.modes": 15, "stochastic.order": 2}, "degree ≤ 1 per mode"),
     Case("near-inviscid 2-D Burgers, nu = 1e-4", "burgers2d-fourier-ic",

@@ -50,9 +50,9 @@ def one_d():
 
 
 def two_d(n, fine_reference=True):
-    ref = f"{2 * n}²" if fine_reference else f"{n}²"
+    label_ref = f"{2 * n}²" if fine_reference else f"{n}²"
     print(f"4. 2-D scenes at {n}², q = 3, T = 0.5: fixed, then moving, one after the other; both against a fixed "
-          f"run at {ref} (the reference, interpolated linearly to each run's positions; points within 0.1 of "
+          f"run at {label_ref} (the reference, interpolated linearly to each run's positions; points within 0.1 of "
           f"a wall left out, where the moving particles' hull ends)")
     for name in ("burgers2d-fourier-ic", "burgers2d-random-viscosity"):
         runs = {}
@@ -69,7 +69,7 @@ def two_d(n, fine_reference=True):
             pts = sol.x_at(-1)
             inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
             ref = fine.on_points(pts)
-            print(f"      {label:6s} against {ref} fixed: mean {relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}"
+            print(f"      {label:6s} against {label_ref} fixed: mean {relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}"
                   f", std {relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}")
 
 

@@ -327,10 +327,11 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
         Build rows for the first ``n_rows`` particles only (default N).
     gradient : list of scipy.sparse.csr_matrix, optional
         The (corrected) gradient on the same particles and rows.  Given, the operator's
-        first moment is removed: ``L − Σ_a diag(m_a) G_a`` with ``m_i = Σ_j L_ij (x_j − x_i)``,
-        which makes it exact on linear fields on any particle distribution.  On a
-        lattice ``m = 0``; on irregular (moved) particles ``m_i = O(1)`` and the plain
-        operator's error stops falling with resolution (on sin 2πx over smoothly
+        first moment is removed, ``L − Σ_a diag(m_a) G_a`` with ``m_i = Σ_j L_ij (x_j − x_i)``
+        (exact on linear fields on any particle distribution), and the scalar normalisation
+        becomes a per-particle tensor one (:func:`_quadratic_normalisation`: exact on every
+        quadratic).  On a lattice both reduce to the plain operator; on irregular (moved)
+        particles the plain one's error stops falling with resolution (on sin 2πx over smoothly
         displaced particles 2.8e-3 … 2.0e-3 at J = 64 … 512), the corrected one's falls.
 
     Returns
@@ -346,7 +347,9 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     dwdr = kernel.dW(pairs.r, pair_h(particles, pairs), particles.dim)
     # x_ij · ∇_i W_ij / r² = W'(r) / r
     w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
-    if normalise:
+    if normalise and gradient is not None:
+        w = w * _quadratic_normalisation(particles.dim, pairs, -w, rows)
+    elif normalise:
         second_moment = np.bincount(pairs.i, -w * pairs.r ** 2, minlength=rows)   # L applied to |x − x_i|²
         w = w * (2.0 * particles.dim / second_moment)[pairs.i]
     off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
@@ -358,6 +361,34 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
         m = np.bincount(pairs.i, w * pairs.dx[:, a], minlength=rows)
         lap = lap - sp.diags(m, 0, shape=(rows, rows)) @ g
     return lap.tocsr()
+
+
+def _quadratic_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int) -> np.ndarray:
+    """Per-pair factors ``ê_ij·A_i ê_ij`` that make the first-moment-free Brookshaw operator exact on quadratics.
+
+    With ``L_i u = Σ_j b_ij s_ij (u_j − u_i − x_ji·∇u_i)`` (``b`` the Brookshaw weights, ``s_ij =
+    ê^T A_i ê``), exactness on ``½ x^T H x`` for every symmetric H is the d(d+1)/2 linear equations
+    ``½ Σ_j b_ij r_ij² (ê^T A_i ê)(ê^T E ê) = tr E`` for each symmetric basis matrix E, solved per
+    particle.  On a lattice (and always in 1-D) it is the scalar normalisation ``2d / Σ_j b_ij r_ij²``.
+    """
+    r = np.where(pairs.r > 0, pairs.r, 1.0)
+    e = pairs.dx / r[:, None]
+    slots = [(k, m) for k in range(dim) for m in range(k, dim)]
+    feat = np.stack([e[:, k] * e[:, m] * (1.0 if k == m else 2.0) for k, m in slots], axis=1)   # ê^T E ê
+    weight = 0.5 * base * pairs.r ** 2
+    size = len(slots)
+    system = np.zeros((rows, size, size))
+    for p in range(size):
+        for q in range(p, size):
+            system[:, p, q] = system[:, q, p] = np.bincount(pairs.i, weight * feat[:, p] * feat[:, q], minlength=rows)
+    target = np.array([1.0 if k == m else 0.0 for k, m in slots])
+    try:
+        coef = np.linalg.solve(system, np.broadcast_to(target, (rows, size))[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        raise SceneError("Brookshaw Laplacian of moved particles: some particle's neighbours do not span the "
+                         "second moments (too few of them, or all in a line); increase particles.h_factor or "
+                         "use particles.h = 'adaptive'") from None
+    return np.einsum("pk,pk->p", coef[pairs.i], feat)
 
 
 def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:

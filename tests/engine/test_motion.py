@@ -262,3 +262,40 @@ def test_compare_measures_a_moving_run_at_its_own_positions():
     own = errors(sol, exact_like(sol, scene))
     assert errors_against(sol, exact(scene, last_only=True), scene) == own
     assert errors(sol, exact(scene, last_only=True), align=True)["mean"] > 100 * own["mean"]    # interpolation floor
+
+
+def test_adaptive_h_widens_where_particles_spread_and_keeps_the_scene_h_where_they_crowd():
+    problem = Problem(load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "particles.h": "adaptive"}))
+    p = problem.particles
+    x0 = p.x[:, 0]
+    volume = p.volume * (1 + 0.5 * np.cos(2 * np.pi * x0))
+    moved = problem.moved((x0 + 0.5 * np.sin(2 * np.pi * x0) / (2 * np.pi))[:, None], volume)
+    h = moved.particles.h_local
+    np.testing.assert_allclose(h, 1.2 * np.maximum(volume, p.volume), rtol=1e-12)     # h_factor · V in 1-D
+    assert h.min() == pytest.approx(p.h) and moved.particles.h == pytest.approx(h.max())
+    assert moved.operators.discretisation_names()["h"] == pytest.approx(p.h)      # expressions keep the scene's h
+    assert len(moved.operators.pairs().i) > len(problem.operators.pairs().i)
+
+
+def test_the_2d_laplacian_of_moved_particles_converges():
+    """The per-particle tensor normalisation: near-exact on quadratics and second order on a smoothly deformed
+    lattice; on the lattice itself the plain operator."""
+    from ssph_core.contract.terms import Laplacian
+    errs = []
+    for n in (24, 48):
+        problem = Problem(load_scene("burgers2d-fourier-ic", overrides={"particles.n": [n, n], "particles.motion": "mean"}))
+        x0 = problem.particles.x
+        s, c = np.sin(np.pi * x0), np.cos(np.pi * x0)
+        x = x0 + 0.04 * np.stack([s[:, 0] * s[:, 1] * c[:, 1], 0.5 * s[:, 0] * c[:, 0] * s[:, 1]], axis=1)
+        lap = problem.moved(x, problem.particles.volume).operators.derivative_matrix(Laplacian(("u",)))
+        inner = np.all((x > 0.2) & (x < 0.8), axis=1)          # beyond the walls' ghosts (odd extensions)
+        quad = 0.5 * x[:, 0] ** 2 + 2.0 * x[:, 0] * x[:, 1] - 1.5 * x[:, 1] ** 2 + x[:, 1]
+        # Δ = ∂xx + ∂yy = −2, up to the corrected gradient's own error on quadratics (it is exact on linears)
+        np.testing.assert_allclose(lap.apply(quad, None)[inner], 1.0 - 3.0, atol=2e-2 if n == 24 else 2e-3)
+        f = np.sin(np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
+        errs.append(np.linalg.norm((lap.apply(f, None) + 2 * np.pi ** 2 * f)[inner]) / np.linalg.norm(2 * np.pi ** 2 * f[inner]))
+        if n == 24:      # unmoved, it is the lattice's own operator
+            same = problem.moved(x0, problem.particles.volume).operators.derivative_matrix(Laplacian(("u",)))
+            plain = problem.operators.derivative_matrix(Laplacian(("u",)))
+            np.testing.assert_allclose(same.apply(f, None), plain.apply(f, None), rtol=0, atol=1e-9)
+    assert errs[1] < errs[0] / 3.5, errs
