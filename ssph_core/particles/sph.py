@@ -370,6 +370,8 @@ def _quadratic_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int
     ê^T A_i ê``), exactness on ``½ x^T H x`` for every symmetric H is the d(d+1)/2 linear equations
     ``½ Σ_j b_ij r_ij² (ê^T A_i ê)(ê^T E ê) = tr E`` for each symmetric basis matrix E, solved per
     particle.  On a lattice (and always in 1-D) it is the scalar normalisation ``2d / Σ_j b_ij r_ij²``.
+    A particle whose A is not positive definite (some of its pairs would get negative weights, an
+    anti-diffusion) keeps the scalar normalisation.
     """
     r = np.where(pairs.r > 0, pairs.r, 1.0)
     e = pairs.dx / r[:, None]
@@ -388,6 +390,14 @@ def _quadratic_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int
         raise SceneError("Brookshaw Laplacian of moved particles: some particle's neighbours do not span the "
                          "second moments (too few of them, or all in a line); increase particles.h_factor or "
                          "use particles.h = 'adaptive'") from None
+    if dim > 1:      # an indefinite A gives some pairs negative weights (anti-diffusion): the scalar rule there
+        mats = np.zeros((rows, dim, dim))
+        for n, (k, m) in enumerate(slots):
+            mats[:, k, m] = mats[:, m, k] = coef[:, n]
+        bad = np.linalg.eigvalsh(mats)[:, 0] <= 0.0
+        if bad.any():
+            scalar = 2.0 * dim / np.maximum(np.bincount(pairs.i, base * pairs.r ** 2, minlength=rows), 1e-300)
+            coef[bad] = scalar[bad, None] * target
     return np.einsum("pk,pk->p", coef[pairs.i], feat)
 
 
