@@ -44,11 +44,6 @@ from .problem import Problem
 POSITION_NAMES = ("x-position", "y-position", "z-position")
 
 
-def extra_rows(problem: Problem) -> int:
-    """How many rows a moving state has beyond the fields (d coordinates and the volume; 0 when fixed)."""
-    return problem.scene.dim + 1 if problem.moves else 0
-
-
 def shared_motion(algebra) -> bool:
     """Whether every column moves with one velocity (Galerkin: the mean) rather than one per column."""
     return algebra.transport(np.zeros((1, algebra.columns))).shape[1] == 1
