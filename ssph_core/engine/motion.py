@@ -221,9 +221,10 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
             k = int(outside[0])
             raise StabilityError(f"moving particles: particle {k} left the box through a wall at t = {t:.6g} "
                                  f"(x = {x[k].round(6).tolist()}, domain {lower.tolist()} … {upper.tolist()}); the "
-                                 f"mean velocity carries it out (wall data with in- or outflow, or too long a "
-                                 f"time.dt): particles.motion = 'mean' needs a velocity without flow through the "
-                                 f"walls; use particles.motion = 'fixed' or a smaller time.dt", time=t)
+                                 f"mean velocity carries it out (wall data with in- or outflow, too long a "
+                                 f"time.dt, or fields that grew unstable): particles.motion = 'mean' needs a "
+                                 f"velocity without flow through the walls; use particles.motion = 'fixed' or a "
+                                 f"smaller time.dt", time=t)
         try:
             moved, alg = cache.get(problem, algebra, x, volume, column)
             out = build_rhs(moved, alg, part)(t, u)
