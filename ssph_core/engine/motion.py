@@ -37,8 +37,11 @@ import numpy as np
 
 from ..contract.terms import Derivative
 from ..errors import SceneError, StabilityError
+from ..particles import sph
+from ..particles.neighbors import box_tree, wrap_into_box
 from ..particles.walls import WallOperator
 from .problem import Problem
+from .rhs import build_rhs
 
 #: Names of the extra state rows, after the fields, in the messages of a blow-up.
 POSITION_NAMES = ("x-position", "y-position", "z-position")
@@ -75,12 +78,9 @@ def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
 def split(problem: Problem, state: np.ndarray):
     """A moving state's fields ``(F, N, C)`` and its positions ``(N, d, C)`` (wrapped into periodic boxes)."""
     f, d = len(problem.fields), problem.scene.dim
-    x = np.array(state[f:f + d].transpose(1, 0, 2))
     p = problem.particles
-    for a in range(d):
-        if p.periodic[a]:
-            x[:, a] = p.lower[a] + np.mod(x[:, a] - p.lower[a], p.upper[a] - p.lower[a])
-    return state[:f], x
+    x = wrap_into_box(state[f:f + d].transpose(1, 2, 0), p.lower, p.upper, p.periodic)     # (N, C, d)
+    return state[:f], x.transpose(0, 2, 1)
 
 
 class MovedProblems:
@@ -117,31 +117,19 @@ def shift_velocity(moved: Problem, w: list, strength: float) -> list:
     ``max|w|`` the largest transport speed (a velocity scale, so the shift is one
     too), at least 1e-12.
     """
-    from ..particles import sph
     ops = moved.operators
     pairs = ops.pairs()
     gradw = sph.kernel_gradients(ops.all_particles(), ops.kernel, pairs)
     n = moved.particles.n
     h = moved.particles.h if moved.particles.h_local is None else moved.particles.h_local[:, None]
-    speed = max(max(float(np.abs(wa).max()) for wa in w), 1e-12)
-    out = []
-    for a in range(moved.scene.dim):
-        grad_c = float(np.mean(moved.particles.volume)) * np.bincount(pairs.i, gradw[:, a], minlength=n)[:, None]
-        out.append(-strength * h * speed * grad_c)
-    return out
+    scale = -strength * h * max(max(float(np.abs(wa).max()) for wa in w), 1e-12) * float(np.mean(moved.particles.volume))
+    return [scale * np.bincount(pairs.i, gradw[:, a], minlength=n)[:, None] for a in range(moved.scene.dim)]
 
 
 def spacing(problem: Problem, x: np.ndarray) -> tuple[float, float]:
     """The smallest and largest nearest-neighbour distance of particles at ``x`` (N, d), periodic axes wrapped."""
-    from scipy.spatial import cKDTree
     p = problem.particles
-    length = p.upper - p.lower
-    shifted = np.asarray(x, float) - p.lower
-    if p.periodic.any():
-        shifted = np.where(p.periodic, np.mod(shifted, length), shifted)
-        tree = cKDTree(shifted, boxsize=np.where(p.periodic, length, 0.0))
-    else:
-        tree = cKDTree(shifted)
+    tree, shifted = box_tree(x, p.lower, p.upper, p.periodic)
     d, _ = tree.query(shifted, k=2)
     return float(d[:, 1].min()), float(d[:, 1].max())
 
@@ -196,7 +184,6 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     -------
     callable
     """
-    from .rhs import build_rhs
     fields, dim = problem.fields, problem.scene.dim
     lower, upper = problem.particles.lower, problem.particles.upper
     periodic = np.asarray(problem.particles.periodic, bool)
@@ -207,7 +194,7 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     problem.operators.record("motion:mean")
     cache = MovedProblems() if cache is None else cache
     shifting = float(problem.scene.data["particles"]["shifting"])
-    crossing = []                                    # per stage: how soon two neighbours would meet
+    crossing = []              # per stage of a shared motion: how soon two neighbours would meet
 
     def stage(t, u, x, volume, column=None):
         """The fields' right-hand side at positions x (N, d) and the rates of x and V."""
@@ -266,7 +253,8 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         for k in range(nf):
             for a in range(dim):
                 out[k] += w[a] * grad(k, a)
-        crossing.append(crossing_time(moved, w))
+        if column is None:                # the shared motion's step limit (meta["motion"] is the Galerkin run's)
+            crossing.append(crossing_time(moved, w))
         return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
 
     def rhs(t, state):

@@ -20,6 +20,7 @@ from ..contract.registry import registry
 from ..contract.terms import Derivative
 from ..errors import SceneError
 from ..particles import sph
+from ..particles.neighbors import wrap_into_box
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, DISCRETISATION, Scene
 from ..stochastic import index_sets
@@ -179,11 +180,7 @@ class Problem:
         Problem
         """
         p = self.particles
-        x = np.array(x, float).reshape(p.x.shape)
-        for a in range(p.dim):
-            if p.periodic[a]:
-                length = p.upper[a] - p.lower[a]
-                x[:, a] = p.lower[a] + np.mod(x[:, a] - p.lower[a], length)
+        x = wrap_into_box(np.asarray(x, float).reshape(p.x.shape), p.lower, p.upper, p.periodic)
         volume = p.volume if volume is None else np.asarray(volume, float)
         h, h_local = p.h, None
         if self.scene.data["particles"]["h"] == "adaptive":       # h_i = h_factor · max(V_i, V⁰_i)^(1/d)

@@ -219,6 +219,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     if problem.moves:                     # positions and volumes marched with the fields (engine.motion)
         current = motion.augment(problem, algebra, u0)
         names = problem.fields + motion.POSITION_NAMES[:problem.scene.dim] + ("log-volume",)
+    scale = float(np.abs(current).max()) if u0.size else 1.0      # of the initial state, also when resuming
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
         found = checkpoint.load(k) if resume else None
@@ -229,7 +230,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     try:
         states = integrate(rhs, current, step, dt / k_march, n_steps * k_march, snaps * k_march, names,
                            tim["integrator"], progress=bar, start_step=start, stored=stored,
-                           checkpoint=checkpoint, scale=float(np.abs(current).max()) if u0.size else 1.0,
+                           checkpoint=checkpoint, scale=scale,
                            substeps=k_march)
     except StabilityError as exc:
         if problem.moves and exc.step is None:       # the motion's own verdict (engine.motion): no spectrum advice
@@ -243,7 +244,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     finally:
         bar.close()
     if problem.moves:
-        state.crossing = list(getattr(rhs, "crossing", [])) or None
+        state.crossing = list(rhs.crossing) or None
     return _fields_only(problem, state, states), snaps * dt, dt, time.perf_counter() - t0
 
 

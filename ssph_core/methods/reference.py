@@ -348,15 +348,10 @@ def errors_against(sol: Solution, ref: Solution, scene, index: int = -1) -> dict
     dict
     """
     if sol.positions is not None and ref.positions is None and ref.meta.get("method") == "exact":
-        at = exact_like(sol, scene, last_only=False)
-        j = _nearest_time(at.t, float(ref.t[index]))
-        return errors(sol, at, index=j)
+        j = range(len(sol.t))[index]                 # that one snapshot, at the run's own positions
+        at = exact(scene, times=sol.t[j:j + 1], positions=sol.positions[j:j + 1])
+        return {"mean": relative_l2(sol.mean[j], at.mean[0]), "std": relative_l2(sol.std[j], at.std[0])}
     return errors(sol, ref, index, align=True)
-
-
-def _nearest_time(t: np.ndarray, value: float) -> int:
-    """The index of the time in ``t`` nearest to ``value``."""
-    return int(np.argmin(np.abs(np.asarray(t, float) - value)))
 
 
 def _box(*sols: Solution) -> tuple:

@@ -54,17 +54,9 @@ def neighbor_pairs(x: np.ndarray, radius: float, lower: np.ndarray, upper: np.nd
     Pairs
         Both orderings of every pair with ``r < radius``.
     """
-    x = np.asarray(x, float)
-    lower = np.asarray(lower, float)
-    length = np.asarray(upper, float) - lower
+    tree, shifted = box_tree(x, lower, upper, periodic)
+    length = np.asarray(upper, float) - np.asarray(lower, float)
     periodic = np.asarray(periodic, bool)
-    shifted = x - lower
-    if periodic.any():
-        shifted = np.where(periodic, np.mod(shifted, length), shifted)
-        box = np.where(periodic, length, 0.0)  # 0 = not periodic on that axis
-        tree = cKDTree(shifted, boxsize=box)
-    else:
-        tree = cKDTree(shifted)
     ij = tree.query_pairs(radius, output_type="ndarray")
     i = np.concatenate([ij[:, 0], ij[:, 1]])
     j = np.concatenate([ij[:, 1], ij[:, 0]])
@@ -73,3 +65,56 @@ def neighbor_pairs(x: np.ndarray, radius: float, lower: np.ndarray, upper: np.nd
         dx = np.where(periodic, dx - length * np.round(dx / np.where(length > 0, length, 1.0)), dx)
     r = np.sqrt(np.sum(dx * dx, axis=1))
     return Pairs(i, j, dx, r)
+
+
+def _offsets(x: np.ndarray, lower, upper, periodic) -> np.ndarray:
+    """``x − lower``, the periodic axes wrapped into ``[0, upper − lower)``."""
+    lower = np.asarray(lower, float)
+    periodic = np.asarray(periodic, bool)
+    shifted = np.asarray(x, float) - lower
+    if periodic.any():
+        shifted = np.where(periodic, np.mod(shifted, np.asarray(upper, float) - lower), shifted)
+    return shifted
+
+
+def wrap_into_box(x: np.ndarray, lower, upper, periodic) -> np.ndarray:
+    """Positions (N, d) with their periodic coordinates wrapped into ``[lower, upper)`` (a new array).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+    lower, upper : array_like, shape (d,)
+    periodic : array_like of bool, shape (d,)
+
+    Returns
+    -------
+    ndarray, shape (N, d)
+    """
+    periodic = np.asarray(periodic, bool)
+    x = np.array(x, float)
+    if periodic.any():
+        x = np.where(periodic, np.asarray(lower, float) + _offsets(x, lower, upper, periodic), x)
+    return x
+
+
+def box_tree(x: np.ndarray, lower, upper, periodic):
+    """A cKDTree of positions relative to ``lower``, toroidal on the periodic axes, and those positions.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+    lower, upper : array_like, shape (d,)
+    periodic : array_like of bool, shape (d,)
+
+    Returns
+    -------
+    tree : scipy.spatial.cKDTree
+    shifted : ndarray, shape (N, d)
+        ``x − lower``, periodic axes wrapped into ``[0, upper − lower)``.
+    """
+    periodic = np.asarray(periodic, bool)
+    shifted = _offsets(x, lower, upper, periodic)
+    if periodic.any():
+        length = np.asarray(upper, float) - np.asarray(lower, float)
+        return cKDTree(shifted, boxsize=np.where(periodic, length, 0.0)), shifted   # 0 = not periodic there
+    return cKDTree(shifted), shifted

@@ -134,7 +134,11 @@ def pairs_for(particles: ParticleSet, kernel: Kernel) -> Pairs:
                            particles.lower, particles.upper, particles.periodic)
     if particles.h_local is None:
         return pairs
-    keep = pairs.r < kernel.support * pair_h(particles, pairs)
+    return _subset(pairs, pairs.r < kernel.support * pair_h(particles, pairs))
+
+
+def _subset(pairs: Pairs, keep: np.ndarray) -> Pairs:
+    """The pairs where ``keep`` is true."""
     return Pairs(pairs.i[keep], pairs.j[keep], pairs.dx[keep], pairs.r[keep])
 
 
@@ -246,7 +250,7 @@ def rows_of(pairs: Pairs, n_rows: int | None) -> Pairs:
     keep = pairs.i < n_rows
     if keep.all():               # already the rows' pairs (e.g. OperatorCache.pairs): no copies
         return pairs
-    return Pairs(pairs.i[keep], pairs.j[keep], pairs.dx[keep], pairs.r[keep])
+    return _subset(pairs, keep)
 
 
 def gradient(particles: ParticleSet, kernel: Kernel, correction: bool = True,
@@ -350,8 +354,7 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     if normalise and gradient is not None:
         w = w * _quadratic_normalisation(particles.dim, pairs, -w, rows)
     elif normalise:
-        second_moment = np.bincount(pairs.i, -w * pairs.r ** 2, minlength=rows)   # L applied to |x − x_i|²
-        w = w * (2.0 * particles.dim / second_moment)[pairs.i]
+        w = w * _scalar_normalisation(particles.dim, pairs, -w, rows)[pairs.i]
     off = sp.coo_matrix((-w, (pairs.i, pairs.j)), shape=(rows, n)).tocsr()
     diag = -np.asarray(off.sum(axis=1)).ravel()
     lap = (off + sp.diags(diag, 0, shape=(rows, n))).tocsr()
@@ -361,6 +364,11 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
         m = np.bincount(pairs.i, w * pairs.dx[:, a], minlength=rows)
         lap = lap - sp.diags(m, 0, shape=(rows, rows)) @ g
     return lap.tocsr()
+
+
+def _scalar_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int) -> np.ndarray:
+    """Per row, ``2d / Σ_j b_ij r_ij²``: the factor that makes the Brookshaw weights ``b`` exact on ``|x − x_i|²``."""
+    return 2.0 * dim / np.bincount(pairs.i, base * pairs.r ** 2, minlength=rows)
 
 
 def _quadratic_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int) -> np.ndarray:
@@ -396,8 +404,7 @@ def _quadratic_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int
             mats[:, k, m] = mats[:, m, k] = coef[:, n]
         bad = np.linalg.eigvalsh(mats)[:, 0] <= 0.0
         if bad.any():
-            scalar = 2.0 * dim / np.maximum(np.bincount(pairs.i, base * pairs.r ** 2, minlength=rows), 1e-300)
-            coef[bad] = scalar[bad, None] * target
+            coef[bad] = _scalar_normalisation(dim, pairs, base, rows)[bad, None] * target
     return np.einsum("pk,pk->p", coef[pairs.i], feat)
 
 

@@ -119,12 +119,8 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
     outside = np.any((idx < 0) | (idx >= np.asarray(n_per_axis)), axis=1)
     idx = idx[outside]
     n_arr = np.asarray(n_per_axis)
-    d = particles.dim
-    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
     if idx.size == 0:
-        z = np.zeros((0, d))
-        return GhostLayer(z, np.zeros(0, int), z, np.zeros(0), np.zeros((len(subsets), 0, d)),
-                          np.zeros((0, len(subsets))))
+        return _no_ghosts(particles)
     mirror_idx = np.where(idx < 0, -1 - idx, np.where(idx >= n_arr, 2 * n_arr - 1 - idx, idx))
     x = particles.lower + (idx + 0.5) * spacing
     mirror = np.ravel_multi_index(tuple(mirror_idx.T), tuple(n_per_axis))
@@ -135,16 +131,7 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
     x, mirror, idx = x[near], mirror[near], idx[near]
     beyond = (idx < 0) | (idx >= n_arr)                            # (G, d): the mirrored axes M
     wall_coord = np.where(idx < 0, lo, hi)                         # the wall on the ghost's side, per axis
-    m_count = beyond.sum(axis=1)
-    points = np.empty((len(subsets), x.shape[0], d))
-    coef = np.zeros((x.shape[0], len(subsets)))
-    for s, subset in enumerate(subsets):
-        sub = np.asarray(subset)
-        points[s] = np.where(sub, wall_coord, particles.x[mirror])
-        inside = np.all(beyond | ~sub, axis=1)                     # S ⊆ M
-        size = int(sub.sum())
-        coef[:, s] = np.where(inside, (-1.0) ** (m_count - size) * 2.0 ** size, 0.0)
-    return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]), (-1.0) ** m_count, points, coef)
+    return _layer(particles, x, mirror, beyond, wall_coord)
 
 
 def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLayer:
@@ -171,7 +158,6 @@ def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLaye
     """
     d = particles.dim
     lo, hi, x = particles.lower, particles.upper, particles.x
-    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
     walls = [a for a in range(d) if wall_axes[a]]
     gx, gm, gside = [], [], []        # ghost positions, mirrors, per-axis side (-1 low, +1 high, 0 not mirrored)
     for n_axes in range(1, len(walls) + 1):
@@ -190,22 +176,36 @@ def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLaye
                 gm.append(near)
                 gside.append(side[near])
     if not gx or sum(len(m) for m in gm) == 0:
-        z = np.zeros((0, d))
-        return GhostLayer(z, np.zeros(0, int), z, np.zeros(0), np.zeros((len(subsets), 0, d)),
-                          np.zeros((0, len(subsets))))
+        return _no_ghosts(particles)
     gx, mirror, side = np.concatenate(gx), np.concatenate(gm), np.concatenate(gside)
-    beyond = side != 0
-    wall_coord = np.where(side < 0, lo, hi)
+    return _layer(particles, gx, mirror, side != 0, np.where(side < 0, lo, hi))
+
+
+def _no_ghosts(particles: ParticleSet) -> GhostLayer:
+    """An empty ghost layer (no axis has walls, or no particle is near one)."""
+    d = particles.dim
+    return _layer(particles, np.zeros((0, d)), np.zeros(0, int), np.zeros((0, d), bool), np.zeros((0, d)))
+
+
+def _layer(particles: ParticleSet, x: np.ndarray, mirror: np.ndarray, beyond: np.ndarray,
+           wall_coord: np.ndarray) -> GhostLayer:
+    """The ghost layer of ghosts at ``x`` mirroring ``mirror`` through the walls ``beyond`` (G, d) flags.
+
+    ``wall_coord`` (G, d) is the wall on each ghost's side per axis; the signs, the wall points
+    ``P_S m`` and the data coefficients ``(−1)^{|M|−|S|} 2^{|S|}`` (S ⊆ M) follow (module docstring).
+    """
+    d = particles.dim
+    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
     m_count = beyond.sum(axis=1)
-    points = np.empty((len(subsets), gx.shape[0], d))
-    coef = np.zeros((gx.shape[0], len(subsets)))
+    points = np.empty((len(subsets), x.shape[0], d))
+    coef = np.zeros((x.shape[0], len(subsets)))
     for s, subset in enumerate(subsets):
         sub = np.asarray(subset)
-        points[s] = np.where(sub, wall_coord, x[mirror])
-        inside = np.all(beyond | ~sub, axis=1)
+        points[s] = np.where(sub, wall_coord, particles.x[mirror])
+        inside = np.all(beyond | ~sub, axis=1)                     # S ⊆ M
         size = int(sub.sum())
         coef[:, s] = np.where(inside, (-1.0) ** (m_count - size) * 2.0 ** size, 0.0)
-    return GhostLayer(gx, mirror, 0.5 * (gx + x[mirror]), (-1.0) ** m_count, points, coef)
+    return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]), (-1.0) ** m_count, points, coef)
 
 
 def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
