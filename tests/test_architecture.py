@@ -18,12 +18,13 @@ PACKAGES = ("ssph_core", "ssph_plugins")
 BASE = {"errors", "files", "version"}             # small modules every layer may use
 ALLOWED = {name: BASE for name in BASE} | {
     "contract": BASE,
-    "particles": BASE,
+    "geometry": BASE,
+    "particles": BASE | {"geometry"},
     "stochastic": BASE,
     "output": BASE | {"contract", "stochastic", "particles"},
-    "scene": BASE | {"contract", "stochastic"},
-    "engine": BASE | {"contract", "scene", "particles", "stochastic"},
-    "methods": BASE | {"contract", "scene", "particles", "stochastic", "engine", "output"},
+    "scene": BASE | {"contract", "stochastic", "geometry"},
+    "engine": BASE | {"contract", "scene", "geometry", "particles", "stochastic"},
+    "methods": BASE | {"contract", "scene", "geometry", "particles", "stochastic", "engine", "output"},
 }
 TOP = {"cli", "testing", "builtins", "__init__"}    # the faces of the package: may import any layer
 

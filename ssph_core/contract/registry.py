@@ -38,6 +38,7 @@ BUILTIN_MODULES = (
     "ssph_plugins.advection",
     "ssph_plugins.burgers1d",
     "ssph_plugins.burgers2d",
+    "ssph_plugins.diffusion",
     "ssph_plugins.extreme_cases",
 )
 

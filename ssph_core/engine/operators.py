@@ -17,7 +17,8 @@ import scipy.sparse as sp
 from ..contract.terms import Derivative, Laplacian
 from ..particles import sph
 from ..particles.spmm import SparseOperator
-from ..particles.walls import GhostLayer, WallOperator, ghost_layer, mirror_ghosts, with_ghosts
+from ..particles.walls import (GhostLayer, WallOperator, ghost_layer, mirror_ghosts, piece_ghosts,
+                                with_ghosts)
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, Scene
 from ..stochastic.kl import KLExpansion, fourier_field, karhunen_loeve
@@ -41,14 +42,20 @@ class OperatorCache:
     lattice : bool
         Whether the particles are the scene's cell-centred lattice (its ghost layer is
         built from the lattice indices); False for moved particles (ghosts mirrored from
-        the positions, :func:`~ssph_core.particles.walls.mirror_ghosts`).
+        the positions, :func:`~ssph_core.particles.walls.mirror_ghosts`) and for a lattice
+        clipped to ``domain.shapes``.
+    geometry : Geometry, optional
+        The domain's geometry when its walls are Dirichlet walls: ghosts are mirrored across its
+        pieces (:func:`~ssph_core.particles.walls.piece_ghosts`) instead of the box's faces.
     """
 
     #: Memo keys whose values do not depend on the particles (shared by :meth:`moved` caches).
     PARTICLE_FREE = ("basis",)
 
-    def __init__(self, scene: Scene, particles, kernel, wall_axes, kl: dict | None = None, lattice: bool = True):
+    def __init__(self, scene: Scene, particles, kernel, wall_axes, kl: dict | None = None, lattice: bool = True,
+                 geometry=None):
         self.scene, self.particles, self.kernel, self.wall_axes = scene, particles, kernel, list(wall_axes)
+        self.geometry = geometry
         self.coords = COORDS[: scene.dim]
         self.kl: dict[str, KLExpansion] = dict(kl or {})
         self.built: list[str] = []
@@ -72,7 +79,8 @@ class OperatorCache:
         -------
         OperatorCache
         """
-        new = OperatorCache(self.scene, particles, self.kernel, self.wall_axes, kl, lattice=False)
+        new = OperatorCache(self.scene, particles, self.kernel, self.wall_axes, kl, lattice=False,
+                            geometry=self.geometry)
         new.built = self.built
         new._cache = {k: v for k, v in self._cache.items()
                       if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
@@ -138,7 +146,8 @@ class OperatorCache:
                 return self.kl[name]
             self.kl[name] = karhunen_loeve(p.x, p.volume, f["variance"], f["length"], f["covariance"],
                                            modes=f["modes"], energy=f["energy"], key=f"stochastic.fields.{name}",
-                                           lattice=tuple(self.scene.data["particles"]["n"]))
+                                           lattice=tuple(self.scene.data["particles"]["n"]) if self.lattice
+                                           else None)
             self.record(f"kl:{name}")
         return self.kl[name]
 
@@ -187,9 +196,12 @@ class OperatorCache:
         GhostLayer or None
             None without walls.
         """
+        radius = self.kernel.support * self.particles.h
+        if self.geometry is not None:
+            return self.memo("ghosts", lambda: piece_ghosts(self.particles, self.geometry.pieces(),
+                                                            self.geometry.distance, radius), tag="ghosts:shapes")
         if not any(self.wall_axes):
             return None
-        radius = self.kernel.support * self.particles.h
         if not self.lattice:
             return self.memo("ghosts", lambda: mirror_ghosts(self.particles, self.wall_axes, radius))
         return self.memo("ghosts", lambda: ghost_layer(self.particles, self.scene.data["particles"]["n"],

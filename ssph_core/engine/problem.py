@@ -19,6 +19,8 @@ import numpy as np
 from ..contract.registry import registry
 from ..contract.terms import Derivative
 from ..errors import SceneError
+from ..geometry import clipped_lattice
+from ..geometry import geometry as domain_geometry
 from ..particles import sph
 from ..particles.neighbors import wrap_into_box
 from ..scene.expressions import Expression, parse
@@ -85,8 +87,18 @@ class Problem:
         dom, part = data["domain"], data["particles"]
         self.kernel = reg.get("kernels", part["kernel"], "particles.kernel")
         check_lattice(scene, self.kernel.support)     # before the particles are laid out
-        self.particles = particles if particles is not None else \
-            sph.lattice(part["n"], dom["lower"], dom["upper"], dom["periodic"], part["h_factor"])
+        # domain.shapes: the box's lattice clipped to the geometry, ghosts mirrored across its pieces
+        self.geometry = domain_geometry(dom, scene.dim)
+        if particles is None:
+            particles = sph.lattice(part["n"], dom["lower"], dom["upper"], dom["periodic"], part["h_factor"])
+            if self.geometry is not None:
+                x, volume = clipped_lattice(self.geometry, part["n"], dom["lower"], dom["upper"])
+                particles = sph.ParticleSet(x, volume, particles.h, particles.lower, particles.upper,
+                                            particles.periodic)
+            self.on_lattice = self.geometry is None   # the scene's own lattice (moved fields interpolate on it)
+        else:
+            self.on_lattice = False
+        self.particles = particles
         self.integrator = reg.get("integrators", data["time"]["integrator"], "time.integrator")
         sto = data["stochastic"]
         self.coords = COORDS[: scene.dim]
@@ -108,8 +120,8 @@ class Problem:
         self.boundary_exprs = {f: parse(v, f"boundary.{f}", timed) for f, v in data["boundary"].items()}
         self.forcing_exprs = {f: parse(v, f"forcing.{f}", timed) for f, v in data["forcing"].items()}
         self.exact_exprs = {f: parse(v, f"exact.{f}", timed) for f, v in data["exact"].items()}
-        self.wall_axes = tuple(not per and dom["walls"] == "dirichlet" for per in dom["periodic"])
-        self.on_lattice = particles is None        # the scene's own lattice (moved fields interpolate on it)
+        walled = dom["walls"] == "dirichlet"
+        self.wall_axes = tuple(not per and walled and self.geometry is None for per in dom["periodic"])
         self.moves = part["motion"] != "fixed"
         if part["h"] == "adaptive" and not self.moves:
             raise SceneError("particles.h = 'adaptive' follows the volumes of moving particles; with "
@@ -119,7 +131,12 @@ class Problem:
             raise SceneError(f"particles.motion = {part['motion']!r}: operator {data['operator']!r} declares no "
                              f"transport velocity (Operator.velocity), so its particles cannot move; use "
                              f"particles.motion = 'fixed'")
-        self.operators = OperatorCache(scene, self.particles, self.kernel, self.wall_axes, kl_expansions)
+        if self.moves and self.geometry is not None:
+            raise SceneError(f"particles.motion = {part['motion']!r}: moving particles in a domain of "
+                             f"domain.shapes are not supported yet (their walls mirror vectors across the box's "
+                             f"faces only); use particles.motion = 'fixed'")
+        self.operators = OperatorCache(scene, self.particles, self.kernel, self.wall_axes, kl_expansions,
+                                       lattice=self.on_lattice, geometry=self.geometry if walled else None)
         used_params = {p for terms in self.terms.values() for t in terms for p in t.params}
         used = set()
         for p in used_params:

@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SceneError
+from ..geometry.shapes import HalfSpacePiece
 from .sph import ParticleSet
 
 
@@ -60,6 +61,8 @@ class GhostLayer:
         Wall points ``P_S m`` for every non-empty subset S of the axes.
     coef : ndarray, shape (G, n_subsets)
         ``(−1)^{|M|−|S|} 2^{|S|}`` where S ⊆ M, else 0.
+    volume : ndarray, shape (G,), optional
+        Ghost volumes (None: each ghost has its mirror's; a curved wall's mirror map changes them).
     """
 
     x: np.ndarray          # (G, d)
@@ -68,6 +71,7 @@ class GhostLayer:
     sign: np.ndarray       # (G,) (−1)^{number of mirrored axes}
     points: np.ndarray     # (n_subsets, G, d) wall points P_S m for every non-empty subset S of the axes
     coef: np.ndarray       # (G, n_subsets) (−1)^{|M|−|S|} 2^{|S|} where S ⊆ M, else 0
+    volume: np.ndarray | None = None   # (G,) ghost volumes (None: each its mirror's)
 
     @property
     def n(self) -> int:
@@ -135,7 +139,7 @@ def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) ->
 
 
 def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLayer:
-    """Mirror ghosts of particles anywhere in the box (moving particles): the same layer for any positions.
+    """Mirror ghosts of particles anywhere in the box: :func:`piece_ghosts` across the box's wall faces.
 
     Every real particle closer than ``radius`` to the walls of a set M of wall
     axes (one side per axis) gets a ghost mirrored through those walls, with
@@ -156,29 +160,116 @@ def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLaye
     -------
     GhostLayer
     """
-    d = particles.dim
-    lo, hi, x = particles.lower, particles.upper, particles.x
-    walls = [a for a in range(d) if wall_axes[a]]
-    gx, gm, gside = [], [], []        # ghost positions, mirrors, per-axis side (-1 low, +1 high, 0 not mirrored)
-    for n_axes in range(1, len(walls) + 1):
-        for axes in itertools.combinations(walls, n_axes):
-            for sides in itertools.product((-1, 1), repeat=n_axes):
-                gap2 = np.zeros(x.shape[0])
-                side = np.zeros((x.shape[0], d), int)
-                ghost = x.copy()
-                for a, s in zip(axes, sides):
-                    wall = lo[a] if s < 0 else hi[a]
-                    gap2 += (x[:, a] - wall) ** 2
-                    ghost[:, a] = 2.0 * wall - x[:, a]
-                    side[:, a] = s
-                near = np.flatnonzero(gap2 < radius * radius)
-                gx.append(ghost[near])
-                gm.append(near)
-                gside.append(side[near])
-    if not gx or sum(len(m) for m in gm) == 0:
+    faces = []
+    for a in range(particles.dim):
+        if wall_axes[a]:
+            for sign, bound in ((-1.0, -particles.lower[a]), (1.0, particles.upper[a])):
+                n = np.zeros(particles.dim)
+                n[a] = sign
+                faces.append(HalfSpacePiece(n, float(bound)))
+
+    def distance(x):
+        return np.max([f.distance(x) for f in faces], axis=0)
+    return piece_ghosts(particles, faces, distance, radius) if faces else _no_ghosts(particles)
+
+
+def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: float | None = None) -> GhostLayer:
+    """Ghosts mirrored across the pieces of a boundary, flat or curved (Vela et al. 2019; paper §3.3).
+
+    Each piece k (a :class:`ssph_core.geometry.Piece`: ``distance``, ``project``,
+    ``mirror``, ``volume_ratio``) mirrors every real particle x within ``radius``
+    on its inner side, ``x_g = x − 2 φ_k(x) ∇φ_k(x)``, when the foot
+    ``x − φ_k ∇φ_k`` lies on the domain's boundary (``|distance(foot)| ≤ tol``) and
+    the ghost lies outside (``distance(x_g) > 0``).  A particle within ``radius``
+    of the meeting point of several pieces (a corner; at most d of them) also gets
+    the ghost mirrored across each in turn, as :func:`ghost_layer`'s corner ghosts.
+    The data terms are those of the module docstring with ``P_S m`` the foot of m
+    on the pieces of S taken in turn; a ghost's volume is its mirror's times the
+    mirror map's volume ratio (``((2R − r)/r)^{d−1}`` across a sphere).
+
+    Parameters
+    ----------
+    particles : ParticleSet
+        The real particles.
+    pieces : sequence of pieces
+        The boundary's smooth pieces, the domain on their negative side.
+    distance : callable
+        The domain's signed distance (N, d) → (N,), negative inside.
+    radius : float
+        Kernel support.
+    tol : float, optional
+        How far from the boundary a foot may lie (default 1e-9 of the box's size).
+
+    Returns
+    -------
+    GhostLayer
+        With :attr:`GhostLayer.volume` set.
+    """
+    d, x = particles.dim, particles.x
+    if tol is None:
+        tol = 1e-9 * float(np.max(particles.upper - particles.lower))
+    # per piece: the particles it mirrors
+    accepted = []
+    for piece in pieces:
+        phi = piece.distance(x)
+        cand = np.flatnonzero((phi <= 0.0) & (phi > -radius))
+        foot = piece.project(x[cand])
+        keep = np.abs(distance(foot)) <= tol
+        keep[keep] = distance(piece.mirror(x[cand[keep]])) > 0.0
+        accepted.append(set(cand[keep].tolist()))
+    rows = []          # (mirror, tuple of pieces)
+    for k, acc in enumerate(accepted):
+        rows += [(m, (k,)) for m in sorted(acc)]
+    for size in range(2, min(d, len(pieces)) + 1):
+        for combo in itertools.combinations(range(len(pieces)), size):
+            common = sorted(set.intersection(*(accepted[k] for k in combo)))
+            rows += [(m, combo) for m in common]
+    if not rows:
         return _no_ghosts(particles)
-    gx, mirror, side = np.concatenate(gx), np.concatenate(gm), np.concatenate(gside)
-    return _layer(particles, gx, mirror, side != 0, np.where(side < 0, lo, hi))
+    by_combo: dict = {}
+    for m, combo in rows:
+        by_combo.setdefault(combo, []).append(m)
+    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
+    gx, gm, gpoints, gcoef, gsign, gvol = [], [], [], [], [], []
+    for combo, members in by_combo.items():
+        m = np.asarray(members, int)
+        xm = x[m]
+        ghost, ratio = xm.copy(), np.ones(m.size)
+        for k in combo:
+            ratio *= pieces[k].volume_ratio(ghost)
+            ghost = pieces[k].mirror(ghost)
+        keep = np.ones(m.size, bool)
+        if len(combo) > 1:         # a corner ghost: the meeting point within reach, the ghost outside
+            corner = xm.copy()
+            for k in combo:
+                corner = pieces[k].project(corner)
+            keep = (np.sum((corner - xm) ** 2, axis=1) < radius * radius) & \
+                (np.abs(distance(corner)) <= tol) & (distance(ghost) > 0.0)
+        m, xm, ghost, ratio = m[keep], xm[keep], ghost[keep], ratio[keep]
+        size = len(combo)
+        points = np.empty((len(subsets), m.size, d))
+        coef = np.zeros((m.size, len(subsets)))
+        for s, subset in enumerate(subsets):
+            chosen = [combo[i] for i in range(d) if subset[i] and i < size]
+            if any(subset[i] for i in range(size, d)):      # a slot this ghost does not use: coefficient 0
+                points[s] = xm
+                continue
+            p = xm
+            for k in chosen:
+                p = pieces[k].project(p)
+            points[s] = p
+            coef[:, s] = (-1.0) ** (size - len(chosen)) * 2.0 ** len(chosen)
+        gx.append(ghost)
+        gm.append(m)
+        gpoints.append(points)
+        gcoef.append(coef)
+        gsign.append(np.full(m.size, (-1.0) ** size))
+        gvol.append(particles.volume[m] * ratio)
+    x_g, mirror = np.concatenate(gx), np.concatenate(gm)
+    if x_g.shape[0] == 0:
+        return _no_ghosts(particles)
+    return GhostLayer(x_g, mirror, 0.5 * (x_g + x[mirror]), np.concatenate(gsign), np.concatenate(gpoints, axis=1),
+                      np.concatenate(gcoef), np.concatenate(gvol))
 
 
 def _no_ghosts(particles: ParticleSet) -> GhostLayer:
@@ -221,9 +312,12 @@ def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:
     Returns
     -------
     ParticleSet
-        N + G particles, each ghost with its mirror's volume.
+        N + G particles, each ghost with its own volume (:attr:`GhostLayer.volume`) or its mirror's.
     """
-    vol = particles.volume[ghosts.mirror] if particles.n else np.zeros(ghosts.n)
+    if ghosts.volume is not None:
+        vol = ghosts.volume
+    else:
+        vol = particles.volume[ghosts.mirror] if particles.n else np.zeros(ghosts.n)
     h_local = None if particles.h_local is None else np.concatenate([particles.h_local,
                                                                       particles.h_local[ghosts.mirror]])
     return ParticleSet(np.concatenate([particles.x, ghosts.x]), np.concatenate([particles.volume, vol]),

@@ -139,6 +139,9 @@ SCHEMA: dict[str, Any] = {
         "walls": Key("str", "none", lambda v: None if v in ("none", "dirichlet") else "allowed: none, dirichlet",
                      "non-periodic axes: 'none' (the particles just end; the corrected gradient copes) or "
                      "'dirichlet' (ghost particles carrying the [boundary] data, paper §3.3)"),
+        "shapes": Key("shapes", [], doc="a domain other than the box: primitives (ball, box, polygon, halfspace) "
+                      "combined in order by union, intersection or difference; the box holds their particle "
+                      "lattice, and walls are their boundary (docs/geometry.md)"),
     },
     "particles": {
         "n": Key("ints", REQUIRED, lambda v: None if all(n >= 2 for n in v) else "needs ≥ 2 particles per axis"),
@@ -433,6 +436,9 @@ def _check_type(key: str, spec: Key, value):
     elif kind == "substeps":
         if value != "auto" and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             fail('an integer ≥ 1 or "auto"')
+    elif kind == "shapes":
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            fail("a list of shape tables ([[domain.shapes]] entries with a 'kind')")
     elif kind == "expr":
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
             fail("a number or an expression string")
@@ -533,6 +539,7 @@ def _validated(data: dict, source: str) -> Scene:
     """:func:`validate` without the overflow translation."""
     from ..stochastic.basis import make_distribution
     from ..contract.registry import registry
+    from ..geometry import geometry as domain_geometry
     try:
         reg = registry()
         if isinstance(data, dict) and isinstance(data.get("operator"), str):
@@ -551,6 +558,7 @@ def _validated(data: dict, source: str) -> Scene:
             if not hi > lo:
                 raise SceneError(f"domain.upper[{a}] = {hi} must exceed domain.lower[{a}] = {lo}")
         _check_spacing(dom, part, dim)
+        shaped = domain_geometry(dom, dim) is not None      # every shape table checked here
         op_cls = reg.get("operators", out["operator"], "operator")
         if dim not in op_cls.dims:
             raise SceneError(f"operator {out['operator']!r} is defined in {op_cls.dims}-D, not {dim}-D")
@@ -624,9 +632,9 @@ def _validated(data: dict, source: str) -> Scene:
                 _check_type(f"{table}.{name}", Key("expr"), value)
                 allowed = timed if table == "forcing" else tuple(n for n in timed if n not in sto["fields"])
                 parse(value, f"{table}.{name}", allowed)
-        if out["boundary"] and (dom["walls"] != "dirichlet" or all(dom["periodic"])):
+        if out["boundary"] and (dom["walls"] != "dirichlet" or (all(dom["periodic"]) and not shaped)):
             raise SceneError("boundary: Dirichlet data needs walls: set domain.walls = 'dirichlet' and at least "
-                             "one non-periodic axis in domain.periodic")
+                             "one non-periodic axis in domain.periodic (or domain.shapes)")
         for name in op_cls.fields:
             if name not in out["initial"]:
                 raise SceneError(f"initial.{name}: the initial condition of field {name!r} is missing")

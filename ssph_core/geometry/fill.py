@@ -1,0 +1,50 @@
+"""Particles that fill a domain: the lattice of the bounding box, clipped to the geometry.
+
+A clipped lattice keeps every cell centre strictly inside the domain, each with
+its cell's volume: inside the domain the particles are the box's lattice (so
+interior operators are the lattice's, to round-off), and the ghosts mirrored
+across the true, curved boundary (:func:`ssph_core.particles.walls.piece_ghosts`)
+complete the kernel support of the particles near it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SceneError
+from .shapes import Geometry
+
+
+def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """Cell centres of the box lattice that lie inside ``geometry``, and their volumes.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    n_per_axis : sequence of int
+        Cells per axis of the bounding box.
+    lower, upper : array_like, shape (d,)
+        The bounding box.
+
+    Returns
+    -------
+    x : ndarray, shape (N, d)
+        In the lattice's C order.
+    volume : ndarray, shape (N,)
+
+    Raises
+    ------
+    SceneError
+        When no cell centre lies inside (the shapes miss the box, or the lattice is too coarse).
+    """
+    n_per_axis = [int(n) for n in n_per_axis]
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    spacing = (upper - lower) / np.asarray(n_per_axis, float)
+    axes = [lower[a] + (np.arange(n) + 0.5) * spacing[a] for a, n in enumerate(n_per_axis)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    x = np.stack([m.ravel() for m in mesh], axis=1)
+    inside = geometry.contains(x)
+    if not inside.any():
+        raise SceneError(f"domain.shapes: no particle of the {' × '.join(map(str, n_per_axis))} lattice of the box "
+                         f"domain.lower = {lower.tolist()} … domain.upper = {upper.tolist()} lies inside the shapes; "
+                         f"put the shapes in the box, or use more particles")
+    return x[inside], np.full(int(inside.sum()), float(np.prod(spacing)))
