@@ -21,7 +21,7 @@ ALLOWED = {name: BASE for name in BASE} | {
     "geometry": BASE,
     "particles": BASE | {"geometry"},
     "stochastic": BASE,
-    "output": BASE | {"contract", "stochastic", "particles"},
+    "output": BASE | {"contract", "stochastic", "geometry", "particles"},
     "scene": BASE | {"contract", "stochastic", "geometry"},
     "engine": BASE | {"contract", "scene", "geometry", "particles", "stochastic"},
     "methods": BASE | {"contract", "scene", "geometry", "particles", "stochastic", "engine", "output"},

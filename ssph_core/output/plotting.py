@@ -250,8 +250,21 @@ def colour_range(*arrays) -> tuple[float, float]:
     return lo, hi
 
 
-def contour_panel(fig, ax, x, values, levels, cmap, title):
-    """Filled contours of ``values`` on ``ax`` (on the lattice if there is one) with a colorbar."""
+def domain_of(sol: Solution):
+    """The solution's geometry (``domain.shapes`` of its scene), or None for a box domain."""
+    dom = sol.meta.get("scene", {}).get("domain", {})
+    if not dom.get("shapes"):
+        return None
+    from ..geometry import geometry
+    return geometry(dom, len(dom["lower"]))
+
+
+def contour_panel(fig, ax, x, values, levels, cmap, title, geometry=None):
+    """Filled contours of ``values`` on ``ax`` (on the lattice if there is one) with a colorbar.
+
+    Scattered particles are triangulated; with a ``geometry`` (:func:`domain_of`) the triangles
+    whose centroid lies outside it (across a hole or a concave wall) are left out.
+    """
     grid = lattice_of(x)
     if grid is not None and all(len(u) > 1 for u in grid[0]):
         (ux, uy), index = grid
@@ -260,7 +273,11 @@ def contour_panel(fig, ax, x, values, levels, cmap, title):
         X, Y = np.meshgrid(ux, uy, indexing="ij")
         cs = ax.contourf(X, Y, g, levels=levels, cmap=cmap, extend="neither")
     else:
-        cs = ax.tricontourf(x[:, 0], x[:, 1], values, levels=levels, cmap=cmap)
+        from matplotlib.tri import Triangulation
+        tri = Triangulation(x[:, 0], x[:, 1])
+        if geometry is not None:
+            tri.set_mask(~geometry.contains(x[tri.triangles].mean(axis=1)))
+        cs = ax.tricontourf(tri, values, levels=levels, cmap=cmap)
     fig.colorbar(cs, ax=ax, shrink=0.9)
     ax.set_aspect("equal")
     ax.set_xlabel("x")
@@ -284,6 +301,7 @@ def _contours(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
     kr = ref.field_index(name) if ref is not None else None
     from matplotlib.ticker import MaxNLocator
     nice = MaxNLocator(N_LEVELS).tick_values         # round contour levels shared by both rows
+    shape = domain_of(sol)
     written = []
     for i, req in picks:
         m, s = sol.mean[i, :, k], sol.std[i, :, k]
@@ -297,8 +315,8 @@ def _contours(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
         fig = Figure(figsize=_figsize(sol.x, len(rows)), layout="constrained")
         axes = fig.subplots(len(rows), 2, squeeze=False)
         for (x, mv, sv, prefix), (ax_m, ax_s) in zip(rows, axes):
-            contour_panel(fig, ax_m, x, mv, m_levels, "viridis", f"{prefix}mean of {name}")
-            contour_panel(fig, ax_s, x, sv, s_levels, "magma", f"{prefix}std of {name}")
+            contour_panel(fig, ax_m, x, mv, m_levels, "viridis", f"{prefix}mean of {name}", shape)
+            contour_panel(fig, ax_s, x, sv, s_levels, "magma", f"{prefix}std of {name}", shape)
         title = f"{scene_name(sol)}: {name}, {_time_label(sol.t[i], req)}"
         if ref is not None:
             title += f"\nbottom row: {_ref_label(ref)}{note}, same colour scales"

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import SSPHError
 from ..files import prepare_dir
 from .chaos import groups_of, nearest_particle, time_index
-from .plotting import contour_panel, require_matplotlib, safe_name, save_png, scene_name
+from .plotting import contour_panel, domain_of, require_matplotlib, safe_name, save_png, scene_name
 
 
 def plot_sobol(sol, out_dir, t_index: int = -1, fields=None) -> list[Path]:
@@ -106,7 +106,8 @@ def _sobol_maps(Figure, sol, idx, k, fi):
     for j, name in enumerate(names):
         for row, kind in enumerate(("first", "total")):
             values = np.nan_to_num(np.clip(idx[kind][name][k, :, fi], 0.0, 1.0))
-            contour_panel(fig, axes[row, j], sol.x_at(k), values, levels, "viridis", f"{name}: {kind}")
+            contour_panel(fig, axes[row, j], sol.x_at(k), values, levels, "viridis", f"{name}: {kind}",
+                          domain_of(sol))
     return fig
 
 

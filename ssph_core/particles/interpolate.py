@@ -70,3 +70,56 @@ def onto(x_from: np.ndarray, values: np.ndarray, x_to: np.ndarray, lower, upper,
     if flat:
         return out[:, 0]
     return out.reshape((x_to.shape[0],) + values.shape[1:])
+
+
+def least_squares_at(x_from: np.ndarray, values: np.ndarray, x_to: np.ndarray, radius: float,
+                     degree: int = 2) -> np.ndarray:
+    """Values at points ``x_to`` from a weighted least-squares polynomial fit of the particles near each.
+
+    A moving-least-squares reconstruction: around each point, the particles
+    within ``radius`` (scipy's cKDTree) fit a polynomial of total degree
+    ``degree`` in ``x − x_to`` with weights ``(1 − r/radius)^4 (1 + 4r/radius)``
+    (Wendland C2); its constant term is the value.  Exact for polynomials of that
+    degree, also one-sided, which is what a wall trace needs: the value of the
+    discrete solution on a boundary from the real particles alone.
+
+    Parameters
+    ----------
+    x_from : ndarray, shape (N, d)
+    values : ndarray, shape (N,) or (N, K)
+    x_to : ndarray, shape (M, d)
+    radius : float
+        Neighbourhood of each point.
+    degree : int
+        1 (linear) or 2 (quadratic).
+
+    Returns
+    -------
+    ndarray, shape (M,) or (M, K)
+
+    Raises
+    ------
+    ValueError
+        When a point has fewer neighbours than the polynomial has coefficients.
+    """
+    import itertools
+    from scipy.spatial import cKDTree
+    x_from, x_to = np.asarray(x_from, float), np.asarray(x_to, float)
+    values = np.asarray(values, float)
+    flat = values.ndim == 1
+    vals = values[:, None] if flat else values.reshape(values.shape[0], -1)
+    d = x_from.shape[1]
+    powers = [p for p in itertools.product(range(degree + 1), repeat=d) if sum(p) <= degree]
+    out = np.empty((x_to.shape[0], vals.shape[1]))
+    for m, near in enumerate(cKDTree(x_from).query_ball_point(x_to, radius)):
+        near = np.asarray(near, int)
+        if near.size < len(powers):
+            raise ValueError(f"point {x_to[m].tolist()}: {near.size} particles within {radius:g}, a degree-{degree} "
+                             f"fit needs {len(powers)}")
+        rel = (x_from[near] - x_to[m]) / radius
+        q = np.linalg.norm(rel, axis=1)
+        w = np.sqrt((1 - q) ** 4 * (1 + 4 * q))
+        basis = np.stack([np.prod(rel ** np.asarray(p), axis=1) for p in powers], axis=1)
+        coef = np.linalg.lstsq(w[:, None] * basis, w[:, None] * vals[near], rcond=None)[0]
+        out[m] = coef[powers.index((0,) * d)]
+    return out[:, 0] if flat else out.reshape((x_to.shape[0],) + values.shape[1:])
