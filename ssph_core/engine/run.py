@@ -317,6 +317,10 @@ def check_finite(problem: Problem, algebra, u0: np.ndarray) -> None:
 _STEP_ADVICE = re.compile(r" \(try time\.dt = [^,()]*, or time\.dt = 'auto'\)$")
 
 
+#: Above this many unknowns (particles × fields × columns) a blow-up is reported without the spectrum's advice.
+PREDICTION_UNKNOWNS = 200_000
+
+
 def with_prediction(exc: StabilityError, problem: Problem, algebra, u0, step: float | None = None,
                     dt: float | None = None) -> StabilityError:
     """Add the spectrum's verdict to a blow-up: the predicted limit, what kind of mode is fastest, what to try.
@@ -344,9 +348,13 @@ def with_prediction(exc: StabilityError, problem: Problem, algebra, u0, step: fl
     Returns
     -------
     StabilityError
-        With the same step, time and last state; ``exc`` itself where the spectrum cannot be computed.
+        With the same step, time and last state; ``exc`` itself where the spectrum cannot be computed, or
+        where the state has more than :data:`PREDICTION_UNKNOWNS` unknowns (a large batch of samples).
     """
     from .stability import estimate, remedies
+    if np.asarray(u0).size > PREDICTION_UNKNOWNS:
+        # ARPACK on a large batch of samples takes longer than the run: no advice rather than a hang
+        return exc
     try:
         est = estimate(problem, algebra, u0)
     except Exception:        # the estimate is advice; the blow-up itself is the error

@@ -60,6 +60,13 @@ class Piece:
         """The same surface with the domain on its other side."""
         return Flipped(self)
 
+    #: The smallest radius of curvature (inf for a flat piece): mirrors reach no farther than this.
+    reach = float("inf")
+
+    def describe(self) -> str:
+        """A short description for messages."""
+        return type(self).__name__
+
 
 @dataclass(frozen=True)
 class HalfSpacePiece(Piece):
@@ -94,6 +101,15 @@ class SpherePiece(Piece):
         norm = np.linalg.norm(dx, axis=1)
         return dx / np.where(norm > 0, norm, 1.0)[:, None]
 
+    @property
+    def reach(self):
+        """The radius: a mirror from farther in than R would cross the centre."""
+        return self.r
+
+    def describe(self):
+        """A short description for messages."""
+        return f"the sphere of radius {self.r:g} about {self.c.tolist()}"
+
     def volume_ratio(self, x):
         # r ↦ 2R − r along each ray from the centre: the volume element r^{d−1} dr scales by ((2R − r)/r)^{d−1}
         """``|det ∂mirror/∂x|`` (N,): a ghost's volume over its mirror's."""
@@ -119,6 +135,15 @@ class Flipped(Piece):
     def volume_ratio(self, x):
         """``|det ∂mirror/∂x|`` (N,): a ghost's volume over its mirror's."""
         return self.piece.volume_ratio(x)
+
+    @property
+    def reach(self):
+        """The flipped piece's reach."""
+        return self.piece.reach
+
+    def describe(self):
+        """A short description for messages."""
+        return self.piece.describe()
 
     def flipped(self):
         """The same surface with the domain on its other side."""

@@ -204,6 +204,11 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
     -------
     GhostLayer
         With :attr:`GhostLayer.volume` set.
+
+    Raises
+    ------
+    SceneError
+        When ``radius`` reaches a curved piece's centre of curvature (its ``reach``).
     """
     d, x = particles.dim, particles.x
     if tol is None:
@@ -211,6 +216,11 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
     # per piece: the particles it mirrors
     accepted = []
     for piece in pieces:
+        if radius >= getattr(piece, "reach", np.inf):
+            raise SceneError(f"domain.shapes: the kernel support {radius:.4g} reaches past the centre of curvature "
+                             f"of {piece.describe()}, so ghosts mirrored across it would cross it; use more "
+                             f"particles (particles.n) or a smaller particles.h_factor, so that the support is "
+                             f"below {piece.reach:.4g}")
         phi = piece.distance(x)
         cand = np.flatnonzero((phi <= 0.0) & (phi > -radius))
         foot = piece.project(x[cand])

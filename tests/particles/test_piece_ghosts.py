@@ -1,0 +1,121 @@
+"""Ghosts mirrored across wall pieces (walls.piece_ghosts): boxes as flat pieces, curved walls, corners."""
+import numpy as np
+import pytest
+
+from ssph_core.geometry import Ball, Combined, Polygon, box, clipped_lattice
+from ssph_core.particles import sph
+from ssph_core.particles.kernels import BUILTIN_KERNELS
+from ssph_core.particles.walls import ghost_layer, piece_ghosts, with_ghosts
+
+KERNEL = BUILTIN_KERNELS["cubic_spline"]
+
+
+def _data_terms(g, data):
+    """Σ_s coef_s g(P_s m) per ghost, for a data function of points (K, d)."""
+    vals = data(g.points.reshape(-1, g.points.shape[-1])).reshape(g.points.shape[:2])
+    return np.einsum("gs,sg->g", g.coef, vals)
+
+
+def _ghost_values(g, u_real, data):
+    return g.sign * u_real[g.mirror] + _data_terms(g, data)
+
+
+@pytest.mark.parametrize("dim, n", [(1, [12]), (2, [10, 7]), (3, [6, 5, 7])])
+def test_a_box_of_flat_pieces_is_the_lattice_ghost_layer(dim, n):
+    lower, upper = np.zeros(dim), np.linspace(1.0, 1.5, dim)
+    p = sph.lattice(n, lower, upper, [False] * dim, 1.6)
+    radius = KERNEL.support * p.h
+    geo = box(lower, upper)
+    a = piece_ghosts(p, geo.pieces(), geo.distance, radius)
+    b = ghost_layer(p, n, [True] * dim, radius)
+    key = lambda g: sorted(zip(map(tuple, np.round(g.x, 12)), g.mirror, g.sign))     # noqa: E731
+    assert key(a) == key(b)
+    data = lambda x: np.sin(3 * x[:, 0]) + x[:, -1] ** 2 + 0.5                      # noqa: E731
+    order_a, order_b = np.lexsort(np.round(a.x, 12).T), np.lexsort(np.round(b.x, 12).T)
+    assert np.allclose(_data_terms(a, data)[order_a], _data_terms(b, data)[order_b], atol=1e-13)
+    assert np.allclose(a.volume, p.volume[a.mirror])
+
+
+def _annulus(n):
+    geo = Combined(Ball(np.zeros(2), 0.9), Ball(np.zeros(2), 0.3), "difference")
+    x, vol = clipped_lattice(geo, [n, n], [-1, -1], [1, 1])
+    p = sph.ParticleSet(x, vol, 1.6 * 2.0 / n, np.array([-1.0, -1.0]), np.array([1.0, 1.0]), np.zeros(2, bool))
+    return geo, p
+
+
+def test_curved_ghosts_lie_outside_with_their_feet_on_the_circles():
+    geo, p = _annulus(40)
+    radius = KERNEL.support * p.h
+    g = piece_ghosts(p, geo.pieces(), geo.distance, radius)
+    assert g.n > 0
+    assert np.all(geo.distance(g.x) > 0)
+    assert np.all(g.sign == -1)                            # no corners: one mirror each, data 2 g(foot)
+    used = np.flatnonzero(g.coef[0])
+    assert np.all(g.coef[:, used] == 2.0) and np.all(np.count_nonzero(g.coef, axis=1) == 1)
+    feet = g.points[used[0]]
+    r_feet = np.linalg.norm(feet, axis=1)
+    assert np.all(np.isclose(r_feet, 0.9) | np.isclose(r_feet, 0.3))
+    assert np.allclose(g.wall, feet)                       # the midpoint of ghost and mirror is the foot
+    # every particle within the support of a circle has its ghost
+    r = np.linalg.norm(p.x, axis=1)
+    near = np.flatnonzero((0.9 - r < radius) | (r - 0.3 < radius))
+    assert set(near.tolist()) == set(g.mirror.tolist())
+    # volumes follow the mirror map: larger outside the outer circle, smaller inside the inner one
+    outer = np.isclose(r_feet, 0.9)
+    assert np.all(g.volume[outer] > p.volume[g.mirror[outer]])
+    assert np.all(g.volume[~outer] < p.volume[g.mirror[~outer]])
+
+
+@pytest.mark.parametrize("n", [24, 48])
+def test_the_corrected_gradient_is_exact_on_linear_fields_next_to_curved_walls(n):
+    geo, p = _annulus(n)
+    g = piece_ghosts(p, geo.pieces(), geo.distance, KERNEL.support * p.h)
+    allp = with_ghosts(p, g)
+    grads = sph.gradient(allp, KERNEL, True, n_rows=p.n)
+    lin = lambda x: 0.3 + 1.7 * x[:, 0] - 0.6 * x[:, 1]                              # noqa: E731
+    u = lin(p.x)
+    full = np.concatenate([u, _ghost_values(g, u, lin)])
+    assert np.allclose(_ghost_values(g, u, lin), lin(g.x), atol=1e-12)   # odd extension of linear data is exact
+    assert np.allclose(grads[0] @ full, 1.7, atol=1e-10)
+    assert np.allclose(grads[1] @ full, -0.6, atol=1e-10)
+
+
+def test_the_laplacian_next_to_curved_walls_is_bounded_and_second_order_inside():
+    """Inside, the lattice's O(h²); in the wall layer the odd extension leaves an O(1) error that does not
+    grow (the solution still converges at second order: docs/geometry.md); without the first-moment
+    correction (plain Brookshaw on the irregular real + ghost particles) it grows as h → 0."""
+    inner, wall, plain = [], [], []
+    f = lambda x: np.sin(2 * x[:, 0]) * np.cos(x[:, 1])                             # noqa: E731
+    for n in (24, 48, 96):
+        geo, p = _annulus(n)
+        g = piece_ghosts(p, geo.pieces(), geo.distance, KERNEL.support * p.h)
+        allp = with_ghosts(p, g)
+        pairs = sph.rows_of(sph.pairs_for(allp, KERNEL), p.n)
+        grads = sph.gradient(allp, KERNEL, True, pairs, n_rows=p.n)
+        u = f(p.x)
+        full = np.concatenate([u, _ghost_values(g, u, f)])
+        away = -geo.distance(p.x) > KERNEL.support * p.h
+        err = np.abs(sph.laplacian_brookshaw(allp, KERNEL, pairs, n_rows=p.n, gradient=grads) @ full + 5 * u)
+        inner.append(err[away].max())
+        wall.append(err[~away].max())
+        plain.append(np.abs(sph.laplacian_brookshaw(allp, KERNEL, pairs, n_rows=p.n) @ full + 5 * u)[~away].max())
+    assert inner[0] / inner[1] > 3.5 and inner[1] / inner[2] > 3.5
+    assert wall[2] <= 1.2 * wall[0]
+    assert plain[2] > 3 * plain[0]
+
+
+def test_corner_ghosts_of_a_rotated_square_mirror_across_both_edges():
+    square = Polygon(np.array([[0.5, 0.0], [1.0, 0.5], [0.5, 1.0], [0.0, 0.5]]))
+    x, vol = clipped_lattice(square, [40, 40], [0, 0], [1, 1])
+    p = sph.ParticleSet(x, vol, 1.6 / 40, np.zeros(2), np.ones(2), np.zeros(2, bool))
+    g = piece_ghosts(p, square.pieces(), square.distance, KERNEL.support * p.h)
+    corner = g.sign > 0                                   # mirrored twice
+    assert corner.any()
+    assert np.all(square.distance(g.x) > 0)
+    allp = with_ghosts(p, g)
+    grads = sph.gradient(allp, KERNEL, True, n_rows=p.n)
+    lin = lambda x: 2.0 * x[:, 0] + 3.0 * x[:, 1] - 1.0                              # noqa: E731
+    u = lin(p.x)
+    assert np.allclose(_ghost_values(g, u, lin), lin(g.x), atol=1e-12)
+    full = np.concatenate([u, _ghost_values(g, u, lin)])
+    assert np.allclose(grads[0] @ full, 2.0, atol=1e-9) and np.allclose(grads[1] @ full, 3.0, atol=1e-9)
