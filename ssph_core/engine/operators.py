@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from ..contract.terms import Derivative, Laplacian
 from ..particles import sph
 from ..particles.spmm import SparseOperator
-from ..particles.walls import (GhostLayer, WallOperator, ghost_layer, mirror_ghosts, piece_ghosts,
+from ..particles.walls import (GhostLayer, WallOperator, check_wall_layers, mirror_ghosts, piece_ghosts,
                                 with_ghosts)
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, Scene
@@ -202,10 +202,9 @@ class OperatorCache:
                                                             self.geometry.distance, radius), tag="ghosts:shapes")
         if not any(self.wall_axes):
             return None
-        if not self.lattice:
-            return self.memo("ghosts", lambda: mirror_ghosts(self.particles, self.wall_axes, radius))
-        return self.memo("ghosts", lambda: ghost_layer(self.particles, self.scene.data["particles"]["n"],
-                                                       self.wall_axes, radius), tag="ghosts")
+        if self.lattice:
+            check_wall_layers(self.particles, self.scene.data["particles"]["n"], self.wall_axes, radius)
+        return self.memo("ghosts", lambda: mirror_ghosts(self.particles, self.wall_axes, radius), tag="ghosts")
 
     def pairs(self):
         """Neighbour pairs of the real particles with real and ghost particles (built once).

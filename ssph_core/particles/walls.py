@@ -79,63 +79,32 @@ class GhostLayer:
         return self.x.shape[0]
 
 
-def ghost_layer(particles: ParticleSet, n_per_axis, wall_axes, radius: float) -> GhostLayer:
-    """Mirror ghosts for a cell-centred lattice (:func:`ssph_core.particles.sph.lattice`).
-
-    ``wall_axes`` flags the axes with walls at both ends; every ghost lies
-    within ``radius`` (the kernel support) of the domain along each wall axis.
+def check_wall_layers(particles: ParticleSet, n_per_axis, wall_axes, radius: float) -> None:
+    """Refuse a lattice too thin for its walls: the ghosts of a wall mirror as many layers as the kernel reaches.
 
     Parameters
     ----------
     particles : ParticleSet
-        The real particles, a lattice of ``n_per_axis`` cells.
-    n_per_axis : sequence of int, length d
+        The lattice (its box gives the spacing).
+    n_per_axis : sequence of int
         Cells per axis.
-    wall_axes : sequence of bool, length d
+    wall_axes : sequence of bool
         Which axes have walls.
     radius : float
-        Kernel support: only ghosts closer than this to the domain are kept.
-
-    Returns
-    -------
-    GhostLayer
-        The ghosts (none when no axis has walls).
+        Kernel support.
 
     Raises
     ------
     SceneError
-        If a wall axis has fewer particles than ghost layers needed.
+        Naming ``particles.n[a]`` and the number of particles a wall needs across.
     """
-    n_per_axis = [int(n) for n in n_per_axis]
     spacing = (particles.upper - particles.lower) / np.asarray(n_per_axis, float)
-    ranges = []
     for a, n in enumerate(n_per_axis):
         if wall_axes[a]:
             layers = int(math.ceil(radius / spacing[a] - 0.5 + 1e-12))
-            if layers > n:
+            if layers > int(n):
                 raise SceneError(f"particles.n[{a}] = {n}: a wall needs at least {layers} particles across "
                                  f"(the kernel support is {layers} particle spacings); use more particles")
-            ranges.append(np.arange(-layers, n + layers))
-        else:
-            ranges.append(np.arange(n))
-    mesh = np.meshgrid(*ranges, indexing="ij")
-    idx = np.stack([m.ravel() for m in mesh], axis=1)                       # lattice indices
-    outside = np.any((idx < 0) | (idx >= np.asarray(n_per_axis)), axis=1)
-    idx = idx[outside]
-    n_arr = np.asarray(n_per_axis)
-    if idx.size == 0:
-        return _no_ghosts(particles)
-    mirror_idx = np.where(idx < 0, -1 - idx, np.where(idx >= n_arr, 2 * n_arr - 1 - idx, idx))
-    x = particles.lower + (idx + 0.5) * spacing
-    mirror = np.ravel_multi_index(tuple(mirror_idx.T), tuple(n_per_axis))
-    # keep only the ghosts some real particle can see
-    lo, hi = particles.lower, particles.upper
-    gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-    near = np.sqrt(np.sum(gap * gap, axis=1)) < radius
-    x, mirror, idx = x[near], mirror[near], idx[near]
-    beyond = (idx < 0) | (idx >= n_arr)                            # (G, d): the mirrored axes M
-    wall_coord = np.where(idx < 0, lo, hi)                         # the wall on the ghost's side, per axis
-    return _layer(particles, x, mirror, beyond, wall_coord)
 
 
 def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLayer:
@@ -143,9 +112,9 @@ def mirror_ghosts(particles: ParticleSet, wall_axes, radius: float) -> GhostLaye
 
     Every real particle closer than ``radius`` to the walls of a set M of wall
     axes (one side per axis) gets a ghost mirrored through those walls, with
-    the sign and wall-data coefficients of :func:`ghost_layer`; on a
-    cell-centred lattice this is the lattice's own ghost layer (the same ghosts,
-    in another order).
+    the sign and wall-data coefficients of the module docstring; on a
+    cell-centred lattice this is the lattice's ghost layer: each particle within
+    reach of a wall mirrored through it, and through both walls at a corner.
 
     Parameters
     ----------
@@ -182,7 +151,7 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
     ``x − φ_k ∇φ_k`` lies on the domain's boundary (``|distance(foot)| ≤ tol``) and
     the ghost lies outside (``distance(x_g) > 0``).  A particle within ``radius``
     of the meeting point of several pieces (a corner; at most d of them) also gets
-    the ghost mirrored across each in turn, as :func:`ghost_layer`'s corner ghosts.
+    the ghost mirrored across each in turn, as a box's corner ghosts.
     The data terms are those of the module docstring with ``P_S m`` the foot of m
     on the pieces of S taken in turn; a ghost's volume is its mirror's times the
     mirror map's volume ratio (``((2R − r)/r)^{d−1}`` across a sphere).
@@ -285,28 +254,9 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
 def _no_ghosts(particles: ParticleSet) -> GhostLayer:
     """An empty ghost layer (no axis has walls, or no particle is near one)."""
     d = particles.dim
-    return _layer(particles, np.zeros((0, d)), np.zeros(0, int), np.zeros((0, d), bool), np.zeros((0, d)))
-
-
-def _layer(particles: ParticleSet, x: np.ndarray, mirror: np.ndarray, beyond: np.ndarray,
-           wall_coord: np.ndarray) -> GhostLayer:
-    """The ghost layer of ghosts at ``x`` mirroring ``mirror`` through the walls ``beyond`` (G, d) flags.
-
-    ``wall_coord`` (G, d) is the wall on each ghost's side per axis; the signs, the wall points
-    ``P_S m`` and the data coefficients ``(−1)^{|M|−|S|} 2^{|S|}`` (S ⊆ M) follow (module docstring).
-    """
-    d = particles.dim
-    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
-    m_count = beyond.sum(axis=1)
-    points = np.empty((len(subsets), x.shape[0], d))
-    coef = np.zeros((x.shape[0], len(subsets)))
-    for s, subset in enumerate(subsets):
-        sub = np.asarray(subset)
-        points[s] = np.where(sub, wall_coord, particles.x[mirror])
-        inside = np.all(beyond | ~sub, axis=1)                     # S ⊆ M
-        size = int(sub.sum())
-        coef[:, s] = np.where(inside, (-1.0) ** (m_count - size) * 2.0 ** size, 0.0)
-    return GhostLayer(x, mirror, 0.5 * (x + particles.x[mirror]), (-1.0) ** m_count, points, coef)
+    n_subsets = 2 ** d - 1
+    return GhostLayer(np.zeros((0, d)), np.zeros(0, int), np.zeros((0, d)), np.zeros(0), np.zeros((n_subsets, 0, d)),
+                      np.zeros((0, n_subsets)), np.zeros(0))
 
 
 def with_ghosts(particles: ParticleSet, ghosts: GhostLayer) -> ParticleSet:

@@ -1,13 +1,47 @@
 """Ghosts mirrored across wall pieces (walls.piece_ghosts): boxes as flat pieces, curved walls, corners."""
+import itertools
+
 import numpy as np
 import pytest
 
 from ssph_core.geometry import Ball, Combined, Polygon, box, clipped_lattice
 from ssph_core.particles import sph
 from ssph_core.particles.kernels import BUILTIN_KERNELS
-from ssph_core.particles.walls import ghost_layer, piece_ghosts, with_ghosts
+from ssph_core.particles.walls import mirror_ghosts, piece_ghosts, with_ghosts
 
 KERNEL = BUILTIN_KERNELS["cubic_spline"]
+
+
+def lattice_ghosts(p, n_per_axis, radius):
+    """An independent reference from lattice indices (the layer ssph built before issue 21): the cells beyond
+    the walls within ``radius`` of the box, each the mirror of the cell reflected through the walls it lies
+    beyond; its data term by the module's formula, Σ_{S ⊆ M} (−1)^{|M|−|S|} 2^{|S|} g(P_S m)."""
+    n_arr = np.asarray(n_per_axis)
+    spacing = (p.upper - p.lower) / n_arr
+    layers = [int(np.ceil(radius / dx - 0.5 + 1e-12)) for dx in spacing]
+    mesh = np.meshgrid(*[np.arange(-k, n + k) for k, n in zip(layers, n_arr)], indexing="ij")
+    idx = np.stack([m.ravel() for m in mesh], axis=1)
+    idx = idx[np.any((idx < 0) | (idx >= n_arr), axis=1)]
+    x = p.lower + (idx + 0.5) * spacing
+    gap = np.maximum(np.maximum(p.lower - x, x - p.upper), 0.0)
+    keep = np.sqrt(np.sum(gap * gap, axis=1)) < radius
+    idx, x = idx[keep], x[keep]
+    mirror_idx = np.where(idx < 0, -1 - idx, np.where(idx >= n_arr, 2 * n_arr - 1 - idx, idx))
+    mirror = np.ravel_multi_index(tuple(mirror_idx.T), tuple(n_arr))
+    beyond = (idx < 0) | (idx >= n_arr)
+    wall = np.where(idx < 0, p.lower, p.upper)
+
+    def data_terms(g):
+        out = np.zeros(len(x))
+        for k in range(len(x)):
+            axes = np.flatnonzero(beyond[k])
+            for size in range(1, len(axes) + 1):
+                for sub in itertools.combinations(axes, size):
+                    point = p.x[mirror[k]].copy()
+                    point[list(sub)] = wall[k, list(sub)]
+                    out[k] += (-1.0) ** (len(axes) - size) * 2.0 ** size * g(point[None])[0]
+        return out
+    return x, mirror, (-1.0) ** beyond.sum(axis=1), data_terms
 
 
 def _data_terms(g, data):
@@ -27,13 +61,15 @@ def test_a_box_of_flat_pieces_is_the_lattice_ghost_layer(dim, n):
     radius = KERNEL.support * p.h
     geo = box(lower, upper)
     a = piece_ghosts(p, geo.pieces(), geo.distance, radius)
-    b = ghost_layer(p, n, [True] * dim, radius)
-    key = lambda g: sorted(zip(map(tuple, np.round(g.x, 12)), g.mirror, g.sign))     # noqa: E731
-    assert key(a) == key(b)
+    bx, bmirror, bsign, bdata = lattice_ghosts(p, n, radius)
+    key = lambda x, m, s: sorted(zip(map(tuple, np.round(x, 12)), m, s))             # noqa: E731
+    assert key(a.x, a.mirror, a.sign) == key(bx, bmirror, bsign)
     data = lambda x: np.sin(3 * x[:, 0]) + x[:, -1] ** 2 + 0.5                      # noqa: E731
-    order_a, order_b = np.lexsort(np.round(a.x, 12).T), np.lexsort(np.round(b.x, 12).T)
-    assert np.allclose(_data_terms(a, data)[order_a], _data_terms(b, data)[order_b], atol=1e-13)
+    order_a, order_b = np.lexsort(np.round(a.x, 12).T), np.lexsort(np.round(bx, 12).T)
+    assert np.allclose(_data_terms(a, data)[order_a], bdata(data)[order_b], atol=1e-13)
     assert np.allclose(a.volume, p.volume[a.mirror])
+    m = mirror_ghosts(p, [True] * dim, radius)            # the box scenes' walls: the same pieces
+    assert key(m.x, m.mirror, m.sign) == key(a.x, a.mirror, a.sign)
 
 
 def _annulus(n):
