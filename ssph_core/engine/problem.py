@@ -19,7 +19,8 @@ import numpy as np
 from ..contract.registry import registry
 from ..contract.terms import Derivative
 from ..errors import SceneError
-from ..geometry import clipped_lattice
+from ..geometry import PointCloudPiece, WallCloud, clipped_lattice
+from ..geometry.cloud import read_cloud
 from ..geometry import geometry as domain_geometry
 from ..particles import sph
 from ..particles.neighbors import wrap_into_box
@@ -88,14 +89,22 @@ class Problem:
         self.kernel = reg.get("kernels", part["kernel"], "particles.kernel")
         check_lattice(scene, self.kernel.support)     # before the particles are laid out
         # domain.shapes: the box's lattice clipped to the geometry, ghosts mirrored across its pieces
+        # particles.file: a point cloud's particles, and its wall points as the walls where no shapes are given
         self.geometry = domain_geometry(dom, scene.dim)
         if particles is None:
             particles = sph.lattice(part["n"], dom["lower"], dom["upper"], dom["periodic"], part["h_factor"])
-            if self.geometry is not None:
+            x = volume = None
+            if part["file"]:
+                cloud = read_cloud(part["file"], scene.dim)
+                x, volume = wrap_into_box(cloud.x, particles.lower, particles.upper, particles.periodic), cloud.volume
+                if self.geometry is None and cloud.wall_x.size:
+                    self.geometry = WallCloud(PointCloudPiece(cloud.wall_x, cloud.wall_normal))
+            elif self.geometry is not None:
                 x, volume = clipped_lattice(self.geometry, part["n"], dom["lower"], dom["upper"])
+            if x is not None:
                 particles = sph.ParticleSet(x, volume, particles.h, particles.lower, particles.upper,
                                             particles.periodic)
-            self.on_lattice = self.geometry is None   # the scene's own lattice (moved fields interpolate on it)
+            self.on_lattice = x is None   # the scene's own lattice (moved fields interpolate on it)
         else:
             self.on_lattice = False
         self.particles = particles
@@ -131,9 +140,9 @@ class Problem:
             raise SceneError(f"particles.motion = {part['motion']!r}: operator {data['operator']!r} declares no "
                              f"transport velocity (Operator.velocity), so its particles cannot move; use "
                              f"particles.motion = 'fixed'")
-        if self.moves and self.geometry is not None:
+        if self.moves and (self.geometry is not None or part["file"]):
             raise SceneError(f"particles.motion = {part['motion']!r}: moving particles in a domain of "
-                             f"domain.shapes are not supported yet (their walls mirror vectors across the box's "
+                             f"domain.shapes or particles.file are not supported yet (their walls mirror vectors across the box's "
                              f"faces only); use particles.motion = 'fixed'")
         self.operators = OperatorCache(scene, self.particles, self.kernel, self.wall_axes, kl_expansions,
                                        lattice=self.on_lattice, geometry=self.geometry if walled else None)

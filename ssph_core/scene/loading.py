@@ -156,6 +156,9 @@ SCHEMA: dict[str, Any] = {
         "shifting": Key("float", 0.0, lambda v: None if v >= 0 and math.isfinite(v) else "must be ≥ 0",
                         "moving particles: A of the Fickian particle shift w_s = −A h max|w| ∇C (Lind et al. "
                         "2012), which keeps them regular in compressions and expansions; 0 = off"),
+        "file": Key("str", "", doc="particles from a point-cloud file instead of the lattice: .npz (x, volume, "
+                    "optional wall_x, wall_normal) or any meshio format (point data volume, normal); relative to "
+                    "the scene file; particles.n still sets dx and h = h_factor · dx (docs/geometry.md)"),
         "h": Key("str", "fixed", lambda v: None if v in ("fixed", "adaptive") else "allowed: fixed, adaptive",
                  "moving particles: 'fixed' keeps h = h_factor · dx; 'adaptive' gives each particle "
                  "h_i = h_factor · max(V_i, V⁰_i)^(1/d), so particles the flow spreads keep their neighbours"),
@@ -559,6 +562,14 @@ def _validated(data: dict, source: str) -> Scene:
                 raise SceneError(f"domain.upper[{a}] = {hi} must exceed domain.lower[{a}] = {lo}")
         _check_spacing(dom, part, dim)
         shaped = domain_geometry(dom, dim) is not None      # every shape table checked here
+        if part["file"]:
+            base = Path(source).parent if Path(source).is_file() else Path.cwd()
+            path = Path(part["file"]).expanduser()
+            part["file"] = str(path if path.is_absolute() else (base / path).resolve())
+            if not Path(part["file"]).is_file():
+                raise SceneError(f"particles.file = {part['file']!r}: no such file (a relative path is taken from "
+                                 f"the scene file's folder)")
+            shaped = True
         op_cls = reg.get("operators", out["operator"], "operator")
         if dim not in op_cls.dims:
             raise SceneError(f"operator {out['operator']!r} is defined in {op_cls.dims}-D, not {dim}-D")

@@ -89,3 +89,68 @@ def test_plots_of_a_shaped_domain_leave_out_the_hole(tmp_path):
     tri = Triangulation(sol.x[:, 0], sol.x[:, 1])
     outside = ~geo.contains(sol.x[tri.triangles].mean(axis=1))
     assert outside.any()                       # the triangulation spans the obstacle: those triangles are masked
+
+
+def _annulus_cloud(n, walls=2000):
+    """The annulus scene's particles and its two circles as wall points with outward normals."""
+    problem = Problem(ssph_core.load_scene("diffusion-annulus", {"particles.n": [n, n]}))
+    theta = np.linspace(0, 2 * np.pi, walls, endpoint=False)
+    ring = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    wall_x = np.concatenate([0.9 * ring, 0.3 * ring])
+    wall_n = np.concatenate([ring, -ring])                 # out of the domain: away from the centre, and into the hole
+    return problem.particles, wall_x, wall_n
+
+
+def test_particles_and_walls_from_a_file_match_the_shapes(tmp_path):
+    p, wall_x, wall_n = _annulus_cloud(48)
+    np.savez(tmp_path / "annulus.npz", x=p.x, volume=p.volume, wall_x=wall_x, wall_normal=wall_n)
+    text = open(ssph_core.load_scene("diffusion-annulus").source).read()
+    start, end = text.index("[[domain.shapes]]"), text.index("[particles]")
+    scene_file = tmp_path / "cloud.toml"
+    scene_file.write_text(text[:start] + text[end:].replace("[particles]", '[particles]\nfile = "annulus.npz"', 1))
+    over = {"particles.n": [48, 48], "time.t_end": 0.5}
+    from_file = ssph_core.load_scene(scene_file, over)
+    assert from_file.data["particles"]["file"] == str(tmp_path / "annulus.npz")
+    sol = ssph_core.solve(from_file)
+    ref_scene = ssph_core.load_scene("diffusion-annulus", over)
+    shapes = ssph_core.solve(ref_scene)
+    np.testing.assert_array_equal(sol.x, shapes.x)
+    e_file, e_shapes = errors(sol, exact_like(sol, from_file, points=6)), errors(shapes, exact_like(shapes, ref_scene,
+                                                                                                 points=6))
+    # tangent planes at the nearest of 2,000 wall points per circle instead of the circles themselves
+    for stat in ("mean", "std"):
+        assert e_file[stat] < 1.5 * e_shapes[stat], (e_file, e_shapes)
+
+
+def test_a_meshio_point_cloud_is_read_with_its_wall_normals(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    from ssph_core.geometry.cloud import read_cloud
+    p, wall_x, wall_n = _annulus_cloud(24, walls=100)
+    pts = np.concatenate([p.x, wall_x])
+    pts3 = np.column_stack([pts, np.zeros(len(pts))])
+    normal = np.concatenate([np.zeros_like(p.x), wall_n])
+    volume = np.concatenate([p.volume, np.zeros(len(wall_x))])
+    mesh = meshio.Mesh(pts3, [("vertex", np.arange(len(pts))[:, None])],
+                       point_data={"volume": volume, "normal": np.column_stack([normal, np.zeros(len(pts))])})
+    mesh.write(tmp_path / "cloud.vtu")
+    cloud = read_cloud(tmp_path / "cloud.vtu", 2)
+    np.testing.assert_allclose(cloud.x, p.x)
+    np.testing.assert_allclose(cloud.volume, p.volume)
+    np.testing.assert_allclose(cloud.wall_x, wall_x)
+    np.testing.assert_allclose(cloud.wall_normal, wall_n)
+
+
+@pytest.mark.parametrize("arrays, match", [
+    ({"x": np.zeros((5, 2))}, "the array 'volume' is missing"),
+    ({"x": np.zeros((5, 3)), "volume": np.ones(5)}, r"positions of shape \(5, 3\), expected"),
+    ({"x": np.zeros((5, 2)), "volume": -np.ones(5)}, "volumes must be 5 finite numbers > 0"),
+    ({"x": np.zeros((5, 2)), "volume": np.ones(5), "wall_x": np.zeros((3, 2)), "wall_normal": np.zeros((3, 2))},
+     "non-zero outward normal"),
+])
+def test_a_bad_point_cloud_file_is_a_scene_error(tmp_path, arrays, match):
+    from ssph_core.geometry.cloud import read_cloud
+    np.savez(tmp_path / "c.npz", **arrays)
+    with pytest.raises(SceneError, match=match):
+        read_cloud(tmp_path / "c.npz", 2)
+    with pytest.raises(SceneError, match="no such file"):
+        ssph_core.load_scene("diffusion-annulus", {"particles.file": str(tmp_path / "missing.npz")})
