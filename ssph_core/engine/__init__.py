@@ -14,6 +14,7 @@ new array backend or a new integrator goes here.
 
 May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
 :mod:`ssph_core.version`), :mod:`ssph_core.contract`,
-:mod:`ssph_core.scene`, :mod:`ssph_core.particles`, :mod:`ssph_core.stochastic`.
+:mod:`ssph_core.scene`, :mod:`ssph_core.geometry`, :mod:`ssph_core.particles`,
+:mod:`ssph_core.stochastic`.
 Knows no particular PDE and no stochastic method.
 """

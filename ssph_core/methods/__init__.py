@@ -8,6 +8,6 @@ non-intrusive peer or a new reference goes here.
 
 May import: everything below it — :mod:`ssph_core.engine`,
 :mod:`ssph_core.output`, :mod:`ssph_core.scene`, :mod:`ssph_core.stochastic`,
-:mod:`ssph_core.particles`, :mod:`ssph_core.contract`, and the base modules
+:mod:`ssph_core.geometry`, :mod:`ssph_core.particles`, :mod:`ssph_core.contract`, and the base modules
 :mod:`ssph_core.errors`, :mod:`ssph_core.files`, :mod:`ssph_core.version`.
 """

@@ -10,7 +10,8 @@ xarray).  New statistics of a finished run and new file formats go here.
 May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
 :mod:`ssph_core.version`), :mod:`ssph_core.stochastic` (the basis a saved
 expansion is evaluated in), :mod:`ssph_core.contract` (the registry that
-rebuilds its germs), :mod:`ssph_core.particles` (interpolation of moving particles onto
+rebuilds its germs), :mod:`ssph_core.geometry` (the domain a plot of scattered particles masks),
+:mod:`ssph_core.particles` (interpolation of moving particles onto
 fixed points), numpy, scipy (matplotlib, xarray where installed).
 Nothing that runs a solver.
 """

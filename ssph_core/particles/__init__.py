@@ -10,6 +10,7 @@ kernels that apply them to all PC columns at once (:mod:`.spmm`).  New kernels
 and irregular domains go here.
 
 May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
-:mod:`ssph_core.version`), numpy, scipy, numba.  Knows nothing of
+:mod:`ssph_core.version`), :mod:`ssph_core.geometry` (the wall pieces ghosts mirror
+across), numpy, scipy, numba.  Knows nothing of
 polynomial chaos, scenes or PDEs.
 """

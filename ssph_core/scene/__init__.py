@@ -7,5 +7,5 @@ scene may hold (never executed as Python).  New scene keys go here.
 May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
 :mod:`ssph_core.version`), :mod:`ssph_core.contract` (the registry, to
 look up operators and scenes by name), :mod:`ssph_core.stochastic` (to check
-distributions).
+distributions), :mod:`ssph_core.geometry` (to check ``domain.shapes``).
 """
