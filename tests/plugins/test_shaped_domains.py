@@ -63,7 +63,7 @@ def test_a_kernel_that_reaches_past_a_curved_walls_centre_is_refused():
 
 
 def test_moving_particles_in_shaped_domains_are_refused():
-    with pytest.raises(SceneError, match="domain.shapes are not supported yet"):
+    with pytest.raises(SceneError, match="domain.shapes or particles.file are not supported yet"):
         Problem(ssph_core.load_scene("burgers2d-obstacle", {"particles.motion": "mean"}))
 
 
