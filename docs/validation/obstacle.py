@@ -6,9 +6,9 @@ Prints the S-SPH solve time, the relative L2 difference of its mean and std
 fields from Monte Carlo's at t_end next to Monte Carlo's standard-error band
 (2 se: "within the band" when the difference is below it), Monte Carlo's
 measured time per sample, and the 5,000-sample time extrapolated from it (said
-so).  With --figures it also draws the particles with their ghosts
-(obstacle-particles.png) and the mean and std of u around the obstacle
-(obstacle-u.png).
+so).  With --figures it also draws the mean and std of u around the obstacle
+(obstacle-plots/u_t1.000.png); ``ssph particles burgers2d-obstacle`` draws the
+particles with their ghosts.
 """
 import argparse
 from pathlib import Path
@@ -16,29 +16,9 @@ from pathlib import Path
 import numpy as np
 
 import ssph_core
-from ssph_core.engine.problem import Problem
 from ssph_core.methods.reference import errors, mc_band
 
 NAME = "burgers2d-obstacle"
-
-
-def draw_particles(path):
-    """The real particles and their ghosts, the wall pieces drawn over them."""
-    from matplotlib.figure import Figure
-    problem = Problem(ssph_core.load_scene(NAME))
-    p, g = problem.particles, problem.operators.ghosts()
-    fig = Figure(figsize=(11, 5.6), layout="constrained")
-    ax = fig.subplots()
-    ax.scatter(p.x[:, 0], p.x[:, 1], s=2, c="tab:blue", label=f"{p.n} particles")
-    ax.scatter(g.x[:, 0], g.x[:, 1], s=2, c="tab:red", label=f"{g.n} ghosts")
-    theta = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(0.5 + 0.15 * np.cos(theta), 0.5 + 0.15 * np.sin(theta), "k-", lw=0.8)
-    ax.plot([0, 2, 2, 0, 0], [0, 0, 1, 1, 0], "k-", lw=0.8)
-    ax.set_aspect("equal")
-    ax.legend(loc="upper right")
-    ax.set_title(f"{NAME}: particles (blue) and ghost particles (red) mirrored across the walls")
-    fig.savefig(path, dpi=110)
-    print(f"wrote {path}")
 
 
 def main():
@@ -69,7 +49,6 @@ def main():
               f"{sol.timings['solve_s']:.2f} s; |S-SPH − MC| / |MC|: {verdict}")
     if args.figures is not None:
         args.figures.mkdir(parents=True, exist_ok=True)
-        draw_particles(args.figures / "obstacle-particles.png")
         from ssph_core.output.plotting import plot_solution
         for f in plot_solution(sol, args.figures / "obstacle-plots", times=[sol.t[-1]], fields=["u"]):
             print(f"wrote {f}")

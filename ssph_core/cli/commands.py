@@ -507,6 +507,22 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_particles(args) -> int:
+    """``ssph particles SCENE``: a PNG of a 2-D scene's particles, its ghost particles and its boundary."""
+    from pathlib import Path
+    from ..engine.problem import Problem
+    from ..output.plotting import plot_particles
+    scene = _load(args)
+    problem = Problem(scene)
+    ghosts = problem.operators.ghosts()
+    out = Path(args.out) if args.out else Path(f"{scene.name}-particles.png")
+    gx = ghosts.x if ghosts is not None else problem.particles.x[:0]
+    path = plot_particles(problem.particles.x, gx, out, f"{scene.name}: particles (blue) and ghosts (red)",
+                          problem.geometry, problem.particles.lower, problem.particles.upper)
+    print(f"{scene.name}: {problem.particles.n} particles, {len(gx)} ghosts; wrote {path}")
+    return 0
+
+
 def cmd_stats(args) -> int:
     """``ssph stats RUN_DIR``: Sobol table and quantiles at points (see :mod:`ssph_core.cli.stats`)."""
     from .stats import main as stats
@@ -693,6 +709,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue from OUT/checkpoint.npz (written during runs with --out) where it exists")
     r.add_argument("--checkpoint-every", type=SECONDS, default=30.0, metavar="SECONDS",
                    help="with --out, write OUT/checkpoint.npz atomically this often (default 30 s)")
+    pa = scene_cmd("particles", "a PNG of a 2-D scene's particles, ghost particles and boundary")
+    pa.add_argument("--out", metavar="PNG", help="the picture (default SCENE-particles.png)")
     m = scene_cmd("mc", "Monte Carlo run through the same engine")
     m.add_argument("--samples", type=SAMPLES, required=True, metavar="N", help="samples (at least 2)")
     m.add_argument("--seed", type=SEED, default=0, help="seed of the draws, 0 to 2**63 - 1 (default 0)")
@@ -756,7 +774,7 @@ def _main(argv=None) -> int:
     handler = {"list": cmd_list, "run": cmd_run, "mc": cmd_mc, "compare": cmd_compare,
                "bench": cmd_bench, "stability": cmd_stability, "report": cmd_report,
                "extreme": cmd_extreme, "plot": cmd_plot, "export": cmd_export,
-               "stats": cmd_stats}[args.command]
+               "stats": cmd_stats, "particles": cmd_particles}[args.command]
     try:
         return handler(args)
     except Interrupted as exc:

@@ -327,3 +327,56 @@ def _contours(Figure, Canvas, sol, name, picks, ref, out) -> list[Path]:
         used.add(fname)
         written.append(save_png(fig, Canvas, out / fname))
     return written
+
+
+def plot_particles(x: np.ndarray, ghosts: np.ndarray, path, title: str, geometry=None,
+                   lower=None, upper=None) -> Path:
+    """A 2-D scene's particles (blue) and ghost particles (red), the domain's boundary drawn over them.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 2)
+        The real particles.
+    ghosts : ndarray, shape (G, 2)
+        The ghosts (G may be 0).
+    path : str or Path
+        The PNG to write.
+    title : str
+    geometry : Geometry, optional
+        Its zero level set is drawn (from a fine grid of its signed distance); without it the box.
+    lower, upper : array_like, optional
+        The box.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    SSPHError
+        For particles that are not 2-D.
+    """
+    Figure, Canvas = require_matplotlib()
+    if x.shape[1] != 2:
+        raise SSPHError(f"ssph particles draws 2-D scenes; this one is {x.shape[1]}-D")
+    every = np.concatenate([x, ghosts]) if len(ghosts) else x
+    lo, hi = every.min(axis=0), every.max(axis=0)
+    fig = Figure(figsize=_figsize(every, 1), layout="constrained")
+    ax = fig.subplots()
+    size = float(np.clip(2e4 / max(len(every), 1), 0.2, 12))
+    ax.scatter(x[:, 0], x[:, 1], s=size, c="tab:blue", label=f"{len(x)} particles", linewidths=0)
+    if len(ghosts):
+        ax.scatter(ghosts[:, 0], ghosts[:, 1], s=size, c="tab:red", label=f"{len(ghosts)} ghosts", linewidths=0)
+    if geometry is not None:
+        gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 600), np.linspace(lo[1], hi[1], 600), indexing="ij")
+        phi = geometry.distance(np.stack([gx.ravel(), gy.ravel()], axis=1)).reshape(gx.shape)
+        ax.contour(gx, gy, phi, levels=[0.0], colors="k", linewidths=0.8)
+    elif lower is not None:
+        (a, b), (c, d) = lower, upper
+        ax.plot([a, c, c, a, a], [b, b, d, d, b], "k-", lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title(title)
+    return save_png(fig, Canvas, Path(path))

@@ -154,3 +154,15 @@ def test_a_bad_point_cloud_file_is_a_scene_error(tmp_path, arrays, match):
         read_cloud(tmp_path / "c.npz", 2)
     with pytest.raises(SceneError, match="no such file"):
         ssph_core.load_scene("diffusion-annulus", {"particles.file": str(tmp_path / "missing.npz")})
+
+
+def test_ssph_particles_draws_particles_ghosts_and_boundary(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    png = tmp_path / "p.png"
+    assert main(["particles", "diffusion-annulus", "--set", "particles.n=[24,24]", "--out", str(png)]) == 0
+    assert png.stat().st_size > 1000
+    out = capsys.readouterr().out
+    problem = Problem(ssph_core.load_scene("diffusion-annulus", {"particles.n": [24, 24]}))
+    assert f"{problem.particles.n} particles, {problem.operators.ghosts().n} ghosts" in out
+    assert main(["particles", "diffusion-ball", "--out", str(tmp_path / "b.png")]) != 0
+    assert "draws 2-D scenes" in capsys.readouterr().err
