@@ -13,7 +13,6 @@ particles with their ghosts.
 import argparse
 from pathlib import Path
 
-
 import ssph_core
 from ssph_core.methods.reference import errors, mc_band
 
