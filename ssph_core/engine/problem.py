@@ -37,6 +37,58 @@ from .resources import check_lattice
 UNCAPPED = 10**6
 
 
+def check_cloud(x: np.ndarray, box, geometry, path: str) -> None:
+    """Refuse a point cloud's particles that coincide, lie outside the box on an axis with no wrap-around,
+    or outside the domain's geometry (wall normals that point into the domain put every particle outside).
+
+    Raises
+    ------
+    SceneError
+        Naming ``particles.file`` and the first offending particle.
+    """
+    from scipy.spatial import cKDTree
+    key = f"particles.file = {path!r}"
+    scale = float(np.max(box.upper - box.lower))
+    pairs = cKDTree(x).query_pairs(1e-12 * scale, output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[0]
+        raise SceneError(f"{key}: particles {i} and {j} are at the same place {x[i].round(9).tolist()} "
+                         f"({len(pairs)} such pairs); remove the duplicates")
+    outside = np.flatnonzero(np.any(~box.periodic & ((x < box.lower) | (x > box.upper)), axis=1))
+    if outside.size:
+        raise SceneError(f"{key}: particle {outside[0]} at {x[outside[0]].round(9).tolist()} lies outside the box "
+                         f"domain.lower = {box.lower.tolist()} … domain.upper = {box.upper.tolist()} "
+                         f"({outside.size} particles); widen the box")
+    if geometry is not None:
+        out = np.flatnonzero(~geometry.contains(x))
+        if out.size > x.shape[0] // 2:
+            raise SceneError(f"{key}: {out.size} of {x.shape[0]} particles lie outside the domain's walls; if the "
+                             f"walls are the file's, wall_normal must point out of the domain, not into it")
+        if out.size:
+            raise SceneError(f"{key}: particle {out[0]} at {x[out[0]].round(9).tolist()} lies outside the domain "
+                             f"({out.size} particles): outside domain.shapes or the file's walls; remove them")
+
+
+def check_periodic_pieces(geometry, periodic) -> None:
+    """Refuse a flat wall whose normal has a component along a periodic axis: it would cut the wrap-around.
+
+    Raises
+    ------
+    SceneError
+        Naming ``domain.shapes`` and ``domain.periodic``.
+    """
+    for piece in geometry.pieces():
+        n = getattr(piece, "flat_normal", None)
+        if n is None:
+            continue
+        for a, per in enumerate(periodic):
+            if per and abs(float(n[a])) > 1e-12:
+                raise SceneError(f"domain.shapes: a flat wall with normal {np.round(n, 6).tolist()} crosses the "
+                                 f"periodic axis {a} (domain.periodic[{a}] = true), whose neighbours wrap around; "
+                                 f"on a periodic axis bound the domain with half-spaces normal to the other axes "
+                                 f"(not a box), or make axis {a} non-periodic")
+
+
 class Problem:
     """Operator, terms, particles, germs and coefficients of a scene (immutable), and its operator cache.
 
@@ -99,8 +151,9 @@ class Problem:
                 x, volume = wrap_into_box(cloud.x, particles.lower, particles.upper, particles.periodic), cloud.volume
                 if self.geometry is None and cloud.wall_x.size:
                     self.geometry = WallCloud(PointCloudPiece(cloud.wall_x, cloud.wall_normal))
+                check_cloud(x, particles, self.geometry, part["file"])
             elif self.geometry is not None:
-                x, volume = clipped_lattice(self.geometry, part["n"], dom["lower"], dom["upper"])
+                x, volume = clipped_lattice(self.geometry, part["n"], dom["lower"], dom["upper"], dom["periodic"])
             if x is not None:
                 particles = sph.ParticleSet(x, volume, particles.h, particles.lower, particles.upper,
                                             particles.periodic)
@@ -131,6 +184,12 @@ class Problem:
         self.exact_exprs = {f: parse(v, f"exact.{f}", timed) for f, v in data["exact"].items()}
         walled = dom["walls"] == "dirichlet"
         self.wall_axes = tuple(not per and walled and self.geometry is None for per in dom["periodic"])
+        if walled and self.geometry is not None:
+            check_periodic_pieces(self.geometry, dom["periodic"])
+        if data["boundary"] and not (any(self.wall_axes) or (walled and self.geometry is not None)):
+            raise SceneError(f"boundary: Dirichlet data for {', '.join(sorted(data['boundary']))}, but this domain "
+                             f"has no walls (particles.file without wall points, and every axis periodic); remove "
+                             f"[boundary] or give the file wall_x and wall_normal")
         self.moves = part["motion"] != "fixed"
         if part["h"] == "adaptive" and not self.moves:
             raise SceneError("particles.h = 'adaptive' follows the volumes of moving particles; with "

@@ -57,11 +57,18 @@ def read_cloud(path, dim: int, key: str = "particles.file") -> Cloud:
     if not path.is_file():
         raise SceneError(f"{key} = {str(path)!r}: no such file")
     if path.suffix == ".npz":
+        names = ("x", "volume", "wall_x", "wall_normal")
         try:
             with np.load(path) as data:
-                arrays = {k: np.asarray(data[k], float) for k in data.files}
+                raw = {k: data[k] for k in data.files if k in names}
         except Exception as exc:                         # a corrupt archive: numpy's own error types vary
             raise SceneError(f"{key} = {str(path)!r}: not a readable .npz file ({exc})") from None
+        arrays = {}
+        for k, v in raw.items():
+            try:
+                arrays[k] = np.asarray(v, float)
+            except (TypeError, ValueError):
+                raise SceneError(f"{key} = {str(path)!r}: the array {k!r} is not numeric ({v.dtype})") from None
         for name in ("x", "volume"):
             if name not in arrays:
                 raise SceneError(f"{key} = {str(path)!r}: the array {name!r} is missing (it needs x (N, d) and "
@@ -82,8 +89,16 @@ def read_cloud(path, dim: int, key: str = "particles.file") -> Cloud:
         if "volume" not in mesh.point_data:
             raise SceneError(f"{key} = {str(path)!r}: the point data 'volume' is missing")
         pts = np.asarray(mesh.points, float)[:, :dim]
-        vol = np.asarray(mesh.point_data["volume"], float).reshape(-1)
-        normal = np.asarray(mesh.point_data.get("normal", np.zeros((pts.shape[0], dim))), float)[:, :dim]
+        vol = np.asarray(mesh.point_data["volume"], float)
+        if vol.shape not in ((pts.shape[0],), (pts.shape[0], 1)):
+            raise SceneError(f"{key} = {str(path)!r}: the point data 'volume' has shape {vol.shape}, expected one "
+                             f"number per point ({pts.shape[0]},)")
+        vol = vol.reshape(-1)
+        normal = np.asarray(mesh.point_data.get("normal", np.zeros((pts.shape[0], dim))), float)
+        if normal.ndim != 2 or normal.shape[0] != pts.shape[0] or normal.shape[1] < dim:
+            raise SceneError(f"{key} = {str(path)!r}: the point data 'normal' has shape {normal.shape}, expected a "
+                             f"vector per point ({pts.shape[0]}, {dim} or 3)")
+        normal = normal[:, :dim]
         wall = np.linalg.norm(normal, axis=1) > 0
         x, volume, wall_x, wall_n = pts[~wall], vol[~wall], pts[wall], normal[wall]
     if x.ndim != 2 or x.shape[1] != dim or x.shape[0] < 2:

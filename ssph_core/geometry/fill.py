@@ -14,7 +14,7 @@ from ..errors import SceneError
 from .shapes import Geometry
 
 
-def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None) -> tuple[np.ndarray, np.ndarray]:
     """Cell centres of the box lattice that lie inside ``geometry``, and their volumes.
 
     Parameters
@@ -24,6 +24,8 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper) -> tuple[np.nd
         Cells per axis of the bounding box.
     lower, upper : array_like, shape (d,)
         The bounding box.
+    periodic : array_like of bool, optional
+        Periodic axes (a shape may cross the box's faces only there).
 
     Returns
     -------
@@ -34,7 +36,9 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper) -> tuple[np.nd
     Raises
     ------
     SceneError
-        When no cell centre lies inside (the shapes miss the box, or the lattice is too coarse).
+        When no cell centre lies inside (the shapes miss the box, or the lattice is too coarse), or the
+        shapes reach past a face of the box on an axis that is not periodic (no particle, and no wall, would
+        be there).
     """
     n_per_axis = [int(n) for n in n_per_axis]
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
@@ -42,6 +46,17 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper) -> tuple[np.nd
     axes = [lower[a] + (np.arange(n) + 0.5) * spacing[a] for a, n in enumerate(n_per_axis)]
     mesh = np.meshgrid(*axes, indexing="ij")
     x = np.stack([m.ravel() for m in mesh], axis=1)
+    periodic = np.zeros(len(n_per_axis), bool) if periodic is None else np.asarray(periodic, bool)
+    for a in range(len(n_per_axis)):           # the box's faces, at the cell centres of the other axes
+        if periodic[a]:
+            continue
+        others = [axes[b] if b != a else np.array([lower[a], upper[a]]) for b in range(len(n_per_axis))]
+        face = np.stack([m.ravel() for m in np.meshgrid(*others, indexing="ij")], axis=1)
+        out = geometry.contains(face)
+        if out.any():
+            raise SceneError(f"domain.shapes: the shapes reach past the box's face at x[{a}] = "
+                             f"{face[np.argmax(out), a]:g} (e.g. at {face[np.argmax(out)].round(6).tolist()}); make "
+                             f"domain.lower … domain.upper hold them, or make axis {a} periodic (domain.periodic)")
     inside = geometry.contains(x)
     if not inside.any():
         raise SceneError(f"domain.shapes: no particle of the {' × '.join(map(str, n_per_axis))} lattice of the box "

@@ -63,8 +63,9 @@ def shape(key: str, table, dim: int) -> tuple[Geometry, str]:
     """
     if not isinstance(table, dict):
         raise SceneError(f"{key}: expected a table with 'kind' and the shape's keys")
-    kind = ALIASES.get(table.get("kind"), table.get("kind"))
-    if kind not in KINDS:
+    kind = table.get("kind")
+    kind = ALIASES.get(kind, kind) if isinstance(kind, str) else kind
+    if not isinstance(kind, str) or kind not in KINDS:
         raise SceneError(f"{key}.kind = {table.get('kind')!r}: allowed: {', '.join(KINDS)} "
                          f"(or {', '.join(ALIASES)})")
     op = table.get("op", "union")
@@ -103,7 +104,34 @@ def shape(key: str, table, dim: int) -> tuple[Geometry, str]:
         raise SceneError(f"{key}.vertices: expected at least 3 finite [x, y] pairs, got {table['vertices']!r}")
     if np.any(np.linalg.norm(np.roll(v, -1, axis=0) - v, axis=1) == 0):
         raise SceneError(f"{key}.vertices: two consecutive vertices coincide")
+    crossing = _self_intersection(v)
+    if crossing is not None:
+        raise SceneError(f"{key}.vertices: edges {crossing[0]} and {crossing[1]} cross; a polygon must be simple "
+                         f"(for a figure of eight, give its two lobes as two polygons)")
     return Polygon(v), op
+
+
+def _self_intersection(v: np.ndarray):
+    """The first pair of non-adjacent edges of the closed polyline ``v`` that touch or cross, else None."""
+    e = len(v)
+
+    def orient(a, b, c):
+        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    def on_segment(a, b, c):
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    for i in range(e):
+        a, b = v[i], v[(i + 1) % e]
+        for j in range(i + 1, e):
+            if j == i or (j + 1) % e == i or (i + 1) % e == j:
+                continue                           # adjacent edges share a vertex
+            c, d = v[j], v[(j + 1) % e]
+            o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+            if (o1 != o2 and o3 != o4) or (o1 == 0 and on_segment(a, b, c)) or (o2 == 0 and on_segment(a, b, d)) \
+                    or (o3 == 0 and on_segment(c, d, a)) or (o4 == 0 and on_segment(c, d, b)):
+                return i, j
+    return None
 
 
 def geometry(dom: dict, dim: int) -> Geometry | None:

@@ -62,6 +62,10 @@ class Piece:
 
     #: The smallest radius of curvature (inf for a flat piece): mirrors reach no farther than this.
     reach = float("inf")
+    #: The unit normal of a plane (None for any other piece): planes at right angles make corner ghosts.
+    flat_normal = None
+    #: How far from the boundary a foot on this piece may be found (0: the geometry's round-off).
+    foot_tolerance = 0.0
 
     def describe(self) -> str:
         """A short description for messages."""
@@ -74,6 +78,11 @@ class HalfSpacePiece(Piece):
 
     n: np.ndarray
     b: float
+
+    @property
+    def flat_normal(self):
+        """The plane's unit normal."""
+        return self.n
 
     def distance(self, x):
         """Signed distance (N,) of points (N, d), negative on the domain's side."""
@@ -141,6 +150,17 @@ class Flipped(Piece):
         """The flipped piece's reach."""
         return self.piece.reach
 
+    @property
+    def flat_normal(self):
+        """The flipped plane's normal (None if the piece is not a plane)."""
+        n = self.piece.flat_normal
+        return None if n is None else -n
+
+    @property
+    def foot_tolerance(self):
+        """The flipped piece's."""
+        return self.piece.foot_tolerance
+
     def describe(self):
         """A short description for messages."""
         return self.piece.describe()
@@ -167,6 +187,14 @@ class PointCloudPiece(Piece):
         norm = np.linalg.norm(self.normals, axis=1)
         object.__setattr__(self, "normals", self.normals / norm[:, None])
         object.__setattr__(self, "tree", cKDTree(self.points))
+
+    @property
+    def foot_tolerance(self):
+        """The largest spacing of neighbouring wall points: a foot on one tangent plane, measured from another
+        wall point's, is off by far less than this."""
+        if self.points.shape[0] < 2:
+            return 0.0
+        return float(self.tree.query(self.points, k=2)[0][:, 1].max())
 
     def _nearest(self, x):
         return self.tree.query(x)[1]

@@ -91,7 +91,7 @@ def least_squares_at(x_from: np.ndarray, values: np.ndarray, x_to: np.ndarray, r
     radius : float
         Neighbourhood of each point.
     degree : int
-        1 (linear) or 2 (quadratic).
+        Total degree of the fitted polynomial (1 linear, 2 quadratic, 3 cubic, …).
 
     Returns
     -------

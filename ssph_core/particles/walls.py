@@ -148,13 +148,21 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
     Each piece k (a :class:`ssph_core.geometry.Piece`: ``distance``, ``project``,
     ``mirror``, ``volume_ratio``) mirrors every real particle x within ``radius``
     on its inner side, ``x_g = x − 2 φ_k(x) ∇φ_k(x)``, when the foot
-    ``x − φ_k ∇φ_k`` lies on the domain's boundary (``|distance(foot)| ≤ tol``) and
-    the ghost lies outside (``distance(x_g) > 0``).  A particle within ``radius``
-    of the meeting point of several pieces (a corner; at most d of them) also gets
-    the ghost mirrored across each in turn, as a box's corner ghosts.
-    The data terms are those of the module docstring with ``P_S m`` the foot of m
-    on the pieces of S taken in turn; a ghost's volume is its mirror's times the
-    mirror map's volume ratio (``((2R − r)/r)^{d−1}`` across a sphere).
+    ``x − φ_k ∇φ_k`` lies on the domain's boundary (``|distance(foot)| ≤ tol``, or
+    the piece's own ``foot_tolerance``), the ghost lies outside
+    (``distance(x_g) > 0``), and k owns the ghost: of the pieces whose foot of
+    x_g lies on the boundary, k is the nearest to it (the lowest index on a tie).
+    So pieces that share a plane (two boxes of a union with a common face) do not
+    mirror the same particles twice, and at a reflex corner each face fills only
+    the space nearest to it.  A particle within ``radius`` of the line or point
+    where flat pieces at right angles meet (a box's corner or edge; at most d of
+    them) also gets the ghost mirrored across each in turn, with the data terms of
+    the module docstring (``P_S m`` the foot of m on the pieces of S in turn).
+    Other corners (a polygon's vertex at another angle, a curved piece meeting
+    another) get only the single mirrors: a sector of the kernel support near the
+    vertex stays empty, as at a wall without ghosts, and the corrected gradient
+    copes.  A ghost's volume is its mirror's times the mirror map's volume ratio
+    (``((2R − r)/r)^{d−1}`` across a sphere).
 
     Parameters
     ----------
@@ -177,30 +185,54 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
     Raises
     ------
     SceneError
-        When ``radius`` reaches a curved piece's centre of curvature (its ``reach``).
+        When ``radius`` reaches the centre of curvature (its ``reach``) of a curved piece that mirrors a
+        particle.
     """
     d, x = particles.dim, particles.x
     if tol is None:
         tol = 1e-9 * float(np.max(particles.upper - particles.lower))
+    tols = [max(tol, getattr(piece, "foot_tolerance", 0.0)) for piece in pieces]
+
+    def owner(points):
+        """The piece each point is nearest to among those whose foot of it lies on the boundary (lowest index
+        on a tie): a ghost is kept by the piece that owns it, so pieces on one plane, or two faces meeting at
+        a reflex corner, do not both mirror into the same space."""
+        best, who = np.full(points.shape[0], np.inf), np.full(points.shape[0], -1)
+        for j, other in enumerate(pieces):
+            gap = np.abs(other.distance(points))
+            on = np.abs(distance(other.project(points))) <= tols[j]
+            closer = on & (gap < best - 1e-12 * max(1.0, float(np.max(particles.upper - particles.lower))))
+            best[closer], who[closer] = gap[closer], j
+        return who
+
     # per piece: the particles it mirrors
     accepted = []
-    for piece in pieces:
-        if radius >= getattr(piece, "reach", np.inf):
+    for k, piece in enumerate(pieces):
+        phi = piece.distance(x)
+        cand = np.flatnonzero((phi <= 0.0) & (phi > -radius))
+        foot = piece.project(x[cand])
+        keep = np.abs(distance(foot)) <= tols[k]
+        ghost = piece.mirror(x[cand[keep]])
+        inside = distance(ghost) > 0.0
+        inside[inside] = owner(ghost[inside]) == k
+        keep[keep] = inside
+        if keep.any() and radius >= getattr(piece, "reach", np.inf):
             raise SceneError(f"domain.shapes: the kernel support {radius:.4g} reaches past the centre of curvature "
                              f"of {piece.describe()}, so ghosts mirrored across it would cross it; use more "
                              f"particles (particles.n) or a smaller particles.h_factor, so that the support is "
                              f"below {piece.reach:.4g}")
-        phi = piece.distance(x)
-        cand = np.flatnonzero((phi <= 0.0) & (phi > -radius))
-        foot = piece.project(x[cand])
-        keep = np.abs(distance(foot)) <= tol
-        keep[keep] = distance(piece.mirror(x[cand[keep]])) > 0.0
         accepted.append(set(cand[keep].tolist()))
     rows = []          # (mirror, tuple of pieces)
     for k, acc in enumerate(accepted):
         rows += [(m, (k,)) for m in sorted(acc)]
+    # corners: flat pieces at right angles to each other (a box's), each mirroring the particle
+    flat = [getattr(piece, "flat_normal", None) for piece in pieces]
     for size in range(2, min(d, len(pieces)) + 1):
         for combo in itertools.combinations(range(len(pieces)), size):
+            normals = [flat[k] for k in combo]
+            if any(n is None for n in normals) or \
+                    any(abs(float(normals[i] @ normals[j])) > 1e-9 for i, j in itertools.combinations(range(size), 2)):
+                continue
             common = sorted(set.intersection(*(accepted[k] for k in combo)))
             rows += [(m, combo) for m in common]
     if not rows:
@@ -220,7 +252,7 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
         keep = np.ones(m.size, bool)
         if len(combo) > 1:         # a corner ghost: the meeting point within reach, the ghost outside
             corner = xm.copy()
-            for k in combo:
+            for k in combo:        # orthogonal planes: the feet in turn reach the line or point where they meet
                 corner = pieces[k].project(corner)
             keep = (np.sum((corner - xm) ** 2, axis=1) < radius * radius) & \
                 (np.abs(distance(corner)) <= tol) & (distance(ghost) > 0.0)

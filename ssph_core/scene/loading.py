@@ -393,6 +393,11 @@ def apply_overrides(data: dict, overrides: dict) -> dict:
     ------
     SceneError
         If a dotted key passes through a value that is not a table.
+
+    Notes
+    -----
+    A relative ``particles.file`` given here is taken from the current directory (one in the scene file,
+    from the file's folder).
     """
     for dotted, value in overrides.items():
         parts = str(dotted).split(".")
@@ -402,6 +407,8 @@ def apply_overrides(data: dict, overrides: dict) -> dict:
             if not isinstance(nxt, dict):
                 raise SceneError(f"--set {dotted}: {'.'.join(parts[:i + 1])} is not a table")
             node = nxt
+        if dotted == "particles.file" and isinstance(value, str) and value and not Path(value).expanduser().is_absolute():
+            value = str((Path.cwd() / Path(value).expanduser()).resolve())     # an override: from where it is given
         node[parts[-1]] = value
     return data
 

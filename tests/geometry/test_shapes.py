@@ -116,6 +116,8 @@ def test_clipped_lattice_keeps_the_inside_cell_centres():
     ([{"kind": "box", "lower": [1, 0], "upper": [0, 1]}], "must exceed lower"),
     ([{"kind": "polygon", "vertices": [[0, 0], [1, 0]]}], "at least 3"),
     ([{"kind": "halfspace", "normal": [0, 0], "offset": 1}], "must not be zero"),
+    ([{"kind": "polygon", "vertices": [[0, 0], [1, 1], [1, 0], [0, 1]]}], "edges 0 and 2 cross"),
+    ([{"kind": ["ball"]}], r"kind = \['ball'\]: allowed"),
 ])
 def test_bad_shapes_are_refused_naming_the_key(shapes, match):
     with pytest.raises(SceneError, match=match):

@@ -155,3 +155,39 @@ def test_corner_ghosts_of_a_rotated_square_mirror_across_both_edges():
     assert np.allclose(_ghost_values(g, u, lin), lin(g.x), atol=1e-12)
     full = np.concatenate([u, _ghost_values(g, u, lin)])
     assert np.allclose(grads[0] @ full, 2.0, atol=1e-9) and np.allclose(grads[1] @ full, 3.0, atol=1e-9)
+
+
+def _key(g):
+    return sorted(zip(map(tuple, np.round(g.x, 12)), g.mirror.tolist(), g.sign.tolist()))
+
+
+def test_pieces_on_one_plane_and_reflex_corners_mirror_each_particle_once():
+    """Two boxes of a union with a common face give the single box's ghosts; an L-shape's reflex corner has
+    no ghost twice, and no ghost where a real particle is."""
+    p = sph.lattice([24, 24], [0, 0], [1, 1], [False, False], 1.6)
+    radius = KERNEL.support * p.h
+    one = box([0, 0], [1, 1])
+    two = Combined(box([0, 0], [0.5, 1]), box([0.5, 0], [1, 1]), "union")
+    a = piece_ghosts(p, one.pieces(), one.distance, radius)
+    b = piece_ghosts(p, two.pieces(), two.distance, radius)
+    assert _key(a) == _key(b)
+    ell = Polygon(np.array([[0, 0], [1, 0], [1, 0.5], [0.5, 0.5], [0.5, 1], [0, 1]], float))
+    x, vol = clipped_lattice(ell, [24, 24], [0, 0], [1, 1])
+    q = sph.ParticleSet(x, vol, p.h, np.zeros(2), np.ones(2), np.zeros(2, bool))
+    g = piece_ghosts(q, ell.pieces(), ell.distance, radius)
+    pos = np.round(np.concatenate([g.x, q.x]), 12)
+    assert len(np.unique(pos, axis=0)) == len(pos)
+    # the reflex corner's outside quarter: ghosts there fill it once (volume ≈ its area, not twice it)
+    near = np.linalg.norm(g.x - 0.5, axis=1) < 2.6 / 24
+    quarter = near & (g.x[:, 0] > 0.5) & (g.x[:, 1] > 0.5)
+    area = np.pi * (2.6 / 24) ** 2 / 4
+    assert g.volume[quarter].sum() == pytest.approx(area, rel=0.35)
+
+
+def test_only_right_angled_flat_corners_get_corner_ghosts():
+    tri = Polygon(np.array([[0.05, 0.05], [0.95, 0.05], [0.5, 0.85]]))
+    x, vol = clipped_lattice(tri, [30, 30], [0, 0], [1, 1])
+    p = sph.ParticleSet(x, vol, 1.6 / 30, np.zeros(2), np.ones(2), np.zeros(2, bool))
+    g = piece_ghosts(p, tri.pieces(), tri.distance, KERNEL.support * p.h)
+    assert np.all(g.sign == -1)          # 60° corners: single mirrors only
+    assert np.all(tri.distance(g.x) > 0)

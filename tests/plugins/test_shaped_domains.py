@@ -76,19 +76,22 @@ def test_a_bad_shape_in_a_scene_file_is_a_scene_error(tmp_path):
     assert main(["run", str(bad), "--quiet", "--out", str(tmp_path / "o")]) != 0
 
 
-def test_plots_of_a_shaped_domain_leave_out_the_hole(tmp_path):
+def test_plots_of_a_shaped_domain_leave_out_the_hole(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
-    from ssph_core.output.plotting import domain_of
+    from matplotlib.tri import Triangulation
+    masks = []
+    original = Triangulation.set_mask
+    def record(self, mask):
+        if mask is not None:              # matplotlib clears the mask itself on construction
+            masks.append(np.asarray(mask))
+        return original(self, mask)
+    monkeypatch.setattr(Triangulation, "set_mask", record)
     out = tmp_path / "run"
     assert main(["run", "burgers2d-obstacle", "--quiet", "--set", "particles.n=[60,30]", "--set",
                  "time.t_end=0.05", "--out", str(out), "--plot"]) == 0
     assert sorted(p.name for p in (out / "plots").glob("u_*.png"))
-    sol = ssph_core.Solution.load(out)
-    geo = domain_of(sol)
-    from matplotlib.tri import Triangulation
-    tri = Triangulation(sol.x[:, 0], sol.x[:, 1])
-    outside = ~geo.contains(sol.x[tri.triangles].mean(axis=1))
-    assert outside.any()                       # the triangulation spans the obstacle: those triangles are masked
+    # every contour panel masked the triangles across the obstacle, and only a few of them
+    assert masks and all(0 < m.sum() < 0.05 * m.size for m in masks)
 
 
 def _annulus_cloud(n, walls=2000):
@@ -117,9 +120,12 @@ def test_particles_and_walls_from_a_file_match_the_shapes(tmp_path):
     np.testing.assert_array_equal(sol.x, shapes.x)
     e_file, e_shapes = errors(sol, exact_like(sol, from_file, points=6)), errors(shapes, exact_like(shapes, ref_scene,
                                                                                                  points=6))
-    # tangent planes at the nearest of 2,000 wall points per circle instead of the circles themselves
+    # tangent planes at the nearest of 2,000 wall points per circle instead of the circles themselves: the
+    # same particles get ghosts, a little off the circles' mirrors (and without their volume correction)
+    g_file, g_shapes = Problem(from_file).operators.ghosts(), Problem(ref_scene).operators.ghosts()
+    assert sorted(g_file.mirror.tolist()) == sorted(g_shapes.mirror.tolist())
     for stat in ("mean", "std"):
-        assert e_file[stat] < 1.5 * e_shapes[stat], (e_file, e_shapes)
+        assert e_file[stat] < 1.2 * e_shapes[stat], (e_file, e_shapes)
 
 
 def test_a_meshio_point_cloud_is_read_with_its_wall_normals(tmp_path):
@@ -166,3 +172,63 @@ def test_ssph_particles_draws_particles_ghosts_and_boundary(tmp_path, capsys):
     assert f"{problem.particles.n} particles, {problem.operators.ghosts().n} ghosts" in out
     assert main(["particles", "diffusion-ball", "--out", str(tmp_path / "b.png")]) != 0
     assert "draws 2-D scenes" in capsys.readouterr().err
+
+
+def _cloud_scene(tmp_path, **arrays):
+    np.savez(tmp_path / "c.npz", **arrays)
+    return ssph_core.load_scene("diffusion-annulus", {"particles.file": str(tmp_path / "c.npz"),
+                                                      "particles.n": [24, 24]})
+
+
+def test_point_cloud_particles_that_coincide_or_lie_outside_are_refused(tmp_path):
+    p, wall_x, wall_n = _annulus_cloud(24)
+    x, v = p.x, p.volume
+    with pytest.raises(SceneError, match="are at the same place"):
+        Problem(_cloud_scene(tmp_path, x=np.concatenate([x, x[:1]]), volume=np.concatenate([v, v[:1]])))
+    with pytest.raises(SceneError, match="lies outside the box"):
+        Problem(_cloud_scene(tmp_path, x=np.concatenate([x, [[1.5, 0.0]]]), volume=np.concatenate([v, v[:1]])))
+    with pytest.raises(SceneError, match="lies outside the domain"):     # in the annulus' hole
+        Problem(_cloud_scene(tmp_path, x=np.concatenate([x, [[0.0, 0.0]]]), volume=np.concatenate([v, v[:1]])))
+    text = open(ssph_core.load_scene("diffusion-annulus").source).read()
+    start, end = text.index("[[domain.shapes]]"), text.index("[particles]")
+    (tmp_path / "s.toml").write_text(text[:start] + text[end:])
+    np.savez(tmp_path / "w.npz", x=x, volume=v, wall_x=wall_x, wall_normal=-wall_n)
+    with pytest.raises(SceneError, match="wall_normal must point out of the domain"):
+        Problem(ssph_core.load_scene(tmp_path / "s.toml", {"particles.file": str(tmp_path / "w.npz"),
+                                                           "particles.n": [24, 24]}))
+
+
+def test_boundary_data_without_walls_is_refused(tmp_path):
+    scene = ssph_core.load_scene("burgers1d-random-ic")
+    x = scene.data  # a periodic 1-D scene: give it a cloud without walls and wall data
+    np.savez(tmp_path / "c.npz", x=(np.arange(64)[:, None] + 0.5) / 64, volume=np.full(64, 1 / 64))
+    over = {"particles.file": str(tmp_path / "c.npz"), "particles.n": [64], "domain.walls": "dirichlet",
+            "boundary.u": "0"}
+    assert x["domain"]["periodic"] == [True]
+    with pytest.raises(SceneError, match="has no walls"):
+        Problem(ssph_core.load_scene("burgers1d-random-ic", over))
+
+
+def test_a_relative_particles_file_override_is_taken_from_the_current_directory(tmp_path, monkeypatch):
+    p, _, _ = _annulus_cloud(24)
+    np.savez(tmp_path / "mine.npz", x=p.x, volume=p.volume)
+    monkeypatch.chdir(tmp_path)
+    scene = ssph_core.load_scene("diffusion-annulus", {"particles.file": "mine.npz", "particles.n": [24, 24]})
+    assert scene.data["particles"]["file"] == str(tmp_path / "mine.npz")
+    assert Problem(scene).particles.n == p.n
+
+
+def test_shapes_past_the_box_or_walls_across_a_periodic_axis_are_refused():
+    shapes = [{"kind": "disc", "center": [0.5, 0.0], "radius": 0.9}]
+    with pytest.raises(SceneError, match="reach past the box's face"):
+        Problem(ssph_core.load_scene("diffusion-annulus", {"domain.shapes": shapes}))
+    box = [{"kind": "box", "lower": [0.0, 0.0], "upper": [2.0, 1.0]}]
+    with pytest.raises(SceneError, match=r"crosses the periodic axis 0 \(domain.periodic\[0\] = true\)"):
+        Problem(ssph_core.load_scene("burgers2d-obstacle", {"domain.periodic": [True, False], "domain.shapes": box}))
+    channel = [{"kind": "halfspace", "normal": [0, -1], "offset": 0.0},
+               {"kind": "halfspace", "normal": [0, 1], "offset": 1.0, "op": "intersection"},
+               {"kind": "disc", "center": [0.5, 0.5], "radius": 0.15, "op": "difference"}]
+    problem = Problem(ssph_core.load_scene("burgers2d-obstacle", {"domain.periodic": [True, False],
+                                                                   "domain.shapes": channel}))
+    g = problem.operators.ghosts()
+    assert np.all((g.x[:, 0] >= 0) & (g.x[:, 0] <= 2))       # walls on the sides and the obstacle only
