@@ -60,7 +60,7 @@ def check_cloud(x: np.ndarray, box, geometry, path: str) -> None:
                          f"domain.lower = {box.lower.tolist()} … domain.upper = {box.upper.tolist()} "
                          f"({outside.size} particles); widen the box")
     if geometry is not None:
-        out = np.flatnonzero(~geometry.contains(x))
+        out = np.flatnonzero(geometry.distance(x) > 1e-9 * scale)        # outside, beyond round-off
         if out.size > x.shape[0] // 2:
             raise SceneError(f"{key}: {out.size} of {x.shape[0]} particles lie outside the domain's walls; if the "
                              f"walls are the file's, wall_normal must point out of the domain, not into it")

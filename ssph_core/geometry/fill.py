@@ -1,7 +1,9 @@
 """Particles that fill a domain: the lattice of the bounding box, clipped to the geometry.
 
-A clipped lattice keeps every cell centre strictly inside the domain, each with
-its cell's volume: inside the domain the particles are the box's lattice (so
+A clipped lattice keeps every cell centre inside the domain (and one on the
+boundary, to round-off: leaving it out would open a gap of two spacings
+between the particles and their ghosts; it coincides with its own ghost, which
+the kernels allow), each with its cell's volume: inside the domain the particles are the box's lattice (so
 interior operators are the lattice's, to round-off), and the ghosts mirrored
 across the true, curved boundary (:func:`ssph_core.particles.walls.piece_ghosts`)
 complete the kernel support of the particles near it.
@@ -12,6 +14,10 @@ import numpy as np
 
 from ..errors import SceneError
 from .shapes import Geometry
+
+
+#: Cell centres within this fraction of the box's size of the boundary are on it, and kept.
+ON_WALL = 1e-9
 
 
 def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None) -> tuple[np.ndarray, np.ndarray]:
@@ -57,7 +63,9 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None)
             raise SceneError(f"domain.shapes: the shapes reach past the box's face at x[{a}] = "
                              f"{face[np.argmax(out), a]:g} (e.g. at {face[np.argmax(out)].round(6).tolist()}); make "
                              f"domain.lower … domain.upper hold them, or make axis {a} periodic (domain.periodic)")
-    inside = geometry.contains(x)
+    # inside, or on the wall to round-off: leaving out a centre that lies on the wall would open a gap of two
+    # spacings between the particles and their ghosts there (on the wall, a particle and its ghost coincide)
+    inside = geometry.distance(x) < ON_WALL * float(np.max(upper - lower))
     if not inside.any():
         raise SceneError(f"domain.shapes: no particle of the {' × '.join(map(str, n_per_axis))} lattice of the box "
                          f"domain.lower = {lower.tolist()} … domain.upper = {upper.tolist()} lies inside the shapes; "

@@ -348,9 +348,12 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     pairs = rows_of(pairs, n_rows)
     n = particles.n
     rows = n if n_rows is None else n_rows
-    dwdr = kernel.dW(pairs.r, pair_h(particles, pairs), particles.dim)
-    # x_ij · ∇_i W_ij / r² = W'(r) / r
-    w = 2.0 * particles.volume[pairs.j] * dwdr / np.where(pairs.r > 0, pairs.r, 1.0)
+    hij = pair_h(particles, pairs)
+    dwdr = kernel.dW(pairs.r, hij, particles.dim)
+    # x_ij · ∇_i W_ij / r² = W'(r) / r; at r = 0 (a particle on a wall and its own ghost) its limit
+    tiny = 1e-8 * np.broadcast_to(hij, pairs.r.shape)
+    at_zero = kernel.dW(tiny, hij, particles.dim) / tiny
+    w = 2.0 * particles.volume[pairs.j] * np.where(pairs.r > 0, dwdr / np.where(pairs.r > 0, pairs.r, 1.0), at_zero)
     if normalise and gradient is not None:
         w = w * _quadratic_normalisation(particles.dim, pairs, -w, rows)
     elif normalise:

@@ -209,11 +209,11 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
     accepted = []
     for k, piece in enumerate(pieces):
         phi = piece.distance(x)
-        cand = np.flatnonzero((phi <= 0.0) & (phi > -radius))
+        cand = np.flatnonzero((phi <= tols[k]) & (phi > -radius))       # a particle on the wall has its ghost too
         foot = piece.project(x[cand])
         keep = np.abs(distance(foot)) <= tols[k]
         ghost = piece.mirror(x[cand[keep]])
-        inside = distance(ghost) > 0.0
+        inside = (distance(ghost) > 0.0) | (np.abs(phi[cand[keep]]) <= tols[k])
         inside[inside] = owner(ghost[inside]) == k
         keep[keep] = inside
         if keep.any() and radius >= getattr(piece, "reach", np.inf):

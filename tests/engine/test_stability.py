@@ -77,6 +77,20 @@ def test_a_blow_up_names_the_term_that_grew_and_the_predicted_step():
     assert "predicts a stable limit" in msg and "diffusive" in msg
 
 
+def test_a_blow_up_of_a_large_state_skips_the_spectrum(monkeypatch):
+    """Above PREDICTION_UNKNOWNS the blow-up is reported as it is: ARPACK on a large sample batch took longer
+    than the run (issue 21's obstacle scene, 400 samples)."""
+    from ssph_core.engine import run
+    monkeypatch.setattr(run, "PREDICTION_UNKNOWNS", 10)
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 1, "parameters.nu_linear": 1.0,
+                                                         "particles.n": [64], "time.t_end": 0.02,
+                                                         "time.substeps": 1})
+    with pytest.raises(ssph_core.StabilityError) as info:
+        ssph_core.solve(scene)
+    msg = str(info.value)
+    assert "of 20 (t = " in msg and "predicts a stable limit" not in msg
+
+
 def test_auto_dt_in_monte_carlo_and_collocation():
     scene = small("advection-lognormal", time__integrator="heun", time__dt="auto", particles__n=[256],
                   stochastic__order=2)

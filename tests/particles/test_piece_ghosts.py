@@ -147,7 +147,7 @@ def test_corner_ghosts_of_a_rotated_square_mirror_across_both_edges():
     g = piece_ghosts(p, square.pieces(), square.distance, KERNEL.support * p.h)
     corner = g.sign > 0                                   # mirrored twice
     assert corner.any()
-    assert np.all(square.distance(g.x) > 0)
+    assert np.all(square.distance(g.x) > -1e-12)          # outside, or on the edge with an on-edge particle
     allp = with_ghosts(p, g)
     grads = sph.gradient(allp, KERNEL, True, n_rows=p.n)
     lin = lambda x: 2.0 * x[:, 0] + 3.0 * x[:, 1] - 1.0                              # noqa: E731
@@ -190,4 +190,17 @@ def test_only_right_angled_flat_corners_get_corner_ghosts():
     p = sph.ParticleSet(x, vol, 1.6 / 30, np.zeros(2), np.ones(2), np.zeros(2, bool))
     g = piece_ghosts(p, tri.pieces(), tri.distance, KERNEL.support * p.h)
     assert np.all(g.sign == -1)          # 60° corners: single mirrors only
-    assert np.all(tri.distance(g.x) > 0)
+    assert np.all(tri.distance(g.x) > -1e-12)
+
+
+def test_a_particle_and_its_coincident_ghost_weigh_as_at_a_tiny_distance():
+    """A particle on a wall coincides with its own ghost (r = 0): the Brookshaw weight takes W'(r)/r's limit,
+    as for a ghost 1e-13 away, instead of dropping the pair."""
+    base = sph.lattice([16], [0.0], [1.0], [False], 1.6)
+    mats = []
+    for gap in (0.0, 1e-13):
+        x = np.concatenate([base.x, base.x[:1] + gap])
+        p = sph.ParticleSet(x, np.concatenate([base.volume, base.volume[:1]]), base.h, base.lower, base.upper,
+                            base.periodic)
+        mats.append(sph.laplacian_brookshaw(p, KERNEL, n_rows=base.n).toarray())
+    assert np.allclose(mats[0], mats[1], rtol=1e-6, atol=1e-6 * np.abs(mats[1]).max())

@@ -232,3 +232,50 @@ def test_shapes_past_the_box_or_walls_across_a_periodic_axis_are_refused():
                                                                    "domain.shapes": channel}))
     g = problem.operators.ghosts()
     assert np.all((g.x[:, 0] >= 0) & (g.x[:, 0] <= 2))       # walls on the sides and the obstacle only
+
+
+ROD = """
+name = "rod"
+operator = "diffusion"
+[domain]
+lower = [-1.0]
+upper = [1.0]
+periodic = [false]
+walls = "dirichlet"
+[[domain.shapes]]
+kind = "interval"
+center = [0.2137]
+radius = 0.4871
+[particles]
+n = [{n}]
+h_factor = 1.6
+[time]
+dt = 2e-4
+t_end = 0.2
+snapshots = 2
+[stochastic]
+order = 2
+[stochastic.inputs.kappa]
+dist = "Uniform"
+lower = 0.05
+upper = 0.15
+[initial]
+u = "sin(pi*x) + 0.5*x"
+[boundary]
+u = "exp(-pi**2*kappa*t) * sin(pi*x) + 0.5*x"
+[exact]
+u = "exp(-pi**2*kappa*t) * sin(pi*x) + 0.5*x"
+"""
+
+
+def test_a_1d_interval_shape_has_walls_at_its_ends_and_converges(tmp_path):
+    errs = []
+    for n in (50, 100):
+        path = tmp_path / f"rod{n}.toml"
+        path.write_text(ROD.format(n=n))
+        scene = ssph_core.load_scene(path)
+        sol = ssph_core.solve(scene)
+        assert np.all((sol.x[:, 0] > -0.2734) & (sol.x[:, 0] < 0.7008))
+        errs.append(errors(sol, exact_like(sol, scene, points=6)))
+    for stat in ("mean", "std"):
+        assert np.log2(errs[0][stat] / errs[1][stat]) >= 1.5, errs
