@@ -66,10 +66,13 @@ def test_extreme_case_runner_reports_instead_of_writing_nans():
     assert "stiff viscosity, tiny" in table([r])
 
 
+#: A viscous Burgers scene stiffer than its step, one step per dt: it blows up at once.
+STIFF_ONE_STEP = {"stochastic.order": 1, "parameters.nu_linear": 1.0, "particles.n": [64], "time.t_end": 0.02,
+                  "time.substeps": 1}
+
+
 def test_a_blow_up_names_the_term_that_grew_and_the_predicted_step():
-    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 1, "parameters.nu_linear": 1.0,
-                                                         "particles.n": [64], "time.t_end": 0.02,
-                                                         "time.substeps": 1})
+    scene = ssph_core.load_scene("burgers1d-random-ic", STIFF_ONE_STEP)
     with pytest.raises(ssph_core.StabilityError) as info:
         ssph_core.solve(scene)
     msg = str(info.value)
@@ -82,9 +85,7 @@ def test_a_blow_up_of_a_large_state_skips_the_spectrum(monkeypatch):
     than the run (issue 21's obstacle scene, 400 samples)."""
     from ssph_core.engine import run
     monkeypatch.setattr(run, "PREDICTION_UNKNOWNS", 10)
-    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 1, "parameters.nu_linear": 1.0,
-                                                         "particles.n": [64], "time.t_end": 0.02,
-                                                         "time.substeps": 1})
+    scene = ssph_core.load_scene("burgers1d-random-ic", STIFF_ONE_STEP)
     with pytest.raises(ssph_core.StabilityError) as info:
         ssph_core.solve(scene)
     msg = str(info.value)
