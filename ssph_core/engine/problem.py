@@ -69,24 +69,44 @@ def check_cloud(x: np.ndarray, box, geometry, path: str) -> None:
                              f"({out.size} particles): outside domain.shapes or the file's walls; remove them")
 
 
-def check_periodic_pieces(geometry, periodic) -> None:
-    """Refuse a flat wall whose normal has a component along a periodic axis: it would cut the wrap-around.
+def check_periodic_pieces(geometry, particles, n_per_axis) -> None:
+    """Refuse shapes that do not wrap around a periodic axis: the domain must look the same on both faces.
+
+    On each periodic axis a, the geometry's inside is compared on the box's two faces at the cell-centre
+    lines of the other axes; it must agree (a shape crossing the seam is not wrapped), and no wall may lie
+    on a face (a box shape's faces there would be walls across the wrap-around).
 
     Raises
     ------
     SceneError
-        Naming ``domain.shapes`` and ``domain.periodic``.
+        Naming ``domain.shapes`` and ``domain.periodic[a]``.
     """
-    for piece in geometry.pieces():
-        n = getattr(piece, "flat_normal", None)
-        if n is None:
+    lo, hi = particles.lower, particles.upper
+    scale = float(np.max(hi - lo))
+    tol = 1e-9 * scale
+    axes = [lo[a] + (np.arange(int(n)) + 0.5) * (hi[a] - lo[a]) / int(n) for a, n in enumerate(n_per_axis)]
+    for a, per in enumerate(particles.periodic):
+        if not per:
             continue
-        for a, per in enumerate(periodic):
-            if per and abs(float(n[a])) > 1e-12:
-                raise SceneError(f"domain.shapes: a flat wall with normal {np.round(n, 6).tolist()} crosses the "
-                                 f"periodic axis {a} (domain.periodic[{a}] = true), whose neighbours wrap around; "
-                                 f"on a periodic axis bound the domain with half-spaces normal to the other axes "
-                                 f"(not a box), or make axis {a} non-periodic")
+        faces = []
+        for value in (lo[a], hi[a]):
+            grid = [axes[b] if b != a else np.array([value]) for b in range(len(axes))]
+            faces.append(np.stack([m.ravel() for m in np.meshgrid(*grid, indexing="ij")], axis=1))
+        d_lo, d_hi = geometry.distance(faces[0]), geometry.distance(faces[1])
+        on_face = (np.abs(d_lo) <= tol) | (np.abs(d_hi) <= tol)
+        if on_face.any():
+            k = int(np.argmax(on_face))
+            raise SceneError(f"domain.shapes: a wall lies on the periodic face x[{a}] = {lo[a]:g} or {hi[a]:g} "
+                             f"(at {faces[0][k].round(6).tolist()}), where neighbours wrap around "
+                             f"(domain.periodic[{a}] = true); bound a periodic channel with half-spaces normal to "
+                             f"the other axes (not a box), or make axis {a} non-periodic")
+        differ = (d_lo < 0) != (d_hi < 0)
+        if differ.any():
+            k = int(np.argmax(differ))
+            raise SceneError(f"domain.shapes: the shapes cross the periodic face x[{a}] = {lo[a]:g} ≡ {hi[a]:g} "
+                             f"(inside on one side and not the other near {faces[0][k].round(6).tolist()}); shapes "
+                             f"are not wrapped around a periodic axis (domain.periodic[{a}] = true): keep them "
+                             f"clear of its faces")
 
 
 class Problem:
@@ -185,7 +205,7 @@ class Problem:
         walled = dom["walls"] == "dirichlet"
         self.wall_axes = tuple(not per and walled and self.geometry is None for per in dom["periodic"])
         if walled and self.geometry is not None:
-            check_periodic_pieces(self.geometry, dom["periodic"])
+            check_periodic_pieces(self.geometry, self.particles, part["n"])
         if data["boundary"] and not (any(self.wall_axes) or (walled and self.geometry is not None)):
             raise SceneError(f"boundary: Dirichlet data for {', '.join(sorted(data['boundary']))}, but this domain "
                              f"has no walls (particles.file without wall points, and every axis periodic); remove "

@@ -58,11 +58,11 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None)
             continue
         others = [axes[b] if b != a else np.array([lower[a], upper[a]]) for b in range(len(n_per_axis))]
         face = np.stack([m.ravel() for m in np.meshgrid(*others, indexing="ij")], axis=1)
-        out = geometry.contains(face)
+        out = geometry.distance(face) < -ON_WALL * float(np.max(upper - lower))     # inside, beyond round-off
         if out.any():
             raise SceneError(f"domain.shapes: the shapes reach past the box's face at x[{a}] = "
                              f"{face[np.argmax(out), a]:g} (e.g. at {face[np.argmax(out)].round(6).tolist()}); make "
-                             f"domain.lower … domain.upper hold them, or make axis {a} periodic (domain.periodic)")
+                             f"domain.lower … domain.upper hold them")
     # inside, or on the wall to round-off: leaving out a centre that lies on the wall would open a gap of two
     # spacings between the particles and their ghosts there (on the wall, a particle and its ghost coincide)
     inside = geometry.distance(x) < ON_WALL * float(np.max(upper - lower))

@@ -408,7 +408,12 @@ def _quadratic_normalisation(dim: int, pairs: Pairs, base: np.ndarray, rows: int
         bad = np.linalg.eigvalsh(mats)[:, 0] <= 0.0
         if bad.any():
             coef[bad] = _scalar_normalisation(dim, pairs, base, rows)[bad, None] * target
-    return np.einsum("pk,pk->p", coef[pairs.i], feat)
+    out = np.einsum("pk,pk->p", coef[pairs.i], feat)
+    coincident = pairs.r == 0           # no direction (a particle on a wall and its ghost): ê^T A ê averaged, tr A / d
+    if coincident.any():
+        diagonal = [n for n, (k, m) in enumerate(slots) if k == m]
+        out[coincident] = coef[pairs.i[coincident]][:, diagonal].sum(axis=1) / dim
+    return out
 
 
 def laplacian_gradient_twice(grads: list[sp.csr_matrix]) -> sp.csr_matrix:

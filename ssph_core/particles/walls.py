@@ -193,28 +193,40 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
         tol = 1e-9 * float(np.max(particles.upper - particles.lower))
     tols = [max(tol, getattr(piece, "foot_tolerance", 0.0)) for piece in pieces]
 
-    def owner(points):
-        """The piece each point is nearest to among those whose foot of it lies on the boundary (lowest index
-        on a tie): a ghost is kept by the piece that owns it, so pieces on one plane, or two faces meeting at
-        a reflex corner, do not both mirror into the same space."""
-        best, who = np.full(points.shape[0], np.inf), np.full(points.shape[0], -1)
+    scale = float(np.max(particles.upper - particles.lower))
+
+    def owned(points, k):
+        """Whether piece k owns each ghost: no other piece whose foot of it lies on the boundary is nearer
+        (or as near with a lower index).  So pieces on one plane, or two faces meeting at a reflex corner,
+        do not both mirror into the same space.  Only the pieces nearer than k are asked for their feet."""
+        own = np.abs(pieces[k].distance(points))
+        keep = np.ones(points.shape[0], bool)
         for j, other in enumerate(pieces):
+            if j == k:
+                continue
             gap = np.abs(other.distance(points))
-            on = np.abs(distance(other.project(points))) <= tols[j]
-            closer = on & (gap < best - 1e-12 * max(1.0, float(np.max(particles.upper - particles.lower))))
-            best[closer], who[closer] = gap[closer], j
-        return who
+            nearer = (gap < own - 1e-12 * max(1.0, scale)) | ((j < k) & (np.abs(gap - own) <= 1e-12 * max(1.0, scale)))
+            nearer &= keep
+            if nearer.any():
+                ask = np.flatnonzero(nearer)
+                on = np.abs(distance(other.project(points[ask]))) <= tols[j]
+                keep[ask[on]] = False
+        return keep
 
     # per piece: the particles it mirrors
     accepted = []
     for k, piece in enumerate(pieces):
         phi = piece.distance(x)
-        cand = np.flatnonzero((phi <= tols[k]) & (phi > -radius))       # a particle on the wall has its ghost too
+        cand = np.flatnonzero((phi <= tol) & (phi > -radius))       # a particle on the wall has its ghost too
         foot = piece.project(x[cand])
         keep = np.abs(distance(foot)) <= tols[k]
         ghost = piece.mirror(x[cand[keep]])
-        inside = (distance(ghost) > 0.0) | (np.abs(phi[cand[keep]]) <= tols[k])
-        inside[inside] = owner(ghost[inside]) == k
+        # outside; or, for a particle on the wall (its ghost coincides with it), the wall is a real one: just
+        # past it lies the outside (not a face two shapes of a union share)
+        on_wall = np.abs(phi[cand[keep]]) <= tol
+        step = x[cand[keep]] + 1e-6 * radius * piece.normal(x[cand[keep]])
+        inside = (distance(ghost) > 0.0) | (on_wall & (distance(step) > 0.0))
+        inside[inside] = owned(ghost[inside], k)
         keep[keep] = inside
         if keep.any() and radius >= getattr(piece, "reach", np.inf):
             raise SceneError(f"domain.shapes: the kernel support {radius:.4g} reaches past the centre of curvature "

@@ -374,6 +374,14 @@ def parse_value(text: str):
         return text
 
 
+def _user_path(text: str) -> Path:
+    """``text`` as a path with ``~`` expanded; a SceneError for a home directory that does not exist."""
+    try:
+        return Path(text).expanduser()
+    except RuntimeError as exc:           # "~nosuchuser/..."
+        raise SceneError(f"particles.file = {text!r}: {exc}") from None
+
+
 def apply_overrides(data: dict, overrides: dict) -> dict:
     """Set dotted keys in a nested dict (creating tables as needed).
 
@@ -407,8 +415,8 @@ def apply_overrides(data: dict, overrides: dict) -> dict:
             if not isinstance(nxt, dict):
                 raise SceneError(f"--set {dotted}: {'.'.join(parts[:i + 1])} is not a table")
             node = nxt
-        if dotted == "particles.file" and isinstance(value, str) and value and not Path(value).expanduser().is_absolute():
-            value = str((Path.cwd() / Path(value).expanduser()).resolve())     # an override: from where it is given
+        if dotted == "particles.file" and isinstance(value, str) and value and not _user_path(value).is_absolute():
+            value = str((Path.cwd() / _user_path(value)).resolve())     # an override: from where it is given
         node[parts[-1]] = value
     return data
 
@@ -570,12 +578,15 @@ def _validated(data: dict, source: str) -> Scene:
         _check_spacing(dom, part, dim)
         shaped = domain_geometry(dom, dim) is not None      # every shape table checked here
         if part["file"]:
-            base = Path(source).parent if Path(source).is_file() else Path.cwd()
-            path = Path(part["file"]).expanduser()
+            from_file = Path(source).is_file()
+            base = Path(source).parent if from_file else Path.cwd()
+            path = _user_path(part["file"])
             part["file"] = str(path if path.is_absolute() else (base / path).resolve())
             if not Path(part["file"]).is_file():
-                raise SceneError(f"particles.file = {part['file']!r}: no such file (a relative path is taken from "
-                                 f"the scene file's folder)")
+                where = "the scene file's folder" if from_file else "the current directory"
+                raise SceneError(f"particles.file = {part['file']!r}: no such file (a relative path in a scene file "
+                                 f"is taken from its folder ({where} here); one given with --set, from the current "
+                                 f"directory)")
             shaped = True
         op_cls = reg.get("operators", out["operator"], "operator")
         if dim not in op_cls.dims:

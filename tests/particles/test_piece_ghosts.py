@@ -204,3 +204,23 @@ def test_a_particle_and_its_coincident_ghost_weigh_as_at_a_tiny_distance():
                             base.periodic)
         mats.append(sph.laplacian_brookshaw(p, KERNEL, n_rows=base.n).toarray())
     assert np.allclose(mats[0], mats[1], rtol=1e-6, atol=1e-6 * np.abs(mats[1]).max())
+
+
+def test_a_coincident_ghost_keeps_its_weight_in_the_corrected_laplacian_and_an_internal_face_has_no_ghosts():
+    """The tensor-normalised Brookshaw (shaped domains) gives an r = 0 pair tr A / d, as at 1e-7; a union of
+    two boxes whose shared face runs through cell centres has the single box's ghosts (no ghost on the face)."""
+    base = sph.lattice([10, 10], [0.0, 0.0], [1.0, 1.0], [False, False], 1.6)
+    mats = []
+    for gap in (0.0, 1e-9):
+        x = np.concatenate([base.x, base.x[:1] + gap])
+        p = sph.ParticleSet(x, np.concatenate([base.volume, base.volume[:1]]), base.h, base.lower, base.upper,
+                            base.periodic)
+        pairs = sph.rows_of(sph.pairs_for(p, KERNEL), base.n)
+        grads = sph.gradient(p, KERNEL, True, pairs, n_rows=base.n)
+        mats.append(sph.laplacian_brookshaw(p, KERNEL, pairs, n_rows=base.n, gradient=grads).toarray())
+    assert np.allclose(mats[0], mats[1], rtol=1e-5, atol=1e-5 * np.abs(mats[1]).max())
+    p = sph.lattice([25, 25], [0, 0], [1, 1], [False, False], 1.6)            # centres on x = 0.5
+    radius = KERNEL.support * p.h
+    one, two = box([0, 0], [1, 1]), Combined(box([0, 0], [0.5, 1]), box([0.5, 0], [1, 1]), "union")
+    assert _key(piece_ghosts(p, one.pieces(), one.distance, radius)) == \
+        _key(piece_ghosts(p, two.pieces(), two.distance, radius))

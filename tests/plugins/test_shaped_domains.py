@@ -223,7 +223,7 @@ def test_shapes_past_the_box_or_walls_across_a_periodic_axis_are_refused():
     with pytest.raises(SceneError, match="reach past the box's face"):
         Problem(ssph_core.load_scene("diffusion-annulus", {"domain.shapes": shapes}))
     box = [{"kind": "box", "lower": [0.0, 0.0], "upper": [2.0, 1.0]}]
-    with pytest.raises(SceneError, match=r"crosses the periodic axis 0 \(domain.periodic\[0\] = true\)"):
+    with pytest.raises(SceneError, match=r"a wall lies on the periodic face x\[0\] = 0 or 2"):
         Problem(ssph_core.load_scene("burgers2d-obstacle", {"domain.periodic": [True, False], "domain.shapes": box}))
     channel = [{"kind": "halfspace", "normal": [0, -1], "offset": 0.0},
                {"kind": "halfspace", "normal": [0, 1], "offset": 1.0, "op": "intersection"},
@@ -232,6 +232,13 @@ def test_shapes_past_the_box_or_walls_across_a_periodic_axis_are_refused():
                                                                    "domain.shapes": channel}))
     g = problem.operators.ghosts()
     assert np.all((g.x[:, 0] >= 0) & (g.x[:, 0] <= 2))       # walls on the sides and the obstacle only
+    square = channel[:2] + [{"kind": "box", "lower": [0.9, 0.4], "upper": [1.1, 0.6], "op": "difference"}]
+    assert Problem(ssph_core.load_scene("burgers2d-obstacle", {"domain.periodic": [True, False],
+                                                               "domain.shapes": square})).operators.ghosts().n
+    crossing = channel[:2] + [{"kind": "disc", "center": [0.05, 0.5], "radius": 0.15, "op": "difference"}]
+    with pytest.raises(SceneError, match="cross the periodic face"):
+        Problem(ssph_core.load_scene("burgers2d-obstacle", {"domain.periodic": [True, False],
+                                                            "domain.shapes": crossing}))
 
 
 ROD = """
