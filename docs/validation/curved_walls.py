@@ -1,6 +1,6 @@
 """Curved walls (issue 21): diffusion in an annulus against its closed form, at three resolutions.
 
-    python docs/validation/curved_walls.py [--n 40 80 160]
+    python docs/validation/curved_walls.py [--n 40 80 160] [--fill lattice|conforming]
 
 For each lattice (particles.n of the box [-1, 1]² the annulus clips):
 the relative L2 errors of mean and std against the exact solution at t = 1, the
@@ -41,15 +41,17 @@ def wall_statistics(x, t):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, nargs="+", default=[40, 80, 160])
+    ap.add_argument("--fill", default="lattice", choices=["lattice", "conforming"])
     args = ap.parse_args()
     theta = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     circle = np.stack([np.cos(theta), np.sin(theta)], axis=1)
     walls = np.concatenate([0.9 * circle, 0.3 * circle])
-    print("diffusion-annulus, q = 3, t = 1: errors against the closed form; the wall trace from the real particles")
+    print(f"diffusion-annulus, q = 3, t = 1, particles.fill = {args.fill}: errors against the closed form; the wall "
+          f"trace from the real particles")
     print("   n    particles  dx       mean err   std err    order(mean, std)  wall |mean err|  wall |std err|  solve")
     prev = None
     for n in args.n:
-        scene = load_scene("diffusion-annulus", overrides={"particles.n": [n, n]})
+        scene = load_scene("diffusion-annulus", overrides={"particles.n": [n, n], "particles.fill": args.fill})
         sol = solve(scene)
         t = float(sol.t[-1])
         ref_mean, ref_std = wall_statistics(sol.x, t)

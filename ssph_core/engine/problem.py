@@ -21,6 +21,7 @@ from ..contract.terms import Derivative
 from ..errors import SceneError
 from ..geometry import PointCloudPiece, WallCloud, clipped_lattice
 from ..geometry.cloud import read_cloud
+from ..geometry.fill import conforming_layer
 from ..geometry import geometry as domain_geometry
 from ..particles import sph
 from ..particles.neighbors import wrap_into_box
@@ -174,6 +175,13 @@ class Problem:
                 check_cloud(x, particles, self.geometry, part["file"])
             elif self.geometry is not None:
                 x, volume = clipped_lattice(self.geometry, part["n"], dom["lower"], dom["upper"], dom["periodic"])
+                if part["fill"] == "conforming":
+                    dx = float((particles.upper[0] - particles.lower[0]) / part["n"][0])
+                    x, volume = conforming_layer(self.geometry, x, volume, dx)
+            if part["fill"] != "lattice" and (self.geometry is None or part["file"]):
+                raise SceneError(f"particles.fill = {part['fill']!r} moves the particles next to the walls of "
+                                 f"domain.shapes; this scene has none (or reads its particles from particles.file); "
+                                 f"use particles.fill = 'lattice'")
             if x is not None:
                 particles = sph.ParticleSet(x, volume, particles.h, particles.lower, particles.upper,
                                             particles.periodic)

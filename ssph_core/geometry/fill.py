@@ -71,3 +71,56 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None)
                          f"domain.lower = {lower.tolist()} … domain.upper = {upper.tolist()} lies inside the shapes; "
                          f"put the shapes in the box, or use more particles")
     return x[inside], np.full(int(inside.sum()), float(np.prod(spacing)))
+
+
+def conforming_layer(geometry: Geometry, x: np.ndarray, volume: np.ndarray, spacing: float,
+                     thin: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+    """A clipped lattice whose particles within one spacing of the wall are moved onto a layer half a spacing
+    inside it (``particles.fill = "conforming"``).
+
+    Each such particle moves along the boundary's normal (the distance's gradient, by central differences)
+    to ``φ = −dx/2``; where two land closer than ``thin · dx`` (a convex wall crowds them) the later one is
+    dropped.  The wall then lies midway between the layer and its mirror ghosts, as a box's walls lie
+    between the lattice and its ghosts.  Every particle keeps its cell's volume.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    x : ndarray, shape (N, d)
+        The clipped lattice (:func:`clipped_lattice`).
+    volume : ndarray, shape (N,)
+    spacing : float
+        dx.
+    thin : float
+        The closest two layer particles may be, in spacings.
+
+    Returns
+    -------
+    x, volume : ndarrays
+        The interior particles (in lattice order), then the layer.
+    """
+    from scipy.spatial import cKDTree
+    phi = geometry.distance(x)
+    near = phi > -spacing
+    pts = x[near]
+    eps = 1e-6 * spacing
+    grad = np.stack([(geometry.distance(pts + eps * e) - geometry.distance(pts - eps * e)) / (2 * eps)
+                     for e in np.eye(x.shape[1])], axis=1)
+    norm = np.linalg.norm(grad, axis=1)
+    grad = grad / np.where(norm > 0, norm, 1.0)[:, None]
+    moved = pts - (phi[near] + 0.5 * spacing)[:, None] * grad
+    moved = moved[geometry.distance(moved) < 0]
+    kept: list[int] = []
+    tree_pts = []
+    for k in range(moved.shape[0]):               # greedy thinning (the layer is a few thousand points)
+        if tree_pts and cKDTree(np.asarray(tree_pts)).query(moved[k])[0] < thin * spacing:
+            continue
+        kept.append(k)
+        tree_pts.append(moved[k])
+    layer = moved[kept]
+    interior = x[~near]
+    if interior.size and layer.size:               # a layer particle too close to an interior one: dropped
+        gap = cKDTree(interior).query(layer)[0]
+        layer = layer[gap >= thin * spacing]
+    cell = float(volume[0]) if volume.size else spacing ** x.shape[1]
+    return np.concatenate([interior, layer]), np.full(interior.shape[0] + layer.shape[0], cell)

@@ -156,6 +156,10 @@ SCHEMA: dict[str, Any] = {
         "shifting": Key("float", 0.0, lambda v: None if v >= 0 and math.isfinite(v) else "must be ≥ 0",
                         "moving particles: A of the Fickian particle shift w_s = −A h max|w| ∇C (Lind et al. "
                         "2012), which keeps them regular in compressions and expansions; 0 = off"),
+        "fill": Key("str", "lattice", lambda v: None if v in ("lattice", "conforming") else
+                    "allowed: lattice, conforming",
+                    "domain.shapes: 'lattice' (the box's cell centres inside the shapes) or 'conforming' (those "
+                    "within one spacing of the wall moved onto a layer half a spacing inside it)"),
         "file": Key("str", "", doc="particles from a point-cloud file instead of the lattice: .npz (x, volume, "
                     "optional wall_x, wall_normal) or any meshio format (point data volume, normal); relative to "
                     "the scene file; particles.n still sets dx and h = h_factor · dx (docs/geometry.md)"),

@@ -286,3 +286,20 @@ def test_a_1d_interval_shape_has_walls_at_its_ends_and_converges(tmp_path):
         errs.append(errors(sol, exact_like(sol, scene, points=6)))
     for stat in ("mean", "std"):
         assert np.log2(errs[0][stat] / errs[1][stat]) >= 1.5, errs
+
+
+def test_a_conforming_layer_lies_half_a_spacing_inside_the_walls_and_converges():
+    _, e1 = _run("diffusion-annulus", particles__n=[24, 24], particles__fill="conforming", time__t_end=0.5)
+    sol, e2 = _run("diffusion-annulus", particles__n=[48, 48], particles__fill="conforming", time__t_end=0.5)
+    problem = Problem(ssph_core.load_scene("diffusion-annulus", {"particles.n": [48, 48],
+                                                                  "particles.fill": "conforming"}))
+    depth = -problem.geometry.distance(sol.x)
+    dx = 2 / 48
+    assert np.all(depth > 0.49 * dx)                                   # nothing closer to a wall than the layer
+    assert np.isclose(depth, 0.5 * dx, atol=1e-6 * dx).sum() > 100     # the layer itself
+    from scipy.spatial import cKDTree
+    assert cKDTree(sol.x).query(sol.x, k=2)[0][:, 1].min() >= 0.6 * dx - 1e-12
+    for stat in ("mean", "std"):
+        assert np.log2(e1[stat] / e2[stat]) >= 1.5, (e1, e2)
+    with pytest.raises(SceneError, match="particles.fill = 'conforming' moves the particles"):
+        Problem(ssph_core.load_scene("burgers2d-fourier-ic", {"particles.fill": "conforming"}))
