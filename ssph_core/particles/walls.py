@@ -189,11 +189,11 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
         particle.
     """
     d, x = particles.dim, particles.x
-    if tol is None:
-        tol = 1e-9 * float(np.max(particles.upper - particles.lower))
-    tols = [max(tol, getattr(piece, "foot_tolerance", 0.0)) for piece in pieces]
-
     scale = float(np.max(particles.upper - particles.lower))
+    if tol is None:
+        tol = 1e-9 * scale
+    tols = [max(tol, getattr(piece, "foot_tolerance", 0.0)) for piece in pieces]
+    tie = 1e-12 * max(1.0, scale)
 
     def owned(points, k):
         """Whether piece k owns each ghost: no other piece whose foot of it lies on the boundary is nearer
@@ -205,7 +205,7 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
             if j == k:
                 continue
             gap = np.abs(other.distance(points))
-            nearer = (gap < own - 1e-12 * max(1.0, scale)) | ((j < k) & (np.abs(gap - own) <= 1e-12 * max(1.0, scale)))
+            nearer = (gap < own - tie) | ((j < k) & (np.abs(gap - own) <= tie))
             nearer &= keep
             if nearer.any():
                 ask = np.flatnonzero(nearer)
@@ -225,9 +225,9 @@ def piece_ghosts(particles: ParticleSet, pieces, distance, radius: float, tol: f
         # past it lies the outside (not a face two shapes of a union share)
         on_wall = np.abs(phi[cand[keep]]) <= tol
         step = x[cand[keep]] + 1e-6 * radius * piece.normal(x[cand[keep]])
-        inside = (distance(ghost) > 0.0) | (on_wall & (distance(step) > 0.0))
-        inside[inside] = owned(ghost[inside], k)
-        keep[keep] = inside
+        valid = (distance(ghost) > 0.0) | (on_wall & (distance(step) > 0.0))
+        valid[valid] = owned(ghost[valid], k)
+        keep[keep] = valid
         if keep.any() and radius >= getattr(piece, "reach", np.inf):
             raise SceneError(f"domain.shapes: the kernel support {radius:.4g} reaches past the centre of curvature "
                              f"of {piece.describe()}, so ghosts mirrored across it would cross it; use more "
