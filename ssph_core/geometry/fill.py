@@ -110,13 +110,11 @@ def conforming_layer(geometry: Geometry, x: np.ndarray, volume: np.ndarray, spac
     grad = grad / np.where(norm > 0, norm, 1.0)[:, None]
     moved = pts - (phi[near] + 0.5 * spacing)[:, None] * grad
     moved = moved[geometry.distance(moved) < 0]
-    kept: list[int] = []
-    tree_pts = []
-    for k in range(moved.shape[0]):               # greedy thinning (the layer is a few thousand points)
-        if tree_pts and cKDTree(np.asarray(tree_pts)).query(moved[k])[0] < thin * spacing:
-            continue
-        kept.append(k)
-        tree_pts.append(moved[k])
+    # greedy thinning in lattice order: a point is dropped when an earlier kept one is closer than thin · dx
+    close = cKDTree(moved).query_ball_point(moved, thin * spacing) if moved.size else []
+    kept = np.zeros(moved.shape[0], bool)
+    for k, near_k in enumerate(close):
+        kept[k] = not any(kept[j] for j in near_k if j < k)
     layer = moved[kept]
     interior = x[~near]
     if interior.size and layer.size:               # a layer particle too close to an interior one: dropped
