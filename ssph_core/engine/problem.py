@@ -20,9 +20,9 @@ from ..contract.registry import registry
 from ..contract.terms import Derivative
 from ..errors import SceneError
 from ..geometry import PointCloudPiece, WallCloud, clipped_lattice
-from ..geometry.cloud import read_cloud
-from ..geometry.fill import conforming_layer
 from ..geometry import geometry as domain_geometry
+from ..geometry.cloud import check_cloud, read_cloud
+from ..geometry.fill import check_periodic, conforming_layer
 from ..particles import sph
 from ..particles.neighbors import wrap_into_box
 from ..scene.expressions import Expression, parse
@@ -36,78 +36,6 @@ from .resources import check_lattice
 
 
 UNCAPPED = 10**6
-
-
-def check_cloud(x: np.ndarray, box, geometry, path: str) -> None:
-    """Refuse a point cloud's particles that coincide, lie outside the box on an axis with no wrap-around,
-    or outside the domain's geometry (wall normals that point into the domain put every particle outside).
-
-    Raises
-    ------
-    SceneError
-        Naming ``particles.file`` and the first offending particle.
-    """
-    from scipy.spatial import cKDTree
-    key = f"particles.file = {path!r}"
-    scale = float(np.max(box.upper - box.lower))
-    pairs = cKDTree(x).query_pairs(1e-12 * scale, output_type="ndarray")
-    if len(pairs):
-        i, j = pairs[0]
-        raise SceneError(f"{key}: particles {i} and {j} are at the same place {x[i].round(9).tolist()} "
-                         f"({len(pairs)} such pairs); remove the duplicates")
-    outside = np.flatnonzero(np.any(~box.periodic & ((x < box.lower) | (x > box.upper)), axis=1))
-    if outside.size:
-        raise SceneError(f"{key}: particle {outside[0]} at {x[outside[0]].round(9).tolist()} lies outside the box "
-                         f"domain.lower = {box.lower.tolist()} … domain.upper = {box.upper.tolist()} "
-                         f"({outside.size} particles); widen the box")
-    if geometry is not None:
-        out = np.flatnonzero(geometry.distance(x) > 1e-9 * scale)        # outside, beyond round-off
-        if out.size > x.shape[0] // 2:
-            raise SceneError(f"{key}: {out.size} of {x.shape[0]} particles lie outside the domain's walls; if the "
-                             f"walls are the file's, wall_normal must point out of the domain, not into it")
-        if out.size:
-            raise SceneError(f"{key}: particle {out[0]} at {x[out[0]].round(9).tolist()} lies outside the domain "
-                             f"({out.size} particles): outside domain.shapes or the file's walls; remove them")
-
-
-def check_periodic_pieces(geometry, particles, n_per_axis) -> None:
-    """Refuse shapes that do not wrap around a periodic axis: the domain must look the same on both faces.
-
-    On each periodic axis a, the geometry's inside is compared on the box's two faces at the cell-centre
-    lines of the other axes; it must agree (a shape crossing the seam is not wrapped), and no wall may lie
-    on a face (a box shape's faces there would be walls across the wrap-around).
-
-    Raises
-    ------
-    SceneError
-        Naming ``domain.shapes`` and ``domain.periodic[a]``.
-    """
-    lo, hi = particles.lower, particles.upper
-    scale = float(np.max(hi - lo))
-    tol = 1e-9 * scale
-    axes = [lo[a] + (np.arange(int(n)) + 0.5) * (hi[a] - lo[a]) / int(n) for a, n in enumerate(n_per_axis)]
-    for a, per in enumerate(particles.periodic):
-        if not per:
-            continue
-        faces = []
-        for value in (lo[a], hi[a]):
-            grid = [axes[b] if b != a else np.array([value]) for b in range(len(axes))]
-            faces.append(np.stack([m.ravel() for m in np.meshgrid(*grid, indexing="ij")], axis=1))
-        d_lo, d_hi = geometry.distance(faces[0]), geometry.distance(faces[1])
-        on_face = (np.abs(d_lo) <= tol) | (np.abs(d_hi) <= tol)
-        if on_face.any():
-            k = int(np.argmax(on_face))
-            raise SceneError(f"domain.shapes: a wall lies on the periodic face x[{a}] = {lo[a]:g} or {hi[a]:g} "
-                             f"(at {faces[0][k].round(6).tolist()}), where neighbours wrap around "
-                             f"(domain.periodic[{a}] = true); bound a periodic channel with half-spaces normal to "
-                             f"the other axes (not a box), or make axis {a} non-periodic")
-        differ = (d_lo < 0) != (d_hi < 0)
-        if differ.any():
-            k = int(np.argmax(differ))
-            raise SceneError(f"domain.shapes: the shapes cross the periodic face x[{a}] = {lo[a]:g} ≡ {hi[a]:g} "
-                             f"(inside on one side and not the other near {faces[0][k].round(6).tolist()}); shapes "
-                             f"are not wrapped around a periodic axis (domain.periodic[{a}] = true): keep them "
-                             f"clear of its faces")
 
 
 class Problem:
@@ -172,7 +100,7 @@ class Problem:
                 x, volume = wrap_into_box(cloud.x, particles.lower, particles.upper, particles.periodic), cloud.volume
                 if self.geometry is None and cloud.wall_x.size:
                     self.geometry = WallCloud(PointCloudPiece(cloud.wall_x, cloud.wall_normal))
-                check_cloud(x, particles, self.geometry, part["file"])
+                check_cloud(x, particles.lower, particles.upper, particles.periodic, self.geometry, part["file"])
             elif self.geometry is not None:
                 x, volume = clipped_lattice(self.geometry, part["n"], dom["lower"], dom["upper"], dom["periodic"])
                 if part["fill"] == "conforming":
@@ -213,7 +141,7 @@ class Problem:
         walled = dom["walls"] == "dirichlet"
         self.wall_axes = tuple(not per and walled and self.geometry is None for per in dom["periodic"])
         if walled and self.geometry is not None:
-            check_periodic_pieces(self.geometry, self.particles, part["n"])
+            check_periodic(self.geometry, part["n"], dom["lower"], dom["upper"], dom["periodic"])
         if data["boundary"] and not (any(self.wall_axes) or (walled and self.geometry is not None)):
             raise SceneError(f"boundary: Dirichlet data for {', '.join(sorted(data['boundary']))}, but this domain "
                              f"has no walls (particles.file without wall points, and every axis periodic); remove "

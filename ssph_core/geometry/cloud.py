@@ -113,3 +113,48 @@ def read_cloud(path, dim: int, key: str = "particles.file") -> Cloud:
     if wall_x.size and not np.all(np.linalg.norm(wall_n, axis=1) > 0):
         raise SceneError(f"{key} = {str(path)!r}: every wall point needs a non-zero outward normal")
     return Cloud(x, volume, wall_x.reshape(-1, dim), wall_n.reshape(-1, dim))
+
+
+def check_cloud(x: np.ndarray, lower, upper, periodic, geometry, path: str) -> None:
+    """Refuse a point cloud's particles that coincide, lie outside the box on an axis with no wrap-around,
+    or outside the domain's geometry (wall normals that point into the domain put most particles outside).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        The particles (periodic axes wrapped).
+    lower, upper : array_like, shape (d,)
+        The box.
+    periodic : array_like of bool, shape (d,)
+    geometry : Geometry or None
+        The domain's walls (shapes, or the file's wall points).
+    path : str
+        ``particles.file``, for messages.
+
+    Raises
+    ------
+    SceneError
+        Naming ``particles.file`` and the first offending particle.
+    """
+    from scipy.spatial import cKDTree
+    lower, upper, periodic = np.asarray(lower, float), np.asarray(upper, float), np.asarray(periodic, bool)
+    key = f"particles.file = {path!r}"
+    scale = float(np.max(upper - lower))
+    pairs = cKDTree(x).query_pairs(1e-12 * scale, output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[0]
+        raise SceneError(f"{key}: particles {i} and {j} are at the same place {x[i].round(9).tolist()} "
+                         f"({len(pairs)} such pairs); remove the duplicates")
+    outside = np.flatnonzero(np.any(~periodic & ((x < lower) | (x > upper)), axis=1))
+    if outside.size:
+        raise SceneError(f"{key}: particle {outside[0]} at {x[outside[0]].round(9).tolist()} lies outside the box "
+                         f"domain.lower = {lower.tolist()} … domain.upper = {upper.tolist()} "
+                         f"({outside.size} particles); widen the box")
+    if geometry is not None:
+        out = np.flatnonzero(geometry.distance(x) > 1e-9 * scale)        # outside, beyond round-off
+        if out.size > x.shape[0] // 2:
+            raise SceneError(f"{key}: {out.size} of {x.shape[0]} particles lie outside the domain's walls; if the "
+                             f"walls are the file's, wall_normal must point out of the domain, not into it")
+        if out.size:
+            raise SceneError(f"{key}: particle {out[0]} at {x[out[0]].round(9).tolist()} lies outside the domain "
+                             f"({out.size} particles): outside domain.shapes or the file's walls; remove them")

@@ -20,6 +20,57 @@ from .shapes import Geometry
 ON_WALL = 1e-9
 
 
+def _centres(n_per_axis, lower, upper) -> list[np.ndarray]:
+    """The cell centres of each axis of the box's lattice."""
+    return [lower[a] + (np.arange(int(n)) + 0.5) * (upper[a] - lower[a]) / int(n) for a, n in enumerate(n_per_axis)]
+
+
+def _grid(axes) -> np.ndarray:
+    """The tensor grid of per-axis coordinates, (M, d) in C order."""
+    return np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=1)
+
+
+def _face(axes, a: int, value: float) -> np.ndarray:
+    """The points of a box face x[a] = value at the cell centres of the other axes."""
+    return _grid([axes[b] if b != a else np.array([value]) for b in range(len(axes))])
+
+
+def check_periodic(geometry: Geometry, n_per_axis, lower, upper, periodic) -> None:
+    """Refuse shapes that do not wrap around a periodic axis: the domain must look the same on both faces.
+
+    On each periodic axis a, the geometry's inside is compared on the box's two faces at the cell-centre
+    lines of the other axes; it must agree (a shape crossing the seam is not wrapped), and no wall may lie
+    on a face (a box shape's faces there would be walls across the wrap-around).
+
+    Raises
+    ------
+    SceneError
+        Naming ``domain.shapes`` and ``domain.periodic[a]``.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    tol = ON_WALL * float(np.max(upper - lower))
+    axes = _centres(n_per_axis, lower, upper)
+    for a, per in enumerate(periodic):
+        if not per:
+            continue
+        face = _face(axes, a, lower[a])
+        d_lo, d_hi = geometry.distance(face), geometry.distance(_face(axes, a, upper[a]))
+        on_face = (np.abs(d_lo) <= tol) | (np.abs(d_hi) <= tol)
+        if on_face.any():
+            k = int(np.argmax(on_face))
+            raise SceneError(f"domain.shapes: a wall lies on the periodic face x[{a}] = {lower[a]:g} or "
+                             f"{upper[a]:g} (at {face[k].round(6).tolist()}), where neighbours wrap around "
+                             f"(domain.periodic[{a}] = true); bound a periodic channel with half-spaces normal to "
+                             f"the other axes (not a box), or make axis {a} non-periodic")
+        differ = (d_lo < 0) != (d_hi < 0)
+        if differ.any():
+            k = int(np.argmax(differ))
+            raise SceneError(f"domain.shapes: the shapes cross the periodic face x[{a}] = {lower[a]:g} ≡ "
+                             f"{upper[a]:g} (inside on one side and not the other near {face[k].round(6).tolist()}); "
+                             f"shapes are not wrapped around a periodic axis (domain.periodic[{a}] = true): keep "
+                             f"them clear of its faces")
+
+
 def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None) -> tuple[np.ndarray, np.ndarray]:
     """Cell centres of the box lattice that lie inside ``geometry``, and their volumes.
 
@@ -49,15 +100,13 @@ def clipped_lattice(geometry: Geometry, n_per_axis, lower, upper, periodic=None)
     n_per_axis = [int(n) for n in n_per_axis]
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     spacing = (upper - lower) / np.asarray(n_per_axis, float)
-    axes = [lower[a] + (np.arange(n) + 0.5) * spacing[a] for a, n in enumerate(n_per_axis)]
-    mesh = np.meshgrid(*axes, indexing="ij")
-    x = np.stack([m.ravel() for m in mesh], axis=1)
+    axes = _centres(n_per_axis, lower, upper)
+    x = _grid(axes)
     periodic = np.zeros(len(n_per_axis), bool) if periodic is None else np.asarray(periodic, bool)
     for a in range(len(n_per_axis)):           # the box's faces, at the cell centres of the other axes
         if periodic[a]:
             continue
-        others = [axes[b] if b != a else np.array([lower[a], upper[a]]) for b in range(len(n_per_axis))]
-        face = np.stack([m.ravel() for m in np.meshgrid(*others, indexing="ij")], axis=1)
+        face = np.concatenate([_face(axes, a, lower[a]), _face(axes, a, upper[a])])
         out = geometry.distance(face) < -ON_WALL * float(np.max(upper - lower))     # inside, beyond round-off
         if out.any():
             raise SceneError(f"domain.shapes: the shapes reach past the box's face at x[{a}] = "

@@ -349,11 +349,13 @@ def laplacian_brookshaw(particles: ParticleSet, kernel: Kernel, pairs: Pairs | N
     n = particles.n
     rows = n if n_rows is None else n_rows
     hij = pair_h(particles, pairs)
-    dwdr = kernel.dW(pairs.r, hij, particles.dim)
     # x_ij · ∇_i W_ij / r² = W'(r) / r; at r = 0 (a particle on a wall and its own ghost) its limit
-    tiny = 1e-8 * np.broadcast_to(hij, pairs.r.shape)
-    at_zero = kernel.dW(tiny, hij, particles.dim) / tiny
-    w = 2.0 * particles.volume[pairs.j] * np.where(pairs.r > 0, dwdr / np.where(pairs.r > 0, pairs.r, 1.0), at_zero)
+    ratio = kernel.dW(pairs.r, hij, particles.dim) / np.where(pairs.r > 0, pairs.r, 1.0)
+    coincident = np.flatnonzero(pairs.r == 0)
+    if coincident.size:
+        h0 = np.broadcast_to(hij, pairs.r.shape)[coincident]
+        ratio[coincident] = kernel.dW(1e-8 * h0, h0, particles.dim) / (1e-8 * h0)
+    w = 2.0 * particles.volume[pairs.j] * ratio
     if normalise and gradient is not None:
         w = w * _quadratic_normalisation(particles.dim, pairs, -w, rows)
     elif normalise:
