@@ -313,7 +313,7 @@ def _executor(workers: int, scheduler: str | None = None):
         return None
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
 
 def _shutdown(pool) -> None:

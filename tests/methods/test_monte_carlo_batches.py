@@ -103,3 +103,21 @@ def test_an_interrupted_run_keeps_the_statistics_of_the_samples_done(batch, stop
     done = (stop_in_batch - 1) * batch
     assert part.meta["samples_completed"] == done
     assert same(part, ssph_core.monte_carlo(scene(**{"time.integrator": "heun"}), samples=done, seed=4))
+
+
+def test_cli_workers_survive_a_parent_that_ran_threaded_kernels(tmp_path):
+    """`ssph mc --workers 2` with batches large enough for the threaded SpMM in the parent.
+
+    A forked pool inherited the parent's OpenMP runtime and its workers died ("fork() called from a
+    process already using GNU OpenMP"); the CLI's pool now spawns its workers.
+    """
+    import subprocess
+    import sys
+    cli = [sys.executable, "-c", "import sys; from ssph_core.cli import main; sys.exit(main())"]
+    args = ["mc", "burgers1d-random-ic", "--samples", "2000", "--set", "time.t_end=0.002", "--quiet"]
+    one = subprocess.run([*cli, *args, "--out", str(tmp_path / "a")],
+                         capture_output=True, text=True, timeout=600)
+    two = subprocess.run([*cli, *args, "--workers", "2", "--out", str(tmp_path / "b")],
+                         capture_output=True, text=True, timeout=600)
+    assert one.returncode == 0 and two.returncode == 0, two.stderr[-2000:]
+    assert same(ssph_core.Solution.load(tmp_path / "a"), ssph_core.Solution.load(tmp_path / "b"))
