@@ -447,7 +447,9 @@ def cmd_report(args) -> int:
     results = {}
     try:
         for name in args.scenes:
-            rows, ref = sweep(name, quick=args.quick, overrides=_overrides(args.set), executor=pool)
+            plan = {k: getattr(args, k) for k in ("orders", "levels", "samples", "seeds") if getattr(args, k)}
+            rows, ref = sweep(name, quick=args.quick, overrides=_overrides(args.set), executor=pool,
+                              particles=args.particles, plan=plan)
             results[rows[0].scene if rows else name] = (rows, ref)
             print(f"{name}: {len(rows)} runs, reference = {ref}")
     finally:
@@ -583,6 +585,20 @@ def _integer(minimum: int, what: str, limit: int | None = None):
     return parse
 
 
+def _integers(minimum: int, what: str):
+    """An argparse ``type=``: comma-separated integers ≥ ``minimum`` (``512,1024``), else ``VALUE: must be WHAT``."""
+    def parse(text: str) -> tuple:
+        try:
+            values = tuple(int(v) for v in text.split(","))
+        except ValueError:
+            values = ()
+        if not values or min(values) < minimum or len(set(values)) != len(values):
+            raise argparse.ArgumentTypeError(f"{_shown(text)}: must be {what}")
+        return values
+    parse.__name__ = "integers"
+    return parse
+
+
 def _number(what: str, positive: bool):
     """An argparse ``type=``: a finite float (> 0 with ``positive``, else ≥ 0)."""
     def parse(text: str) -> float:
@@ -612,6 +628,9 @@ WORKERS = _integer(1, "a positive integer (1 runs in this process)")
 SEED = _integer(0, "an integer from 0 to 2**63 - 1", SEED_LIMIT)
 SECONDS = _number("a finite number of seconds greater than 0", positive=True)
 TIME = _number("a finite time of at least 0", positive=False)
+PARTICLE_COUNTS = _integers(2, "particle counts of at least 2, separated by commas and each once, e.g. 512,1024")
+SWEEP_COUNTS = _integers(0, "integers of at least 0, separated by commas and each once, e.g. 1,2,3")
+SAMPLE_COUNTS = _integers(2, "sample counts of at least 2, separated by commas and each once, e.g. 100,1000")
 
 #: An argparse error from one of the validators above: ``argument --batch: -1: must be ...``.
 _VALUE_ERROR = re.compile(r"argument (?P<option>[^:]+): (?P<message>.*: must be .*)", re.S)
@@ -661,6 +680,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override scene keys (all scenes)")
     rp.add_argument("--workers", type=WORKERS, default=1, help="local worker processes for Monte Carlo batches")
     rp.add_argument("--scheduler", metavar="ADDRESS", help="run Monte Carlo batches on a dask.distributed cluster")
+    rp.add_argument("--particles", type=PARTICLE_COUNTS, metavar="N,N,...",
+                    help="sweep these particle counts per axis too (time.dt scaled by the spacing), every run "
+                         "against the exact solution")
+    rp.add_argument("--orders", type=SWEEP_COUNTS, metavar="Q,Q,...", help="S-SPH and regression orders to sweep")
+    rp.add_argument("--levels", type=SWEEP_COUNTS, metavar="L,L,...", help="collocation levels to sweep")
+    rp.add_argument("--samples", type=SAMPLE_COUNTS, metavar="N,N,...", help="Monte Carlo sample counts to sweep")
+    rp.add_argument("--seeds", type=SWEEP_COUNTS, metavar="S,S,...", help="Monte Carlo seeds per sample count")
 
     pl = sub.add_parser("plot", help="PNG plots of a saved run: 1-D profiles, 2-D mean/std contours")
     pl.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")

@@ -17,6 +17,17 @@ Speed-up at matched accuracy: for each Monte Carlo sample count (median error
 over the seeds) the cheapest S-SPH run (resp. collocation run) whose mean and
 std errors are both no worse (likewise collocation and regression runs), and
 the ratio of solve times.
+
+Over resolutions (``ssph report SCENE --particles 512,1024,2048``, issue 20):
+every method runs at each particle count, with ``time.dt`` scaled by the
+spacing (``dt · n₀ / n``, n₀ the scene's count along the first axis, so the
+advective and the h-scaled viscous step limits keep their ratio to the step),
+and every run is measured against the exact solution at its own particles
+(the scene's ``compare.reference`` of the same discretisation has no meaning
+across discretisations).  Each Monte Carlo group is then one (sample count,
+particle count), and its match is the cheapest run of each method at any
+resolution whose errors are no worse.  A run that blows up is a row with
+infinite errors and the reason, not the end of the sweep.
 """
 from __future__ import annotations
 
@@ -65,15 +76,56 @@ class Row:
     extra: dict = field(default_factory=dict)
 
 
-def _row(scene, method, setting, sol, ref) -> Row:
-    """The :class:`Row` of one run ``sol`` of ``scene`` (a Scene) measured against ``ref``."""
+def _row(scene, method, setting, sol, ref, particles=None) -> Row:
+    """The :class:`Row` of one run ``sol`` of ``scene`` (a Scene) measured against ``ref``.
+
+    ``sol`` may be a :class:`~ssph_core.errors.StabilityError`: the run blew up (infinite errors, the reason kept).
+    """
+    extra = {} if particles is None else {"particles": int(particles)}
+    if isinstance(sol, Exception):
+        return Row(scene.name, method, setting, float("inf"), float("inf"), 0.0, 0.0, float("inf"), float("inf"),
+                   dict(extra, failed=str(sol).split(";")[0][:160]))
     e = errors_against(sol, ref, scene)
     t = sol.timings
     return Row(scene.name, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
-               t["solve_s"], t["total_s"])
+               t["solve_s"], t["total_s"], extra)
 
 
-def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, executor=None) -> tuple[list[Row], str]:
+def at_resolution(name, overrides: dict | None, n: int) -> "Scene":
+    """The scene ``name`` with ``n`` particles along each lattice axis and ``time.dt`` scaled by the spacing.
+
+    Parameters
+    ----------
+    name : str or Path
+        A scene name or file.
+    overrides : dict, optional
+        Dotted keys applied first (``particles.n`` and ``time.dt`` among them are then rescaled).
+    n : int
+        Particles along each axis (≥ 2).
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SSPHError
+        ``n`` below 2, or a scene whose ``time.dt`` is ``"auto"`` (there is no step to scale).
+    """
+    if isinstance(n, bool) or int(n) != n or n < 2:
+        raise SSPHError(f"--particles {n!r}: each particle count must be an integer ≥ 2")
+    base = load_scene(name, overrides)
+    n0 = int(base.data["particles"]["n"][0])
+    dt = base.data["time"]["dt"]
+    if not isinstance(dt, (int, float)):
+        raise SSPHError(f"--particles with time.dt = {dt!r}: give the scene a number for time.dt (it is scaled "
+                        f"by the spacing at each particle count)")
+    return load_scene(name, dict(overrides or {}, **{"particles.n": [int(n)] * base.dim,
+                                                     "time.dt": float(dt) * n0 / int(n)}))
+
+
+def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, executor=None,
+          particles=None, plan: dict | None = None) -> tuple[list[Row], str]:
     """Run the sweep for one scene; returns its rows and the name of the reference used.
 
     Parameters
@@ -86,6 +138,11 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
         Dotted scene keys and values applied when loading by name.
     executor : concurrent.futures.Executor, optional
         Runs the Monte Carlo batches (the sweep's and a Monte Carlo reference's).
+    particles : sequence of int, optional
+        Sweep these particle counts per axis (:func:`at_resolution`), every run against the exact
+        solution; needs a scene name or file and an operator with an exact solution.
+    plan : dict, optional
+        Entries that replace the plan's (``orders``, ``samples``, ``seeds``, ``levels``).
 
     Returns
     -------
@@ -101,7 +158,9 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
     SSPHError
         What the solvers raise on purpose (StabilityError, Interrupted, memory).
     """
-    plan = QUICK if quick else FULL
+    plan = dict(QUICK if quick else FULL, **(plan or {}))
+    if particles:
+        return _resolution_sweep(name_or_scene, overrides, executor, [int(n) for n in particles], plan)
     scene = load_scene(name_or_scene, overrides) if not hasattr(name_or_scene, "data") else name_or_scene
     runs = {}
     solve(scene, order=min(plan["orders"]))          # warm-up: first-call costs stay out of the timings
@@ -130,6 +189,42 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
     return rows, ref_name
 
 
+def _resolution_sweep(name, overrides, executor, counts: list[int], plan: dict) -> tuple[list[Row], str]:
+    """:func:`sweep` over particle counts, every run against the exact solution at its particles."""
+    from ..errors import StabilityError
+    if hasattr(name, "data"):
+        raise SSPHError("a sweep over particle counts needs the scene's name or file, not a loaded scene")
+
+    def attempt(run, *args, **kwargs):
+        try:
+            return run(*args, **kwargs)
+        except StabilityError as exc:
+            return exc
+
+    rows = []
+    for n in counts:
+        scene = at_resolution(name, overrides, n)
+        tag = f"{n} particles, dt {scene.data['time']['dt']:.3g}"
+        runs = {}
+        attempt(solve, scene, order=min(plan["orders"]))       # warm-up at this resolution
+        for q in plan["orders"]:
+            runs[("s-sph", f"order {q}, {tag}")] = attempt(solve, scene, order=q)
+        for level in plan["levels"]:
+            runs[("collocation", f"level {level}, {tag}")] = attempt(collocation, scene, level=level)
+        for q in plan["orders"]:
+            reg = attempt(regression, scene, order=q)
+            extra = f"{reg.meta['samples']} samples, " if not isinstance(reg, Exception) else ""
+            runs[("regression", f"order {q}, {extra}{tag}")] = reg
+        for m in plan["samples"]:
+            for seed in plan["seeds"]:
+                runs[("monte-carlo", f"{m} samples, seed {seed}, {tag}")] = attempt(
+                    monte_carlo, scene, samples=m, seed=seed, executor=executor)
+        done = next((s for s in runs.values() if not isinstance(s, Exception)), None)
+        ref = exact(scene, times=done.t[-1:]) if done is not None else None
+        rows += [_row(scene, m, s, sol, ref, particles=n) for (m, s), sol in runs.items()]
+    return rows, "exact (at each particle count)"
+
+
 def matched_speedups(rows: list[Row]) -> list[dict]:
     """For each MC sample count: the cheapest S-SPH / collocation run at least as accurate, and the ratio.
 
@@ -143,18 +238,21 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
     list of dict
         Per sample count: ``samples``, the medians ``mc_error_mean``, ``mc_error_std`` and
         ``mc_solve_s``, and under ``"s-sph"``, ``"collocation"`` and ``"regression"`` the match
-        ``{"setting", "solve_s", "speedup"}``, or None where no run is as accurate.
+        ``{"setting", "solve_s", "speedup"}``, or None where no run is as accurate; with a sweep over
+        particle counts one entry per (sample count, particle count), with ``particles``.
     """
     out = []
     mc = {}
     for r in rows:
         if r.method == "monte-carlo":
-            mc.setdefault(int(r.setting.split()[0]), []).append(r)
-    for n, group in sorted(mc.items()):
+            mc.setdefault((int(r.setting.split()[0]), r.extra.get("particles")), []).append(r)
+    for (n, particles), group in sorted(mc.items(), key=lambda kv: (kv[0][1] or 0, kv[0][0])):
         em = statistics.median(r.error_mean for r in group)
         es = statistics.median(r.error_std for r in group)
         ts = statistics.median(r.solve_s for r in group)
         entry = {"samples": n, "mc_error_mean": em, "mc_error_std": es, "mc_solve_s": ts}
+        if particles is not None:
+            entry["particles"] = particles
         for method in ("s-sph", "collocation", "regression"):
             ok = [r for r in rows if r.method == method and r.error_mean <= em and r.error_std <= es]
             if ok:
@@ -188,11 +286,12 @@ def write(out: Path, results: dict) -> list[Path]:
     def write_csv(f):
         w = csv.writer(f)
         w.writerow(["scene", "reference", "method", "setting", "error_mean", "error_std", "setup_s", "compile_s",
-                    "solve_s", "total_s"])
+                    "solve_s", "total_s", "particles", "failed"])
         for name, (rows, ref) in results.items():
             for r in rows:
                 w.writerow([r.scene, ref, r.method, r.setting, f"{r.error_mean:.6e}", f"{r.error_std:.6e}",
-                            f"{r.setup_s:.6f}", f"{r.compile_s:.6f}", f"{r.solve_s:.6f}", f"{r.total_s:.6f}"])
+                            f"{r.setup_s:.6f}", f"{r.compile_s:.6f}", f"{r.solve_s:.6f}", f"{r.total_s:.6f}",
+                            r.extra.get("particles", ""), r.extra.get("failed", "")])
     written.append(atomic_write(out / "report.csv", write_csv))
     lines = ["# ssph report: error against run time", ""]
     for name, (rows, ref) in results.items():
@@ -200,6 +299,9 @@ def write(out: Path, results: dict) -> list[Path]:
                   "| method | setting | mean error | std error | set-up s | compile s | solve s |",
                   "|---|---|---|---|---|---|---|"]
         for r in rows:
+            if "failed" in r.extra:
+                lines.append(f"| {r.method} | {r.setting} | failed: {r.extra['failed']} | | | | |")
+                continue
             lines.append(f"| {r.method} | {r.setting} | {r.error_mean:.3e} | {r.error_std:.3e} | {r.setup_s:.4f} | "
                          f"{r.compile_s:.4f} | {r.solve_s:.4f} |")
         lines += ["", "Speed-up at matched accuracy (median over the Monte Carlo seeds):", "",
@@ -211,7 +313,8 @@ def write(out: Path, results: dict) -> list[Path]:
                 return ("—", "not reached") if x is None else (f"{x['setting']} ({x['solve_s']:.4f} s)",
                                                                f"{x['speedup']:.1f}×")
             s, c, g = cell(m["s-sph"]), cell(m["collocation"]), cell(m["regression"])
-            lines.append(f"| {m['samples']} | {m['mc_error_mean']:.2e} / {m['mc_error_std']:.2e} | "
+            where = f" ({m['particles']} particles)" if "particles" in m else ""
+            lines.append(f"| {m['samples']}{where} | {m['mc_error_mean']:.2e} / {m['mc_error_std']:.2e} | "
                          f"{m['mc_solve_s']:.3f} | {s[0]} | {s[1]} | {c[0]} | {c[1]} | {g[0]} | {g[1]} |")
         lines.append("")
     written.append(atomic_write(out / "report.md", lambda f: f.write("\n".join(lines))))
@@ -234,22 +337,30 @@ def _plot(path: Path, results: dict) -> Path | None:
     style = {"s-sph": ("o-", "C0"), "collocation": ("s--", "C2"), "regression": ("d-.", "C1"),
              "monte-carlo": ("^:", "C3")}
     for row_axes, (name, (rows, ref)) in zip(axes, results.items()):
+        counts = sorted({r.extra.get("particles") or 0 for r in rows})
         for ax, stat in zip(row_axes, ("mean", "std")):
+            drawn = False
             for method, (marker, colour) in style.items():
-                pts = [(r.solve_s, getattr(r, f"error_{stat}")) for r in rows if r.method == method]
-                if method == "monte-carlo":
-                    by_n = {}
-                    for r in rows:
-                        if r.method == method:
+                for c, count in enumerate(counts):
+                    mine = [r for r in rows if r.method == method and (r.extra.get("particles") or 0) == count]
+                    pts = [(r.solve_s, getattr(r, f"error_{stat}")) for r in mine]
+                    if method == "monte-carlo":
+                        by_n = {}
+                        for r in mine:
                             by_n.setdefault(int(r.setting.split()[0]), []).append(r)
-                    pts = [(statistics.median(x.solve_s for x in g),
-                            statistics.median(getattr(x, f"error_{stat}") for x in g)) for _, g in sorted(by_n.items())]
-                    ax.scatter([r.solve_s for r in rows if r.method == method],
-                               [getattr(r, f"error_{stat}") for r in rows if r.method == method],
-                               color=colour, alpha=0.35, s=12)
-                pts = [(t, e) for t, e in pts if t > 0 and e > 0]     # in sweep order: order, level, samples
-                if pts:
-                    ax.plot(*zip(*pts), marker, color=colour, label=method)
+                        pts = [(statistics.median(x.solve_s for x in g),
+                                statistics.median(getattr(x, f"error_{stat}") for x in g))
+                               for _, g in sorted(by_n.items())]
+                        ax.scatter([r.solve_s for r in mine], [getattr(r, f"error_{stat}") for r in mine],
+                                   color=colour, alpha=0.35, s=12)
+                    pts = [(t, e) for t, e in pts if 0 < t < float("inf") and 0 < e < float("inf")]
+                    if pts:                                   # in sweep order: order, level, samples
+                        label = method + (f" ({count})" if count else "")
+                        ax.plot(*zip(*pts), marker, color=colour, label=label, alpha=1.0 - 0.25 * c)
+                        drawn = True
+            if not drawn:                                     # every run of the scene failed
+                ax.set_title(f"{name}: {stat}: no run finished", fontsize=9)
+                continue
             ax.set_xscale("log")
             ax.set_yscale("log")
             from matplotlib.ticker import NullFormatter
