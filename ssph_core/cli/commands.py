@@ -335,7 +335,9 @@ def cmd_mc(args) -> int:
     finally:
         _shutdown(pool)
     t = sol.timings
-    print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s, "
+    workers = sol.meta.get("workers", 1)
+    summed = f" (the batches' solve times summed over {workers} workers)" if workers > 1 else ""
+    print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s{summed}, "
           f"total {t['total_s']:.3f} s")
     for line in _kl_lines(sol):
         print(line)

@@ -289,7 +289,9 @@ def monte_carlo(scene, samples: int = 1000, seed: int = 0, batch: int = 1000,
     Solution
         ``mean``, ``std`` and their standard errors ``mean_se``, ``std_se`` (n_t, N, F);
         no ``coeffs``; ``samples`` when kept.  ``meta`` holds samples, seed, batch, workers, dt,
-        time_stepping (and ``samples_t_index`` when samples are kept).
+        time_stepping (and ``samples_t_index`` when samples are kept).  ``timings["solve_s"]`` is the
+        batches' solve seconds summed, on an executor over all its workers (so it can exceed
+        ``total_s``, the wall time): the one-process cost that speed-ups are measured against.
 
     Raises
     ------
