@@ -336,7 +336,7 @@ def cmd_mc(args) -> int:
         _shutdown(pool)
     t = sol.timings
     workers = sol.meta.get("workers", 1)
-    summed = f" (the batches' solve times summed over {workers} workers)" if workers > 1 else ""
+    summed = f" (the batches' solve times summed; pool of {workers} workers)" if workers > 1 else ""
     print(f"{scene.name}: Monte Carlo, {args.samples} samples, seed {args.seed}; solve {t['solve_s']:.3f} s{summed}, "
           f"total {t['total_s']:.3f} s")
     for line in _kl_lines(sol):
@@ -447,6 +447,10 @@ def cmd_report(args) -> int:
     _prepare_out(args, args.out)                   # fail now, not after the sweep
     pool = _executor(args.workers, args.scheduler)
     results = {}
+    if args.particles:                             # every scene's refusals before any run
+        from ..methods.report import check_resolutions
+        for name in args.scenes:
+            check_resolutions(name, _overrides(args.set), args.particles)
     try:
         for name in args.scenes:
             plan = {k: getattr(args, k) for k in ("orders", "levels", "samples", "seeds") if getattr(args, k)}
@@ -587,14 +591,15 @@ def _integer(minimum: int, what: str, limit: int | None = None):
     return parse
 
 
-def _integers(minimum: int, what: str):
+def _integers(minimum: int, what: str, limit: int | None = None):
     """An argparse ``type=``: comma-separated integers ≥ ``minimum`` (``512,1024``), else ``VALUE: must be WHAT``."""
     def parse(text: str) -> tuple:
         try:
             values = tuple(int(v) for v in text.split(","))
         except ValueError:
             values = ()
-        if not values or min(values) < minimum or len(set(values)) != len(values):
+        if not values or min(values) < minimum or len(set(values)) != len(values) or \
+                (limit is not None and max(values) >= limit):
             raise argparse.ArgumentTypeError(f"{_shown(text)}: must be {what}")
         return values
     parse.__name__ = "integers"
@@ -632,6 +637,7 @@ SECONDS = _number("a finite number of seconds greater than 0", positive=True)
 TIME = _number("a finite time of at least 0", positive=False)
 PARTICLE_COUNTS = _integers(2, "particle counts of at least 2, separated by commas and each once, e.g. 512,1024")
 SWEEP_COUNTS = _integers(0, "integers of at least 0, separated by commas and each once, e.g. 1,2,3")
+SWEEP_SEEDS = _integers(0, "seeds from 0 to 2**63 - 1, separated by commas and each once, e.g. 0,1,2", SEED_LIMIT)
 SAMPLE_COUNTS = _integers(2, "sample counts of at least 2, separated by commas and each once, e.g. 100,1000")
 
 #: An argparse error from one of the validators above: ``argument --batch: -1: must be ...``.
@@ -688,7 +694,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--orders", type=SWEEP_COUNTS, metavar="Q,Q,...", help="S-SPH and regression orders to sweep")
     rp.add_argument("--levels", type=SWEEP_COUNTS, metavar="L,L,...", help="collocation levels to sweep")
     rp.add_argument("--samples", type=SAMPLE_COUNTS, metavar="N,N,...", help="Monte Carlo sample counts to sweep")
-    rp.add_argument("--seeds", type=SWEEP_COUNTS, metavar="S,S,...", help="Monte Carlo seeds per sample count")
+    rp.add_argument("--seeds", type=SWEEP_SEEDS, metavar="S,S,...", help="Monte Carlo seeds per sample count")
 
     pl = sub.add_parser("plot", help="PNG plots of a saved run: 1-D profiles, 2-D mean/std contours")
     pl.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by `ssph run/mc --out`")

@@ -19,9 +19,11 @@ std errors are both no worse (likewise collocation and regression runs), and
 the ratio of solve times.
 
 Over resolutions (``ssph report SCENE --particles 512,1024,2048``, issue 20):
-every method runs at each particle count, with ``time.dt`` scaled by the
-spacing (``dt · n₀ / n``, n₀ the scene's count along the first axis, so the
-advective and the h-scaled viscous step limits keep their ratio to the step),
+every method runs at each particle count along the first axis (the other
+axes refined alike), with ``time.dt`` scaled by the spacing (``dt · n₀ / n``,
+n₀ the scene's count along the first axis, at most ``t_end``: the advective
+limit and that of a viscosity ∝ h keep their ratio to the step; a constant
+diffusivity's limit ∝ h² is left to ``time.substeps = "auto"``),
 and every run is measured against the exact solution at its own particles
 (the scene's ``compare.reference`` of the same discretisation has no meaning
 across discretisations).  Each Monte Carlo group is then one (sample count,
@@ -83,8 +85,9 @@ def _row(scene, method, setting, sol, ref, particles=None) -> Row:
     """
     extra = {} if particles is None else {"particles": int(particles)}
     if isinstance(sol, Exception):
+        reason = str(sol).split(". ")[0].split("; ")[0]             # the first sentence: where and what grew
         return Row(scene.name, method, setting, float("inf"), float("inf"), 0.0, 0.0, float("inf"), float("inf"),
-                   dict(extra, failed=str(sol).split(";")[0][:160]))
+                   dict(extra, failed=reason))
     e = errors_against(sol, ref, scene)
     t = sol.timings
     return Row(scene.name, method, setting, e["mean"], e["std"], t.get("setup_s", 0.0), t.get("compile_s", 0.0),
@@ -101,7 +104,7 @@ def at_resolution(name, overrides: dict | None, n: int) -> "Scene":
     overrides : dict, optional
         Dotted keys applied first (``particles.n`` and ``time.dt`` among them are then rescaled).
     n : int
-        Particles along each axis (≥ 2).
+        Particles along the first axis (≥ 2); the other axes keep their ratio to it.
 
     Returns
     -------
@@ -110,18 +113,24 @@ def at_resolution(name, overrides: dict | None, n: int) -> "Scene":
     Raises
     ------
     SSPHError
-        ``n`` below 2, or a scene whose ``time.dt`` is ``"auto"`` (there is no step to scale).
+        ``n`` below 2, a scene whose ``time.dt`` is ``"auto"`` (there is no step to scale), or one whose
+        particles come from ``particles.file``.
     """
     if isinstance(n, bool) or int(n) != n or n < 2:
         raise SSPHError(f"--particles {n!r}: each particle count must be an integer ≥ 2")
     base = load_scene(name, overrides)
-    n0 = int(base.data["particles"]["n"][0])
+    if base.data["particles"].get("file"):
+        raise SSPHError(f"--particles with particles.file = {base.data['particles']['file']!r}: the particles "
+                        f"come from the file, so there is no lattice to refine; sweep files of your own instead")
+    counts = [int(c) for c in base.data["particles"]["n"]]
     dt = base.data["time"]["dt"]
     if not isinstance(dt, (int, float)):
         raise SSPHError(f"--particles with time.dt = {dt!r}: give the scene a number for time.dt (it is scaled "
                         f"by the spacing at each particle count)")
-    return load_scene(name, dict(overrides or {}, **{"particles.n": [int(n)] * base.dim,
-                                                     "time.dt": float(dt) * n0 / int(n)}))
+    factor = int(n) / counts[0]
+    scaled = [max(2, round(c * factor)) for c in counts]       # every axis refined alike: dx/dy kept
+    step = min(float(dt) / factor, float(base.data["time"]["t_end"]))
+    return load_scene(name, dict(overrides or {}, **{"particles.n": scaled, "time.dt": step}))
 
 
 def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, executor=None,
@@ -162,6 +171,12 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
     if particles:
         return _resolution_sweep(name_or_scene, overrides, executor, [int(n) for n in particles], plan)
     scene = load_scene(name_or_scene, overrides) if not hasattr(name_or_scene, "data") else name_or_scene
+    if scene.data["compare"]["reference"] == "monte-carlo":
+        from .compare import REFERENCE_SEED
+        if REFERENCE_SEED in plan["seeds"]:
+            raise SSPHError(f"--seeds {REFERENCE_SEED}: that is the seed of the scene's Monte Carlo reference "
+                            f"(compare.reference = 'monte-carlo'), so those runs would be the reference's own "
+                            f"samples; choose other seeds")
     runs = {}
     solve(scene, order=min(plan["orders"]))          # warm-up: first-call costs stay out of the timings
     for q in plan["orders"]:
@@ -189,6 +204,21 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
     return rows, ref_name
 
 
+def check_resolutions(name, overrides, counts) -> None:
+    """Refuse a sweep over particle counts before any run: each count's scene, and an exact solution.
+
+    Raises
+    ------
+    SSPHError
+        What :func:`at_resolution` refuses, or an operator without an exact solution (the sweep's reference).
+    """
+    scenes = [at_resolution(name, overrides, n) for n in counts]
+    try:
+        exact(scenes[0], times=[0.0])
+    except SSPHError as exc:
+        raise SSPHError(f"--particles measures every run against the exact solution: {exc}") from None
+
+
 def _resolution_sweep(name, overrides, executor, counts: list[int], plan: dict) -> tuple[list[Row], str]:
     """:func:`sweep` over particle counts, every run against the exact solution at its particles."""
     from ..errors import StabilityError
@@ -201,6 +231,7 @@ def _resolution_sweep(name, overrides, executor, counts: list[int], plan: dict) 
         except StabilityError as exc:
             return exc
 
+    check_resolutions(name, overrides, counts)
     rows = []
     for n in counts:
         scene = at_resolution(name, overrides, n)
@@ -239,7 +270,8 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
         Per sample count: ``samples``, the medians ``mc_error_mean``, ``mc_error_std`` and
         ``mc_solve_s``, and under ``"s-sph"``, ``"collocation"`` and ``"regression"`` the match
         ``{"setting", "solve_s", "speedup"}``, or None where no run is as accurate; with a sweep over
-        particle counts one entry per (sample count, particle count), with ``particles``.
+        particle counts one entry per (sample count, particle count), with ``particles``.  Failed runs
+        are never a match; a group with a failed seed is ``{"samples", "failed"}`` (and ``particles``).
     """
     out = []
     mc = {}
@@ -247,6 +279,10 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
         if r.method == "monte-carlo":
             mc.setdefault((int(r.setting.split()[0]), r.extra.get("particles")), []).append(r)
     for (n, particles), group in sorted(mc.items(), key=lambda kv: (kv[0][1] or 0, kv[0][0])):
+        if any("failed" in r.extra for r in group):
+            out.append({"samples": n, **({"particles": particles} if particles is not None else {}),
+                        "failed": next(r.extra["failed"] for r in group if "failed" in r.extra)})
+            continue
         em = statistics.median(r.error_mean for r in group)
         es = statistics.median(r.error_std for r in group)
         ts = statistics.median(r.solve_s for r in group)
@@ -254,7 +290,8 @@ def matched_speedups(rows: list[Row]) -> list[dict]:
         if particles is not None:
             entry["particles"] = particles
         for method in ("s-sph", "collocation", "regression"):
-            ok = [r for r in rows if r.method == method and r.error_mean <= em and r.error_std <= es]
+            ok = [r for r in rows if r.method == method and "failed" not in r.extra
+                  and r.error_mean <= em and r.error_std <= es]
             if ok:
                 best = min(ok, key=lambda r: r.solve_s)
                 entry[method] = {"setting": best.setting, "solve_s": best.solve_s,
@@ -300,7 +337,8 @@ def write(out: Path, results: dict) -> list[Path]:
                   "|---|---|---|---|---|---|---|"]
         for r in rows:
             if "failed" in r.extra:
-                lines.append(f"| {r.method} | {r.setting} | failed: {r.extra['failed']} | | | | |")
+                reason = r.extra["failed"].replace("|", "\\|")
+                lines.append(f"| {r.method} | {r.setting} | failed: {reason} | | | | |")
                 continue
             lines.append(f"| {r.method} | {r.setting} | {r.error_mean:.3e} | {r.error_std:.3e} | {r.setup_s:.4f} | "
                          f"{r.compile_s:.4f} | {r.solve_s:.4f} |")
@@ -309,6 +347,12 @@ def write(out: Path, results: dict) -> list[Path]:
                   "collocation match | collocation speed-up | regression match | regression speed-up |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for m in matched_speedups(rows):
+            if "failed" in m:
+                where = f" ({m['particles']} particles)" if "particles" in m else ""
+                lines.append(f"| {m['samples']}{where} | failed: {m['failed'].replace('|', chr(92) + '|')} "
+                             f"| | | | | | | |")
+                continue
+
             def cell(x):
                 return ("—", "not reached") if x is None else (f"{x['setting']} ({x['solve_s']:.4f} s)",
                                                                f"{x['speedup']:.1f}×")
@@ -356,7 +400,7 @@ def _plot(path: Path, results: dict) -> Path | None:
                     pts = [(t, e) for t, e in pts if 0 < t < float("inf") and 0 < e < float("inf")]
                     if pts:                                   # in sweep order: order, level, samples
                         label = method + (f" ({count})" if count else "")
-                        ax.plot(*zip(*pts), marker, color=colour, label=label, alpha=1.0 - 0.25 * c)
+                        ax.plot(*zip(*pts), marker, color=colour, label=label, alpha=1.0 - 0.7 * c / max(len(counts) - 1, 1))
                         drawn = True
             if not drawn:                                     # every run of the scene failed
                 ax.set_title(f"{name}: {stat}: no run finished", fontsize=9)

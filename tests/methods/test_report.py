@@ -72,3 +72,50 @@ def test_a_run_that_blows_up_is_a_row_not_the_end_of_the_sweep(tmp_path):
 def test_report_sweep_options_refuse_bad_lists(tmp_path, capsys, args, message):
     assert main(["report", "burgers1d-random-ic", "--out", str(tmp_path / "r"), *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_failed_runs_are_never_a_match_and_a_failed_seed_fails_its_group():
+    from ssph_core.methods.report import Row, matched_speedups
+    inf = float("inf")
+    rows = [Row("s", "s-sph", "order 1", 1e-1, 1e-1, 0, 0, 0.01, 0.01, {"particles": 64}),
+            Row("s", "s-sph", "order 2", inf, inf, 0, 0, inf, inf, {"particles": 64, "failed": "blew up"}),
+            Row("s", "monte-carlo", "10 samples, seed 0", inf, inf, 0, 0, inf, inf, {"particles": 64, "failed": "x"}),
+            Row("s", "monte-carlo", "10 samples, seed 0", 1e-3, 1e-3, 0, 0, 1.0, 1.0, {"particles": 128}),
+            Row("s", "monte-carlo", "10 samples, seed 1", 1e-3, 1e-3, 0, 0, 1.0, 1.0, {"particles": 128})]
+    out = {m["particles"]: m for m in matched_speedups(rows)}
+    assert out[64] == {"samples": 10, "particles": 64, "failed": "x"}
+    assert out[128]["s-sph"] is None          # the failed order 2 (inf ≤ inf) is not a match
+
+
+def test_a_failed_row_keeps_the_markdown_table_whole_and_many_counts_plot(tmp_path):
+    assert main(["report", "burgers1d-random-ic", "--out", str(tmp_path), "--particles", "16,20,24,28,32,40",
+                 "--orders", "1", "--levels", "1", "--samples", "10", "--seeds", "0",
+                 "--set", "time.dt=0.02", "--set", "time.t_end=2.0"]) == 0
+    md = (tmp_path / "report.md").read_text().splitlines()
+    table = [line for line in md if line.startswith("| s-sph") or line.startswith("| monte-carlo")]
+    assert table and all(line.replace("\\|", "").count("|") == 8 for line in table), table
+
+
+def test_particle_sweeps_refuse_what_they_cannot_refine_before_any_run(tmp_path, capsys):
+    import numpy as np
+    np.savez(tmp_path / "cloud.npz", x=np.linspace(0.01, 0.99, 32)[:, None], volume=np.full(32, 1 / 32))
+    assert main(["report", "heat-random-diffusivity", "--out", str(tmp_path / "a"), "--particles", "16,64",
+                 "--set", f"particles.file='{tmp_path / 'cloud.npz'}'"]) == 2
+    assert "particles.file" in capsys.readouterr().err
+    assert main(["report", "burgers1d-random-ic", "burgers2d-fourier-ic", "--out", str(tmp_path / "b"),
+                 "--particles", "16"]) == 2
+    err = capsys.readouterr().err
+    assert "--particles measures every run against the exact solution" in err and "burgers2d" in err
+    assert not (tmp_path / "b" / "report.csv").exists()
+
+
+def test_particle_counts_refine_every_axis_alike():
+    from ssph_core.methods.report import at_resolution
+    s = at_resolution("burgers2d-obstacle", {}, 40)
+    assert s.data["particles"]["n"] == [40, 20] and s.data["time"]["dt"] == pytest.approx(1e-3 * 2)
+
+
+def test_the_reference_seed_is_not_a_sweep_seed(tmp_path, capsys):
+    assert main(["report", "burgers1d-random-ic", "--out", str(tmp_path), "--seeds", "0,1000000",
+                 "--orders", "1", "--levels", "1", "--samples", "10"]) == 2
+    assert "seed of the scene's Monte Carlo reference" in capsys.readouterr().err
