@@ -74,7 +74,7 @@ class Burgers1D(Operator):
         return {"u": hopf_lax(u0, xs[:, 0], t)}
 
 
-def hopf_lax(u0, xs: np.ndarray, t: float, chunk: int = 64) -> np.ndarray:
+def hopf_lax(u0, xs: np.ndarray, t: float, chunk: int | None = None) -> np.ndarray:
     """Entropy solution of ``u_t + (u²/2)_x = 0`` at points ``xs`` and time ``t``.
 
     ``u0(x=array (K, 1))`` returns (K, Q): the initial data of Q samples.
@@ -94,6 +94,8 @@ def hopf_lax(u0, xs: np.ndarray, t: float, chunk: int = 64) -> np.ndarray:
     centre = np.searchsorted(grid, xs)
     window = np.clip(centre[:, None] + np.arange(-half, half + 1)[None, :], 0, grid.size - 1)  # (N, W)
     y = np.empty((xs.size, ug.shape[1]))
+    if chunk is None:           # samples per pass: the (points × window × samples) minimisation at most ~50 M values
+        chunk = int(np.clip(5e7 // max(xs.size * window.shape[1], 1), 1, 64))
     for start in range(0, ug.shape[1], chunk):
         cols = slice(start, start + chunk)
         phi = prim[window, cols] + ((xs[:, None] - grid[window]) ** 2 / (2 * t))[:, :, None]
