@@ -177,19 +177,7 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
             raise SSPHError(f"--seeds {REFERENCE_SEED}: that is the seed of the scene's Monte Carlo reference "
                             f"(compare.reference = 'monte-carlo'), so those runs would be the reference's own "
                             f"samples; choose other seeds")
-    runs = {}
-    solve(scene, order=min(plan["orders"]))          # warm-up: first-call costs stay out of the timings
-    for q in plan["orders"]:
-        runs[("s-sph", f"order {q}")] = solve(scene, order=q)
-    for level in plan["levels"]:
-        runs[("collocation", f"level {level}")] = collocation(scene, level=level)
-    for q in plan["orders"]:
-        reg = regression(scene, order=q)
-        runs[("regression", f"order {q}, {reg.meta['samples']} samples")] = reg
-    for n in plan["samples"]:
-        for seed in plan["seeds"]:
-            runs[("monte-carlo", f"{n} samples, seed {seed}")] = monte_carlo(scene, samples=n, seed=seed,
-                                                                             executor=executor)
+    runs = _plan_runs(scene, plan, executor)
     ref = None
     if scene.data["compare"]["reference"] == "monte-carlo":      # as ``ssph compare``
         from .compare import monte_carlo_reference
@@ -202,6 +190,30 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
             ref, ref_name = runs[key], f"S-SPH {key[1]} (highest-fidelity run of the sweep)"
     rows = [_row(scene, m, s, sol, ref) for (m, s), sol in runs.items()]
     return rows, ref_name
+
+
+def _plan_runs(scene, plan: dict, executor, call=None, suffix: str = "") -> dict:
+    """Every run of ``plan`` on ``scene``: ``{(method, setting): Solution}``, after one warm-up solve.
+
+    ``call(run, *args, **kwargs)`` runs each (default: directly; the resolution sweep's keeps a blow-up as
+    the run's result); ``suffix`` ends every setting (the resolution's particle count and step).
+    """
+    call = call or (lambda run, *args, **kwargs: run(*args, **kwargs))
+    runs = {}
+    call(solve, scene, order=min(plan["orders"]))      # warm-up: first-call costs stay out of the timings
+    for q in plan["orders"]:
+        runs[("s-sph", f"order {q}{suffix}")] = call(solve, scene, order=q)
+    for level in plan["levels"]:
+        runs[("collocation", f"level {level}{suffix}")] = call(collocation, scene, level=level)
+    for q in plan["orders"]:
+        reg = call(regression, scene, order=q)
+        samples = f", {reg.meta['samples']} samples" if not isinstance(reg, Exception) else ""
+        runs[("regression", f"order {q}{samples}{suffix}")] = reg
+    for n in plan["samples"]:
+        for seed in plan["seeds"]:
+            runs[("monte-carlo", f"{n} samples, seed {seed}{suffix}")] = call(
+                monte_carlo, scene, samples=n, seed=seed, executor=executor)
+    return runs
 
 
 def check_resolutions(name, overrides, counts) -> None:
@@ -235,21 +247,8 @@ def _resolution_sweep(name, overrides, executor, counts: list[int], plan: dict) 
     rows = []
     for n in counts:
         scene = at_resolution(name, overrides, n)
-        tag = f"{n} particles, dt {scene.data['time']['dt']:.3g}"
-        runs = {}
-        attempt(solve, scene, order=min(plan["orders"]))       # warm-up at this resolution
-        for q in plan["orders"]:
-            runs[("s-sph", f"order {q}, {tag}")] = attempt(solve, scene, order=q)
-        for level in plan["levels"]:
-            runs[("collocation", f"level {level}, {tag}")] = attempt(collocation, scene, level=level)
-        for q in plan["orders"]:
-            reg = attempt(regression, scene, order=q)
-            extra = f"{reg.meta['samples']} samples, " if not isinstance(reg, Exception) else ""
-            runs[("regression", f"order {q}, {extra}{tag}")] = reg
-        for m in plan["samples"]:
-            for seed in plan["seeds"]:
-                runs[("monte-carlo", f"{m} samples, seed {seed}, {tag}")] = attempt(
-                    monte_carlo, scene, samples=m, seed=seed, executor=executor)
+        runs = _plan_runs(scene, plan, executor, attempt,
+                          f", {n} particles, dt {scene.data['time']['dt']:.3g}")
         done = next((s for s in runs.values() if not isinstance(s, Exception)), None)
         ref = exact(scene, times=done.t[-1:]) if done is not None else None
         rows += [_row(scene, m, s, sol, ref, particles=n) for (m, s), sol in runs.items()]
@@ -337,8 +336,7 @@ def write(out: Path, results: dict) -> list[Path]:
                   "|---|---|---|---|---|---|---|"]
         for r in rows:
             if "failed" in r.extra:
-                reason = r.extra["failed"].replace("|", "\\|")
-                lines.append(f"| {r.method} | {r.setting} | failed: {reason} | | | | |")
+                lines.append(f"| {r.method} | {r.setting} | failed: {_cell(r.extra['failed'])} | | | | |")
                 continue
             lines.append(f"| {r.method} | {r.setting} | {r.error_mean:.3e} | {r.error_std:.3e} | {r.setup_s:.4f} | "
                          f"{r.compile_s:.4f} | {r.solve_s:.4f} |")
@@ -347,17 +345,15 @@ def write(out: Path, results: dict) -> list[Path]:
                   "collocation match | collocation speed-up | regression match | regression speed-up |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for m in matched_speedups(rows):
+            where = f" ({m['particles']} particles)" if "particles" in m else ""
             if "failed" in m:
-                where = f" ({m['particles']} particles)" if "particles" in m else ""
-                lines.append(f"| {m['samples']}{where} | failed: {m['failed'].replace('|', chr(92) + '|')} "
-                             f"| | | | | | | |")
+                lines.append(f"| {m['samples']}{where} | failed: {_cell(m['failed'])} | | | | | | | |")
                 continue
 
             def cell(x):
                 return ("—", "not reached") if x is None else (f"{x['setting']} ({x['solve_s']:.4f} s)",
                                                                f"{x['speedup']:.1f}×")
             s, c, g = cell(m["s-sph"]), cell(m["collocation"]), cell(m["regression"])
-            where = f" ({m['particles']} particles)" if "particles" in m else ""
             lines.append(f"| {m['samples']}{where} | {m['mc_error_mean']:.2e} / {m['mc_error_std']:.2e} | "
                          f"{m['mc_solve_s']:.3f} | {s[0]} | {s[1]} | {c[0]} | {c[1]} | {g[0]} | {g[1]} |")
         lines.append("")
@@ -366,6 +362,11 @@ def write(out: Path, results: dict) -> list[Path]:
     if png:
         written.append(png)
     return written
+
+
+def _cell(text: str) -> str:
+    """``text`` inside a markdown table cell (its pipes escaped: a failure names ``max |u|``)."""
+    return text.replace("|", "\\|")
 
 
 def _plot(path: Path, results: dict) -> Path | None:
@@ -400,7 +401,8 @@ def _plot(path: Path, results: dict) -> Path | None:
                     pts = [(t, e) for t, e in pts if 0 < t < float("inf") and 0 < e < float("inf")]
                     if pts:                                   # in sweep order: order, level, samples
                         label = method + (f" ({count})" if count else "")
-                        ax.plot(*zip(*pts), marker, color=colour, label=label, alpha=1.0 - 0.7 * c / max(len(counts) - 1, 1))
+                        fade = 0.7 * c / max(len(counts) - 1, 1)         # finer counts paler
+                        ax.plot(*zip(*pts), marker, color=colour, label=label, alpha=1.0 - fade)
                         drawn = True
             if not drawn:                                     # every run of the scene failed
                 ax.set_title(f"{name}: {stat}: no run finished", fontsize=9)
