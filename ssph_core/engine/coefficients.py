@@ -288,11 +288,13 @@ class FieldCoefficient(Coefficient):
         rho = np.abs(np.linalg.eigvalsh(mats)).max(axis=1)
         rough = np.abs(mean) + np.abs(modes) @ rho
         bound = 0.0
-        for n in np.argsort(-rough):
-            if rough[n] <= bound:
+        order = np.argsort(-rough)
+        for s0 in range(0, order.size, 256):          # exact eigenvalues, 256 particles at a time, largest bounds first
+            part = order[s0:s0 + 256]
+            if rough[part[0]] <= bound:
                 break
-            eig = np.linalg.eigvalsh(mean[n] * np.eye(algebra.basis.size) + np.tensordot(modes[n], mats, 1))
-            bound = max(bound, float(np.abs(eig).max()))
+            stack = mean[part, None, None] * np.eye(algebra.basis.size) + np.einsum("nm,mij->nij", modes[part], mats)
+            bound = max(bound, float(np.abs(np.linalg.eigvalsh(stack)).max()))
         return bound
 
     def galerkin_lowest(self, algebra, sign=1.0):

@@ -61,7 +61,7 @@ def factors(kind: str, strength: float, order: int, indices: np.ndarray, dt: flo
     return out
 
 
-def filtered(step, sigma: np.ndarray):
+def filtered(step, sigma: np.ndarray, rows: int | None = None):
     """The integrator ``step`` followed by ``û ← σ û`` (the last axis of the state is the basis).
 
     Parameters
@@ -70,6 +70,9 @@ def filtered(step, sigma: np.ndarray):
         ``step(rhs, t, u, dt) -> u_new``.
     sigma : ndarray, shape (P,)
         From :func:`factors`.
+    rows : int, optional
+        Filter the first ``rows`` rows of the state only (the fields of a moving state, whose
+        positions and volumes follow them); default all.
 
     Returns
     -------
@@ -78,6 +81,6 @@ def filtered(step, sigma: np.ndarray):
     """
     def filtered_step(rhs, t, u, dt):
         out = step(rhs, t, u, dt)
-        out *= sigma
+        out[:rows] *= sigma
         return out
     return filtered_step

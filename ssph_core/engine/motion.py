@@ -24,15 +24,18 @@ keeps the particles regular where the flow compresses and expands them; the ALE
 term accounts for it, so the PDE solved does not change.
 
 The state the integrator marches is the fields followed by the d coordinates
-and the log-volumes, ``(F + d + 1, N, C)``: positions and log-volumes in column 0 where
-the motion is shared (Galerkin; the other columns stay zero), in every column
-where each column moves on its own (samples).  Every stage of every integrator
+and the log-volumes: ``(F + 1, N, C)`` with them in columns 0 … d of the last row
+where the motion is shared (Galerkin) and there are that many columns
+(:func:`packed`); else ``(F + d + 1, N, C)``, in column 0 where the motion is
+shared (the other columns stay zero), in every column where each column moves
+on its own (samples).  Every stage of every integrator
 (Heun's predictor and corrector as Alg. 3; SSP-RK3, RK4 the same way) rebuilds
 the neighbours, ghosts and SPH operators at its own positions
 (:meth:`~.problem.Problem.moved`); a fixed-particle scene builds none of this.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from ..contract.terms import Derivative
@@ -66,19 +69,43 @@ def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
     ndarray
     """
     d, n, c = problem.scene.dim, problem.particles.n, u0.shape[2]
-    extra = np.zeros((d + 1, n, c))
     rows = np.concatenate([problem.particles.x.T, np.log(problem.particles.volume)[None, :]])     # (d + 1, N)
-    if shared_motion(algebra):
-        extra[:, :, 0] = rows
+    if packed(problem, algebra, c):
+        extra = np.zeros((1, n, c))
+        extra[0, :, :d + 1] = rows.T
     else:
-        extra[:] = rows[:, :, None]
+        extra = np.zeros((d + 1, n, c))
+        if shared_motion(algebra):
+            extra[:, :, 0] = rows
+        else:
+            extra[:] = rows[:, :, None]
     return np.concatenate([np.asarray(u0, float), extra])
+
+
+def packed(problem: Problem, algebra, columns: int) -> bool:
+    """Whether a moving state keeps positions and log-volume in one row, ``(F + 1, N, C)``, columns 0 … d.
+
+    So it does where one motion is shared (Galerkin) and there are at least d + 1 columns: the
+    state is then one row longer than the fields instead of d + 1 rows of mostly zero columns
+    (2-D Burgers at q = 3: 3 rows instead of 5, which every stage and update moves through memory).
+    """
+    return shared_motion(algebra) and columns >= problem.scene.dim + 1
+
+
+def state_names(problem: Problem, algebra, columns: int) -> tuple:
+    """The names of a moving state's rows, for the messages of a blow-up."""
+    if packed(problem, algebra, columns):
+        return tuple(problem.fields) + ("positions and log-volume",)
+    return tuple(problem.fields) + POSITION_NAMES[:problem.scene.dim] + ("log-volume",)
 
 
 def split(problem: Problem, state: np.ndarray):
     """A moving state's fields ``(F, N, C)`` and its positions ``(N, d, C)`` (wrapped into periodic boxes)."""
     f, d = len(problem.fields), problem.scene.dim
     p = problem.particles
+    if state.shape[0] == f + 1:             # packed (:func:`packed`): the shared motion in columns 0 … d − 1
+        x = wrap_into_box(state[f, :, :d], p.lower, p.upper, p.periodic)[:, :, None]
+        return state[:f], x
     x = wrap_into_box(state[f:f + d].transpose(1, 2, 0), p.lower, p.upper, p.periodic)     # (N, C, d)
     return state[:f], x.transpose(0, 2, 1)
 
@@ -100,7 +127,7 @@ class MovedProblems:
         for k, value in self.entries:
             if k == key:
                 return value
-        moved = problem.moved(x, volume)
+        moved = problem.moved(x, volume, track=("motion", column))
         value = (moved, algebra.moved(moved) if column is None else algebra.moved(moved, column))
         self.entries = [(key, value)] + self.entries[:self.keep - 1]
         return value
@@ -196,8 +223,8 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     shifting = float(problem.scene.data["particles"]["shifting"])
     crossing = []              # per stage of a shared motion: how soon two neighbours would meet
 
-    def stage(t, u, x, volume, column=None):
-        """The fields' right-hand side at positions x (N, d) and the rates of x and V."""
+    def stage(t, u, x, volume, column=None, into=None):
+        """The fields' right-hand side at positions x (N, d) (written to ``into`` when given) and the rates of x and V."""
         if not (np.isfinite(x).all() and np.isfinite(volume).all() and (volume > 0).all()):
             bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(volume) & (volume > 0)))
             raise StabilityError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
@@ -214,7 +241,8 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
                                  f"smaller time.dt", time=t)
         try:
             moved, alg = cache.get(problem, algebra, x, volume, column)
-            out = build_rhs(moved, alg, part)(t, u)
+            seen = {} if moves else None        # the plain fields' first derivatives the terms compute
+            out = build_rhs(moved, alg, part)(t, u, out=into, derivatives=seen)
         except SceneError as exc:          # e.g. a particle that lost its neighbours in an expansion
             which = "" if column is None else f" (column {column}: each sample moves with its own velocity)"
             raise StabilityError(f"moving particles at t = {t:.6g}{which}: {exc}. The motion spread or crowded "
@@ -224,7 +252,7 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         if not moves:
             return out, None, None
         ops = moved.operators
-        grads = {}
+        grads = seen               # ∂_a f_k, (k, a): those of the terms (with their wall data), the rest below
 
         def grad(k, a):
             """∂_a of field k (walls: its ghosts' data included)."""
@@ -252,17 +280,26 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
                 div = div + wall_derivative(ops, wa, a, odd_axis=a)     # no shift through a wall
         for k in range(nf):
             for a in range(dim):
-                out[k] += w[a] * grad(k, a)
+                _add_transport(out[k], np.ascontiguousarray(w[a], np.float64), grad(k, a))
         if column is None:                # the shared motion's step limit (meta["motion"] is the Galerkin run's)
             crossing.append(crossing_time(moved, w))
         return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
 
     def rhs(t, state):
         u = state[:nf]
-        with np.errstate(over="ignore"):        # a log-volume that blew up is reported by stage()
+        if state.shape[0] == nf + 1:            # packed: positions and log-volume in one row (see packed())
+            with np.errstate(over="ignore"):    # a log-volume that blew up is reported by stage()
+                volume = np.exp(state[nf, :, dim])
+            out = np.empty(state.shape)
+            out[nf] = 0.0
+            _, dx, div = stage(t, u, state[nf, :, :dim], volume, into=out[:nf])
+            if moves:
+                out[nf, :, :dim] = dx.T
+                out[nf, :, dim] = div[:, 0]
+            return out
+        with np.errstate(over="ignore"):
             volumes = np.exp(state[nf + dim])
-        out = np.empty_like(state)              # every row is written below (zero columns included)
-        out[nf:] = 0.0
+        out = np.zeros(state.shape)             # (zero pages: a moving state's extra rows are mostly zero columns)
         if shared:
             x, volume = state[nf:nf + dim, :, 0].T, volumes[:, 0]
             out[:nf], dx, div = stage(t, u, x, volume)
@@ -310,12 +347,34 @@ def crossing_time(moved: Problem, w: list) -> float:
     ``meta["motion"]`` reports its smallest value over the run against the step).  inf where none close in.
     """
     pairs = moved.operators.pairs()
-    real = pairs.j < moved.particles.n
-    i, j, dx, r = pairs.i[real], pairs.j[real], pairs.dx[real], pairs.r[real]
-    closing = np.zeros(i.size)
-    for a, wa in enumerate(w):
-        v = wa[:, 0]
-        closing -= dx[:, a] * (v[i] - v[j])
-    closing /= np.where(r > 0, r, 1.0)
-    fast = closing > 0
-    return float(np.min(r[fast] / closing[fast])) if fast.any() else float("inf")
+    velocity = np.ascontiguousarray(np.stack([wa[:, 0] for wa in w], axis=1), np.float64)
+    return float(_crossing_time(pairs.i, pairs.j, np.ascontiguousarray(pairs.dx), pairs.r, velocity,
+                                moved.particles.n).min(initial=np.inf))
+
+
+@numba.njit(cache=True, parallel=True)
+def _crossing_time(i, j, dx, r, w, n):
+    """:func:`crossing_time` over the pairs of real particles (``j < n``): the smallest per chunk of pairs."""
+    chunks = 64
+    best = np.full(chunks, np.inf)
+    size = (i.size + chunks - 1) // chunks
+    for c in numba.prange(chunks):
+        for k in range(c * size, min(i.size, (c + 1) * size)):
+            if j[k] >= n:
+                continue
+            closing = 0.0
+            for a in range(w.shape[1]):
+                closing -= dx[k, a] * (w[i[k], a] - w[j[k], a])
+            closing /= r[k] if r[k] > 0 else 1.0
+            if closing > 0:
+                best[c] = min(best[c], r[k] / closing)
+    return best
+
+
+@numba.njit(cache=True, parallel=True)
+def _add_transport(out, w, grad):
+    """``out += w · grad`` (``w`` of shape (N, 1) or (N, C), ``grad`` (N, C)) in one pass."""
+    shared = w.shape[1] == 1
+    for n in numba.prange(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[n, c] += (w[n, 0] if shared else w[n, c]) * grad[n, c]

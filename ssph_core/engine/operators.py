@@ -17,6 +17,7 @@ import scipy.sparse as sp
 from ..contract.terms import Derivative, Laplacian
 from ..particles import sph
 from ..particles.spmm import SparseOperator
+from ..particles.verlet import MovingStencil
 from ..particles.walls import (GhostLayer, WallOperator, check_wall_layers, mirror_ghosts, piece_ghosts,
                                 with_ghosts)
 from ..scene.expressions import Expression, parse
@@ -61,8 +62,9 @@ class OperatorCache:
         self.built: list[str] = []
         self._cache: dict = {}
         self.lattice = lattice
+        self.stencil: MovingStencil | None = None      # moved particles: the neighbour list kept over stages
 
-    def moved(self, particles, kl: dict) -> "OperatorCache":
+    def moved(self, particles, kl: dict, track=None) -> "OperatorCache":
         """A cache for the same scene on moved particles: nothing particle-dependent is kept.
 
         The PC bases (and their tensors) are shared, and so is :attr:`built` (what a
@@ -74,6 +76,11 @@ class OperatorCache:
             The moved particles (same count and order).
         kl : dict
             The random fields' expansions at the moved particles.
+        track : hashable, optional
+            Names one motion (e.g. the shared one of a Galerkin run, or one sample's) whose
+            successive positions these are: its candidate neighbours are kept across the stages
+            (:meth:`moving_stencil`), and the gradient and Laplacian built from them in numba.
+            None: everything from scratch.
 
         Returns
         -------
@@ -84,7 +91,27 @@ class OperatorCache:
         new.built = self.built
         new._cache = {k: v for k, v in self._cache.items()
                       if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+        if track is not None:
+            new.stencil = self.moving_stencil(track)
         return new
+
+    def moving_stencil(self, track) -> MovingStencil | None:
+        """The candidate neighbours kept for the motion ``track`` (:mod:`~ssph_core.particles.verlet`), one per track.
+
+        None where that path does not apply, and every stage builds from scratch: walls that are
+        not the box's faces (``domain.shapes``), or ``particles.laplacian = "gradient_twice"``.
+        """
+        part = self.scene.data["particles"]
+        if self.geometry is not None or part["laplacian"] != "brookshaw":
+            return None
+        p = self.particles
+        return self.memo(("stencil", track), lambda: MovingStencil(self.kernel, p.lower, p.upper, p.periodic,
+                                                                   self.wall_axes, part["correction"]),
+                         tag="neighbours:verlet")
+
+    def _stencil_build(self):
+        """This stage's neighbours, ghosts and operators from the kept candidates (built once per cache)."""
+        return self.memo("stencil_build", lambda: self.stencil.build(self.particles))
 
     def record(self, tag: str) -> None:
         """Note that ``tag`` (e.g. ``"gradient"``, ``"coupling:nu"``) was built; each tag is kept once.
@@ -196,6 +223,8 @@ class OperatorCache:
         GhostLayer or None
             None without walls.
         """
+        if self.stencil is not None:
+            return self.memo("ghosts", lambda: self._stencil_build().ghosts, tag="ghosts")
         radius = self.kernel.support * self.particles.h
         if self.geometry is not None:
             return self.memo("ghosts", lambda: piece_ghosts(self.particles, self.geometry.pieces(),
@@ -213,6 +242,8 @@ class OperatorCache:
         -------
         Pairs
         """
+        if self.stencil is not None:
+            return self.memo("pairs", lambda: self._stencil_build().pairs, tag="neighbours")
         rows = None if self.ghosts() is None else self.particles.n
         return self.memo("pairs", lambda: sph.rows_of(sph.pairs_for(self.all_particles(), self.kernel), rows),
                          tag="neighbours")
@@ -241,6 +272,8 @@ class OperatorCache:
         list
             CSR matrices, or :class:`~ssph_core.particles.walls.WallOperator` with walls.
         """
+        if self.stencil is not None:
+            return self.memo("grad", lambda: self._stencil_build().gradient(), tag="gradient")
         return self.memo("grad", lambda: [self._walled(g) for g in self._full_gradient()])
 
     def derivative_matrix(self, factor):
@@ -264,6 +297,10 @@ class OperatorCache:
         if isinstance(factor, Laplacian):
             if "laplacian" not in self._cache:
                 kind = self.scene.data["particles"]["laplacian"]
+                if self.stencil is not None:           # brookshaw, on moved particles (moving_stencil)
+                    self._cache["laplacian"] = self._stencil_build().laplacian()
+                    self.record(f"laplacian:{kind}")
+                    return self._cache["laplacian"]
                 if kind == "brookshaw":
                     # moved particles: without its first moment (exact on linear fields on any particles)
                     full = sph.laplacian_brookshaw(self.all_particles(), self.kernel, self.pairs(),
@@ -323,6 +360,8 @@ class OperatorCache:
         # one operator per kind and axis: ∂x u, ∂x v and ∂x(u²) apply the same matrix
         kind = ("d", factor.axis) if isinstance(factor, Derivative) else ("laplacian",)
         key = ("fast", kind, float(scale))
+        if self.stencil is not None and (kind[0] == "d" or self.scene.data["particles"]["laplacian"] == "brookshaw"):
+            return self.memo(key, lambda: self._stencil_build().operator(kind, scale, fast=True))
         if key not in self._cache:
             mat = self.derivative_matrix(factor)
             if scale != 1.0:

@@ -197,7 +197,7 @@ class Problem:
                                  f"RunState, built operators to problem.operators")
         super().__setattr__(name, value)
 
-    def moved(self, x: np.ndarray, volume: np.ndarray | None = None) -> "Problem":
+    def moved(self, x: np.ndarray, volume: np.ndarray | None = None, track=None) -> "Problem":
         """The same problem on moved particles (paper Alg. 3, line 15: the operators at new positions).
 
         Everything that depends on the positions is rebuilt on request by a new
@@ -215,6 +215,10 @@ class Problem:
             particle's smoothing length follows its volume where the flow spreads the particles,
             ``h_i = h_factor · max(V_i, V⁰_i)^(1/d)`` (V⁰ the initial volume): an expansion keeps its
             neighbours, a compression keeps the scene's h (and with it the diffusion terms' step limit).
+        track : hashable, optional
+            Names the motion these positions belong to (a moving run's successive stages): its
+            candidate neighbours are kept from stage to stage (:meth:`~.operators.OperatorCache.moved`).
+            None: every operator from scratch.
 
         Returns
         -------
@@ -231,7 +235,7 @@ class Problem:
         kl = {name: self.field_modes_at(name, x) for name in self.operators.kl}
         new = object.__new__(Problem)
         state = {k: v for k, v in self.__dict__.items() if k != "_frozen"}
-        state.update(particles=particles, operators=self.operators.moved(particles, kl))
+        state.update(particles=particles, operators=self.operators.moved(particles, kl, track))
         new.__dict__.update(state)
         new.__dict__["coefficients"] = MappingProxyType({n: new._coefficient(n) for n in self.coefficients})
         new.__dict__["_frozen"] = True

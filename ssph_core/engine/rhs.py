@@ -23,7 +23,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..contract.terms import Term
+from ..contract.terms import Derivative, Term
 from ..particles.spmm import SparseOperator, narrow_right_kernel
 from ..particles.walls import WallOperator
 from ..stochastic.products import RandomCoupling
@@ -52,8 +52,11 @@ def build_rhs(problem: Problem, algebra, part: str = "all",
     Returns
     -------
     callable
-        ``rhs(t, U) -> ndarray`` of U's shape; always a new array (integrators
-        update it in place).
+        ``rhs(t, U, out=None, derivatives=None) -> ndarray`` of U's shape; a new array
+        (integrators update it in place), or ``out`` (C-contiguous float64, U's shape) written
+        and returned.  ``derivatives``, a dict, receives ``(k, a) → ∂_a U[k]`` (wall data
+        included) for every plain field's unscaled first derivative the terms computed, to be
+        read, not changed (moving particles' ALE term reuses them).
 
     Raises
     ------
@@ -67,8 +70,8 @@ def build_rhs(problem: Problem, algebra, part: str = "all",
         inner = execute(plan_rhs(problem, nodes, part, terms), problem, nodes)
         to_nodes, projection = algebra.node_values, algebra.node_projection
 
-        def projected(t, U):
-            return inner(t, U @ to_nodes) @ projection
+        def projected(t, U, out=None, derivatives=None):
+            return np.matmul(inner(t, U @ to_nodes), projection, out=out)
         return projected
     return execute(plan_rhs(problem, algebra, part, terms), problem, algebra)
 
@@ -96,8 +99,9 @@ def _applier(single: SingleTerm):
 
 
 def _single_term_rhs(appliers):
-    def rhs_lean(t, U):
-        out = np.empty(U.shape)               # C-contiguous float64, whatever U's layout
+    def rhs_lean(t, U, out=None, derivatives=None):
+        if out is None:
+            out = np.empty(U.shape)           # C-contiguous float64, whatever U's layout
         checked = U.dtype == np.float64 and U.flags.c_contiguous
         for k, apply in enumerate(appliers):
             apply(U, out[k], checked)
@@ -111,7 +115,7 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
     shared = plan.shared
     joint = plan.joint
 
-    def rhs(t, U):
+    def rhs(t, U, out=None, derivatives=None):
         products = {}     # plain-field products by field-index tuple (prefixes reused)
         derived = {}      # derivative factors used by several terms
         wall_values, ghost_values = {}, {}
@@ -160,6 +164,9 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
                 arr = mat.apply_product(field_product(idx), ghost_product(idx))
             if key in shared:
                 derived[key] = arr
+            if derivatives is not None and len(idx) == 1 and isinstance(key, Derivative) and \
+                    mat is problem.operators.fast_operator(key):
+                derivatives[idx[0], key.axis] = arr
             return arr
 
         def operand(o):
@@ -202,7 +209,8 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
             y += operand(r0) if c0 != 0.0 else c0 * operand(r0)
             return y, scale
 
-        out = np.empty_like(U)
+        if out is None:
+            out = np.empty_like(U)
         if joint:
             sums = [[right_sum(g.rights) for g in plan.fields[k].products] for k in joint]
             algebra.product_sums([operand(g.left) for g in plan.fields[joint[0]].products],

@@ -218,7 +218,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     start, current, stored = 0, u0, None
     if problem.moves:                     # positions and volumes marched with the fields (engine.motion)
         current = motion.augment(problem, algebra, u0)
-        names = problem.fields + motion.POSITION_NAMES[:problem.scene.dim] + ("log-volume",)
+        names = motion.state_names(problem, algebra, u0.shape[2])
     scale = float(np.abs(current).max()) if u0.size else 1.0      # of the initial state, also when resuming
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
@@ -270,7 +270,8 @@ def _with_filter(problem: Problem, algebra, step, dt: float):
     if basis is None:
         return step
     sigma = filters.factors(cfg["kind"], cfg["strength"], cfg["order"], basis.indices, dt)
-    return step if sigma is None else filters.filtered(step, sigma)
+    # moving particles: the positions and volumes after the fields are not PC coefficients
+    return step if sigma is None else filters.filtered(step, sigma, len(problem.fields) if problem.moves else None)
 
 
 def check_finite(problem: Problem, algebra, u0: np.ndarray) -> None:

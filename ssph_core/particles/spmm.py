@@ -394,13 +394,39 @@ class SparseOperator:
     def __init__(self, matrix, copy: bool = True):
         if isinstance(matrix, SparseOperator):
             matrix = matrix.matrix
-        self.matrix = sp.csr_matrix(matrix, copy=copy)
-        self.matrix.sum_duplicates()
-        self.shape = self.matrix.shape
-        self._real = _is_real(self.matrix.dtype)
+        self._matrix = sp.csr_matrix(matrix, copy=copy)
+        self._matrix.sum_duplicates()
+        self.shape = self._matrix.shape
+        self._real = _is_real(self._matrix.dtype)
         if self._real:
-            self._indptr, self._indices = _index_arrays(self.matrix.indptr, self.matrix.indices, self.shape[1])
-            self._data = np.array(self.matrix.data, np.float64)
+            self._indptr, self._indices = _index_arrays(self._matrix.indptr, self._matrix.indices, self.shape[1])
+            self._data = np.array(self._matrix.data, np.float64)
+
+    @classmethod
+    def from_csr(cls, indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, shape) -> "SparseOperator":
+        """An operator on CSR arrays taken as they are (no copies, no checks): canonical, and not changed later.
+
+        For operators rebuilt at every stage (moving particles, :mod:`~ssph_core.particles.verlet`):
+        ``indptr`` int64 or uint64, ``indices`` int32 or uint32 (each row's columns sorted, no
+        duplicates), ``data`` float64, all C-contiguous.  :attr:`matrix` is made on first use.
+        """
+        op = object.__new__(cls)
+        op.shape = (int(shape[0]), int(shape[1]))
+        op._real = True
+        op._indptr = np.ascontiguousarray(indptr).view(np.uint64)
+        op._indices = np.ascontiguousarray(indices).view(np.uint32)
+        op._data = np.ascontiguousarray(data, np.float64)
+        op._matrix = None
+        return op
+
+    @property
+    def matrix(self) -> sp.csr_matrix:
+        """The operator as a scipy CSR matrix (canonical)."""
+        if self._matrix is None:
+            self._matrix = sp.csr_matrix((self._data, self._indices.view(np.int32), self._indptr.view(np.int64)),
+                                         shape=self.shape)
+            self._matrix.has_canonical_format = True
+        return self._matrix
 
     @property
     def nnz(self) -> int:

@@ -231,8 +231,9 @@ def test_a_coefficient_velocity_has_no_divergence_at_walls():
     algebra = GalerkinAlgebra(problem, problem.basis(1))
     state = motion.augment(problem, algebra, np.stack([algebra.initial(f) for f in problem.fields]))
     rate = motion.moving_rhs(problem, algebra)(0.0, state)
+    assert state.shape == (2, 32, 2)            # packed: x and ln V in columns 0 and 1 of the last row
     np.testing.assert_allclose(rate[1, :, 0], -0.06, atol=1e-12)     # no shift on a regular lattice either
-    np.testing.assert_allclose(rate[2, :, 0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(rate[1, :, 1], 0.0, atol=1e-12)
 
 
 def test_a_particle_carried_through_a_wall_is_a_stability_error():

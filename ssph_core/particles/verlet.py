@@ -1,0 +1,751 @@
+"""The SPH operators of moving particles, rebuilt at every stage from a neighbour list kept over several steps.
+
+Moving particles (paper Alg. 3, line 15) need their neighbours, ghosts and
+operators at every stage's positions.  Built from scratch (a cKDTree, scipy's
+COO → CSR conversions, a wall split through sparse products) that cost about
+60 ms at 64² particles, several times a fixed-particle step.  Here:
+
+* **A Verlet list with a skin.**  The candidate pairs are every real particle's
+  neighbours, real and ghost, within ``support · h + skin`` at reference
+  positions; a candidate ghost is a real particle within that reach of a box's
+  wall (or walls, at a corner) mirrored across it.  While every particle has
+  moved less than half the skin since, each pair now closer than ``support · h``
+  is a candidate and each ghost now needed is one (:meth:`MovingStencil.needs_rebuild`:
+  ``2 max|x − x_ref| + support (h_max − h_ref) < skin``), so the tree is built
+  again only then.  Ghost positions and wall points follow their mirrors
+  exactly, ``x_g = 2b − x_m`` on each mirrored axis.
+* **Values in numba, one pattern.**  At each stage the candidates are filtered
+  to the pairs inside the support (:func:`_inside_pairs`), and the corrected
+  gradient (Eq. 27–28, 47) and the moved particles' Brookshaw Laplacian (first
+  moment removed, per-particle tensor normalisation: the rules of
+  :func:`~ssph_core.particles.sph.laplacian_brookshaw` with ``gradient`` given)
+  are computed per row over them (:func:`_gradient_weights`, :func:`_brookshaw_weights`).
+  Every operator has the same sparsity (the pairs plus the diagonal, sorted), so
+  the wall split ``D_rr + D_rg S`` (:class:`~ssph_core.particles.walls.WallOperator`)
+  is one index map computed once per stage and applied to each operator's values.
+
+The operators equal those of :mod:`.sph` and :func:`~.walls.mirror_ghosts` on the same
+positions to rounding (``tests/particles/test_verlet.py``); a ghost that no real
+particle reaches has zero weights.  Only the box's faces are walls here (moving
+particles in shaped domains are refused by the scene), and only the Brookshaw
+Laplacian is built (a scene with ``particles.laplacian = "gradient_twice"`` takes the
+from-scratch path).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SceneError
+from .kernels import BUILTIN_KERNELS, normalisation
+from .neighbors import Pairs, box_tree
+from .sph import ParticleSet
+from .spmm import SparseOperator
+from .walls import GhostLayer, WallOperator
+
+#: The skin, in units of the kernel support ``support · h``: candidates reach 1.3 supports.
+SKIN_FRACTION = 0.3
+
+
+def box_ghost_candidates(x: np.ndarray, lower, upper, wall_axes, reach: float):
+    """Every real particle within ``reach`` of the box's wall faces, and the faces it is mirrored across.
+
+    A particle within ``reach`` of the walls of a set M of wall axes (one face per axis, at
+    distinct axes) gets one ghost for every non-empty subset of M: the face ghosts and the
+    edge and corner ghosts of :func:`~ssph_core.particles.walls.mirror_ghosts`.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+    lower, upper : ndarray, shape (d,)
+    wall_axes : sequence of bool
+    reach : float
+
+    Returns
+    -------
+    mirror : ndarray of int, shape (G,)
+    faces : ndarray of int8, shape (G, d)
+        Per axis: −1 mirrored across the lower face, +1 the upper one, 0 not mirrored.
+    """
+    d = x.shape[1]
+    near = []                                          # per axis: (-1 near lower, +1 near upper) masks
+    for a in range(d):
+        if wall_axes[a]:
+            near.append(((-1, (x[:, a] - lower[a]) < reach), (1, (upper[a] - x[:, a]) < reach)))
+        else:
+            near.append(())
+    mirrors, faces = [], []
+    for choice in itertools.product(*[((0, None),) + tuple(n) for n in near]):
+        if all(side == 0 for side, _ in choice):
+            continue
+        mask = np.ones(x.shape[0], bool)
+        for side, m in choice:
+            if side != 0:
+                mask &= m
+        idx = np.flatnonzero(mask)
+        mirrors.append(idx)
+        faces.append(np.tile(np.array([side for side, _ in choice], np.int8), (idx.size, 1)))
+    if not mirrors:
+        return np.zeros(0, np.int64), np.zeros((0, d), np.int8)
+    return np.concatenate(mirrors).astype(np.int64), np.concatenate(faces)
+
+
+def box_ghosts(x: np.ndarray, volume: np.ndarray, mirror: np.ndarray, faces: np.ndarray, lower, upper) -> GhostLayer:
+    """The ghost layer of candidate ghosts (:func:`box_ghost_candidates`) at the mirrors' current positions.
+
+    Positions ``2b − x_m`` on each mirrored axis, signs ``(−1)^{|M|}``, wall points ``P_S m`` and
+    coefficients ``(−1)^{|M|−|S|} 2^{|S|}`` as in :mod:`~ssph_core.particles.walls` (slot s of
+    ``points`` names the subset of the ghost's mirrored axes, in axis order, by its bits), and
+    each ghost its mirror's volume.
+
+    Returns
+    -------
+    GhostLayer
+    """
+    d = x.shape[1]
+    xm = x[mirror]
+    bound = np.where(faces < 0, np.asarray(lower, float), np.asarray(upper, float))       # (G, d)
+    mirrored = faces != 0
+    xg = np.where(mirrored, 2.0 * bound - xm, xm)
+    size = mirrored.sum(axis=1)
+    order = np.argsort(~mirrored, axis=1, kind="stable")        # each ghost's mirrored axes first, in axis order
+    subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
+    points = np.empty((len(subsets), mirror.size, d))
+    coef = np.zeros((mirror.size, len(subsets)))
+    rows = np.arange(mirror.size)
+    for s, subset in enumerate(subsets):
+        chosen = np.zeros_like(mirrored)
+        usable = np.ones(mirror.size, bool)
+        for i in range(d):
+            if subset[i]:
+                usable &= i < size
+                ok = i < size
+                chosen[rows[ok], order[ok, i]] = True
+        p = np.where(chosen, bound, xm)
+        points[s] = np.where(usable[:, None], p, xm)
+        count = chosen.sum(axis=1)
+        coef[:, s] = np.where(usable, (-1.0) ** (size - count) * 2.0 ** count, 0.0)
+    return GhostLayer(xg, mirror, 0.5 * (xg + xm), (-1.0) ** size, points, coef, volume[mirror])
+
+
+@numba.njit(cache=True, inline="always")
+def _gap(x, i, j, a, length, periodic):
+    """``(x_i − x_j)_a``, minimum image on a periodic axis."""
+    v = x[i, a] - x[j, a]
+    if periodic[a]:
+        v -= length[a] * math.floor(v / length[a] + 0.5)
+    return v
+
+
+@numba.njit(cache=True, parallel=True)
+def _inside_pairs(cand_ptr, cand_j, x, hl, support, length, periodic):
+    """The candidates closer than ``support · (h_i + h_j)/2``: row pointers, j, x_i − x_j (minimum image), r."""
+    n = cand_ptr.size - 1
+    d = x.shape[1]
+    count = np.zeros(n, np.int64)
+    for i in numba.prange(n):
+        for c in range(cand_ptr[i], cand_ptr[i + 1]):
+            j = cand_j[c]
+            s = 0.0
+            for a in range(d):
+                v = _gap(x, i, j, a, length, periodic)
+                s += v * v
+            if math.sqrt(s) < support * 0.5 * (hl[i] + hl[j]):
+                count[i] += 1
+    ptr = np.zeros(n + 1, np.int64)
+    ptr[1:] = np.cumsum(count)
+    m = ptr[n]
+    jj = np.empty(m, np.int64)
+    dx = np.empty((m, d))
+    r = np.empty(m)
+    for i in numba.prange(n):
+        k = ptr[i]
+        gap = np.empty(d)
+        for c in range(cand_ptr[i], cand_ptr[i + 1]):
+            j = cand_j[c]
+            s = 0.0
+            for a in range(d):
+                gap[a] = _gap(x, i, j, a, length, periodic)
+                s += gap[a] * gap[a]
+            rr = math.sqrt(s)
+            if rr < support * 0.5 * (hl[i] + hl[j]):
+                jj[k] = j
+                r[k] = rr
+                for a in range(d):
+                    dx[k, a] = gap[a]
+                k += 1
+    return ptr, jj, dx, r
+
+
+#: The built-in kernels whose dW/dr the build evaluates in numba (:func:`_ratios`); others through numpy.
+_KERNEL_KINDS = {"cubic_spline": 0, "quintic": 1, "wendland_c2": 2}
+
+
+@numba.njit(cache=True, inline="always")
+def _dshape(kind, q, dim):
+    """``df/dq`` of the built-in kernels (as :mod:`~ssph_core.particles.kernels`): 0 cubic spline, 1 quintic,
+    2 Wendland C2 (its own 1-D shape)."""
+    if kind == 0:
+        if q < 1.0:
+            return -3.0 * q + 2.25 * q * q
+        if q < 2.0:
+            return -0.75 * (2.0 - q) ** 2
+        return 0.0
+    if kind == 1:
+        s = 0.0
+        if q < 3.0:
+            s += (3.0 - q) ** 4
+        if q < 2.0:
+            s -= 6.0 * (2.0 - q) ** 4
+        if q < 1.0:
+            s += 15.0 * (1.0 - q) ** 4
+        return -5.0 * s
+    t = q / 2.0
+    if t >= 1.0:
+        return 0.0
+    if dim == 1:
+        return 0.5 * (-12.0 * t * (1.0 - t) ** 2)
+    return 0.5 * (-20.0 * t * (1.0 - t) ** 3)
+
+
+@numba.njit(cache=True, parallel=True)
+def _ratios(r, kind, scale, h, dim):
+    """``W'(r)/r`` per pair (``scale = σ_d / h^{d+1}``); at r = 0 the limit, ``W'(10⁻⁸ h)/(10⁻⁸ h)``."""
+    out = np.empty(r.size)
+    for k in numba.prange(r.size):
+        rk = r[k] if r[k] > 0 else 1e-8 * h
+        out[k] = scale * _dshape(kind, rk / h, dim) / rk
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _invert(m, out):
+    """``out = m⁻¹`` for d ≤ 3 (closed form); returns the determinant."""
+    d = m.shape[0]
+    if d == 1:
+        det = m[0, 0]
+        if det != 0.0:
+            out[0, 0] = 1.0 / det
+        return det
+    if d == 2:
+        det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+        if det != 0.0:
+            out[0, 0] = m[1, 1] / det
+            out[0, 1] = -m[0, 1] / det
+            out[1, 0] = -m[1, 0] / det
+            out[1, 1] = m[0, 0] / det
+        return det
+    c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+    c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+    c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+    det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
+    if det != 0.0:
+        out[0, 0] = c00 / det
+        out[1, 0] = c01 / det
+        out[2, 0] = c02 / det
+        out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / det
+        out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / det
+        out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / det
+        out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / det
+        out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / det
+        out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / det
+    return det
+
+
+@numba.njit(cache=True, parallel=True)
+def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz):
+    """Per axis the full gradient's values on the common pattern: ``B_i V_j ∇_i W_ij`` off the diagonal
+    (Eq. 27–28; ``B = I`` without ``correct``), minus their row sum on it; and the rows whose correction
+    matrix is singular (``|det M| < 1e-10 |tr M|^d``, as :func:`sph.correction_matrices`)."""
+    n = ptr.size - 1
+    d = dx.shape[1]
+    values = np.zeros((d, nnz))
+    singular = np.zeros(n, np.bool_)
+    for i in numba.prange(n):
+        m = np.zeros((d, d))
+        b = np.zeros((d, d))
+        for k in range(ptr[i], ptr[i + 1]):
+            vj = vol[jj[k]]
+            for a in range(d):
+                ga = vj * ratio[k] * dx[k, a]
+                for c in range(d):
+                    m[a, c] -= ga * dx[k, c]              # V_j ∂_a W_ij (x_j − x_i)_c
+        if correct:
+            det = _invert(m, b)
+            tr = 0.0
+            for a in range(d):
+                tr += m[a, a]
+            if abs(det) < 1e-10 * (abs(tr) ** d + 1e-300):
+                singular[i] = True
+                continue
+        else:
+            for a in range(d):
+                b[a, a] = 1.0
+        for k in range(ptr[i], ptr[i + 1]):
+            vj = vol[jj[k]]
+            for a in range(d):
+                s = 0.0
+                for c in range(d):
+                    s += b[a, c] * vj * ratio[k] * dx[k, c]
+                values[a, offpos[k]] = s
+                values[a, diagpos[i]] -= s
+    return values, singular
+
+
+@numba.njit(cache=True, inline="always")
+def _solve_small(a, rhs):
+    """Solve ``a x = rhs`` in place (Gaussian elimination, partial pivoting); False where a pivot is 0."""
+    n = a.shape[0]
+    for c in range(n):
+        p = c
+        for q in range(c + 1, n):
+            if abs(a[q, c]) > abs(a[p, c]):
+                p = q
+        if a[p, c] == 0.0 or not np.isfinite(a[p, c]):
+            return False
+        if p != c:
+            for q in range(n):
+                a[c, q], a[p, q] = a[p, q], a[c, q]
+            rhs[c], rhs[p] = rhs[p], rhs[c]
+        for q in range(c + 1, n):
+            f = a[q, c] / a[c, c]
+            for s in range(c, n):
+                a[q, s] -= f * a[c, s]
+            rhs[q] -= f * rhs[c]
+    for c in range(n - 1, -1, -1):
+        s = rhs[c]
+        for q in range(c + 1, n):
+            s -= a[c, q] * rhs[q]
+        rhs[c] = s / a[c, c]
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _positive_definite(coef, d):
+    """Whether the symmetric d × d matrix whose upper triangle is ``coef`` (row by row) is positive definite."""
+    if d == 1:
+        return coef[0] > 0.0
+    if d == 2:
+        return coef[0] > 0.0 and coef[0] * coef[2] - coef[1] * coef[1] > 0.0
+    a00, a01, a02, a11, a12, a22 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    m2 = a00 * a11 - a01 * a01
+    m3 = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02)
+    return a00 > 0.0 and m2 > 0.0 and m3 > 0.0
+
+
+@numba.njit(cache=True, parallel=True)
+def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad):
+    """The moved particles' Brookshaw Laplacian on the common pattern, first moment removed.
+
+    Per pair the weight ``w_ij s_ij``, ``w = 2 V_j W'(r)/r`` and ``s_ij = ê^T A_i ê`` making the
+    first-moment-free operator exact on quadratics (the rules of :func:`sph._quadratic_normalisation`:
+    the scalar ``2d / Σ_j (−w) r²`` where ``A_i`` is not positive definite, ``tr A / d`` for a
+    coincident pair); ``−w s`` off the diagonal, the row sum on it; then ``− Σ_a m_a,i (G_a)_i·`` with
+    ``m_a,i = Σ_j w_ij s_ij (x_i − x_j)_a`` and ``grad`` the gradient's values.  Also the rows whose
+    system is singular.
+    """
+    n = ptr.size - 1
+    d = dx.shape[1]
+    size = d * (d + 1) // 2
+    values = np.zeros(indptr[n])
+    singular = np.zeros(n, np.bool_)
+    for i in numba.prange(n):
+        system = np.zeros((size, size))
+        coef = np.zeros(size)
+        feat = np.zeros(size)
+        moment = np.zeros(d)
+        scalar = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            base = -2.0 * vol[jj[k]] * ratio[k]
+            rk = r[k] if r[k] > 0 else 1.0
+            q = 0
+            for a in range(d):
+                for c in range(a, d):
+                    feat[q] = dx[k, a] * dx[k, c] / (rk * rk) * (1.0 if a == c else 2.0)
+                    q += 1
+            weight = 0.5 * base * r[k] * r[k]
+            scalar += base * r[k] * r[k]
+            for p in range(size):
+                for q in range(size):
+                    system[p, q] += weight * feat[p] * feat[q]
+        q = 0
+        for a in range(d):
+            for c in range(a, d):
+                coef[q] = 1.0 if a == c else 0.0
+                q += 1
+        if not _solve_small(system, coef):
+            singular[i] = True
+            continue
+        if d > 1 and not _positive_definite(coef, d):
+            q = 0
+            for a in range(d):
+                for c in range(a, d):
+                    coef[q] = 2.0 * d / scalar if a == c else 0.0
+                    q += 1
+        trace = 0.0
+        q = 0
+        for a in range(d):
+            for c in range(a, d):
+                if a == c:
+                    trace += coef[q]
+                q += 1
+        for k in range(ptr[i], ptr[i + 1]):
+            w = 2.0 * vol[jj[k]] * ratio[k]
+            if r[k] == 0.0:
+                w *= trace / d
+            else:
+                s = 0.0
+                q = 0
+                for a in range(d):
+                    for c in range(a, d):
+                        s += coef[q] * dx[k, a] * dx[k, c] / (r[k] * r[k]) * (1.0 if a == c else 2.0)
+                        q += 1
+                w *= s
+            values[offpos[k]] = -w
+            values[diagpos[i]] += w
+            for a in range(d):
+                moment[a] += w * dx[k, a]
+        for e in range(indptr[i], indptr[i + 1]):
+            for a in range(d):
+                values[e] -= moment[a] * grad[a, e]
+    return values, singular
+
+
+@numba.njit(cache=True, parallel=True)
+def _full_pattern(ptr, jj):
+    """The operators' common CSR pattern (pairs plus the diagonal, columns sorted) and where each goes."""
+    n = ptr.size - 1
+    m = jj.size
+    indptr = np.empty(n + 1, np.int64)
+    for i in range(n + 1):
+        indptr[i] = ptr[i] + i
+    indices = np.empty(m + n, np.int32)
+    offpos = np.empty(m, np.int64)
+    diagpos = np.empty(n, np.int64)
+    for i in numba.prange(n):
+        e = indptr[i]
+        placed = False
+        for k in range(ptr[i], ptr[i + 1]):
+            if not placed and jj[k] > i:
+                diagpos[i] = e
+                indices[e] = i
+                e += 1
+                placed = True
+            offpos[k] = e
+            indices[e] = jj[k]
+            e += 1
+        if not placed:
+            diagpos[i] = e
+            indices[e] = i
+    return indptr, indices, offpos, diagpos
+
+
+@numba.njit(cache=True, parallel=True)
+def _wall_pattern(indptr, indices, n, mirror):
+    """The folded pattern of ``D_rr + D_rg S`` (ghost columns onto their mirrors), per full entry its slot
+    there, and per row how many of its entries are real (a sorted row's real columns come first)."""
+    nnz = indices.size
+    mapped = np.empty(nnz, np.int64)
+    count = np.zeros(n, np.int64)
+    real = np.zeros(n, np.int64)
+    for i in numba.prange(n):
+        a, b = indptr[i], indptr[i + 1]
+        for e in range(a, b):
+            c = indices[e]
+            if c < n:
+                real[i] += 1
+                mapped[e] = c
+            else:
+                mapped[e] = mirror[c - n]
+        for q in range(a + 1, b):                     # insertion sort (a row without ghosts is sorted)
+            v = mapped[q]
+            p = q - 1
+            while p >= a and mapped[p] > v:
+                mapped[p + 1] = mapped[p]
+                p -= 1
+            mapped[p + 1] = v
+        u = 0
+        for q in range(a, b):
+            if q == a or mapped[q] != mapped[q - 1]:
+                u += 1
+        count[i] = u
+    fold_ptr = np.zeros(n + 1, np.int64)
+    fold_ptr[1:] = np.cumsum(count)
+    fold_idx = np.empty(fold_ptr[n], np.int32)
+    slot = np.empty(nnz, np.int64)
+    for i in numba.prange(n):
+        a, b = indptr[i], indptr[i + 1]
+        f = fold_ptr[i]
+        for q in range(a, b):
+            if q == a or mapped[q] != mapped[q - 1]:
+                fold_idx[f] = mapped[q]
+                f += 1
+        lo0, hi0 = fold_ptr[i], fold_ptr[i + 1]
+        for e in range(a, b):
+            c = indices[e]
+            col = c if c < n else mirror[c - n]
+            lo, hi = lo0, hi0 - 1
+            while lo < hi:                            # binary search of col in the folded row
+                mid = (lo + hi) // 2
+                if fold_idx[mid] < col:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            slot[e] = lo
+    return fold_ptr, fold_idx, slot, real
+
+
+@numba.njit(cache=True, parallel=True)
+def _fold_values(indptr, indices, n, sign, slot, values, size):
+    """The values of ``D_rr + D_rg S``: each entry added to its slot, a ghost column's with its ghost's sign."""
+    out = np.zeros(size)
+    for i in numba.prange(n):
+        for e in range(indptr[i], indptr[i + 1]):
+            c = indices[e]
+            out[slot[e]] += values[e] if c < n else sign[c - n] * values[e]
+    return out
+
+
+class StencilWallOperator(WallOperator):
+    """A :class:`~ssph_core.particles.walls.WallOperator` of one stage whose ``raw`` and ``ghost`` parts are
+    made on first use (zero wall data needs ``interior`` alone).
+
+    Parameters
+    ----------
+    build : StencilBuild
+    values : ndarray
+        The full operator's values on the build's pattern.
+    fast : bool
+        Parts as :class:`~ssph_core.particles.spmm.SparseOperator` (else scipy CSR matrices).
+    """
+
+    def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool):
+        self._build, self._values, self._fast = build, values, fast
+        self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
+        n = build.particles.n
+        data = _fold_values(build._indptr, build._indices, n, build.ghosts.sign, build._slot, values,
+                            build._fold_idx.size)
+        self.interior = build._matrix(build._fold_ptr, build._fold_idx, data, (n, n), fast)
+        self._raw = self._ghost = None
+
+    @property
+    def raw(self):
+        """``D_rr``."""
+        if self._raw is None:
+            b, n = self._build, self._build.particles.n
+            self._raw = b._matrix(b._raw_ptr, b._indices[b._real_mask], self._values[b._real_mask], (n, n),
+                                  self._fast)
+        return self._raw
+
+    @property
+    def ghost(self):
+        """``D_rg`` on :attr:`rows`."""
+        if self._ghost is None:
+            b, n = self._build, self._build.particles.n
+            ghost = ~b._real_mask
+            self._ghost = b._matrix(b._ghost_ptr, b._indices[ghost] - n, self._values[ghost],
+                                    (b._ghost_rows.size, b.ghosts.n), self._fast)
+        return self._ghost
+
+
+class StencilBuild:
+    """One stage's neighbours, ghosts and SPH operators of moved particles (from :meth:`MovingStencil.build`).
+
+    Each operator's values are computed on first request (:meth:`operator`); with walls it is a
+    :class:`StencilWallOperator`, else a matrix (N × N).
+
+    Attributes
+    ----------
+    ghosts : GhostLayer or None
+    pairs : Pairs
+        Real rows, columns over the real particles followed by the ghosts.
+    """
+
+    def __init__(self, particles: ParticleSet, ghosts, pairs_ptr, pairs: Pairs, ratio, vol_all, correction: bool):
+        self.particles, self.ghosts, self.pairs = particles, ghosts, pairs
+        self._ptr, self._ratio, self._vol, self._correction = pairs_ptr, ratio, vol_all, correction
+        n = particles.n
+        self._indptr, self._indices, self._offpos, self._diagpos = _full_pattern(pairs_ptr, pairs.j)
+        self._values: dict = {}
+        self._operators: dict = {}
+        if ghosts is not None:
+            self._fold_ptr, self._fold_idx, self._slot, real = _wall_pattern(
+                self._indptr, self._indices, n, ghosts.mirror.astype(np.int64))
+            self._real_mask = self._indices < n
+            self._raw_ptr = np.concatenate([[0], np.cumsum(real)])
+            ghost_counts = np.diff(self._indptr) - real
+            self._ghost_rows = np.flatnonzero(ghost_counts)
+            self._ghost_ptr = np.concatenate([[0], np.cumsum(ghost_counts[self._ghost_rows])])
+
+    @staticmethod
+    def _matrix(indptr, indices, data, shape, fast: bool):
+        """CSR arrays as a SparseOperator (``fast``) or a scipy matrix."""
+        if fast:
+            return SparseOperator.from_csr(indptr, indices, data, shape)
+        return sp.csr_matrix((data, indices, indptr), shape=shape)
+
+    def values(self, kind: tuple) -> np.ndarray:
+        """The full (N × (N + G)) operator's values on the common pattern: ``("d", axis)`` or ``("laplacian",)``.
+
+        Raises
+        ------
+        SceneError
+            Where a correction matrix (Eq. 28) or a Laplacian's normalisation is singular.
+        """
+        if kind not in self._values:
+            if kind[0] == "d":
+                grad, singular = _gradient_values(self._ptr, self.pairs.j, self.pairs.dx, self._ratio, self._vol,
+                                                  self._correction, self._offpos, self._diagpos, self._indices.size)
+                if singular.any():
+                    k = int(np.flatnonzero(singular)[0])
+                    raise SceneError(f"gradient correction: particle {k} at {self.particles.x[k].tolist()} has too "
+                                     f"few neighbours for the correction matrix (Eq. 28) to be invertible; "
+                                     f"increase particles.h_factor or set particles.correction = false")
+                for a in range(self.particles.dim):
+                    self._values["d", a] = grad[a]
+                self._grad = grad
+            elif kind == ("laplacian",):
+                self.values(("d", 0))
+                lap, singular = _laplacian_values(self._ptr, self.pairs.j, self.pairs.dx, self.pairs.r, self._ratio,
+                                                  self._vol, self._offpos, self._diagpos, self._indptr, self._grad)
+                if singular.any():
+                    raise SceneError("Brookshaw Laplacian of moved particles: some particle's neighbours do not "
+                                     "span the second moments (too few of them, or all in a line); increase "
+                                     "particles.h_factor or use particles.h = 'adaptive'")
+                self._values[kind] = lap
+            else:
+                raise KeyError(kind)
+        return self._values[kind]
+
+    def operator(self, kind: tuple, scale: float = 1.0, fast: bool = False):
+        """``scale ×`` the operator ``kind`` (see :meth:`values`) as the rest of the code applies it.
+
+        ``fast``: made of :class:`~ssph_core.particles.spmm.SparseOperator` (for the right-hand
+        side), else of scipy CSR matrices.
+        """
+        key = (kind, float(scale), bool(fast))
+        if key not in self._operators:
+            values = self.values(kind)
+            if scale != 1.0:
+                values = scale * values
+            n = self.particles.n
+            self._operators[key] = (self._matrix(self._indptr, self._indices, values, (n, n), fast)
+                                    if self.ghosts is None else StencilWallOperator(self, values, fast))
+        return self._operators[key]
+
+    def gradient(self) -> list:
+        """Per-axis corrected SPH gradients (Eq. 27–28, 47) at this stage's positions (scipy parts)."""
+        return [self.operator(("d", a)) for a in range(self.particles.dim)]
+
+    def laplacian(self):
+        """The moved particles' Brookshaw Laplacian (first moment removed, tensor-normalised; scipy parts)."""
+        return self.operator(("laplacian",))
+
+
+class MovingStencil:
+    """The candidate neighbours of moving particles in a box, kept while they stay valid (module docstring).
+
+    Parameters
+    ----------
+    kernel : Kernel
+    lower, upper : ndarray, shape (d,)
+    periodic : ndarray of bool, shape (d,)
+    wall_axes : sequence of bool
+        Per axis, whether its faces are Dirichlet walls (ghosts).
+    correction : bool
+        ``particles.correction``: the gradient's correction matrices (Eq. 27–28).
+
+    Attributes
+    ----------
+    rebuilds : int
+        How often the candidates were found again (the first time included).
+    """
+
+    def __init__(self, kernel, lower, upper, periodic, wall_axes, correction: bool):
+        self.kernel, self.correction = kernel, bool(correction)
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.periodic = np.asarray(periodic, bool)
+        self.walls = any(wall_axes)
+        self.wall_axes = list(wall_axes)
+        self.length = np.where(self.periodic, self.upper - self.lower, 1.0)
+        self.rebuilds = 0
+        self._ref = None
+
+    def _reach(self, h_max: float) -> tuple[float, float]:
+        radius = self.kernel.support * h_max
+        return radius, SKIN_FRACTION * radius
+
+    def needs_rebuild(self, x: np.ndarray, h_max: float) -> bool:
+        """Whether the candidates may miss a pair or a ghost at positions ``x`` with largest smoothing length ``h_max``."""
+        if self._ref is None or self._ref["n"] != x.shape[0]:
+            return True
+        shift = x - self._ref["x"]
+        shift = np.where(self.periodic, shift - self.length * np.round(shift / self.length), shift)
+        moved = float(np.sqrt(np.max(np.sum(shift * shift, axis=1)))) if x.shape[0] else 0.0
+        return 2.0 * moved + self.kernel.support * max(0.0, h_max - self._ref["h"]) >= self._ref["skin"]
+
+    def _rebuild(self, x: np.ndarray, h_max: float) -> None:
+        radius, skin = self._reach(h_max)
+        n = x.shape[0]
+        if self.walls:
+            mirror, faces = box_ghost_candidates(x, self.lower, self.upper, self.wall_axes, radius + skin)
+            xg = box_ghosts(x, np.ones(n), mirror, faces, self.lower, self.upper).x
+        else:
+            mirror, faces, xg = np.zeros(0, np.int64), np.zeros((0, x.shape[1]), np.int8), np.zeros((0, x.shape[1]))
+        tree, _ = box_tree(np.concatenate([x, xg]), self.lower, self.upper, self.periodic)
+        ij = tree.query_pairs(radius + skin, output_type="ndarray")
+        i = np.concatenate([ij[:, 0], ij[:, 1]])
+        j = np.concatenate([ij[:, 1], ij[:, 0]])
+        keep = i < n
+        i, j = i[keep], j[keep]
+        order = np.lexsort((j, i))
+        i, j = i[order], j[order]
+        self._ref = {"n": n, "x": x.copy(), "h": h_max, "skin": skin, "mirror": mirror, "faces": faces,
+                     "ptr": np.concatenate([[0], np.cumsum(np.bincount(i, minlength=n))]).astype(np.int64),
+                     "j": j.astype(np.int64)}
+        self.rebuilds += 1
+
+    def build(self, particles: ParticleSet) -> StencilBuild:
+        """The neighbours, ghosts and (on request) operators of ``particles`` (moved, same count and order).
+
+        Parameters
+        ----------
+        particles : ParticleSet
+            Wrapped into the box on periodic axes; ``h_local`` per particle or None.
+
+        Returns
+        -------
+        StencilBuild
+        """
+        x, n = particles.x, particles.n
+        if self.needs_rebuild(x, particles.h):
+            self._rebuild(x, particles.h)
+        ref = self._ref
+        ghosts = box_ghosts(x, particles.volume, ref["mirror"], ref["faces"], self.lower, self.upper) \
+            if self.walls else None
+        x_all = x if ghosts is None else np.concatenate([x, ghosts.x])
+        vol_all = particles.volume if ghosts is None else np.concatenate([particles.volume, ghosts.volume])
+        if particles.h_local is None:
+            hl = np.full(x_all.shape[0], particles.h)
+        else:
+            hl = particles.h_local if ghosts is None else np.concatenate([particles.h_local,
+                                                                          particles.h_local[ghosts.mirror]])
+        ptr, j, dx, r = _inside_pairs(ref["ptr"], ref["j"], x_all, hl, float(self.kernel.support), self.length,
+                                      self.periodic)
+        i = np.repeat(np.arange(n), np.diff(ptr))
+        kind = _KERNEL_KINDS.get(self.kernel.name)
+        if particles.h_local is None and kind is not None and BUILTIN_KERNELS[self.kernel.name] is self.kernel:
+            scale = normalisation(self.kernel.sigma[particles.dim], particles.h, particles.dim + 1)
+            ratio = _ratios(r, kind, scale, float(particles.h), particles.dim)
+        else:
+            hij = particles.h if particles.h_local is None else 0.5 * (hl[i] + hl[j])
+            ratio = self.kernel.dW(r, hij, particles.dim) / np.where(r > 0, r, 1.0)
+            coincident = np.flatnonzero(r == 0)   # a particle on a wall and its own ghost: the limit of W'(r)/r
+            if coincident.size:
+                h0 = np.broadcast_to(hij, r.shape)[coincident]
+                ratio[coincident] = self.kernel.dW(1e-8 * h0, h0, particles.dim) / (1e-8 * h0)
+        return StencilBuild(particles, ghosts, ptr, Pairs(i, j, dx, r), ratio, vol_all, self.correction)
