@@ -1,19 +1,22 @@
 """Moving particles (particles.motion = "mean", issue 18): the figures of docs/stability.md#moving-particles.
 
-    python docs/validation/moving.py [--only 1d|2d] [--n2d 64]
+    python docs/validation/moving.py [--only 1d|2d] [--n2d 64] [--shifting 0,3] [--scene NAME] [--reference same]
 
 1. deterministic inviscid Burgers (order 0, u0 = sin 2πx, no stabilisation) to t = 0.15 against the
    method of characteristics, fixed against moving particles;
 2. advection-gaussian against its closed form;
 3. burgers1d-random-ic at T = 0.2 and 0.5 against the exact entropy solution (fixed, moving, moving with
    particle shifting), with the smallest and largest particle spacing at T and the solve times;
-4. both 2-D scenes at --n2d² (q = 3): finite, the particles inside the walls, fixed and moving against a
-   fixed run at twice the resolution, solve times measured one after the other in this process.
+4. both 2-D scenes at --n2d² (q = 3): finite, the particles inside the walls, fixed and moving (with each
+   --shifting strength) against a fixed run at twice the resolution, solve times measured one after the
+   other in this process, the neighbours per particle at T and the diffusion substeps the moving run took.
 """
 import argparse
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from ssph_core.errors import SSPHError
 from ssph_core.methods.reference import errors, exact_like, relative_l2
 from ssph_core.methods.solvers import solve
 from ssph_core.scene.loading import load_scene
@@ -49,38 +52,62 @@ def one_d():
                   f"{sol.timings['solve_s']:.2f} s  finite: {bool(np.isfinite(sol.mean).all())}")
 
 
-def two_d(n, fine_reference=True):
+def neighbours_per_particle(x, h):
+    """Mean number of neighbours inside the kernel support 2h (cubic spline) of particles at x."""
+    tree = cKDTree(x)
+    return (tree.count_neighbors(tree, 2.0 * h) - len(x)) / len(x)
+
+
+def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic", "burgers2d-random-viscosity")):
     label_ref = f"{2 * n}²" if fine_reference else f"{n}²"
     print(f"4. 2-D scenes at {n}², q = 3, T = 0.5: fixed, then moving, one after the other; both against a fixed "
           f"run at {label_ref} (the reference, interpolated linearly to each run's positions; points within 0.1 of "
           f"a wall left out, where the moving particles' hull ends)")
-    for name in ("burgers2d-fourier-ic", "burgers2d-random-viscosity"):
-        runs = {}
-        for motion in ("fixed", "mean"):
-            runs[motion] = solve(load_scene(name, overrides={"particles.motion": motion, "particles.n": [n, n]}))
-        fixed, moving = runs["fixed"], runs["mean"]
+    for name in scenes:
+        fixed = solve(load_scene(name, overrides={"particles.n": [n, n]}))
         fine = solve(load_scene(name, overrides={"particles.n": [2 * n, 2 * n]})) if fine_reference else fixed
-        x = moving.x_at(-1)
-        print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, moving {moving.timings['solve_s']:.1f} s "
-              f"({moving.timings['solve_s'] / fixed.timings['solve_s']:.1f}x); moving finite: "
-              f"{bool(np.isfinite(moving.mean).all() and np.isfinite(moving.std).all())}; every particle inside "
-              f"the walls: {bool(((x > 0) & (x < 1)).all())} (nearest {np.min(np.minimum(x, 1 - x)):.4f})")
-        for label, sol in (("fixed", fixed), ("moving", moving)):
+        h = 1.6 / n
+        print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, {neighbours_per_particle(fixed.x, h):.1f} "
+              f"neighbours per particle", flush=True)
+        runs = [("fixed", fixed)]
+        for a in shifting:
+            over = {"particles.motion": "mean", "particles.n": [n, n], "particles.shifting": a}
+            try:
+                moving = solve(load_scene(name, overrides=over))
+            except SSPHError as exc:
+                print(f"   moving, shifting {a:g}: {type(exc).__name__}: {exc}", flush=True)
+                continue
+            x = moving.x_at(-1)
+            stepping = moving.meta["time_stepping"]
+            print(f"   moving, shifting {a:g}: solve {moving.timings['solve_s']:.1f} s "
+                  f"({moving.timings['solve_s'] / fixed.timings['solve_s']:.2f}x the fixed run); finite: "
+                  f"{bool(np.isfinite(moving.mean).all() and np.isfinite(moving.std).all())}; every particle inside "
+                  f"the walls: {bool(((x > 0) & (x < 1)).all())} (nearest {np.min(np.minimum(x, 1 - x)):.4f}); "
+                  f"{neighbours_per_particle(x, h):.1f} neighbours per particle at T; diffusion substeps "
+                  f"{stepping.get('diffusion_substeps_min', 1)}…{stepping.get('diffusion_substeps_max', 1)}",
+                  flush=True)
+            runs.append((f"moving, shifting {a:g}", moving))
+        for label, sol in runs:
             pts = sol.x_at(-1)
             inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
             ref = fine.on_points(pts)
-            print(f"      {label:6s} against {label_ref} fixed: mean {relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}"
-                  f", std {relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}")
+            print(f"      {label:20s} against {label_ref} fixed: mean "
+                  f"{relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}, std "
+                  f"{relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}", flush=True)
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("1d", "2d"))
     ap.add_argument("--n2d", type=int, default=64)
+    ap.add_argument("--shifting", default="0", help="comma-separated particles.shifting values of the 2-D moving "
+                    "runs (default 0)")
+    ap.add_argument("--scene", action="append", help="a 2-D scene (repeatable; default both)")
     ap.add_argument("--reference", choices=("fine", "same"), default="fine",
                     help="2-D reference: a fixed run at twice the resolution (default), or the fixed run itself")
     args = ap.parse_args()
     if args.only != "2d":
         one_d()
     if args.only != "1d":
-        two_d(args.n2d, args.reference == "fine")
+        two_d(args.n2d, args.reference == "fine", [float(a) for a in args.shifting.split(",")],
+              args.scene or ("burgers2d-fourier-ic", "burgers2d-random-viscosity"))

@@ -136,17 +136,19 @@ def strang_split(step, rhs_rest, rhs_diffusion, substeps: int):
         ``rhs(t, u)`` of every term but the diffusion terms.
     rhs_diffusion : callable
         ``rhs(t, u)`` of the diffusion terms.
-    substeps : int
-        Diffusion steps in each half step.
+    substeps : int or callable
+        Diffusion steps in each half step, or ``substeps(t, u) -> int`` asked at the start of
+        every step (moving particles: :class:`~.motion.DiffusionSubsteps`).
 
     Returns
     -------
     callable
         ``split_step(rhs, t, u, dt) -> u_new``.
     """
-    k = int(substeps)
+    count = substeps if callable(substeps) else (lambda t, u, k=int(substeps): k)
 
     def split_step(_rhs, t, u, dt):
+        k = count(t, u)
         h = 0.5 * dt / k
         for s in range(k):
             u = step(rhs_diffusion, t + s * h, u, h)

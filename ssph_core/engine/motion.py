@@ -378,3 +378,91 @@ def _add_transport(out, w, grad):
     for n in numba.prange(out.shape[0]):
         for c in range(out.shape[1]):
             out[n, c] += (w[n, 0] if shared else w[n, c]) * grad[n, c]
+
+
+class DiffusionSubsteps:
+    """Diffusion substeps of a Strang-split moving run, from the current particles' Laplacian (the step limit
+    recomputed as the particles move).
+
+    At the start the run's substeps come from the initial particles' spectral radius ρ(L)
+    (:func:`~.stability.diffusion_limit`).  Moving particles crowd and spread, and ρ(L) follows
+    them: in ``burgers2d-random-viscosity`` at 128² it grew from 3.9e4 to 6.5e4 by t = 0.4 and the
+    one substep chosen at t = 0 stopped being stable.  So before each step's diffusion half steps
+    ρ(L) of the current particles is computed by ARPACK as at the start (tolerance 1e-3), warm-started
+    from the last step's eigenvector with ``KRYLOV`` Krylov vectors (about 7 ms at 128², against 70 ms
+    from a random start), and the substeps are those of ``SUBSTEP_SAFETY`` × its limit.  The diffusivity bound
+    is the initial one: the random fields at moved particles are convex combinations of the values
+    it bounds (:meth:`~.problem.Problem.field_modes_at`).
+
+    Parameters
+    ----------
+    problem : Problem
+    algebra : Algebra
+        The Galerkin algebra (one shared motion).
+    cache : MovedProblems
+        The split step's cache: the estimate's operators are those the half steps use.
+    half_step : float
+        The diffusion half step ``dt / 2``.
+    limit : dict
+        :func:`~.stability.diffusion_limit` of the initial particles.
+    substeps_for : callable
+        ``substeps_for(problem, dt, limit) -> (k, info)`` (:func:`~.run.substeps_for`).
+    """
+
+    KRYLOV = 8          # Krylov vectors of a warm-started estimate (a few ms at 128²; cold: ARPACK's default)
+
+    def __init__(self, problem: Problem, algebra, cache: MovedProblems, half_step: float, limit: dict,
+                 substeps_for):
+        self.problem, self.algebra, self.cache = problem, algebra, cache
+        self.half_step, self.limit, self._substeps_for = half_step, dict(limit), substeps_for
+        self.diffusivity = limit["rate"] / limit["laplacian_radius"]
+        self.vector = np.random.default_rng(0).standard_normal(problem.particles.n)
+        self.history: list = []            # (t, ρ estimate, substeps) at every step
+        from ..contract.terms import Laplacian
+        self.factor = Laplacian(tuple(problem.fields[:1]))
+
+    def __call__(self, t: float, state: np.ndarray) -> int:
+        """The substeps for the step that starts at ``t`` from ``state``."""
+        from .stability import max_stable_dt
+        nf, dim = len(self.problem.fields), self.problem.scene.dim
+        if state.shape[0] == nf + 1:
+            x, volume = state[nf, :, :dim], np.exp(state[nf, :, dim])
+        else:
+            x, volume = state[nf:nf + dim, :, 0].T, np.exp(state[nf + dim, :, 0])
+        moved, _ = self.cache.get(self.problem, self.algebra, x, volume, None)
+        op = moved.operators.fast_operator(self.factor)       # with walls: zero data, the folded operator
+        rho = self._radius(getattr(op, "interior", op))
+        rate = rho * self.diffusivity
+        limit = dict(self.limit, rate=rate, laplacian_radius=rho,
+                     dt_max=max_stable_dt(np.array([-rate]), self.problem.integrator,
+                                          self.problem.scene.data["time"]["t_end"]))
+        k = max(1, self._substeps_for(self.problem, self.half_step, limit)[0])
+        self.history.append((float(t), rho, k))
+        return k
+
+    def _radius(self, mat) -> float:
+        """ρ(L) by ARPACK (as :func:`~.stability.laplacian_radius`), warm-started from the last eigenvector."""
+        import scipy.sparse.linalg as spla
+        n = mat.shape[0]
+        if n <= 400:
+            return float(np.abs(np.linalg.eigvals(mat.matrix.toarray() if hasattr(mat, "matrix") else
+                                                  mat.toarray())).max())
+        op = spla.LinearOperator((n, n), matvec=lambda v: mat @ v, dtype=float)
+        warm = bool(self.history)
+        try:
+            lam, vec = spla.eigs(op, k=1, which="LM", v0=self.vector, tol=1e-3, maxiter=5000,
+                                 ncv=self.KRYLOV if warm else None)
+        except spla.ArpackNoConvergence:
+            lam, vec = spla.eigs(op, k=1, which="LM", v0=np.random.default_rng(0).standard_normal(n), tol=1e-3,
+                                 maxiter=5000)
+        self.vector = np.ascontiguousarray(vec[:, 0].real)
+        return float(np.abs(lam).max())
+
+    def describe(self) -> dict:
+        """For ``meta["time_stepping"]``: the substeps' range over the run and the largest ρ(L) estimate."""
+        ks = [k for _, _, k in self.history] or [0]
+        rhos = [r for _, r, _ in self.history] or [0.0]
+        return {"diffusion_substeps_min": int(min(ks)), "diffusion_substeps_max": int(max(ks)),
+                "laplacian_radius_max": float(max(rhos)),
+                "diffusion_substeps_rule": "per step, from the spectral radius of the current particles' "
+                                           "Laplacian (ARPACK, warm-started; engine/motion.py)"}

@@ -200,6 +200,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     n_steps, dt, snaps = grid(problem, state)
     split = splits(problem)
     k, info = substeps(problem, algebra, 0.5 * dt if split else dt, state)
+    watch = None                          # moving particles' diffusion substeps (motion.DiffusionSubsteps)
     if split:
         state.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,
                               reason=f"Strang splitting: the diffusion terms in {k} substep{'s' * (k > 1)} of "
@@ -208,7 +209,13 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
                                         f"integrator)" if info else ""))
         shared = motion.MovedProblems() if problem.moves else None
         rhs = _rhs(problem, algebra, "rest", shared)
-        step = strang_split(problem.integrator, rhs, _rhs(problem, algebra, "diffusion", shared), k)
+        count = k
+        if problem.moves and motion.shared_motion(algebra) and tim["substeps"] == "auto":
+            from .stability import diffusion_limit          # the limit follows the moving particles
+            limit = diffusion_limit(problem, algebra)
+            if limit is not None:
+                count = watch = motion.DiffusionSubsteps(problem, algebra, shared, 0.5 * dt, limit, substeps_for)
+        step = strang_split(problem.integrator, rhs, _rhs(problem, algebra, "diffusion", shared), count)
         k_march = 1
     else:
         state.stepping = info
@@ -245,6 +252,8 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         bar.close()
     if problem.moves:
         state.crossing = list(rhs.crossing) or None
+    if watch is not None:
+        state.stepping = dict(state.stepping or {}, **watch.describe())
     return _fields_only(problem, state, states), snaps * dt, dt, time.perf_counter() - t0
 
 

@@ -47,6 +47,9 @@ from .sph import ParticleSet
 from .spmm import SparseOperator
 from .walls import GhostLayer, WallOperator
 
+#: Rows per block of the numba kernels' parallel loops (their scratch arrays are allocated per block).
+_ROWS = 128
+
 #: The skin, in units of the kernel support ``support · h``: candidates reach 1.3 supports.
 SKIN_FRACTION = 0.3
 
@@ -162,22 +165,23 @@ def _inside_pairs(cand_ptr, cand_j, x, hl, support, length, periodic):
     jj = np.empty(m, np.int64)
     dx = np.empty((m, d))
     r = np.empty(m)
-    for i in numba.prange(n):
-        k = ptr[i]
+    for block in numba.prange((n + _ROWS - 1) // _ROWS):
         gap = np.empty(d)
-        for c in range(cand_ptr[i], cand_ptr[i + 1]):
-            j = cand_j[c]
-            s = 0.0
-            for a in range(d):
-                gap[a] = _gap(x, i, j, a, length, periodic)
-                s += gap[a] * gap[a]
-            rr = math.sqrt(s)
-            if rr < support * 0.5 * (hl[i] + hl[j]):
-                jj[k] = j
-                r[k] = rr
+        for i in range(block * _ROWS, min(n, (block + 1) * _ROWS)):
+            k = ptr[i]
+            for c in range(cand_ptr[i], cand_ptr[i + 1]):
+                j = cand_j[c]
+                s = 0.0
                 for a in range(d):
-                    dx[k, a] = gap[a]
-                k += 1
+                    gap[a] = _gap(x, i, j, a, length, periodic)
+                    s += gap[a] * gap[a]
+                rr = math.sqrt(s)
+                if rr < support * 0.5 * (hl[i] + hl[j]):
+                    jj[k] = j
+                    r[k] = rr
+                    for a in range(d):
+                        dx[k, a] = gap[a]
+                    k += 1
     return ptr, jj, dx, r
 
 
@@ -265,34 +269,37 @@ def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz):
     d = dx.shape[1]
     values = np.zeros((d, nnz))
     singular = np.zeros(n, np.bool_)
-    for i in numba.prange(n):
-        m = np.zeros((d, d))
-        b = np.zeros((d, d))
-        for k in range(ptr[i], ptr[i + 1]):
-            vj = vol[jj[k]]
-            for a in range(d):
-                ga = vj * ratio[k] * dx[k, a]
-                for c in range(d):
-                    m[a, c] -= ga * dx[k, c]              # V_j ∂_a W_ij (x_j − x_i)_c
-        if correct:
-            det = _invert(m, b)
-            tr = 0.0
-            for a in range(d):
-                tr += m[a, a]
-            if abs(det) < 1e-10 * (abs(tr) ** d + 1e-300):
-                singular[i] = True
-                continue
-        else:
-            for a in range(d):
-                b[a, a] = 1.0
-        for k in range(ptr[i], ptr[i + 1]):
-            vj = vol[jj[k]]
-            for a in range(d):
-                s = 0.0
-                for c in range(d):
-                    s += b[a, c] * vj * ratio[k] * dx[k, c]
-                values[a, offpos[k]] = s
-                values[a, diagpos[i]] -= s
+    for block in numba.prange((n + _ROWS - 1) // _ROWS):
+        m = np.empty((d, d))                                # scratch per block of rows, not per row
+        b = np.empty((d, d))
+        for i in range(block * _ROWS, min(n, (block + 1) * _ROWS)):
+            m[:] = 0.0
+            b[:] = 0.0
+            for k in range(ptr[i], ptr[i + 1]):
+                vj = vol[jj[k]]
+                for a in range(d):
+                    ga = vj * ratio[k] * dx[k, a]
+                    for c in range(d):
+                        m[a, c] -= ga * dx[k, c]              # V_j ∂_a W_ij (x_j − x_i)_c
+            if correct:
+                det = _invert(m, b)
+                tr = 0.0
+                for a in range(d):
+                    tr += m[a, a]
+                if abs(det) < 1e-10 * (abs(tr) ** d + 1e-300):
+                    singular[i] = True
+                    continue
+            else:
+                for a in range(d):
+                    b[a, a] = 1.0
+            for k in range(ptr[i], ptr[i + 1]):
+                vj = vol[jj[k]]
+                for a in range(d):
+                    s = 0.0
+                    for c in range(d):
+                        s += b[a, c] * vj * ratio[k] * dx[k, c]
+                    values[a, offpos[k]] = s
+                    values[a, diagpos[i]] -= s
     return values, singular
 
 
@@ -353,65 +360,68 @@ def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad)
     size = d * (d + 1) // 2
     values = np.zeros(indptr[n])
     singular = np.zeros(n, np.bool_)
-    for i in numba.prange(n):
-        system = np.zeros((size, size))
-        coef = np.zeros(size)
-        feat = np.zeros(size)
-        moment = np.zeros(d)
-        scalar = 0.0
-        for k in range(ptr[i], ptr[i + 1]):
-            base = -2.0 * vol[jj[k]] * ratio[k]
-            rk = r[k] if r[k] > 0 else 1.0
-            q = 0
-            for a in range(d):
-                for c in range(a, d):
-                    feat[q] = dx[k, a] * dx[k, c] / (rk * rk) * (1.0 if a == c else 2.0)
-                    q += 1
-            weight = 0.5 * base * r[k] * r[k]
-            scalar += base * r[k] * r[k]
-            for p in range(size):
-                for q in range(size):
-                    system[p, q] += weight * feat[p] * feat[q]
-        q = 0
-        for a in range(d):
-            for c in range(a, d):
-                coef[q] = 1.0 if a == c else 0.0
-                q += 1
-        if not _solve_small(system, coef):
-            singular[i] = True
-            continue
-        if d > 1 and not _positive_definite(coef, d):
-            q = 0
-            for a in range(d):
-                for c in range(a, d):
-                    coef[q] = 2.0 * d / scalar if a == c else 0.0
-                    q += 1
-        trace = 0.0
-        q = 0
-        for a in range(d):
-            for c in range(a, d):
-                if a == c:
-                    trace += coef[q]
-                q += 1
-        for k in range(ptr[i], ptr[i + 1]):
-            w = 2.0 * vol[jj[k]] * ratio[k]
-            if r[k] == 0.0:
-                w *= trace / d
-            else:
-                s = 0.0
+    for block in numba.prange((n + _ROWS - 1) // _ROWS):
+        system = np.empty((size, size))                     # scratch per block of rows, not per row
+        coef = np.empty(size)
+        feat = np.empty(size)
+        moment = np.empty(d)
+        for i in range(block * _ROWS, min(n, (block + 1) * _ROWS)):
+            system[:] = 0.0
+            moment[:] = 0.0
+            scalar = 0.0
+            for k in range(ptr[i], ptr[i + 1]):
+                base = -2.0 * vol[jj[k]] * ratio[k]
+                rk = r[k] if r[k] > 0 else 1.0
                 q = 0
                 for a in range(d):
                     for c in range(a, d):
-                        s += coef[q] * dx[k, a] * dx[k, c] / (r[k] * r[k]) * (1.0 if a == c else 2.0)
+                        feat[q] = dx[k, a] * dx[k, c] / (rk * rk) * (1.0 if a == c else 2.0)
                         q += 1
-                w *= s
-            values[offpos[k]] = -w
-            values[diagpos[i]] += w
+                weight = 0.5 * base * r[k] * r[k]
+                scalar += base * r[k] * r[k]
+                for p in range(size):
+                    for q in range(size):
+                        system[p, q] += weight * feat[p] * feat[q]
+            q = 0
             for a in range(d):
-                moment[a] += w * dx[k, a]
-        for e in range(indptr[i], indptr[i + 1]):
+                for c in range(a, d):
+                    coef[q] = 1.0 if a == c else 0.0
+                    q += 1
+            if not _solve_small(system, coef):
+                singular[i] = True
+                continue
+            if d > 1 and not _positive_definite(coef, d):
+                q = 0
+                for a in range(d):
+                    for c in range(a, d):
+                        coef[q] = 2.0 * d / scalar if a == c else 0.0
+                        q += 1
+            trace = 0.0
+            q = 0
             for a in range(d):
-                values[e] -= moment[a] * grad[a, e]
+                for c in range(a, d):
+                    if a == c:
+                        trace += coef[q]
+                    q += 1
+            for k in range(ptr[i], ptr[i + 1]):
+                w = 2.0 * vol[jj[k]] * ratio[k]
+                if r[k] == 0.0:
+                    w *= trace / d
+                else:
+                    s = 0.0
+                    q = 0
+                    for a in range(d):
+                        for c in range(a, d):
+                            s += coef[q] * dx[k, a] * dx[k, c] / (r[k] * r[k]) * (1.0 if a == c else 2.0)
+                            q += 1
+                    w *= s
+                values[offpos[k]] = -w
+                values[diagpos[i]] += w
+                for a in range(d):
+                    moment[a] += w * dx[k, a]
+            for e in range(indptr[i], indptr[i + 1]):
+                for a in range(d):
+                    values[e] -= moment[a] * grad[a, e]
     return values, singular
 
 
@@ -480,6 +490,11 @@ def _wall_pattern(indptr, indices, n, mirror):
     for i in numba.prange(n):
         a, b = indptr[i], indptr[i + 1]
         f = fold_ptr[i]
+        if real[i] == b - a:                          # no ghost in the row: the folded row is the row
+            for e in range(a, b):
+                fold_idx[f + e - a] = indices[e]
+                slot[e] = f + e - a
+            continue
         for q in range(a, b):
             if q == a or mapped[q] != mapped[q - 1]:
                 fold_idx[f] = mapped[q]

@@ -300,3 +300,43 @@ def test_the_2d_laplacian_of_moved_particles_converges():
             plain = problem.operators.derivative_matrix(Laplacian(("u",)))
             np.testing.assert_allclose(same.apply(f, None), plain.apply(f, None), rtol=0, atol=1e-9)
     assert errs[1] < errs[0] / 3.5, errs
+
+
+def test_the_diffusion_substeps_follow_the_moving_particles():
+    """The estimate of ρ(L) at the current particles is ARPACK's (warm power iterations); more stiffness, more
+    substeps; a split moving run records the substeps it took."""
+    import scipy.sparse.linalg as spla
+    from ssph_core.contract.terms import Laplacian
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.run import substeps_for
+    from ssph_core.engine.stability import diffusion_limit
+    scene = load_scene("burgers2d-random-viscosity", overrides={"particles.n": [24, 24], "particles.motion": "mean",
+                                                                "stochastic.order": 1})
+    problem = Problem(scene)
+    algebra = GalerkinAlgebra(problem, problem.basis(1))
+    limit = diffusion_limit(problem, algebra)
+    cache = motion.MovedProblems()
+    watch = motion.DiffusionSubsteps(problem, algebra, cache, 0.5 * limit["dt_max"], limit, substeps_for)
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    rng = np.random.default_rng(0)
+    p = problem.particles
+    for jitter in (0.3, 0.35):
+        state = motion.augment(problem, algebra, u0)
+        x = np.clip(p.x + rng.uniform(-jitter, jitter, p.x.shape) / 24, 1e-4, 1 - 1e-4)
+        state[-1, :, :2] = x
+        k = watch(0.0, state)
+        moved = cache.get(problem, algebra, x, p.volume, None)[0]
+        mat = moved.operators.derivative_matrix(Laplacian(("u",))).interior
+        rho = abs(spla.eigs(mat, k=1, which="LM", return_eigenvectors=False, tol=1e-6)[0])
+        assert watch.history[-1][1] == pytest.approx(rho, rel=0.05)
+        assert k == substeps_for(problem, 0.5 * limit["dt_max"], dict(limit, dt_max=limit["dt_max"] * limit["rate"]
+                                                                      / (watch.history[-1][1] * watch.diffusivity)))[0]
+    stiff = motion.DiffusionSubsteps(problem, algebra, cache, 4.0 * limit["dt_max"], limit, substeps_for)
+    assert stiff(0.0, state) > k
+    sol = solve(load_scene("burgers2d-random-viscosity", overrides={
+        "particles.n": [16, 16], "particles.motion": "mean", "stochastic.order": 1, "time.t_end": 0.02,
+        "time.snapshots": 2}))
+    stepping = sol.meta["time_stepping"]
+    assert stepping["splitting"] == "strang" and 1 <= stepping["diffusion_substeps_min"] <= \
+        stepping["diffusion_substeps_max"] and stepping["laplacian_radius_max"] > 0

@@ -150,3 +150,19 @@ def test_sparse_operator_from_csr_arrays_is_the_matrix():
     np.testing.assert_allclose(op @ x, mat @ x, rtol=0, atol=1e-13)
     np.testing.assert_allclose(op @ x[:, 0], mat @ x[:, 0], rtol=0, atol=1e-13)
     assert (op.matrix != mat).nnz == 0 and op.nnz == mat.nnz
+
+
+@pytest.mark.parametrize("name", ["cubic_spline", "quintic", "wendland_c2"])
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_kernel_ratios_in_numba_are_the_kernels_own(name, dim):
+    """W'(r)/r of the built-in kernels as the build evaluates them, against kernels.py (and its r = 0 limit)."""
+    from ssph_core.particles.kernels import BUILTIN_KERNELS, normalisation
+    from ssph_core.particles.verlet import _KERNEL_KINDS, _ratios
+    kernel, h = BUILTIN_KERNELS[name], 0.037
+    r = np.concatenate([[0.0], np.linspace(1e-3 * h, 1.2 * kernel.support * h, 997)])
+    got = _ratios(r, _KERNEL_KINDS[name], normalisation(kernel.sigma[dim], h, dim + 1), h, dim)
+    want = kernel.dW(r, h, dim) / np.where(r > 0, r, 1.0)
+    want[0] = kernel.dW(1e-8 * h, h, dim) / (1e-8 * h)
+    np.testing.assert_allclose(got[1:], want[1:], rtol=1e-10, atol=1e-12 * np.abs(want).max())
+    # at r = 0 (a particle on a wall and its ghost) the quintic's f'(q) cancels to rounding in both
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-5)
