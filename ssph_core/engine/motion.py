@@ -129,8 +129,24 @@ class MovedProblems:
                 return value
         moved = problem.moved(x, volume, track=("motion", column))
         value = (moved, algebra.moved(moved) if column is None else algebra.moved(moved, column))
+        for _, (old, old_algebra) in self.entries[self.keep - 1:]:      # no stage uses them again
+            release(old, old_algebra)
         self.entries = [(key, value)] + self.entries[:self.keep - 1]
         return value
+
+
+def release(moved: Problem, algebra) -> None:
+    """Drop what a moved problem and its algebra built at their positions (operators, couplings, data).
+
+    The problems of past stages are referenced from cycles (a problem's coefficients refer back
+    to it), which the cyclic collector frees late: with crowded particles (a few hundred
+    neighbours each) the operators of the dozens of stages it held filled 24 GB at 128².
+    """
+    moved.operators.release()
+    apply = getattr(algebra, "_apply", None)
+    if isinstance(apply, dict):
+        for key in [k for k in apply if not (isinstance(k, tuple) and k and k[0] in algebra.PARTICLE_FREE)]:
+            del apply[key]
 
 
 def shift_velocity(moved: Problem, w: list, strength: float) -> list:

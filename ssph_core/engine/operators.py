@@ -95,6 +95,12 @@ class OperatorCache:
             new.stencil = self.moving_stencil(track)
         return new
 
+    def release(self) -> None:
+        """Forget everything built on these particles (a moved cache whose stage is over; the shared entries stay)."""
+        self._cache = {k: v for k, v in self._cache.items()
+                       if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+        self.kl = {}
+
     def moving_stencil(self, track) -> MovingStencil | None:
         """The candidate neighbours kept for the motion ``track`` (:mod:`~ssph_core.particles.verlet`), one per track.
 

@@ -539,31 +539,31 @@ class StencilWallOperator(WallOperator):
     """
 
     def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool):
-        self._build, self._values, self._fast = build, values, fast
-        self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
+        # the build's arrays, not the build (it holds this operator: no reference cycle keeps either alive)
         n = build.particles.n
+        self._values, self._fast = values, fast
+        self._parts = (n, build.ghosts.n, build._indices, build._real_mask, build._raw_ptr, build._ghost_ptr)
+        self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
         data = _fold_values(build._indptr, build._indices, n, build.ghosts.sign, build._slot, values,
                             build._fold_idx.size)
-        self.interior = build._matrix(build._fold_ptr, build._fold_idx, data, (n, n), fast)
+        self.interior = StencilBuild._matrix(build._fold_ptr, build._fold_idx, data, (n, n), fast)
         self._raw = self._ghost = None
 
     @property
     def raw(self):
         """``D_rr``."""
         if self._raw is None:
-            b, n = self._build, self._build.particles.n
-            self._raw = b._matrix(b._raw_ptr, b._indices[b._real_mask], self._values[b._real_mask], (n, n),
-                                  self._fast)
+            n, _, indices, real, raw_ptr, _ = self._parts
+            self._raw = StencilBuild._matrix(raw_ptr, indices[real], self._values[real], (n, n), self._fast)
         return self._raw
 
     @property
     def ghost(self):
         """``D_rg`` on :attr:`rows`."""
         if self._ghost is None:
-            b, n = self._build, self._build.particles.n
-            ghost = ~b._real_mask
-            self._ghost = b._matrix(b._ghost_ptr, b._indices[ghost] - n, self._values[ghost],
-                                    (b._ghost_rows.size, b.ghosts.n), self._fast)
+            n, g, indices, real, _, ghost_ptr = self._parts
+            self._ghost = StencilBuild._matrix(ghost_ptr, indices[~real] - n, self._values[~real],
+                                               (self.rows.size, g), self._fast)
         return self._ghost
 
 
@@ -716,12 +716,11 @@ class MovingStencil:
         i = np.concatenate([ij[:, 0], ij[:, 1]])
         j = np.concatenate([ij[:, 1], ij[:, 0]])
         keep = i < n
-        i, j = i[keep], j[keep]
-        order = np.lexsort((j, i))
-        i, j = i[order], j[order]
+        # rows sorted by scipy's COO → CSR (a counting sort) and each row's columns by sort_indices
+        rows = sp.csr_matrix((np.ones(int(keep.sum()), np.int8), (i[keep], j[keep])), shape=(n, n + xg.shape[0]))
+        rows.sort_indices()
         self._ref = {"n": n, "x": x.copy(), "h": h_max, "skin": skin, "mirror": mirror, "faces": faces,
-                     "ptr": np.concatenate([[0], np.cumsum(np.bincount(i, minlength=n))]).astype(np.int64),
-                     "j": j.astype(np.int64)}
+                     "ptr": rows.indptr.astype(np.int64), "j": rows.indices.astype(np.int64)}
         self.rebuilds += 1
 
     def build(self, particles: ParticleSet) -> StencilBuild:
