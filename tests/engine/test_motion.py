@@ -340,3 +340,24 @@ def test_the_diffusion_substeps_follow_the_moving_particles():
     stepping = sol.meta["time_stepping"]
     assert stepping["splitting"] == "strang" and 1 <= stepping["diffusion_substeps_min"] <= \
         stepping["diffusion_substeps_max"] and stepping["laplacian_radius_max"] > 0
+
+
+def test_the_moved_problems_of_past_stages_are_released():
+    """Past stages' operators are dropped when the cache evicts them (cycles would keep them alive for long)."""
+    from ssph_core.contract.terms import Laplacian
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    scene = load_scene("burgers2d-random-viscosity", overrides={"particles.n": [12, 12], "particles.motion": "mean",
+                                                                "stochastic.order": 1})
+    problem = Problem(scene)
+    algebra = GalerkinAlgebra(problem, problem.basis(1))
+    cache = motion.MovedProblems(keep=2)
+    got = []
+    for shift in (0.0, 1e-3, 2e-3, 3e-3):
+        x = np.clip(problem.particles.x + shift, 1e-4, 1 - 1e-4)
+        moved, alg = cache.get(problem, algebra, x, problem.particles.volume, None)
+        moved.operators.fast_operator(Laplacian(("u",)), 0.5)
+        got.append(moved)
+    assert all("stencil_build" not in m.operators._cache for m in got[:2])      # evicted: released
+    assert all("stencil_build" in m.operators._cache for m in got[2:])          # the two kept
+    assert cache.get(problem, algebra, x, problem.particles.volume, None)[0] is got[-1]
