@@ -46,6 +46,11 @@ from ..particles.walls import WallOperator
 from .problem import Problem
 from .rhs import build_rhs
 
+#: Particle-columns up to which every column of a sampling run (each sample moves on its own) keeps its
+#: candidate neighbours (:mod:`~ssph_core.particles.verlet`, ~500 bytes a particle each: ~1 GB); a larger
+#: batch builds each column's operators from scratch.
+STENCIL_BUDGET = 2_000_000
+
 #: Names of the extra state rows, after the fields, in the messages of a blow-up.
 POSITION_NAMES = ("x-position", "y-position", "z-position")
 
@@ -127,7 +132,10 @@ class MovedProblems:
         for k, value in self.entries:
             if k == key:
                 return value
-        moved = problem.moved(x, volume, track=("motion", column))
+        track = ("motion", column)
+        if column is not None and algebra.columns * problem.particles.n > STENCIL_BUDGET:
+            track = None              # a sampling batch too large for one kept neighbour list per column
+        moved = problem.moved(x, volume, track=track)
         value = (moved, algebra.moved(moved) if column is None else algebra.moved(moved, column))
         for _, (old, old_algebra) in self.entries[self.keep - 1:]:      # no stage uses them again
             release(old, old_algebra)

@@ -132,7 +132,44 @@ def box_ghosts(x: np.ndarray, volume: np.ndarray, mirror: np.ndarray, faces: np.
         points[s] = np.where(usable[:, None], p, xm)
         count = chosen.sum(axis=1)
         coef[:, s] = np.where(usable, (-1.0) ** (size - count) * 2.0 ** count, 0.0)
-    return GhostLayer(xg, mirror, 0.5 * (xg + xm), (-1.0) ** size, points, coef, volume[mirror])
+    return GhostLayer(xg, mirror, 0.5 * (xg + xm), (-1.0) ** size, points, coef,
+                      np.where(_owned(xm, faces, lower, upper), volume[mirror], 0.0))
+
+
+def _owned(xm: np.ndarray, faces: np.ndarray, lower, upper) -> np.ndarray:
+    """Whether :func:`~ssph_core.particles.walls.piece_ghosts` would make each candidate ghost (the others get
+    zero volume, so the candidates' indices stay those the neighbour list was built with).
+
+    Only particles on a wall (within the pieces' tolerance ``1e-9`` of the box's size) can differ
+    from the plain rule: a face ghost of a particle on that face is made by the face that owns it
+    (no other face within ``1e-12`` nearer, or as near with a lower piece index: axis 0's lower
+    face first), an edge or corner ghost only when each of its faces makes its face ghost and it
+    lies strictly outside the box.
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    g, d = faces.shape
+    if g == 0:
+        return np.ones(0, bool)
+    scale = float(np.max(upper - lower))
+    tol, tie = 1e-9 * scale, 1e-12 * max(1.0, scale)
+    dist = np.stack([xm - lower, upper - xm], axis=2).reshape(g, 2 * d)    # piece 2a: axis a's lower face, 2a + 1 upper
+    mirrored = faces != 0
+    keep = np.ones(g, bool)
+    outside = np.zeros(g, bool)
+    for a in range(d):
+        for side in (-1, 1):
+            on = faces[:, a] == side
+            if not on.any():
+                continue
+            k = 2 * a + (side > 0)
+            own = dist[:, k]
+            outside |= on & (own > 0.0)
+            lost = np.zeros(g, bool)
+            for j in range(2 * d):
+                if j != k:
+                    lost |= (dist[:, j] < own - tie) | ((j < k) & (np.abs(dist[:, j] - own) <= tie))
+            keep &= ~(on & (own <= tol) & lost)       # a coincident ghost that another face owns
+    return keep & ((mirrored.sum(axis=1) == 1) | outside)
 
 
 @numba.njit(cache=True, inline="always")
@@ -628,9 +665,11 @@ class StencilBuild:
                 lap, singular = _laplacian_values(self._ptr, self.pairs.j, self.pairs.dx, self.pairs.r, self._ratio,
                                                   self._vol, self._offpos, self._diagpos, self._indptr, self._grad)
                 if singular.any():
-                    raise SceneError("Brookshaw Laplacian of moved particles: some particle's neighbours do not "
-                                     "span the second moments (too few of them, or all in a line); increase "
-                                     "particles.h_factor or use particles.h = 'adaptive'")
+                    k = int(np.flatnonzero(singular)[0])
+                    raise SceneError(f"Brookshaw Laplacian of moved particles: the neighbours of particle {k} at "
+                                     f"{self.particles.x[k].tolist()} do not span the second moments (too few of "
+                                     f"them, or all in a line); increase particles.h_factor or use particles.h = "
+                                     f"'adaptive'")
                 self._values[kind] = lap
             else:
                 raise KeyError(kind)

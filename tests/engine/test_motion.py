@@ -361,3 +361,15 @@ def test_the_moved_problems_of_past_stages_are_released():
     assert all("stencil_build" not in m.operators._cache for m in got[:2])      # evicted: released
     assert all("stencil_build" in m.operators._cache for m in got[2:])          # the two kept
     assert cache.get(problem, algebra, x, problem.particles.volume, None)[0] is got[-1]
+
+
+def test_sampling_columns_keep_their_neighbour_lists_only_within_the_budget(monkeypatch):
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import SampleAlgebra
+    scene = load_scene("burgers1d-random-ic", overrides={"particles.n": [32], "particles.motion": "mean"})
+    problem = Problem(scene)
+    algebra = SampleAlgebra(problem, np.zeros((3, len(problem.germs))))
+    x, volume = problem.particles.x, problem.particles.volume
+    assert motion.MovedProblems().get(problem, algebra, x, volume, 1)[0].operators.stencil is not None
+    monkeypatch.setattr(motion, "STENCIL_BUDGET", 3 * 32 - 1)
+    assert motion.MovedProblems().get(problem, algebra, x, volume, 1)[0].operators.stencil is None

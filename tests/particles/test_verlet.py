@@ -166,3 +166,20 @@ def test_kernel_ratios_in_numba_are_the_kernels_own(name, dim):
     np.testing.assert_allclose(got[1:], want[1:], rtol=1e-10, atol=1e-12 * np.abs(want).max())
     # at r = 0 (a particle on a wall and its ghost) the quintic's f'(q) cancels to rounding in both
     np.testing.assert_allclose(got[0], want[0], rtol=1e-5)
+
+
+def test_particles_on_walls_and_corners_get_the_ghosts_of_the_from_scratch_rule():
+    """A particle on a face, at a corner, or 1e-12 from one: the face that owns a coincident ghost keeps it."""
+    problem, x, volume = moved_problem("burgers2d-random-viscosity", [12, 12], jitter=0.3)
+    x[:5, 0] = 0.0
+    x[5:10, 1] = 1.0
+    x[10], x[11], x[12] = [0.0, 0.0], [1.0, 1.0], [1e-12, 1e-12]
+    slow, fast = problem.moved(x, volume).operators, problem.moved(x, volume, track="t").operators
+    u = np.random.default_rng(6).standard_normal((problem.particles.n, 2))
+    for a in range(2):
+        assert_same_operator(slow.gradient()[a], fast.gradient()[a], slow.ghosts(), fast.ghosts(), u)
+    lap = Laplacian(("u",))
+    assert_same_operator(slow.derivative_matrix(lap), fast.derivative_matrix(lap), slow.ghosts(), fast.ghosts(), u)
+    ghosts = fast.ghosts()
+    for k in (10, 11, 12):              # one coincident ghost made (the others have no volume), as from scratch
+        assert np.count_nonzero(ghosts.volume[ghosts.mirror == k]) == np.count_nonzero(slow.ghosts().mirror == k)
