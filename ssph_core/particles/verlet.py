@@ -19,14 +19,16 @@ COO → CSR conversions, a wall split through sparse products) that cost about
   gradient (Eq. 27–28, 47) and the moved particles' Brookshaw Laplacian (first
   moment removed, per-particle tensor normalisation: the rules of
   :func:`~ssph_core.particles.sph.laplacian_brookshaw` with ``gradient`` given)
-  are computed per row over them (:func:`_gradient_weights`, :func:`_brookshaw_weights`).
+  are computed per row over them (:func:`_gradient_values`, :func:`_laplacian_values`).
   Every operator has the same sparsity (the pairs plus the diagonal, sorted), so
   the wall split ``D_rr + D_rg S`` (:class:`~ssph_core.particles.walls.WallOperator`)
   is one index map computed once per stage and applied to each operator's values.
 
 The operators equal those of :mod:`.sph` and :func:`~.walls.mirror_ghosts` on the same
 positions to rounding (``tests/particles/test_verlet.py``); a ghost that no real
-particle reaches has zero weights.  Only the box's faces are walls here (moving
+particle reaches has zero weights, and a candidate that the from-scratch rule would
+not make (a coincident ghost of a particle on a wall that another face owns) zero
+volume (:func:`_owned`).  Only the box's faces are walls here (moving
 particles in shaped domains are refused by the scene), and only the Brookshaw
 Laplacian is built (a scene with ``particles.laplacian = "gradient_twice"`` takes the
 from-scratch path).
