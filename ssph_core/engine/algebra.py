@@ -327,13 +327,21 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         """
         new = copy.copy(self)
         new.problem = problem
-        kinds = {n: c.kind for n, c in self.problem.coefficients.items()}
-        new._apply = {k: v for k, v in self._apply.items()
-                      if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE
-                      and not (k[0] == "positive" and kinds.get(k[1]) == "spatial")}    # re-checked where it moved
+        new._apply = self._particle_free()
         if self.node_algebra is not None:
             new.node_algebra = self.node_algebra.moved(problem)
         return new
+
+    def _particle_free(self) -> dict:
+        """The cached entries that do not depend on the particles (:attr:`PARTICLE_FREE`)."""
+        kinds = {n: c.kind for n, c in self.problem.coefficients.items()}
+        return {k: v for k, v in self._apply.items()
+                if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE
+                and not (k[0] == "positive" and kinds.get(k[1]) == "spatial")}    # re-checked where it moved
+
+    def release(self) -> None:
+        """Forget what was built at this algebra's particles (a moved algebra whose stage is over)."""
+        self._apply = self._particle_free()
 
     @staticmethod
     def transport(arr: np.ndarray) -> np.ndarray:

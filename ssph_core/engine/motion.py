@@ -87,6 +87,14 @@ def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
     return np.concatenate([np.asarray(u0, float), extra])
 
 
+def shared_positions(state: np.ndarray, nf: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The shared motion's positions (N, d) and volumes (N,) in a moving state of ``nf`` fields, packed or not."""
+    with np.errstate(over="ignore"):        # a log-volume that blew up is reported by moving_rhs's stage()
+        if state.shape[0] == nf + 1:
+            return state[nf, :, :dim], np.exp(state[nf, :, dim])
+        return state[nf:nf + dim, :, 0].T, np.exp(state[nf + dim, :, 0])
+
+
 def packed(problem: Problem, algebra, columns: int) -> bool:
     """Whether a moving state keeps positions and log-volume in one row, ``(F + 1, N, C)``, columns 0 … d.
 
@@ -151,10 +159,8 @@ def release(moved: Problem, algebra) -> None:
     neighbours each) the operators of the dozens of stages it held filled 24 GB at 128².
     """
     moved.operators.release()
-    apply = getattr(algebra, "_apply", None)
-    if isinstance(apply, dict):
-        for key in [k for k in apply if not (isinstance(k, tuple) and k and k[0] in algebra.PARTICLE_FREE)]:
-            del apply[key]
+    if hasattr(algebra, "release"):         # the Galerkin algebra's couplings (samples keep nothing of the sort)
+        algebra.release()
 
 
 def shift_velocity(moved: Problem, w: list, strength: float) -> list:
@@ -312,25 +318,22 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     def rhs(t, state):
         u = state[:nf]
         if state.shape[0] == nf + 1:            # packed: positions and log-volume in one row (see packed())
-            with np.errstate(over="ignore"):    # a log-volume that blew up is reported by stage()
-                volume = np.exp(state[nf, :, dim])
             out = np.empty(state.shape)
             out[nf] = 0.0
-            _, dx, div = stage(t, u, state[nf, :, :dim], volume, into=out[:nf])
+            _, dx, div = stage(t, u, *shared_positions(state, nf, dim), into=out[:nf])
             if moves:
                 out[nf, :, :dim] = dx.T
                 out[nf, :, dim] = div[:, 0]
             return out
-        with np.errstate(over="ignore"):
-            volumes = np.exp(state[nf + dim])
         out = np.zeros(state.shape)             # (zero pages: a moving state's extra rows are mostly zero columns)
         if shared:
-            x, volume = state[nf:nf + dim, :, 0].T, volumes[:, 0]
-            out[:nf], dx, div = stage(t, u, x, volume)
+            out[:nf], dx, div = stage(t, u, *shared_positions(state, nf, dim))
             if moves:
                 out[nf:nf + dim, :, 0] = dx
                 out[nf + dim, :, 0] = div[:, 0]
             return out
+        with np.errstate(over="ignore"):
+            volumes = np.exp(state[nf + dim])
         for c in range(state.shape[2]):
             x, volume = state[nf:nf + dim, :, c].T, volumes[:, c]
             out[:nf, :, c:c + 1], dx, div = stage(t, u[:, :, c:c + 1], x, volume, column=c)
@@ -438,49 +441,26 @@ class DiffusionSubsteps:
     def __init__(self, problem: Problem, algebra, cache: MovedProblems, half_step: float, limit: dict,
                  substeps_for):
         self.problem, self.algebra, self.cache = problem, algebra, cache
-        self.half_step, self.limit, self._substeps_for = half_step, dict(limit), substeps_for
-        self.diffusivity = limit["rate"] / limit["laplacian_radius"]
-        self.vector = np.random.default_rng(0).standard_normal(problem.particles.n)
+        self.half_step, self._substeps_for = half_step, substeps_for
+        self.diffusivity = limit["largest_diffusivity"]
+        self.vector = None                 # the last estimate's eigenvector (None: ARPACK's default start)
         self.history: list = []            # (t, ρ estimate, substeps) at every step
         from ..contract.terms import Laplacian
         self.factor = Laplacian(tuple(problem.fields[:1]))
 
     def __call__(self, t: float, state: np.ndarray) -> int:
         """The substeps for the step that starts at ``t`` from ``state``."""
-        from .stability import max_stable_dt
-        nf, dim = len(self.problem.fields), self.problem.scene.dim
-        if state.shape[0] == nf + 1:
-            x, volume = state[nf, :, :dim], np.exp(state[nf, :, dim])
-        else:
-            x, volume = state[nf:nf + dim, :, 0].T, np.exp(state[nf + dim, :, 0])
+        from .stability import limit_at, spectral_radius
+        x, volume = shared_positions(state, len(self.problem.fields), self.problem.scene.dim)
         moved, _ = self.cache.get(self.problem, self.algebra, x, volume, None)
         op = moved.operators.fast_operator(self.factor)       # with walls: zero data, the folded operator
-        rho = self._radius(getattr(op, "interior", op))
-        rate = rho * self.diffusivity
-        limit = dict(self.limit, rate=rate, laplacian_radius=rho,
-                     dt_max=max_stable_dt(np.array([-rate]), self.problem.integrator,
-                                          self.problem.scene.data["time"]["t_end"]))
-        k = max(1, self._substeps_for(self.problem, self.half_step, limit)[0])
+        start = self.vector if self.vector is not None else \
+            np.random.default_rng(0).standard_normal(self.problem.particles.n)
+        rho, self.vector = spectral_radius(getattr(op, "interior", op).matrix, start,
+                                           self.KRYLOV if self.history else None)
+        k = max(1, self._substeps_for(self.problem, self.half_step, limit_at(self.problem, rho, self.diffusivity))[0])
         self.history.append((float(t), rho, k))
         return k
-
-    def _radius(self, mat) -> float:
-        """ρ(L) by ARPACK (as :func:`~.stability.laplacian_radius`), warm-started from the last eigenvector."""
-        import scipy.sparse.linalg as spla
-        n = mat.shape[0]
-        if n <= 400:
-            return float(np.abs(np.linalg.eigvals(mat.matrix.toarray() if hasattr(mat, "matrix") else
-                                                  mat.toarray())).max())
-        op = spla.LinearOperator((n, n), matvec=lambda v: mat @ v, dtype=float)
-        warm = bool(self.history)
-        try:
-            lam, vec = spla.eigs(op, k=1, which="LM", v0=self.vector, tol=1e-3, maxiter=5000,
-                                 ncv=self.KRYLOV if warm else None)
-        except spla.ArpackNoConvergence:
-            lam, vec = spla.eigs(op, k=1, which="LM", v0=np.random.default_rng(0).standard_normal(n), tol=1e-3,
-                                 maxiter=5000)
-        self.vector = np.ascontiguousarray(vec[:, 0].real)
-        return float(np.abs(lam).max())
 
     def describe(self) -> dict:
         """For ``meta["time_stepping"]``: the substeps' range over the run and the largest ρ(L) estimate."""

@@ -89,17 +89,19 @@ class OperatorCache:
         new = OperatorCache(self.scene, particles, self.kernel, self.wall_axes, kl, lattice=False,
                             geometry=self.geometry)
         new.built = self.built
-        new._cache = {k: v for k, v in self._cache.items()
-                      if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+        new._cache = self._particle_free()
         if track is not None:
             new.stencil = self.moving_stencil(track)
         return new
 
     def release(self) -> None:
         """Forget everything built on these particles (a moved cache whose stage is over; the shared entries stay)."""
-        self._cache = {k: v for k, v in self._cache.items()
-                       if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
+        self._cache = self._particle_free()
         self.kl = {}
+
+    def _particle_free(self) -> dict:
+        """The memo entries that do not depend on the particles (:attr:`PARTICLE_FREE`)."""
+        return {k: v for k, v in self._cache.items() if isinstance(k, tuple) and k and k[0] in self.PARTICLE_FREE}
 
     def moving_stencil(self, track) -> MovingStencil | None:
         """The candidate neighbours kept for the motion ``track`` (:mod:`~ssph_core.particles.verlet`), one per track.
@@ -366,7 +368,7 @@ class OperatorCache:
         # one operator per kind and axis: ∂x u, ∂x v and ∂x(u²) apply the same matrix
         kind = ("d", factor.axis) if isinstance(factor, Derivative) else ("laplacian",)
         key = ("fast", kind, float(scale))
-        if self.stencil is not None and (kind[0] == "d" or self.scene.data["particles"]["laplacian"] == "brookshaw"):
+        if self.stencil is not None:                # (its Laplacian is the Brookshaw one: moving_stencil)
             return self.memo(key, lambda: self._stencil_build().operator(kind, scale, fast=True))
         if key not in self._cache:
             mat = self.derivative_matrix(factor)

@@ -319,12 +319,43 @@ def _laplacian_radius(ops, fields) -> float:
                                   matvec=lambda v: sum(o @ (g @ v) for o, g in zip(outer, inner)))
         if n <= 400:
             mat = sum((o @ g for o, g in zip(outer, inner))).tocsr()
-    if mat.shape[0] <= 400:
-        lam = np.linalg.eigvals(mat.toarray())
-    else:
-        v0 = np.random.default_rng(0).standard_normal(mat.shape[0])     # deterministic across processes
-        lam = spla.eigs(mat, k=1, which="LM", v0=v0, return_eigenvectors=False, tol=1e-3, maxiter=5000)
-    return float(np.abs(lam).max())
+    return spectral_radius(mat)[0]
+
+
+def spectral_radius(mat, v0: np.ndarray | None = None, ncv: int | None = None) -> tuple[float, np.ndarray | None]:
+    """The largest |eigenvalue| of a square operator: dense eigenvalues up to 400 rows, else ARPACK (tolerance 1e-3).
+
+    Parameters
+    ----------
+    mat : sparse matrix or LinearOperator (a matrix with ``toarray`` up to 400 rows)
+    v0 : ndarray, optional
+        A start vector (e.g. the last estimate's eigenvector, when the operator changes slowly): the
+        eigenvector is then returned too, and a start that does not converge is retried from the
+        default one.  Default: a fixed random vector (deterministic across processes), no eigenvector.
+    ncv : int, optional
+        ARPACK's number of Krylov vectors (a warm start needs few).
+
+    Returns
+    -------
+    rho : float
+    vector : ndarray or None
+        The eigenvector's real part, with ``v0`` and more than 400 rows.
+    """
+    n = mat.shape[0]
+    if n <= 400:
+        return float(np.abs(np.linalg.eigvals(mat.toarray())).max()), None
+    start = np.random.default_rng(0).standard_normal(n) if v0 is None else v0
+    try:
+        out = spla.eigs(mat, k=1, which="LM", v0=start, return_eigenvectors=v0 is not None, tol=1e-3, maxiter=5000,
+                        ncv=ncv)
+    except spla.ArpackNoConvergence:
+        if v0 is None:
+            raise
+        return spectral_radius(mat, np.random.default_rng(0).standard_normal(n))
+    if v0 is None:
+        return float(np.abs(out).max()), None
+    lam, vec = out
+    return float(np.abs(lam).max()), np.ascontiguousarray(vec[:, 0].real)
 
 
 def diffusion_limit(problem, algebra) -> dict | None:
@@ -369,7 +400,11 @@ def diffusion_limit(problem, algebra) -> dict | None:
             rates.append(rate)
     if not rates:
         return None
-    rho = laplacian_radius(problem) * max(rates)
-    dt_max = max_stable_dt(np.array([-rho]), problem.integrator, problem.scene.data["time"]["t_end"])
-    return {"dt_max": dt_max, "rate": rho, "laplacian_radius": laplacian_radius(problem),
-            "largest_diffusivity": max(rates)}
+    return limit_at(problem, laplacian_radius(problem), max(rates))
+
+
+def limit_at(problem, radius: float, diffusivity: float) -> dict:
+    """The diffusion limit (as :func:`diffusion_limit` returns it) of a Laplacian's spectral radius and a diffusivity bound."""
+    rate = radius * diffusivity
+    dt_max = max_stable_dt(np.array([-rate]), problem.integrator, problem.scene.data["time"]["t_end"])
+    return {"dt_max": dt_max, "rate": rate, "laplacian_radius": radius, "largest_diffusivity": diffusivity}

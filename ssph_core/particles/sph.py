@@ -223,11 +223,15 @@ def correction_matrices(particles: ParticleSet, pairs: Pairs, gradw: np.ndarray,
     bad = np.abs(det) < 1e-10 * scale
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise SceneError(
-            f"gradient correction: particle {k} at {particles.x[k].tolist()} has too few "
-            f"neighbours for the correction matrix (Eq. 28) to be invertible; "
-            f"increase particles.h_factor or set particles.correction = false")
+        raise too_few_neighbours(k, particles.x[k])
     return np.linalg.inv(m)
+
+
+def too_few_neighbours(k: int, x: np.ndarray) -> SceneError:
+    """The error for particle ``k`` at ``x`` whose correction matrix (Eq. 28) is singular."""
+    return SceneError(f"gradient correction: particle {k} at {np.asarray(x).tolist()} has too few neighbours for "
+                      f"the correction matrix (Eq. 28) to be invertible; increase particles.h_factor or set "
+                      f"particles.correction = false")
 
 
 def rows_of(pairs: Pairs, n_rows: int | None) -> Pairs:

@@ -45,7 +45,7 @@ import scipy.sparse as sp
 from ..errors import SceneError
 from .kernels import BUILTIN_KERNELS, normalisation
 from .neighbors import Pairs, box_tree
-from .sph import ParticleSet
+from .sph import ParticleSet, too_few_neighbours
 from .spmm import SparseOperator
 from .walls import GhostLayer, WallOperator
 
@@ -99,6 +99,17 @@ def box_ghost_candidates(x: np.ndarray, lower, upper, wall_axes, reach: float):
     return np.concatenate(mirrors).astype(np.int64), np.concatenate(faces)
 
 
+def _bounds(faces: np.ndarray, lower, upper) -> np.ndarray:
+    """Per candidate ghost and axis, the coordinate of the face it is mirrored across (the upper one where not)."""
+    return np.where(faces < 0, np.asarray(lower, float), np.asarray(upper, float))       # (G, d)
+
+
+def _ghost_positions(x: np.ndarray, mirror: np.ndarray, faces: np.ndarray, lower, upper) -> np.ndarray:
+    """Candidate ghosts' positions, ``2b − x_m`` on each mirrored axis."""
+    xm = x[mirror]
+    return np.where(faces != 0, 2.0 * _bounds(faces, lower, upper) - xm, xm)
+
+
 def box_ghosts(x: np.ndarray, volume: np.ndarray, mirror: np.ndarray, faces: np.ndarray, lower, upper) -> GhostLayer:
     """The ghost layer of candidate ghosts (:func:`box_ghost_candidates`) at the mirrors' current positions.
 
@@ -113,9 +124,9 @@ def box_ghosts(x: np.ndarray, volume: np.ndarray, mirror: np.ndarray, faces: np.
     """
     d = x.shape[1]
     xm = x[mirror]
-    bound = np.where(faces < 0, np.asarray(lower, float), np.asarray(upper, float))       # (G, d)
+    bound = _bounds(faces, lower, upper)
     mirrored = faces != 0
-    xg = np.where(mirrored, 2.0 * bound - xm, xm)
+    xg = _ghost_positions(x, mirror, faces, lower, upper)
     size = mirrored.sum(axis=1)
     order = np.argsort(~mirrored, axis=1, kind="stable")        # each ghost's mirrored axes first, in axis order
     subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
@@ -656,9 +667,7 @@ class StencilBuild:
                                                   self._correction, self._offpos, self._diagpos, self._indices.size)
                 if singular.any():
                     k = int(np.flatnonzero(singular)[0])
-                    raise SceneError(f"gradient correction: particle {k} at {self.particles.x[k].tolist()} has too "
-                                     f"few neighbours for the correction matrix (Eq. 28) to be invertible; "
-                                     f"increase particles.h_factor or set particles.correction = false")
+                    raise too_few_neighbours(k, self.particles.x[k])
                 for a in range(self.particles.dim):
                     self._values["d", a] = grad[a]
                 self._grad = grad
@@ -749,7 +758,7 @@ class MovingStencil:
         n = x.shape[0]
         if self.walls:
             mirror, faces = box_ghost_candidates(x, self.lower, self.upper, self.wall_axes, radius + skin)
-            xg = box_ghosts(x, np.ones(n), mirror, faces, self.lower, self.upper).x
+            xg = _ghost_positions(x, mirror, faces, self.lower, self.upper)
         else:
             mirror, faces, xg = np.zeros(0, np.int64), np.zeros((0, x.shape[1]), np.int8), np.zeros((0, x.shape[1]))
         tree, _ = box_tree(np.concatenate([x, xg]), self.lower, self.upper, self.periodic)
