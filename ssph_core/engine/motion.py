@@ -40,7 +40,6 @@ import numpy as np
 
 from ..contract.terms import Derivative
 from ..errors import SceneError, StabilityError
-from ..particles import sph
 from ..particles.neighbors import box_tree, wrap_into_box
 from ..particles.walls import WallOperator
 from .problem import Problem
@@ -174,13 +173,10 @@ def shift_velocity(moved: Problem, w: list, strength: float) -> list:
     ``max|w|`` the largest transport speed (a velocity scale, so the shift is one
     too), at least 1e-12.
     """
-    ops = moved.operators
-    pairs = ops.pairs()
-    gradw = sph.kernel_gradients(ops.all_particles(), ops.kernel, pairs)
-    n = moved.particles.n
+    sums = moved.operators.kernel_gradient_sums()
     h = moved.particles.h if moved.particles.h_local is None else moved.particles.h_local[:, None]
     scale = -strength * h * max(max(float(np.abs(wa).max()) for wa in w), 1e-12) * float(np.mean(moved.particles.volume))
-    return [scale * np.bincount(pairs.i, gradw[:, a], minlength=n)[:, None] for a in range(moved.scene.dim)]
+    return [scale * sums[:, a:a + 1] for a in range(moved.scene.dim)]
 
 
 def spacing(problem: Problem, x: np.ndarray) -> tuple[float, float]:
@@ -414,12 +410,20 @@ class DiffusionSubsteps:
     At the start the run's substeps come from the initial particles' spectral radius ρ(L)
     (:func:`~.stability.diffusion_limit`).  Moving particles crowd and spread, and ρ(L) follows
     them: in ``burgers2d-random-viscosity`` at 128² it grew from 3.9e4 to 6.5e4 by t = 0.4 and the
-    one substep chosen at t = 0 stopped being stable.  So before each step's diffusion half steps
-    ρ(L) of the current particles is computed by ARPACK as at the start (tolerance 1e-3), warm-started
-    from the last step's eigenvector with ``KRYLOV`` Krylov vectors (about 7 ms at 128², against 70 ms
-    from a random start), and the substeps are those of ``SUBSTEP_SAFETY`` × its limit.  The diffusivity bound
-    is the initial one: the random fields at moved particles are convex combinations of the values
-    it bounds (:meth:`~.problem.Problem.field_modes_at`).
+    one substep chosen at t = 0 stopped being stable.  So before each step's diffusion half steps:
+
+    * the Gershgorin bound ``G = max_i Σ_j |L_ij| ≥ ρ(L)`` of the current particles' Laplacian
+      (:func:`~.stability.gershgorin_bound`, one pass over its values) gives substeps that are stable
+      for certain; where they are no more than the last estimate's, they are taken (fewer where the
+      particles spread);
+    * else ρ(L) is computed by ARPACK as at the start (tolerance 1e-3), warm-started from the last
+      estimate's eigenvector with ``KRYLOV`` Krylov vectors (about 7 ms at 128², against 70 ms from a
+      random start), and the substeps are those of ``SUBSTEP_SAFETY`` × its limit.
+
+    The first step always takes the estimate.  ``burgers2d-fourier-ic`` at 128², whose particles stay
+    near the lattice (G = 1.68 ρ there), then estimates on the first step alone.  The diffusivity bound is
+    the initial one: the random fields at moved particles are convex combinations of the values it
+    bounds (:meth:`~.problem.Problem.field_modes_at`).
 
     Parameters
     ----------
@@ -444,29 +448,43 @@ class DiffusionSubsteps:
         self.half_step, self._substeps_for = half_step, substeps_for
         self.diffusivity = limit["largest_diffusivity"]
         self.vector = None                 # the last estimate's eigenvector (None: ARPACK's default start)
-        self.history: list = []            # (t, ρ estimate, substeps) at every step
+        self.history: list = []            # (t, ρ estimate or None where the bound sufficed, substeps, bound)
+        self._estimated = None             # the substeps of the last ARPACK estimate
         from ..contract.terms import Laplacian
         self.factor = Laplacian(tuple(problem.fields[:1]))
 
+    def _substeps(self, radius: float) -> int:
+        from .stability import limit_at
+        return max(1, self._substeps_for(self.problem, self.half_step, limit_at(self.problem, radius,
+                                                                                self.diffusivity))[0])
+
     def __call__(self, t: float, state: np.ndarray) -> int:
         """The substeps for the step that starts at ``t`` from ``state``."""
-        from .stability import limit_at, spectral_radius
+        from .stability import gershgorin_bound, spectral_radius
         x, volume = shared_positions(state, len(self.problem.fields), self.problem.scene.dim)
         moved, _ = self.cache.get(self.problem, self.algebra, x, volume, None)
         op = moved.operators.fast_operator(self.factor)       # with walls: zero data, the folded operator
+        mat = getattr(op, "interior", op)
+        mat = getattr(mat, "matrix", mat)
+        bound = gershgorin_bound(mat.indptr, mat.data)
+        k = self._substeps(bound)
+        if self._estimated is not None and k <= self._estimated:
+            self.history.append((float(t), None, k, bound))
+            return k
         start = self.vector if self.vector is not None else \
             np.random.default_rng(0).standard_normal(self.problem.particles.n)
-        rho, self.vector = spectral_radius(getattr(op, "interior", op).matrix, start,
-                                           self.KRYLOV if self.history else None)
-        k = max(1, self._substeps_for(self.problem, self.half_step, limit_at(self.problem, rho, self.diffusivity))[0])
-        self.history.append((float(t), rho, k))
+        rho, self.vector = spectral_radius(mat, start, self.KRYLOV if self.history else None)
+        k = self._estimated = self._substeps(rho)
+        self.history.append((float(t), rho, k, bound))
         return k
 
     def describe(self) -> dict:
         """For ``meta["time_stepping"]``: the substeps' range over the run and the largest ρ(L) estimate."""
-        ks = [k for _, _, k in self.history] or [0]
-        rhos = [r for _, r, _ in self.history] or [0.0]
+        ks = [h[2] for h in self.history] or [0]
+        rhos = [h[1] for h in self.history if h[1] is not None] or [0.0]
         return {"diffusion_substeps_min": int(min(ks)), "diffusion_substeps_max": int(max(ks)),
                 "laplacian_radius_max": float(max(rhos)),
-                "diffusion_substeps_rule": "per step, from the spectral radius of the current particles' "
-                                           "Laplacian (ARPACK, warm-started; engine/motion.py)"}
+                "laplacian_estimates": int(sum(h[1] is not None for h in self.history)),
+                "diffusion_substeps_rule": "per step, from the Gershgorin bound of the current particles' "
+                                           "Laplacian where its substeps are no more than the last estimate's, "
+                                           "else from its spectral radius (ARPACK, warm-started; engine/motion.py)"}

@@ -261,6 +261,21 @@ class OperatorCache:
         ghosts = self.ghosts()
         return full if ghosts is None else WallOperator.split(full, self.particles.n, ghosts.mirror, ghosts.sign)
 
+    def kernel_gradient_sums(self) -> np.ndarray:
+        """``Σ_j ∇_i W_ij`` over each real particle's real and ghost neighbours, shape (N, d) (built once).
+
+        The particle-shifting velocity's concentration gradient (:func:`~.motion.shift_velocity`).
+        """
+        if self.stencil is not None:
+            return self.memo("kernel_gradient_sums", lambda: self._stencil_build().kernel_gradient_sums())
+
+        def sums():
+            pairs = self.pairs()
+            gradw = sph.kernel_gradients(self.all_particles(), self.kernel, pairs)
+            return np.stack([np.bincount(pairs.i, gradw[:, a], minlength=self.particles.n)
+                             for a in range(self.particles.dim)], axis=1)
+        return self.memo("kernel_gradient_sums", sums)
+
     def all_particles(self):
         """The real particles followed by the ghosts (the real ones alone without walls)."""
         ghosts = self.ghosts()

@@ -23,6 +23,7 @@ itself unstable (growing modes at any step); :func:`diffusion_limit` and
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse.linalg as spla
 
@@ -322,6 +323,48 @@ def _laplacian_radius(ops, fields) -> float:
     return spectral_radius(mat)[0]
 
 
+def gershgorin_bound(indptr: np.ndarray, data: np.ndarray) -> float:
+    """``max_i Σ_j |A_ij|`` of a CSR matrix (its arrays): an upper bound of the spectral radius (Gershgorin).
+
+    One pass over the values (~0.3 ms at 128², against ~5–10 ms for an ARPACK estimate); a 2-D
+    Brookshaw Laplacian on the lattice has it 1.68 ρ(L) (128²).
+    """
+    return float(_largest_row_sum(np.asarray(indptr, np.int64), np.asarray(data, np.float64)).max(initial=0.0))
+
+
+@numba.njit(cache=True, parallel=True)
+def _largest_row_sum(indptr, data):
+    """Per chunk of rows the largest ``Σ_j |A_ij|``."""
+    n = indptr.size - 1
+    chunks = 64
+    best = np.zeros(chunks)
+    size = (n + chunks - 1) // chunks
+    for c in numba.prange(chunks):
+        for i in range(c * size, min(n, (c + 1) * size)):
+            s = 0.0
+            for e in range(indptr[i], indptr[i + 1]):
+                s += abs(data[e])
+            best[c] = max(best[c], s)
+    return best
+
+
+_BLAS = []          # the process's threadpoolctl controller, made on first use (~0.4 ms to find the libraries)
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread (ARPACK's dot products and updates of N-vectors).
+
+    After each call OpenBLAS's idle workers busy-wait (about 0.1 s) and take the
+    cores from the numba kernels that follow: a moving run that estimates ρ(L) every
+    step (:class:`~.motion.DiffusionSubsteps`) ran ``burgers2d-fourier-ic`` at 128² in
+    245 ms a step with them, 180 ms with ARPACK on one thread (2 cores).
+    """
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
+
+
 def spectral_radius(mat, v0: np.ndarray | None = None, ncv: int | None = None) -> tuple[float, np.ndarray | None]:
     """The largest |eigenvalue| of a square operator: dense eigenvalues up to 400 rows, else ARPACK (tolerance 1e-3).
 
@@ -346,8 +389,9 @@ def spectral_radius(mat, v0: np.ndarray | None = None, ncv: int | None = None) -
         return float(np.abs(np.linalg.eigvals(mat.toarray())).max()), None
     start = np.random.default_rng(0).standard_normal(n) if v0 is None else v0
     try:
-        out = spla.eigs(mat, k=1, which="LM", v0=start, return_eigenvectors=v0 is not None, tol=1e-3, maxiter=5000,
-                        ncv=ncv)
+        with _one_blas_thread():
+            out = spla.eigs(mat, k=1, which="LM", v0=start, return_eigenvectors=v0 is not None, tol=1e-3,
+                            maxiter=5000, ncv=ncv)
     except spla.ArpackNoConvergence:
         if v0 is None:
             raise

@@ -565,6 +565,18 @@ def _wall_pattern(indptr, indices, n, mirror):
 
 
 @numba.njit(cache=True, parallel=True)
+def _row_gradient_sums(ptr, dx, ratio):
+    """Per row ``Σ_k ratio_k dx_k`` over its pairs (CSR row pointers ``ptr``)."""
+    n = ptr.size - 1
+    out = np.zeros((n, dx.shape[1]))
+    for i in numba.prange(n):
+        for k in range(ptr[i], ptr[i + 1]):
+            for a in range(dx.shape[1]):
+                out[i, a] += ratio[k] * dx[k, a]
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
 def _fold_values(indptr, indices, n, sign, slot, values, size):
     """The values of ``D_rr + D_rg S``: each entry added to its slot, a ghost column's with its ghost's sign."""
     out = np.zeros(size)
@@ -701,6 +713,11 @@ class StencilBuild:
             self._operators[key] = (self._matrix(self._indptr, self._indices, values, (n, n), fast)
                                     if self.ghosts is None else StencilWallOperator(self, values, fast))
         return self._operators[key]
+
+    def kernel_gradient_sums(self) -> np.ndarray:
+        """``Σ_j ∇_i W_ij`` over each particle's real and ghost neighbours, shape (N, d) (the pairs' ``W'(r)/r``
+        times ``x_i − x_j``, as :func:`sph.kernel_gradients`, without making the per-pair array)."""
+        return _row_gradient_sums(self._ptr, self.pairs.dx, self._ratio)
 
     def gradient(self) -> list:
         """Per-axis corrected SPH gradients (Eq. 27–28, 47) at this stage's positions (scipy parts)."""

@@ -74,6 +74,10 @@ def test_operators_equal_the_from_scratch_ones_on_moved_particles(name, n, extra
     scaled = fast.fast_operator(lap, 0.25)
     np.testing.assert_allclose(scaled @ u, 0.25 * (slow.derivative_matrix(lap) @ u), rtol=0,
                                atol=1e-13 * np.abs(slow.derivative_matrix(lap) @ u).max())
+    # the shifting's concentration gradient Σ_j ∇_i W_ij (real and ghost neighbours)
+    sums = slow.kernel_gradient_sums()
+    np.testing.assert_allclose(fast.kernel_gradient_sums(), sums, rtol=0, atol=1e-12 * np.abs(sums).max())
+    assert sums.shape == (problem.particles.n, problem.scene.dim) and np.abs(sums).max() > 0
     # the pairs inside the support are the same set
     sp_, fp = slow.pairs(), fast.pairs()
     n_all = slow.all_particles().n
