@@ -63,8 +63,9 @@ class OperatorCache:
         self._cache: dict = {}
         self.lattice = lattice
         self.stencil: MovingStencil | None = None      # moved particles: the neighbour list kept over stages
+        self._kl_at: Callable[[str], KLExpansion] | None = None     # moved particles: a field's modes on request
 
-    def moved(self, particles, kl: dict, track=None) -> "OperatorCache":
+    def moved(self, particles, kl: dict | Callable[[str], KLExpansion], track=None) -> "OperatorCache":
         """A cache for the same scene on moved particles: nothing particle-dependent is kept.
 
         The PC bases (and their tensors) are shared, and so is :attr:`built` (what a
@@ -74,8 +75,10 @@ class OperatorCache:
         ----------
         particles : ParticleSet
             The moved particles (same count and order).
-        kl : dict
-            The random fields' expansions at the moved particles.
+        kl : dict or callable
+            The random fields' expansions at the moved particles, or ``kl(name)`` making one on
+            first request (:meth:`kl_expansion`): a field that only the initial data use is not
+            carried to every stage.
         track : hashable, optional
             Names one motion (e.g. the shared one of a Galerkin run, or one sample's) whose
             successive positions these are: its candidate neighbours are kept across the stages
@@ -86,8 +89,9 @@ class OperatorCache:
         -------
         OperatorCache
         """
-        new = OperatorCache(self.scene, particles, self.kernel, self.wall_axes, kl, lattice=False,
-                            geometry=self.geometry)
+        new = OperatorCache(self.scene, particles, self.kernel, self.wall_axes, None if callable(kl) else kl,
+                            lattice=False, geometry=self.geometry)
+        new._kl_at = kl if callable(kl) else None
         new.built = self.built
         new._cache = self._particle_free()
         if track is not None:
@@ -97,7 +101,7 @@ class OperatorCache:
     def release(self) -> None:
         """Forget everything built on these particles (a moved cache whose stage is over; the shared entries stay)."""
         self._cache = self._particle_free()
-        self.kl = {}
+        self.kl, self._kl_at = {}, None
 
     def _particle_free(self) -> dict:
         """The memo entries that do not depend on the particles (:attr:`PARTICLE_FREE`)."""
@@ -171,6 +175,8 @@ class OperatorCache:
         SceneError
             From the expansion, naming ``stochastic.fields.<name>``.
         """
+        if name not in self.kl and self._kl_at is not None:
+            self.kl[name] = self._kl_at(name)
         if name not in self.kl:
             f = self.scene.data["stochastic"]["fields"][name]
             p = self.particles

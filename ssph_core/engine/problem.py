@@ -12,6 +12,8 @@ during a run (a resolved ``time.dt = "auto"``, substeps) is the solver's
 """
 from __future__ import annotations
 
+import functools
+
 from types import MappingProxyType
 
 import numpy as np
@@ -203,7 +205,7 @@ class Problem:
         Everything that depends on the positions is rebuilt on request by a new
         operator cache (:meth:`~.operators.OperatorCache.moved`): neighbours, ghosts,
         SPH operators, spatial coefficients; the random fields' modes are
-        interpolated to the new positions (:meth:`field_modes_at`).  Germs, terms,
+        interpolated to the new positions (:meth:`field_modes_at`) where a stage uses them.  Germs, terms,
         bases and their tensors are shared.
 
         Parameters
@@ -232,7 +234,7 @@ class Problem:
             h_local = self.scene.data["particles"]["h_factor"] * np.maximum(volume, p.volume) ** (1.0 / p.dim)
             h = float(h_local.max())
         particles = sph.ParticleSet(x, volume, h, p.lower, p.upper, p.periodic, h_local)
-        kl = {name: self.field_modes_at(name, x) for name in self.operators.kl}
+        kl = functools.partial(self.field_modes_at, x=x)       # a field's modes at x where a stage asks for them
         new = object.__new__(Problem)
         state = {k: v for k, v in self.__dict__.items() if k != "_frozen"}
         state.update(particles=particles, operators=self.operators.moved(particles, kl, track))

@@ -598,35 +598,90 @@ class StencilWallOperator(WallOperator):
         The full operator's values on the build's pattern.
     fast : bool
         Parts as :class:`~ssph_core.particles.spmm.SparseOperator` (else scipy CSR matrices).
+    folded : ndarray, optional
+        The values of ``interior`` on the folded pattern, where the caller has them (:meth:`scaled`).
     """
 
-    def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool):
-        # the build's arrays, not the build (it holds this operator: no reference cycle keeps either alive)
+    def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool, folded: np.ndarray | None = None):
+        # the build's pattern, not the build (it holds this operator: no reference cycle keeps either alive)
         n = build.particles.n
         self._values, self._fast = values, fast
-        self._parts = (n, build.ghosts.n, build._indices, build._real_mask, build._raw_ptr, build._ghost_ptr)
+        self._pattern = build._wall_parts
         self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
-        data = _fold_values(build._indptr, build._indices, n, build.ghosts.sign, build._slot, values,
-                            build._fold_idx.size)
-        self.interior = StencilBuild._matrix(build._fold_ptr, build._fold_idx, data, (n, n), fast)
+        self._folded = folded if folded is not None else _fold_values(
+            build._indptr, build._indices, n, build.ghosts.sign, build._slot, values, build._fold_idx.size)
+        self.interior = StencilBuild._matrix(build._fold_ptr, build._fold_idx, self._folded, (n, n), fast)
+        self._build_arrays = (build._fold_ptr, build._fold_idx, build._ghost_rows, build.ghosts.mirror, n)
         self._raw = self._ghost = None
+
+    def scaled(self, scale: float) -> "StencilWallOperator":
+        """``scale ×`` this operator: its folded values scaled (one pass), its raw and ghost parts on request."""
+        new = object.__new__(StencilWallOperator)
+        new._values, new._fast, new._pattern = _Scaled(self._values, scale), self._fast, self._pattern
+        new.rows, new.mirror, new._build_arrays = self.rows, self.mirror, self._build_arrays
+        new._folded = scale * self._folded
+        fold_ptr, fold_idx, _, _, n = self._build_arrays
+        new.interior = StencilBuild._matrix(fold_ptr, fold_idx, new._folded, (n, n), self._fast)
+        new._raw = new._ghost = None
+        return new
 
     @property
     def raw(self):
         """``D_rr``."""
         if self._raw is None:
-            n, _, indices, real, raw_ptr, _ = self._parts
-            self._raw = StencilBuild._matrix(raw_ptr, indices[real], self._values[real], (n, n), self._fast)
+            n = self._build_arrays[4]
+            pattern = self._pattern()
+            self._raw = StencilBuild._matrix(pattern["raw_ptr"], pattern["raw_indices"],
+                                             _values(self._values)[pattern["raw_at"]], (n, n), self._fast)
         return self._raw
 
     @property
     def ghost(self):
         """``D_rg`` on :attr:`rows`."""
         if self._ghost is None:
-            n, g, indices, real, _, ghost_ptr = self._parts
-            self._ghost = StencilBuild._matrix(ghost_ptr, indices[~real] - n, self._values[~real],
-                                               (self.rows.size, g), self._fast)
+            pattern = self._pattern()
+            self._ghost = StencilBuild._matrix(pattern["ghost_ptr"], pattern["ghost_indices"],
+                                               _values(self._values)[pattern["ghost_at"]],
+                                               (self.rows.size, pattern["ghosts"]), self._fast)
         return self._ghost
+
+
+class _WallParts:
+    """The raw (real columns) and ghost parts' patterns of one build, and where their values sit in its full
+    pattern: made once, on first request, for every wall operator of the build (which hold this, not the
+    build: no reference cycle)."""
+
+    def __init__(self, indptr, indices, real, ghost_rows, n: int, ghosts: int):
+        self._arrays, self._made = (indptr, indices, real, ghost_rows, n, ghosts), None
+
+    def __call__(self) -> dict:
+        if self._made is None:
+            indptr, indices, real, ghost_rows, n, ghosts = self._arrays
+            real_mask = indices < n
+            ghost_at = np.flatnonzero(~real_mask)
+            ghost_counts = np.diff(indptr) - real
+            self._made = {
+                "raw_at": np.flatnonzero(real_mask), "raw_indices": indices[real_mask],
+                "raw_ptr": np.concatenate([[0], np.cumsum(real)]),
+                "ghost_at": ghost_at, "ghost_indices": indices[ghost_at] - n, "ghosts": ghosts,
+                "ghost_ptr": np.concatenate([[0], np.cumsum(ghost_counts[ghost_rows])])}
+        return self._made
+
+
+class _Scaled:
+    """``scale × values``, made on first use (a scaled operator's raw and ghost parts)."""
+
+    def __init__(self, values, scale: float):
+        self.values, self.scale, self._made = values, scale, None
+
+    def get(self) -> np.ndarray:
+        if self._made is None:
+            self._made = self.scale * _values(self.values)
+        return self._made
+
+
+def _values(values) -> np.ndarray:
+    return values.get() if isinstance(values, _Scaled) else values
 
 
 class StencilBuild:
@@ -652,11 +707,9 @@ class StencilBuild:
         if ghosts is not None:
             self._fold_ptr, self._fold_idx, self._slot, real = _wall_pattern(
                 self._indptr, self._indices, n, ghosts.mirror.astype(np.int64))
-            self._real_mask = self._indices < n
-            self._raw_ptr = np.concatenate([[0], np.cumsum(real)])
             ghost_counts = np.diff(self._indptr) - real
             self._ghost_rows = np.flatnonzero(ghost_counts)
-            self._ghost_ptr = np.concatenate([[0], np.cumsum(ghost_counts[self._ghost_rows])])
+            self._wall_parts = _WallParts(self._indptr, self._indices, real, self._ghost_rows, n, ghosts.n)
 
     @staticmethod
     def _matrix(indptr, indices, data, shape, fast: bool):
@@ -706,12 +759,15 @@ class StencilBuild:
         """
         key = (kind, float(scale), bool(fast))
         if key not in self._operators:
-            values = self.values(kind)
-            if scale != 1.0:
-                values = scale * values
             n = self.particles.n
-            self._operators[key] = (self._matrix(self._indptr, self._indices, values, (n, n), fast)
-                                    if self.ghosts is None else StencilWallOperator(self, values, fast))
+            if self.ghosts is None:
+                values = self.values(kind)
+                self._operators[key] = self._matrix(self._indptr, self._indices,
+                                                    values if scale == 1.0 else scale * values, (n, n), fast)
+            elif scale != 1.0:       # the unscaled one, folded once, scaled (e.g. ν Δ and the ρ(Δ) estimate)
+                self._operators[key] = self.operator(kind, 1.0, fast).scaled(float(scale))
+            else:
+                self._operators[key] = StencilWallOperator(self, self.values(kind), fast)
         return self._operators[key]
 
     def kernel_gradient_sums(self) -> np.ndarray:

@@ -71,7 +71,8 @@ def test_operators_equal_the_from_scratch_ones_on_moved_particles(name, n, extra
     lap = Laplacian(("u",))
     assert_same_operator(slow.derivative_matrix(lap), fast.derivative_matrix(lap), slow.ghosts(), fast.ghosts(), u)
     assert_same_operator(slow.derivative_matrix(lap), fast.fast_operator(lap, 1.0), slow.ghosts(), fast.ghosts(), u)
-    scaled = fast.fast_operator(lap, 0.25)
+    scaled = fast.fast_operator(lap, 0.25)          # with walls: the unscaled one's folded values, scaled
+    assert_same_operator(slow.fast_operator(lap, 0.25), scaled, slow.ghosts(), fast.ghosts(), u)
     np.testing.assert_allclose(scaled @ u, 0.25 * (slow.derivative_matrix(lap) @ u), rtol=0,
                                atol=1e-13 * np.abs(slow.derivative_matrix(lap) @ u).max())
     # the shifting's concentration gradient Σ_j ∇_i W_ij (real and ghost neighbours)
