@@ -238,7 +238,7 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     callable
     """
     fields, dim = problem.fields, problem.scene.dim
-    lower, upper = problem.particles.lower, problem.particles.upper
+    lower, upper = (np.asarray(b, np.float64) for b in (problem.particles.lower, problem.particles.upper))
     periodic = np.asarray(problem.particles.periodic, bool)
     nf = len(fields)
     moves = part != "diffusion"
@@ -251,14 +251,13 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
 
     def stage(t, u, x, volume, column=None, into=None):
         """The fields' right-hand side at positions x (N, d) (written to ``into`` when given) and the rates of x and V."""
-        if not (np.isfinite(x).all() and np.isfinite(volume).all() and (volume > 0).all()):
-            bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(volume) & (volume > 0)))
-            raise StabilityError(f"moving particles: particle {int(bad[0])} reached x = {x[bad[0]].tolist()}, volume "
-                                 f"{volume[bad[0]]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
+        k, outside = _first_bad_particle(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(volume, np.float64),
+                                         lower, upper, periodic)
+        if k >= 0 and not outside:
+            raise StabilityError(f"moving particles: particle {k} reached x = {x[k].tolist()}, volume "
+                                 f"{volume[k]:.3g} at t = {t:.6g}; the motion is unstable (try a smaller "
                                  f"time.dt, or particles.motion = 'fixed')", time=t)
-        outside = np.flatnonzero(np.any(~periodic & ((x < lower) | (x > upper)), axis=1))
-        if outside.size:
-            k = int(outside[0])
+        if k >= 0:
             raise StabilityError(f"moving particles: particle {k} left the box through a wall at t = {t:.6g} "
                                  f"(x = {x[k].round(6).tolist()}, domain {lower.tolist()} … {upper.tolist()}); the "
                                  f"mean velocity carries it out (wall data with in- or outflow, too long a "
@@ -392,6 +391,22 @@ def _crossing_time(i, j, dx, r, w, n):
             if closing > 0:
                 best[c] = min(best[c], r[k] / closing)
     return best
+
+
+@numba.njit(cache=True)
+def _first_bad_particle(x, volume, lower, upper, periodic):
+    """The first particle whose position or volume is not finite or positive (and False), else the first
+    one outside a wall of the box (and True); (-1, False) where every particle is fine.  One pass."""
+    outside = -1
+    for k in range(x.shape[0]):
+        if not (np.isfinite(volume[k]) and volume[k] > 0):
+            return k, False
+        for a in range(x.shape[1]):
+            if not np.isfinite(x[k, a]):
+                return k, False
+            if outside < 0 and not periodic[a] and (x[k, a] < lower[a] or x[k, a] > upper[a]):
+                outside = k
+    return outside, outside >= 0
 
 
 @numba.njit(cache=True, parallel=True)

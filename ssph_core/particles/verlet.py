@@ -22,7 +22,8 @@ COO → CSR conversions, a wall split through sparse products) that cost about
   are computed per row over them (:func:`_gradient_values`, :func:`_laplacian_values`).
   Every operator has the same sparsity (the pairs plus the diagonal, sorted), so
   the wall split ``D_rr + D_rg S`` (:class:`~ssph_core.particles.walls.WallOperator`)
-  is one index map computed once per stage and applied to each operator's values.
+  is one index map computed once per stage (:func:`_wall_pattern`), through which the
+  value kernels add each row's values into the folded operator in the same pass.
 
 The operators equal those of :mod:`.sph` and :func:`~.walls.mirror_ghosts` on the same
 positions to rounding (``tests/particles/test_verlet.py``); a ghost that no real
@@ -310,14 +311,25 @@ def _invert(m, out):
     return det
 
 
+@numba.njit(cache=True, inline="always")
+def _fold_sign(j, n, sign):
+    """The factor a column's value takes in ``D_rr + D_rg S``: 1 for a real particle, its ghost's sign else."""
+    return 1.0 if j < n else sign[j - n]
+
+
 @numba.njit(cache=True, parallel=True)
-def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz):
+def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz, slot, sign, fold_nnz):
     """Per axis the full gradient's values on the common pattern: ``B_i V_j ∇_i W_ij`` off the diagonal
     (Eq. 27–28; ``B = I`` without ``correct``), minus their row sum on it; and the rows whose correction
-    matrix is singular (``|det M| < 1e-10 |tr M|^d``, as :func:`sph.correction_matrices`)."""
+    matrix is singular (``|det M| < 1e-10 |tr M|^d``, as :func:`sph.correction_matrices`).
+
+    With walls (``fold_nnz > 0``) also the values of ``D_rr + D_rg S`` on the folded pattern
+    (each entry added to its ``slot`` with its ghost's sign, in the same pass over the row).
+    """
     n = ptr.size - 1
     d = dx.shape[1]
     values = np.zeros((d, nnz))
+    folded = np.zeros((d, fold_nnz))
     singular = np.zeros(n, np.bool_)
     for block in numba.prange((n + _ROWS - 1) // _ROWS):
         m = np.empty((d, d))                                # scratch per block of rows, not per row
@@ -350,7 +362,16 @@ def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz):
                         s += b[a, c] * vj * ratio[k] * dx[k, c]
                     values[a, offpos[k]] = s
                     values[a, diagpos[i]] -= s
-    return values, singular
+            if fold_nnz > 0:
+                for k in range(ptr[i], ptr[i + 1]):
+                    f = _fold_sign(jj[k], n, sign)
+                    e = slot[offpos[k]]
+                    for a in range(d):
+                        folded[a, e] += f * values[a, offpos[k]]
+                e = slot[diagpos[i]]
+                for a in range(d):
+                    folded[a, e] += values[a, diagpos[i]]
+    return values, folded, singular
 
 
 @numba.njit(cache=True, inline="always")
@@ -395,7 +416,7 @@ def _positive_definite(coef, d):
 
 
 @numba.njit(cache=True, parallel=True)
-def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad):
+def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad, indices, slot, sign, fold_nnz):
     """The moved particles' Brookshaw Laplacian on the common pattern, first moment removed.
 
     Per pair the weight ``w_ij s_ij``, ``w = 2 V_j W'(r)/r`` and ``s_ij = ê^T A_i ê`` making the
@@ -403,12 +424,13 @@ def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad)
     the scalar ``2d / Σ_j (−w) r²`` where ``A_i`` is not positive definite, ``tr A / d`` for a
     coincident pair); ``−w s`` off the diagonal, the row sum on it; then ``− Σ_a m_a,i (G_a)_i·`` with
     ``m_a,i = Σ_j w_ij s_ij (x_i − x_j)_a`` and ``grad`` the gradient's values.  Also the rows whose
-    system is singular.
+    system is singular, and with walls (``fold_nnz > 0``) the folded values as :func:`_gradient_values`.
     """
     n = ptr.size - 1
     d = dx.shape[1]
     size = d * (d + 1) // 2
     values = np.zeros(indptr[n])
+    folded = np.zeros(fold_nnz)
     singular = np.zeros(n, np.bool_)
     for block in numba.prange((n + _ROWS - 1) // _ROWS):
         system = np.empty((size, size))                     # scratch per block of rows, not per row
@@ -472,7 +494,9 @@ def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad)
             for e in range(indptr[i], indptr[i + 1]):
                 for a in range(d):
                     values[e] -= moment[a] * grad[a, e]
-    return values, singular
+                if fold_nnz > 0:
+                    folded[slot[e]] += _fold_sign(indices[e], n, sign) * values[e]
+    return values, folded, singular
 
 
 @numba.njit(cache=True, parallel=True)
@@ -576,17 +600,6 @@ def _row_gradient_sums(ptr, dx, ratio):
     return out
 
 
-@numba.njit(cache=True, parallel=True)
-def _fold_values(indptr, indices, n, sign, slot, values, size):
-    """The values of ``D_rr + D_rg S``: each entry added to its slot, a ghost column's with its ghost's sign."""
-    out = np.zeros(size)
-    for i in numba.prange(n):
-        for e in range(indptr[i], indptr[i + 1]):
-            c = indices[e]
-            out[slot[e]] += values[e] if c < n else sign[c - n] * values[e]
-    return out
-
-
 class StencilWallOperator(WallOperator):
     """A :class:`~ssph_core.particles.walls.WallOperator` of one stage whose ``raw`` and ``ghost`` parts are
     made on first use (zero wall data needs ``interior`` alone).
@@ -598,18 +611,17 @@ class StencilWallOperator(WallOperator):
         The full operator's values on the build's pattern.
     fast : bool
         Parts as :class:`~ssph_core.particles.spmm.SparseOperator` (else scipy CSR matrices).
-    folded : ndarray, optional
-        The values of ``interior`` on the folded pattern, where the caller has them (:meth:`scaled`).
+    folded : ndarray
+        The values of ``interior``, ``D_rr + D_rg S``, on the build's folded pattern (from the value kernels).
     """
 
-    def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool, folded: np.ndarray | None = None):
+    def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool, folded: np.ndarray):
         # the build's pattern, not the build (it holds this operator: no reference cycle keeps either alive)
         n = build.particles.n
         self._values, self._fast = values, fast
         self._pattern = build._wall_parts
         self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
-        self._folded = folded if folded is not None else _fold_values(
-            build._indptr, build._indices, n, build.ghosts.sign, build._slot, values, build._fold_idx.size)
+        self._folded = folded
         self.interior = StencilBuild._matrix(build._fold_ptr, build._fold_idx, self._folded, (n, n), fast)
         self._build_arrays = (build._fold_ptr, build._fold_idx, build._ghost_rows, build.ghosts.mirror, n)
         self._raw = self._ghost = None
@@ -703,6 +715,7 @@ class StencilBuild:
         n = particles.n
         self._indptr, self._indices, self._offpos, self._diagpos = _full_pattern(pairs_ptr, pairs.j)
         self._values: dict = {}
+        self._folded: dict = {}            # with walls: each operator's values on the folded pattern
         self._operators: dict = {}
         if ghosts is not None:
             self._fold_ptr, self._fold_idx, self._slot, real = _wall_pattern(
@@ -710,6 +723,12 @@ class StencilBuild:
             ghost_counts = np.diff(self._indptr) - real
             self._ghost_rows = np.flatnonzero(ghost_counts)
             self._wall_parts = _WallParts(self._indptr, self._indices, real, self._ghost_rows, n, ghosts.n)
+
+    def _fold_arguments(self) -> tuple:
+        """The value kernels' arguments that fold the walls in the same pass (none without walls)."""
+        if self.ghosts is None:
+            return np.zeros(0, np.int64), np.zeros(0), 0
+        return self._slot, self.ghosts.sign.astype(np.float64), self._fold_idx.size
 
     @staticmethod
     def _matrix(indptr, indices, data, shape, fast: bool):
@@ -728,18 +747,21 @@ class StencilBuild:
         """
         if kind not in self._values:
             if kind[0] == "d":
-                grad, singular = _gradient_values(self._ptr, self.pairs.j, self.pairs.dx, self._ratio, self._vol,
-                                                  self._correction, self._offpos, self._diagpos, self._indices.size)
+                grad, folded, singular = _gradient_values(
+                    self._ptr, self.pairs.j, self.pairs.dx, self._ratio, self._vol, self._correction, self._offpos,
+                    self._diagpos, self._indices.size, *self._fold_arguments())
                 if singular.any():
                     k = int(np.flatnonzero(singular)[0])
                     raise too_few_neighbours(k, self.particles.x[k])
                 for a in range(self.particles.dim):
                     self._values["d", a] = grad[a]
+                    self._folded["d", a] = folded[a]
                 self._grad = grad
             elif kind == ("laplacian",):
                 self.values(("d", 0))
-                lap, singular = _laplacian_values(self._ptr, self.pairs.j, self.pairs.dx, self.pairs.r, self._ratio,
-                                                  self._vol, self._offpos, self._diagpos, self._indptr, self._grad)
+                lap, folded, singular = _laplacian_values(
+                    self._ptr, self.pairs.j, self.pairs.dx, self.pairs.r, self._ratio, self._vol, self._offpos,
+                    self._diagpos, self._indptr, self._grad, self._indices, *self._fold_arguments())
                 if singular.any():
                     k = int(np.flatnonzero(singular)[0])
                     raise SceneError(f"Brookshaw Laplacian of moved particles: the neighbours of particle {k} at "
@@ -747,6 +769,7 @@ class StencilBuild:
                                      f"them, or all in a line); increase particles.h_factor or use particles.h = "
                                      f"'adaptive'")
                 self._values[kind] = lap
+                self._folded[kind] = folded
             else:
                 raise KeyError(kind)
         return self._values[kind]
@@ -767,7 +790,8 @@ class StencilBuild:
             elif scale != 1.0:       # the unscaled one, folded once, scaled (e.g. ν Δ and the ρ(Δ) estimate)
                 self._operators[key] = self.operator(kind, 1.0, fast).scaled(float(scale))
             else:
-                self._operators[key] = StencilWallOperator(self, self.values(kind), fast)
+                values = self.values(kind)
+                self._operators[key] = StencilWallOperator(self, values, fast, self._folded[kind])
         return self._operators[key]
 
     def kernel_gradient_sums(self) -> np.ndarray:

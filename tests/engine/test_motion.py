@@ -373,3 +373,65 @@ def test_sampling_columns_keep_their_neighbour_lists_only_within_the_budget(monk
     assert motion.MovedProblems().get(problem, algebra, x, volume, 1)[0].operators.stencil is not None
     monkeypatch.setattr(motion, "STENCIL_BUDGET", 3 * 32 - 1)
     assert motion.MovedProblems().get(problem, algebra, x, volume, 1)[0].operators.stencil is None
+
+
+def test_the_stage_check_names_the_first_bad_particle():
+    """A non-finite position or volume is reported before a particle outside a wall; periodic axes never count."""
+    from ssph_core.engine.motion import _first_bad_particle
+    lower, upper, periodic = np.zeros(2), np.ones(2), np.array([True, False])
+    x = np.full((5, 2), 0.5)
+    volume = np.ones(5)
+    assert _first_bad_particle(x, volume, lower, upper, periodic) == (-1, False)
+    x[1] = [1.5, 0.5]                       # beyond the periodic axis' bound: fine
+    assert _first_bad_particle(x, volume, lower, upper, periodic) == (-1, False)
+    x[2] = [0.5, -0.1]                      # through the wall
+    assert _first_bad_particle(x, volume, lower, upper, periodic) == (2, True)
+    volume[4] = 0.0                         # after it, but not finite-positive: reported first
+    assert _first_bad_particle(x, volume, lower, upper, periodic) == (4, False)
+    x[3, 0] = np.nan
+    assert _first_bad_particle(x, volume, lower, upper, periodic) == (3, False)
+
+
+def test_the_gershgorin_bound_spares_the_estimate_where_it_asks_no_more_substeps():
+    """After the first step's ARPACK estimate, a step whose Gershgorin bound gives no more substeps takes the
+    bound's (no estimate); a stiffer step (a longer half step) estimates again.  The bound is ≥ ρ(L)."""
+    from ssph_core.contract.terms import Laplacian
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.run import substeps_for
+    from ssph_core.engine.stability import diffusion_limit, gershgorin_bound, spectral_radius
+    scene = load_scene("burgers2d-fourier-ic", overrides={"particles.n": [24, 24], "particles.motion": "mean",
+                                                          "stochastic.order": 1})
+    problem = Problem(scene)
+    algebra = GalerkinAlgebra(problem, problem.basis(1))
+    limit = diffusion_limit(problem, algebra)
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    state = motion.augment(problem, algebra, u0)
+    mat = problem.operators.fast_operator(Laplacian(("u",))).interior.matrix
+    assert gershgorin_bound(mat.indptr, mat.data) >= spectral_radius(mat)[0]
+    watch = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 0.1 * limit["dt_max"], limit,
+                                     substeps_for)
+    assert watch(0.0, state) == 1 and watch(0.001, state) == 1
+    assert watch.history[0][1] is not None and watch.history[1][1] is None       # estimated once, then bounded
+    assert watch.describe()["laplacian_estimates"] == 1
+    watch.half_step = 3.0 * limit["dt_max"]                                      # the bound asks for more
+    k = watch(0.002, state)
+    assert watch.history[-1][1] is not None and k == watch._substeps(watch.history[-1][1]) > 1
+
+
+def test_arpack_runs_with_blas_on_one_thread(monkeypatch):
+    """ARPACK's BLAS is held to one thread (OpenBLAS's idle workers spin and slow the numba kernels after it)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    from threadpoolctl import threadpool_info
+    from ssph_core.engine import stability
+    seen = []
+    original = spla.eigs
+
+    def eigs(*args, **kwargs):
+        seen.append([i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"])
+        return original(*args, **kwargs)
+    monkeypatch.setattr(stability.spla, "eigs", eigs)
+    mat = sp.diags(np.arange(1.0, 501.0)).tocsr()
+    assert stability.spectral_radius(mat)[0] == pytest.approx(500.0, rel=1e-3)
+    assert seen and all(n == 1 for n in seen[0])
