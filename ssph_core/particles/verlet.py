@@ -213,7 +213,7 @@ def _inside_pairs(cand_ptr, cand_j, x, hl, support, length, periodic):
     ptr = np.zeros(n + 1, np.int64)
     ptr[1:] = np.cumsum(count)
     m = ptr[n]
-    jj = np.empty(m, np.int64)
+    jj = np.empty(m, np.int32)
     dx = np.empty((m, d))
     r = np.empty(m)
     for block in numba.prange((n + _ROWS - 1) // _ROWS):
@@ -312,13 +312,20 @@ def _invert(m, out):
 
 
 @numba.njit(cache=True, inline="always")
+def _entry(k, i, j):
+    """Where pair ``k`` of row ``i`` (column ``j``) sits in the common pattern: the row's pairs sorted by
+    column with the diagonal among them (:func:`_full_pattern`), ``indptr[i] = ptr[i] + i``."""
+    return k + i + (1 if j > i else 0)
+
+
+@numba.njit(cache=True, inline="always")
 def _fold_sign(j, n, sign):
     """The factor a column's value takes in ``D_rr + D_rg S``: 1 for a real particle, its ghost's sign else."""
     return 1.0 if j < n else sign[j - n]
 
 
 @numba.njit(cache=True, parallel=True)
-def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz, slot, sign, fold_nnz):
+def _gradient_values(ptr, jj, dx, ratio, vol, correct, diagpos, nnz, slot, sign, fold_nnz):
     """Per axis the full gradient's values on the common pattern: ``B_i V_j ∇_i W_ij`` off the diagonal
     (Eq. 27–28; ``B = I`` without ``correct``), minus their row sum on it; and the rows whose correction
     matrix is singular (``|det M| < 1e-10 |tr M|^d``, as :func:`sph.correction_matrices`).
@@ -360,14 +367,14 @@ def _gradient_values(ptr, jj, dx, ratio, vol, correct, offpos, diagpos, nnz, slo
                     s = 0.0
                     for c in range(d):
                         s += b[a, c] * vj * ratio[k] * dx[k, c]
-                    values[a, offpos[k]] = s
+                    values[a, _entry(k, i, jj[k])] = s
                     values[a, diagpos[i]] -= s
             if fold_nnz > 0:
                 for k in range(ptr[i], ptr[i + 1]):
                     f = _fold_sign(jj[k], n, sign)
-                    e = slot[offpos[k]]
+                    e = _entry(k, i, jj[k])
                     for a in range(d):
-                        folded[a, e] += f * values[a, offpos[k]]
+                        folded[a, slot[e]] += f * values[a, e]
                 e = slot[diagpos[i]]
                 for a in range(d):
                     folded[a, e] += values[a, diagpos[i]]
@@ -416,7 +423,7 @@ def _positive_definite(coef, d):
 
 
 @numba.njit(cache=True, parallel=True)
-def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad, indices, slot, sign, fold_nnz):
+def _laplacian_values(ptr, jj, dx, r, ratio, vol, diagpos, indptr, grad, indices, slot, sign, fold_nnz):
     """The moved particles' Brookshaw Laplacian on the common pattern, first moment removed.
 
     Per pair the weight ``w_ij s_ij``, ``w = 2 V_j W'(r)/r`` and ``s_ij = ê^T A_i ê`` making the
@@ -487,7 +494,7 @@ def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad,
                             s += coef[q] * dx[k, a] * dx[k, c] / (r[k] * r[k]) * (1.0 if a == c else 2.0)
                             q += 1
                     w *= s
-                values[offpos[k]] = -w
+                values[_entry(k, i, jj[k])] = -w
                 values[diagpos[i]] += w
                 for a in range(d):
                     moment[a] += w * dx[k, a]
@@ -501,14 +508,14 @@ def _laplacian_values(ptr, jj, dx, r, ratio, vol, offpos, diagpos, indptr, grad,
 
 @numba.njit(cache=True, parallel=True)
 def _full_pattern(ptr, jj):
-    """The operators' common CSR pattern (pairs plus the diagonal, columns sorted) and where each goes."""
+    """The operators' common CSR pattern (pairs plus the diagonal, columns sorted) and where each row's
+    diagonal goes (a pair's place is :func:`_entry`)."""
     n = ptr.size - 1
     m = jj.size
     indptr = np.empty(n + 1, np.int64)
     for i in range(n + 1):
         indptr[i] = ptr[i] + i
     indices = np.empty(m + n, np.int32)
-    offpos = np.empty(m, np.int64)
     diagpos = np.empty(n, np.int64)
     for i in numba.prange(n):
         e = indptr[i]
@@ -519,13 +526,12 @@ def _full_pattern(ptr, jj):
                 indices[e] = i
                 e += 1
                 placed = True
-            offpos[k] = e
             indices[e] = jj[k]
             e += 1
         if not placed:
             diagpos[i] = e
             indices[e] = i
-    return indptr, indices, offpos, diagpos
+    return indptr, indices, diagpos
 
 
 @numba.njit(cache=True, parallel=True)
@@ -623,7 +629,7 @@ class StencilWallOperator(WallOperator):
         self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
         self._folded = folded
         self.interior = StencilBuild._matrix(build._fold_ptr, build._fold_idx, self._folded, (n, n), fast)
-        self._build_arrays = (build._fold_ptr, build._fold_idx, build._ghost_rows, build.ghosts.mirror, n)
+        self._build_arrays = (build._fold_ptr, build._fold_idx, n)
         self._raw = self._ghost = None
 
     def scaled(self, scale: float) -> "StencilWallOperator":
@@ -632,7 +638,7 @@ class StencilWallOperator(WallOperator):
         new._values, new._fast, new._pattern = _Scaled(self._values, scale), self._fast, self._pattern
         new.rows, new.mirror, new._build_arrays = self.rows, self.mirror, self._build_arrays
         new._folded = scale * self._folded
-        fold_ptr, fold_idx, _, _, n = self._build_arrays
+        fold_ptr, fold_idx, n = self._build_arrays
         new.interior = StencilBuild._matrix(fold_ptr, fold_idx, new._folded, (n, n), self._fast)
         new._raw = new._ghost = None
         return new
@@ -641,7 +647,7 @@ class StencilWallOperator(WallOperator):
     def raw(self):
         """``D_rr``."""
         if self._raw is None:
-            n = self._build_arrays[4]
+            n = self._build_arrays[2]
             pattern = self._pattern()
             self._raw = StencilBuild._matrix(pattern["raw_ptr"], pattern["raw_indices"],
                                              _values(self._values)[pattern["raw_at"]], (n, n), self._fast)
@@ -713,7 +719,7 @@ class StencilBuild:
         self.particles, self.ghosts, self.pairs = particles, ghosts, pairs
         self._ptr, self._ratio, self._vol, self._correction = pairs_ptr, ratio, vol_all, correction
         n = particles.n
-        self._indptr, self._indices, self._offpos, self._diagpos = _full_pattern(pairs_ptr, pairs.j)
+        self._indptr, self._indices, self._diagpos = _full_pattern(pairs_ptr, pairs.j)
         self._values: dict = {}
         self._folded: dict = {}            # with walls: each operator's values on the folded pattern
         self._operators: dict = {}
@@ -748,7 +754,7 @@ class StencilBuild:
         if kind not in self._values:
             if kind[0] == "d":
                 grad, folded, singular = _gradient_values(
-                    self._ptr, self.pairs.j, self.pairs.dx, self._ratio, self._vol, self._correction, self._offpos,
+                    self._ptr, self.pairs.j, self.pairs.dx, self._ratio, self._vol, self._correction,
                     self._diagpos, self._indices.size, *self._fold_arguments())
                 if singular.any():
                     k = int(np.flatnonzero(singular)[0])
@@ -760,7 +766,7 @@ class StencilBuild:
             elif kind == ("laplacian",):
                 self.values(("d", 0))
                 lap, folded, singular = _laplacian_values(
-                    self._ptr, self.pairs.j, self.pairs.dx, self.pairs.r, self._ratio, self._vol, self._offpos,
+                    self._ptr, self.pairs.j, self.pairs.dx, self.pairs.r, self._ratio, self._vol,
                     self._diagpos, self._indptr, self._grad, self._indices, *self._fold_arguments())
                 if singular.any():
                     k = int(np.flatnonzero(singular)[0])
@@ -867,7 +873,7 @@ class MovingStencil:
         rows = sp.csr_matrix((np.ones(int(keep.sum()), np.int8), (i[keep], j[keep])), shape=(n, n + xg.shape[0]))
         rows.sort_indices()
         self._ref = {"n": n, "x": x.copy(), "h": h_max, "skin": skin, "mirror": mirror, "faces": faces,
-                     "ptr": rows.indptr.astype(np.int64), "j": rows.indices.astype(np.int64)}
+                     "ptr": rows.indptr.astype(np.int64), "j": rows.indices.astype(np.int32)}
         self.rebuilds += 1
 
     def build(self, particles: ParticleSet) -> StencilBuild:
