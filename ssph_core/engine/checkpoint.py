@@ -205,12 +205,18 @@ class Checkpoint:
         n, u, snapshots
             As for :meth:`write`.
         """
-        now = time.perf_counter()
-        due = (self.every_steps is not None and n % self.every_steps == 0) or \
-            (self.every_steps is None and now - self.last >= self.every_s)
-        if due:
+        if self.due(n):
             self.write(n, u, snapshots)
-            self.last = time.perf_counter()
+            self.written_at()
+
+    def due(self, n: int) -> bool:
+        """Whether the state after step n is to be written (every ``every_steps`` steps, else every ``every_s``)."""
+        return (self.every_steps is not None and n % self.every_steps == 0) or \
+            (self.every_steps is None and time.perf_counter() - self.last >= self.every_s)
+
+    def written_at(self) -> None:
+        """Note that a write just finished (the clock of ``every_s``)."""
+        self.last = time.perf_counter()
 
     def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """Write the state after step n and the snapshots so far, atomically.

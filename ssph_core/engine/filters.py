@@ -61,7 +61,7 @@ def factors(kind: str, strength: float, order: int, indices: np.ndarray, dt: flo
     return out
 
 
-def filtered(step, sigma: np.ndarray, rows: int | None = None):
+def filtered(step, sigma: np.ndarray, coefficients=None):
     """The integrator ``step`` followed by ``û ← σ û`` (the last axis of the state is the basis).
 
     Parameters
@@ -70,9 +70,9 @@ def filtered(step, sigma: np.ndarray, rows: int | None = None):
         ``step(rhs, t, u, dt) -> u_new``.
     sigma : ndarray, shape (P,)
         From :func:`factors`.
-    rows : int, optional
-        Filter the first ``rows`` rows of the state only (the fields of a moving state, whose
-        positions and volumes follow them); default all.
+    coefficients : callable, optional
+        ``coefficients(state)``: the view of the state that holds PC coefficients (the fields of a
+        moving state, whose positions and volumes follow them, :func:`~.motion.fields_of`); default all.
 
     Returns
     -------
@@ -81,6 +81,7 @@ def filtered(step, sigma: np.ndarray, rows: int | None = None):
     """
     def filtered_step(rhs, t, u, dt):
         out = step(rhs, t, u, dt)
-        out[:rows] *= sigma
+        view = out if coefficients is None else coefficients(out)
+        view *= sigma
         return out
     return filtered_step

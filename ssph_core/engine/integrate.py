@@ -245,7 +245,8 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
               progress: Callable[[int], None] | None = None, growth_limit: float = 1e6,
               start_step: int = 0, stored: list | None = None,
               checkpoint=None,
-              scale: float | None = None, substeps: int = 1) -> list[np.ndarray]:
+              scale: float | None = None, substeps: int = 1,
+              rows: Callable[[np.ndarray], list] | None = None) -> list[np.ndarray]:
     """March ``u0`` for ``n_steps`` steps; return copies of the state at ``snapshot_steps``.
 
     Resuming: ``u0`` is the state after ``start_step`` steps and ``stored``
@@ -295,6 +296,9 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
         max|u0| of the original initial state.
     substeps : int
         Steps per ``time.dt``.
+    rows : callable, optional
+        ``rows(u)``: the parts of a state that ``fields`` names, for the messages (default: its
+        first axis; a flat moving state gives its fields and its motion, :func:`~.motion.rows_of`).
 
     Returns
     -------
@@ -326,7 +330,7 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     last = {"done": (start_step, u)}       # the last completed step, for a checkpoint on interruption
     try:
         _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
-               checkpoint, last, substeps)
+               checkpoint, last, substeps, rows)
     except (KeyboardInterrupt, SystemError) as exc:
         # a signal that lands inside a threaded numba kernel surfaces as a SystemError caused by it
         if isinstance(exc, SystemError) and not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
@@ -342,7 +346,7 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
 
 
 def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start=0,
-           checkpoint=None, last=None, substeps=1):
+           checkpoint=None, last=None, substeps=1, rows=None):
     """The step loop of :func:`integrate`: appends snapshots to ``out`` and checks the growth limit."""
     t = start * dt
     for n in range(start + 1, n_steps + 1):
@@ -351,7 +355,7 @@ def _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress,
         t = n * dt
         v = u.reshape(-1)
         if not float(np.einsum("i,i->", v, v)) <= limit2:    # not BLAS: its spinning threads slow the kernels
-            per_field = [np.abs(u[f]).max() for f in range(u.shape[0])]
+            per_field = [np.abs(part).max() for part in (u if rows is None else rows(u))]
             bad = int(np.argmax(np.nan_to_num(per_field, nan=np.inf)))
             peak = per_field[bad]
             what = "became non-finite" if not np.isfinite(peak) else f"grew to max |{fields[bad]}| = {peak:.3g}"

@@ -24,11 +24,16 @@ keeps the particles regular where the flow compresses and expands them; the ALE
 term accounts for it, so the PDE solved does not change.
 
 The state the integrator marches is the fields followed by the d coordinates
-and the log-volumes: ``(F + 1, N, C)`` with them in columns 0 … d of the last row
-where the motion is shared (Galerkin) and there are that many columns
-(:func:`packed`); else ``(F + d + 1, N, C)``, in column 0 where the motion is
-shared (the other columns stay zero), in every column where each column moves
-on its own (samples).  Every stage of every integrator
+and the log-volumes.  Where the motion is shared (Galerkin) it is one flat array,
+the fields' ``F·N·C`` values then ``(N, d + 1)`` positions and log-volumes
+(:func:`augment`, :func:`fields_of`, :func:`motion_of`): each Heun update and
+right-hand side moves ``(d + 1)·N`` values more than the fixed run's, not a row
+of ``N·C`` (with 56 PC coefficients the row made every update half as long
+again).  Checkpoints keep the rows ``(F + 1, N, C)`` (positions in columns 0 … d
+of the last row) or ``(F + d + 1, N, C)`` (in column 0, fewer columns than d + 1),
+as they always have (:func:`as_rows`, :func:`as_flat`).  Where each column moves
+on its own (samples) the state is ``(F + d + 1, N, C)``, every column with its own
+positions.  Every stage of every integrator
 (Heun's predictor and corrector as Alg. 3; SSP-RK3, RK4 the same way) rebuilds
 the neighbours, ghosts and SPH operators at its own positions
 (:meth:`~.problem.Problem.moved`); a fixed-particle scene builds none of this.
@@ -60,7 +65,7 @@ def shared_motion(algebra) -> bool:
 
 
 def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
-    """The moving state ``(F + d + 1, N, C)``: ``u0`` followed by the initial positions and log-volumes.
+    """The moving state: ``u0`` followed by the initial positions and log-volumes.
 
     Parameters
     ----------
@@ -71,53 +76,85 @@ def augment(problem: Problem, algebra, u0: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray
+        Flat, ``F·N·C + (d + 1)·N`` values, where the motion is shared; else ``(F + d + 1, N, C)``.
     """
-    d, n, c = problem.scene.dim, problem.particles.n, u0.shape[2]
     rows = np.concatenate([problem.particles.x.T, np.log(problem.particles.volume)[None, :]])     # (d + 1, N)
-    if packed(problem, algebra, c):
+    u0 = np.asarray(u0, float)
+    if shared_motion(algebra):
+        return np.concatenate([u0.reshape(-1), rows.T.reshape(-1)])
+    return np.concatenate([u0, np.broadcast_to(rows[:, :, None], rows.shape + (u0.shape[2],))])
+
+
+def fields_of(problem: Problem, state: np.ndarray) -> np.ndarray:
+    """A moving state's fields, ``(F, N, C)`` (a view)."""
+    nf = len(problem.fields)
+    if state.ndim == 1:
+        n = problem.particles.n
+        size = state.size - (problem.scene.dim + 1) * n
+        return state[:size].reshape(nf, n, size // (nf * n))
+    return state[:nf]
+
+
+def motion_of(problem: Problem, state: np.ndarray) -> np.ndarray:
+    """A flat moving state's positions and log-volumes, ``(N, d + 1)`` (a view)."""
+    n, d = problem.particles.n, problem.scene.dim
+    return state[state.size - (d + 1) * n:].reshape(n, d + 1)
+
+
+def shared_positions(problem: Problem, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The shared motion's positions (N, d) and volumes (N,) in a flat moving state."""
+    rows = motion_of(problem, state)
+    with np.errstate(over="ignore"):        # a log-volume that blew up is reported by moving_rhs's stage()
+        return rows[:, :-1], np.exp(rows[:, -1])
+
+
+def rows_of(problem: Problem, state: np.ndarray) -> list:
+    """A moving state's parts by :func:`state_names` (the fields, then the motion), for a blow-up's message."""
+    if state.ndim == 1:
+        return list(fields_of(problem, state)) + [motion_of(problem, state)]
+    return list(state)
+
+
+def as_rows(problem: Problem, state: np.ndarray) -> np.ndarray:
+    """A flat moving state in rows, as checkpoints keep it: ``(F + 1, N, C)`` with the positions and log-volume in
+    columns 0 … d of the last row, or ``(F + d + 1, N, C)`` in column 0 where there are fewer columns.  Others as they are."""
+    if state.ndim != 1:
+        return state
+    u, rows = fields_of(problem, state), motion_of(problem, state)
+    n, c, d = u.shape[1], u.shape[2], problem.scene.dim
+    if c >= d + 1:
         extra = np.zeros((1, n, c))
-        extra[0, :, :d + 1] = rows.T
+        extra[0, :, :d + 1] = rows
     else:
         extra = np.zeros((d + 1, n, c))
-        if shared_motion(algebra):
-            extra[:, :, 0] = rows
-        else:
-            extra[:] = rows[:, :, None]
-    return np.concatenate([np.asarray(u0, float), extra])
+        extra[:, :, 0] = rows.T
+    return np.concatenate([u, extra])
 
 
-def shared_positions(state: np.ndarray, nf: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """The shared motion's positions (N, d) and volumes (N,) in a moving state of ``nf`` fields, packed or not."""
-    with np.errstate(over="ignore"):        # a log-volume that blew up is reported by moving_rhs's stage()
-        if state.shape[0] == nf + 1:
-            return state[nf, :, :dim], np.exp(state[nf, :, dim])
-        return state[nf:nf + dim, :, 0].T, np.exp(state[nf + dim, :, 0])
+def as_flat(problem: Problem, state: np.ndarray, shared: bool) -> np.ndarray:
+    """The marched layout of a state in rows (:func:`as_rows`, or a checkpoint written before the flat layout)."""
+    if not shared or state.ndim == 1:
+        return state
+    nf, d = len(problem.fields), problem.scene.dim
+    rows = state[nf, :, :d + 1] if state.shape[0] == nf + 1 else state[nf:nf + d + 1, :, 0].T
+    return np.concatenate([state[:nf].reshape(-1), np.ascontiguousarray(rows).reshape(-1)])
 
 
-def packed(problem: Problem, algebra, columns: int) -> bool:
-    """Whether a moving state keeps positions and log-volume in one row, ``(F + 1, N, C)``, columns 0 … d.
-
-    So it does where one motion is shared (Galerkin) and there are at least d + 1 columns: the
-    state is then one row longer than the fields instead of d + 1 rows of mostly zero columns
-    (2-D Burgers at q = 3: 3 rows instead of 5, which every stage and update moves through memory).
-    """
-    return shared_motion(algebra) and columns >= problem.scene.dim + 1
-
-
-def state_names(problem: Problem, algebra, columns: int) -> tuple:
-    """The names of a moving state's rows, for the messages of a blow-up."""
-    if packed(problem, algebra, columns):
+def state_names(problem: Problem, algebra) -> tuple:
+    """The names of a moving state's parts (:func:`rows_of`), for the messages of a blow-up."""
+    if shared_motion(algebra):
         return tuple(problem.fields) + ("positions and log-volume",)
     return tuple(problem.fields) + POSITION_NAMES[:problem.scene.dim] + ("log-volume",)
 
 
 def split(problem: Problem, state: np.ndarray):
-    """A moving state's fields ``(F, N, C)`` and its positions ``(N, d, C)`` (wrapped into periodic boxes)."""
+    """A moving state's fields ``(F, N, C)`` and its positions ``(N, d, C)`` (wrapped into periodic boxes; one
+    column where the motion is shared)."""
     f, d = len(problem.fields), problem.scene.dim
     p = problem.particles
-    if state.shape[0] == f + 1:             # packed (:func:`packed`): the shared motion in columns 0 … d − 1
-        x = wrap_into_box(state[f, :, :d], p.lower, p.upper, p.periodic)[:, :, None]
-        return state[:f], x
+    if state.ndim == 1:
+        x = wrap_into_box(motion_of(problem, state)[:, :d], p.lower, p.upper, p.periodic)[:, :, None]
+        return fields_of(problem, state), x
     x = wrap_into_box(state[f:f + d].transpose(1, 2, 0), p.lower, p.upper, p.periodic)     # (N, C, d)
     return state[:f], x.transpose(0, 2, 1)
 
@@ -311,22 +348,19 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
 
     def rhs(t, state):
+        if state.ndim == 1:                     # the shared motion (see augment())
+            u = fields_of(problem, state)
+            out = np.empty(state.size)
+            _, dx, div = stage(t, u, *shared_positions(problem, state), into=out[:u.size].reshape(u.shape))
+            rates = motion_of(problem, out)
+            if moves:
+                rates[:, :dim] = dx.T
+                rates[:, dim] = div[:, 0]
+            else:
+                rates[:] = 0.0
+            return out
         u = state[:nf]
-        if state.shape[0] == nf + 1:            # packed: positions and log-volume in one row (see packed())
-            out = np.empty(state.shape)
-            out[nf] = 0.0
-            _, dx, div = stage(t, u, *shared_positions(state, nf, dim), into=out[:nf])
-            if moves:
-                out[nf, :, :dim] = dx.T
-                out[nf, :, dim] = div[:, 0]
-            return out
         out = np.zeros(state.shape)             # (zero pages: a moving state's extra rows are mostly zero columns)
-        if shared:
-            out[:nf], dx, div = stage(t, u, *shared_positions(state, nf, dim))
-            if moves:
-                out[nf:nf + dim, :, 0] = dx
-                out[nf + dim, :, 0] = div[:, 0]
-            return out
         with np.errstate(over="ignore"):
             volumes = np.exp(state[nf + dim])
         for c in range(state.shape[2]):
@@ -476,7 +510,7 @@ class DiffusionSubsteps:
     def __call__(self, t: float, state: np.ndarray) -> int:
         """The substeps for the step that starts at ``t`` from ``state``."""
         from .stability import gershgorin_bound, spectral_radius
-        x, volume = shared_positions(state, len(self.problem.fields), self.problem.scene.dim)
+        x, volume = shared_positions(self.problem, state)
         moved, _ = self.cache.get(self.problem, self.algebra, x, volume, None)
         op = moved.operators.fast_operator(self.factor)       # with walls: zero data, the folded operator
         mat = getattr(op, "interior", op)

@@ -14,6 +14,7 @@ so is a diffusion term whose diffusivity can be negative
 """
 from __future__ import annotations
 
+import functools
 import re
 import time
 from dataclasses import dataclass
@@ -221,11 +222,13 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         state.stepping = info
         rhs, step, k_march = _rhs(problem, algebra, "all"), problem.integrator, k
     step = _with_filter(problem, algebra, step, dt / k_march)
-    names = problem.fields
+    names, rows = problem.fields, None
     start, current, stored = 0, u0, None
     if problem.moves:                     # positions and volumes marched with the fields (engine.motion)
         current = motion.augment(problem, algebra, u0)
-        names = motion.state_names(problem, algebra, u0.shape[2])
+        names, rows = motion.state_names(problem, algebra), functools.partial(motion.rows_of, problem)
+        if checkpoint is not None:
+            checkpoint = MovingCheckpoint(checkpoint, problem, motion.shared_motion(algebra))
     scale = float(np.abs(current).max()) if u0.size else 1.0      # of the initial state, also when resuming
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
@@ -238,12 +241,13 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         states = integrate(rhs, current, step, dt / k_march, n_steps * k_march, snaps * k_march, names,
                            tim["integrator"], progress=bar, start_step=start, stored=stored,
                            checkpoint=checkpoint, scale=scale,
-                           substeps=k_march)
+                           substeps=k_march, rows=rows)
     except StabilityError as exc:
         if problem.moves and exc.step is None:       # the motion's own verdict (engine.motion): no spectrum advice
             raise
         if problem.moves and exc.last_state is not None:
-            exc = StabilityError(str(exc), step=exc.step, time=exc.time, last_state=exc.last_state[:len(u0)])
+            exc = StabilityError(str(exc), step=exc.step, time=exc.time,
+                                 last_state=motion.fields_of(problem, exc.last_state))
         raise with_prediction(exc, problem, algebra, u0, step=dt / k_march, dt=dt) from None
     except Interrupted as exc:
         exc.states = _fields_only(problem, state, exc.states)
@@ -255,6 +259,37 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     if watch is not None:
         state.stepping = dict(state.stepping or {}, **watch.describe())
     return _fields_only(problem, state, states), snaps * dt, dt, time.perf_counter() - t0
+
+
+class MovingCheckpoint:
+    """A checkpoint of a moving run: it keeps the state in rows, as it always has (:func:`~.motion.as_rows`), and
+    gives back the marched layout (:func:`~.motion.as_flat`; a checkpoint written in rows before resumes too)."""
+
+    def __init__(self, checkpoint, problem: Problem, shared: bool):
+        self.checkpoint, self.problem, self.shared = checkpoint, problem, shared
+
+    def bind(self, dt: float, n_steps: int, substeps: int) -> None:
+        """As :meth:`Checkpoint.bind <ssph_core.engine.checkpoint.Checkpoint.bind>`."""
+        self.checkpoint.bind(dt, n_steps, substeps)
+
+    def load(self, substeps: int):
+        """As :meth:`Checkpoint.load <ssph_core.engine.checkpoint.Checkpoint.load>`, the state in the marched layout."""
+        found = self.checkpoint.load(substeps)
+        if found is None:
+            return None
+        step, state, snaps = found
+        return step, motion.as_flat(self.problem, state, self.shared), \
+            [motion.as_flat(self.problem, s, self.shared) for s in snaps]
+
+    def __call__(self, n: int, u: np.ndarray, snapshots: list) -> None:
+        """Offered after every step: written (in rows) when due."""
+        if self.checkpoint.due(n):            # converted only when written
+            self.write(n, u, snapshots)
+            self.checkpoint.written_at()
+
+    def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
+        """The state after step n and the snapshots so far, in rows."""
+        self.checkpoint.write(n, motion.as_rows(self.problem, u), [motion.as_rows(self.problem, s) for s in snapshots])
 
 
 def _rhs(problem: Problem, algebra, part: str, shared=None):
@@ -280,7 +315,8 @@ def _with_filter(problem: Problem, algebra, step, dt: float):
         return step
     sigma = filters.factors(cfg["kind"], cfg["strength"], cfg["order"], basis.indices, dt)
     # moving particles: the positions and volumes after the fields are not PC coefficients
-    return step if sigma is None else filters.filtered(step, sigma, len(problem.fields) if problem.moves else None)
+    return step if sigma is None else filters.filtered(
+        step, sigma, functools.partial(motion.fields_of, problem) if problem.moves else None)
 
 
 def check_finite(problem: Problem, algebra, u0: np.ndarray) -> None:

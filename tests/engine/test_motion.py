@@ -231,9 +231,15 @@ def test_a_coefficient_velocity_has_no_divergence_at_walls():
     algebra = GalerkinAlgebra(problem, problem.basis(1))
     state = motion.augment(problem, algebra, np.stack([algebra.initial(f) for f in problem.fields]))
     rate = motion.moving_rhs(problem, algebra)(0.0, state)
-    assert state.shape == (2, 32, 2)            # packed: x and ln V in columns 0 and 1 of the last row
-    np.testing.assert_allclose(rate[1, :, 0], -0.06, atol=1e-12)     # no shift on a regular lattice either
-    np.testing.assert_allclose(rate[1, :, 1], 0.0, atol=1e-12)
+    assert state.shape == (1 * 32 * 2 + 32 * 2,)    # flat: the fields' coefficients, then x and ln V per particle
+    np.testing.assert_allclose(motion.motion_of(problem, rate)[:, 0], -0.06, atol=1e-12)   # no shift on a lattice
+    np.testing.assert_allclose(motion.motion_of(problem, rate)[:, 1], 0.0, atol=1e-12)
+    rows = motion.as_rows(problem, state)           # as checkpoints keep it: x and ln V in columns 0, 1 of a row
+    assert rows.shape == (2, 32, 2) and np.array_equal(rows[1], motion.motion_of(problem, state))
+    assert np.array_equal(motion.as_flat(problem, rows, True), state)
+    unpacked = np.concatenate([rows[:1], np.zeros((2, 32, 2))])      # the rows of fewer columns than d + 1
+    unpacked[1:, :, 0] = rows[1].T
+    assert np.array_equal(motion.as_flat(problem, unpacked, True), state)
 
 
 def test_a_particle_carried_through_a_wall_is_a_stability_error():
@@ -324,7 +330,7 @@ def test_the_diffusion_substeps_follow_the_moving_particles():
     for jitter in (0.3, 0.35):
         state = motion.augment(problem, algebra, u0)
         x = np.clip(p.x + rng.uniform(-jitter, jitter, p.x.shape) / 24, 1e-4, 1 - 1e-4)
-        state[-1, :, :2] = x
+        motion.motion_of(problem, state)[:, :2] = x
         k = watch(0.0, state)
         moved = cache.get(problem, algebra, x, p.volume, None)[0]
         mat = moved.operators.derivative_matrix(Laplacian(("u",))).interior
