@@ -340,9 +340,9 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
             for a, wa in enumerate(shift_velocity(moved, w, shifting)):
                 w[a] = w[a] + wa
                 div = div + wall_derivative(ops, wa, a, odd_axis=a)     # no shift through a wall
+        velocity_parts = tuple(np.ascontiguousarray(wa, np.float64) for wa in w)
         for k in range(nf):
-            for a in range(dim):
-                _add_transport(out[k], np.ascontiguousarray(w[a], np.float64), grad(k, a))
+            _add_transport(out[k], velocity_parts, tuple(np.ascontiguousarray(grad(k, a)) for a in range(dim)))
         if column is None:                # the shared motion's step limit (meta["motion"] is the Galerkin run's)
             crossing.append(crossing_time(moved, w))
         return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
@@ -444,12 +444,16 @@ def _first_bad_particle(x, volume, lower, upper, periodic):
 
 
 @numba.njit(cache=True, parallel=True)
-def _add_transport(out, w, grad):
-    """``out += w · grad`` (``w`` of shape (N, 1) or (N, C), ``grad`` (N, C)) in one pass."""
-    shared = w.shape[1] == 1
+def _add_transport(out, w, grads):
+    """``out += Σ_a w_a · ∂_a f`` in one pass (``w`` and ``grads`` tuples over the axes; each ``w_a`` of shape
+    (N, 1) or (N, C), each gradient (N, C)), added axis by axis as separate passes would."""
+    shared = w[0].shape[1] == 1
     for n in numba.prange(out.shape[0]):
         for c in range(out.shape[1]):
-            out[n, c] += (w[n, 0] if shared else w[n, c]) * grad[n, c]
+            s = out[n, c]
+            for a in range(len(w)):
+                s += (w[a][n, 0] if shared else w[a][n, c]) * grads[a][n, c]
+            out[n, c] = s
 
 
 class DiffusionSubsteps:
