@@ -62,7 +62,8 @@ def factors(kind: str, strength: float, order: int, indices: np.ndarray, dt: flo
 
 
 def filtered(step, sigma: np.ndarray, coefficients=None):
-    """The integrator ``step`` followed by ``û ← σ û`` (the last axis of the state is the basis).
+    """The integrator ``step`` followed by ``û ← σ û`` (the last axis of the state, or of its
+    ``coefficients`` view, is the basis).
 
     Parameters
     ----------

@@ -56,7 +56,8 @@ def heun(rhs, t, u, dt):
     t : float
         Time of ``u``.
     u : numpy.ndarray
-        The state (fields × particles × columns); left unchanged.
+        The state (fields × particles × columns, or flat: a moving run's, :func:`~.motion.augment`);
+        left unchanged.
     dt : float
         The step.
 

@@ -31,9 +31,9 @@ right-hand side moves ``(d + 1)·N`` values more than the fixed run's, not a row
 of ``N·C`` (with 56 PC coefficients the row made every update half as long
 again).  Checkpoints keep the rows ``(F + 1, N, C)`` (positions in columns 0 … d
 of the last row) or ``(F + d + 1, N, C)`` (in column 0, fewer columns than d + 1),
-as they always have (:func:`as_rows`, :func:`as_flat`).  Where each column moves
-on its own (samples) the state is ``(F + d + 1, N, C)``, every column with its own
-positions.  Every stage of every integrator
+and those written before the flat layout resume too (:func:`as_rows`,
+:func:`as_flat`).  Where each column moves on its own (samples) the state is
+``(F + d + 1, N, C)``, every column with its own positions.  Every stage of every integrator
 (Heun's predictor and corrector as Alg. 3; SSP-RK3, RK4 the same way) rebuilds
 the neighbours, ghosts and SPH operators at its own positions
 (:meth:`~.problem.Problem.moved`); a fixed-particle scene builds none of this.
@@ -359,8 +359,11 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
             else:
                 rates[:] = 0.0
             return out
+        if shared:
+            raise ValueError(f"a shared motion's state is flat (motion.augment, motion.as_flat), not of shape "
+                             f"{state.shape}")
         u = state[:nf]
-        out = np.zeros(state.shape)             # (zero pages: a moving state's extra rows are mostly zero columns)
+        out = np.zeros(state.shape)             # samples: every column moves on its own
         with np.errstate(over="ignore"):
             volumes = np.exp(state[nf + dim])
         for c in range(state.shape[2]):

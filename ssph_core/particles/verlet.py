@@ -595,12 +595,15 @@ def _wall_pattern(indptr, indices, n, mirror):
 
 
 @numba.njit(cache=True, parallel=True)
-def _row_gradient_sums(ptr, dx, ratio):
-    """Per row ``Σ_k ratio_k dx_k`` over its pairs (CSR row pointers ``ptr``)."""
+def _row_gradient_sums(ptr, jj, dx, ratio, vol):
+    """Per row ``Σ_k ratio_k dx_k`` over its pairs (CSR row pointers ``ptr``) whose column has a volume (a
+    candidate ghost that the from-scratch rule would not make has none, :func:`_owned`)."""
     n = ptr.size - 1
     out = np.zeros((n, dx.shape[1]))
     for i in numba.prange(n):
         for k in range(ptr[i], ptr[i + 1]):
+            if vol[jj[k]] == 0.0:
+                continue
             for a in range(dx.shape[1]):
                 out[i, a] += ratio[k] * dx[k, a]
     return out
@@ -802,8 +805,9 @@ class StencilBuild:
 
     def kernel_gradient_sums(self) -> np.ndarray:
         """``Σ_j ∇_i W_ij`` over each particle's real and ghost neighbours, shape (N, d) (the pairs' ``W'(r)/r``
-        times ``x_i − x_j``, as :func:`sph.kernel_gradients`, without making the per-pair array)."""
-        return _row_gradient_sums(self._ptr, self.pairs.dx, self._ratio)
+        times ``x_i − x_j``, as :func:`sph.kernel_gradients`, without making the per-pair array; the
+        zero-volume candidate ghosts left out, as the from-scratch ghosts do not have them)."""
+        return _row_gradient_sums(self._ptr, self.pairs.j, self.pairs.dx, self._ratio, self._vol)
 
     def gradient(self) -> list:
         """Per-axis corrected SPH gradients (Eq. 27–28, 47) at this stage's positions (scipy parts)."""

@@ -185,6 +185,8 @@ def test_particles_on_walls_and_corners_get_the_ghosts_of_the_from_scratch_rule(
         assert_same_operator(slow.gradient()[a], fast.gradient()[a], slow.ghosts(), fast.ghosts(), u)
     lap = Laplacian(("u",))
     assert_same_operator(slow.derivative_matrix(lap), fast.derivative_matrix(lap), slow.ghosts(), fast.ghosts(), u)
+    sums = slow.kernel_gradient_sums()  # the shifting's concentration gradient: no zero-volume ghost counted
+    np.testing.assert_allclose(fast.kernel_gradient_sums(), sums, rtol=0, atol=1e-12 * np.abs(sums).max())
     ghosts = fast.ghosts()
     for k in (10, 11, 12):              # one coincident ghost made (the others have no volume), as from scratch
         assert np.count_nonzero(ghosts.volume[ghosts.mirror == k]) == np.count_nonzero(slow.ghosts().mirror == k)
