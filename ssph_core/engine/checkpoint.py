@@ -96,6 +96,7 @@ class Checkpoint:
         self.written = 0
         self.substeps = 1
         self.dt, self.n_steps = None, None
+        self.extra: dict = {}          # arrays a run keeps beside its state (``extra_*`` in the file), as last loaded
         self._remove_temporaries()
 
     def _remove_temporaries(self) -> None:
@@ -162,6 +163,7 @@ class Checkpoint:
             if bad is not None:
                 raise ValueError(f"member {bad} fails its CRC check")
             with np.load(self.path, allow_pickle=False) as data:
+                self.extra = {k[len("extra_"):]: data[k] for k in data.files if k.startswith("extra_")}
                 return (str(data["key"]), data["step"], int(data["substeps"]), data["state"],
                         data["snapshots"])
         # everything in the block parses the file; whatever a damaged or foreign file raises
@@ -218,7 +220,7 @@ class Checkpoint:
         """Note that a write just finished (the clock of ``every_s``)."""
         self.last = time.perf_counter()
 
-    def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
+    def write(self, n: int, u: np.ndarray, snapshots: list, extra: dict | None = None) -> None:
         """Write the state after step n and the snapshots so far, atomically.
 
         Parameters
@@ -229,11 +231,15 @@ class Checkpoint:
             The state after it.
         snapshots : list of numpy.ndarray
             The snapshots stored up to step n.
+        extra : dict of numpy.ndarray, optional
+            What else the run needs to go on exactly (a moving run's diffusion-limit estimate,
+            :meth:`~.motion.DiffusionSubsteps.state`); :attr:`extra` after :meth:`load`.
         """
         self.path.parent.mkdir(parents=True, exist_ok=True)
         snaps = np.stack(snapshots) if snapshots else np.zeros((0,) + u.shape)
+        arrays = {f"extra_{k}": np.asarray(v) for k, v in (extra or {}).items()}
         atomic_write(self.path, lambda f: np.savez(f, key=self.key, step=n, substeps=self.substeps, state=u,
-                                               snapshots=snaps), binary=True)
+                                               snapshots=snaps, **arrays), binary=True)
         self.written += 1
 
     def remove(self) -> None:

@@ -534,6 +534,22 @@ class DiffusionSubsteps:
         self.history.append((float(t), rho, k, bound))
         return k
 
+    def state(self) -> dict:
+        """What the next step's decision depends on (for a checkpoint): the last estimate's substeps and
+        eigenvector, and the history so far."""
+        history = np.array([(t, np.nan if rho is None else rho, k, bound) for t, rho, k, bound in self.history],
+                           float).reshape(-1, 4)
+        return {"estimated": np.array(-1 if self._estimated is None else self._estimated),
+                "vector": np.zeros(0) if self.vector is None else self.vector.copy(), "history": history}
+
+    def restore(self, saved: dict) -> None:
+        """Go on from :meth:`state` (a resumed run)."""
+        k = int(saved["estimated"])
+        self._estimated = None if k < 0 else k
+        self.vector = None if saved["vector"].size == 0 else np.array(saved["vector"], float)
+        self.history = [(float(t), None if np.isnan(rho) else float(rho), int(k), float(b))
+                        for t, rho, k, b in saved["history"]]
+
     def describe(self) -> dict:
         """For ``meta["time_stepping"]``: the substeps' range over the run and the largest ρ(L) estimate."""
         ks = [h[2] for h in self.history] or [0]

@@ -228,7 +228,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         current = motion.augment(problem, algebra, u0)
         names, rows = motion.state_names(problem, algebra), functools.partial(motion.rows_of, problem)
         if checkpoint is not None:
-            checkpoint = MovingCheckpoint(checkpoint, problem, motion.shared_motion(algebra))
+            checkpoint = MovingCheckpoint(checkpoint, problem, motion.shared_motion(algebra), watch)
     scale = float(np.abs(current).max()) if u0.size else 1.0      # of the initial state, also when resuming
     if checkpoint is not None:
         checkpoint.bind(dt, n_steps, k)
@@ -263,10 +263,15 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
 
 class MovingCheckpoint:
     """A checkpoint of a moving run: it keeps the state in rows, as it always has (:func:`~.motion.as_rows`), and
-    gives back the marched layout (:func:`~.motion.as_flat`; a checkpoint written in rows before resumes too)."""
+    gives back the marched layout (:func:`~.motion.as_flat`; a checkpoint written in rows before resumes too).
 
-    def __init__(self, checkpoint, problem: Problem, shared: bool):
-        self.checkpoint, self.problem, self.shared = checkpoint, problem, shared
+    With ``watch`` (the run's :class:`~.motion.DiffusionSubsteps`) its estimate as of the step written goes
+    with the state, so that a resumed run takes the substeps the uninterrupted one takes.
+    """
+
+    def __init__(self, checkpoint, problem: Problem, shared: bool, watch=None):
+        self.checkpoint, self.problem, self.shared, self.watch = checkpoint, problem, shared, watch
+        self._watched = None           # the watch's state after the last completed step
 
     def bind(self, dt: float, n_steps: int, substeps: int) -> None:
         """As :meth:`Checkpoint.bind <ssph_core.engine.checkpoint.Checkpoint.bind>`."""
@@ -278,18 +283,23 @@ class MovingCheckpoint:
         if found is None:
             return None
         step, state, snaps = found
+        if self.watch is not None and self.checkpoint.extra:
+            self.watch.restore(self.checkpoint.extra)
         return step, motion.as_flat(self.problem, state, self.shared), \
             [motion.as_flat(self.problem, s, self.shared) for s in snaps]
 
     def __call__(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """Offered after every step: written (in rows) when due."""
+        if self.watch is not None:
+            self._watched = self.watch.state()
         if self.checkpoint.due(n):            # converted only when written
             self.write(n, u, snapshots)
             self.checkpoint.written_at()
 
     def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
-        """The state after step n and the snapshots so far, in rows."""
-        self.checkpoint.write(n, motion.as_rows(self.problem, u), [motion.as_rows(self.problem, s) for s in snapshots])
+        """The state after step n and the snapshots so far, in rows (and the watch's estimate after step n)."""
+        self.checkpoint.write(n, motion.as_rows(self.problem, u), [motion.as_rows(self.problem, s) for s in snapshots],
+                              self._watched)
 
 
 def _rhs(problem: Problem, algebra, part: str, shared=None):

@@ -441,3 +441,46 @@ def test_arpack_runs_with_blas_on_one_thread(monkeypatch):
     mat = sp.diags(np.arange(1.0, 501.0)).tocsr()
     assert stability.spectral_radius(mat)[0] == pytest.approx(500.0, rel=1e-3)
     assert seen and all(n == 1 for n in seen[0])
+
+
+def test_the_diffusion_estimate_goes_with_the_checkpoint(tmp_path, monkeypatch):
+    """A restored DiffusionSubsteps decides as the one it was saved from (the bound's substeps after a more
+    crowded step, where a cold start would estimate); a split 2-D moving run resumes bit-identically."""
+    from test_checkpoint_validation import interrupted_run
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.run import substeps_for
+    from ssph_core.engine.stability import diffusion_limit
+    scene = load_scene("burgers2d-random-viscosity", overrides={"particles.n": [24, 24], "particles.motion": "mean",
+                                                                "stochastic.order": 1})
+    problem = Problem(scene)
+    algebra = GalerkinAlgebra(problem, problem.basis(1))
+    limit = diffusion_limit(problem, algebra)
+    u0 = np.stack([algebra.initial(f) for f in problem.fields])
+    crowded, lattice = motion.augment(problem, algebra, u0), motion.augment(problem, algebra, u0)
+    rng = np.random.default_rng(3)
+    p = problem.particles
+    motion.motion_of(problem, crowded)[:, :2] = np.clip(p.x + rng.uniform(-0.45, 0.45, p.x.shape) / 24, 1e-4, 1 - 1e-4)
+    watch = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 2.0 * limit["dt_max"], limit,
+                                     substeps_for)
+    watch(0.0, crowded)
+    saved = watch.state()
+    again = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 2.0 * limit["dt_max"], limit,
+                                     substeps_for)
+    again.restore(saved)
+    cold = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 2.0 * limit["dt_max"], limit,
+                                    substeps_for)
+    assert again(0.001, lattice) == watch(0.001, lattice) and again.history == watch.history
+    assert watch.history[-1][1] is None                     # the bound sufficed after the crowded step
+    cold(0.001, lattice)
+    assert cold.history[-1][1] is not None                  # what a resume without the estimate would do
+    run = load_scene("burgers2d-random-viscosity", overrides={"particles.n": [16, 16], "particles.motion": "mean",
+                                                              "stochastic.order": 1, "time.t_end": 0.02,
+                                                              "time.snapshots": 3})
+    whole = solve(run)
+    interrupted_run(monkeypatch, run, tmp_path, stop=13, every=4)
+    monkeypatch.undo()
+    resumed = solve(run, checkpoint_dir=tmp_path, resume=True)
+    np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
+    np.testing.assert_array_equal(resumed.positions, whole.positions)
+    assert resumed.meta["time_stepping"] == whole.meta["time_stepping"]
