@@ -156,17 +156,23 @@ def test_moving_runs_plot_export_and_read_back(tmp_path):
     np.testing.assert_array_equal(back.positions, sol.positions)
 
 
-def test_a_moving_run_resumes_from_its_checkpoint_bit_identically(tmp_path, monkeypatch):
-    """The positions and volumes are part of the checkpointed state; the partial run carries its positions."""
+def resumed_and_whole(scene, tmp_path, monkeypatch):
+    """``scene`` interrupted after step 13 (checkpoints every 4 steps) and resumed, and run whole; both equal."""
     from test_checkpoint_validation import interrupted_run
-    scene = load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "stochastic.order": 2,
-                                                         "particles.n": [64], "time.t_end": 0.03})
     whole = solve(scene)
     interrupted_run(monkeypatch, scene, tmp_path, stop=13, every=4)
     monkeypatch.undo()
     resumed = solve(scene, checkpoint_dir=tmp_path, resume=True)
     np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
     np.testing.assert_array_equal(resumed.positions, whole.positions)
+    return resumed, whole
+
+
+def test_a_moving_run_resumes_from_its_checkpoint_bit_identically(tmp_path, monkeypatch):
+    """The positions and volumes are part of the checkpointed state; the partial run carries its positions."""
+    resumed_and_whole(load_scene("burgers1d-random-ic", overrides={"particles.motion": "mean", "stochastic.order": 2,
+                                                                   "particles.n": [64], "time.t_end": 0.03}),
+                      tmp_path, monkeypatch)
 
 
 def test_a_moving_run_reports_its_particle_spacing():
@@ -398,25 +404,31 @@ def test_the_stage_check_names_the_first_bad_particle():
     assert _first_bad_particle(x, volume, lower, upper, periodic) == (3, False)
 
 
+def diffusion_watch_setup(name: str):
+    """A 24², order-1 moving problem of scene ``name``, its Galerkin algebra, initial diffusion limit and state,
+    and ``watch(half_step)`` making a DiffusionSubsteps with a cache of its own."""
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.run import substeps_for
+    from ssph_core.engine.stability import diffusion_limit
+    problem = Problem(load_scene(name, overrides={"particles.n": [24, 24], "particles.motion": "mean",
+                                                  "stochastic.order": 1}))
+    algebra = GalerkinAlgebra(problem, problem.basis(1))
+    limit = diffusion_limit(problem, algebra)
+    state = motion.augment(problem, algebra, np.stack([algebra.initial(f) for f in problem.fields]))
+    return problem, limit, state, lambda half_step: motion.DiffusionSubsteps(
+        problem, algebra, motion.MovedProblems(), half_step, limit, substeps_for)
+
+
 def test_the_gershgorin_bound_spares_the_estimate_where_it_asks_no_more_substeps():
     """After the first step's ARPACK estimate, a step whose Gershgorin bound gives no more substeps takes the
     bound's (no estimate); a stiffer step (a longer half step) estimates again.  The bound is ≥ ρ(L)."""
     from ssph_core.contract.terms import Laplacian
-    from ssph_core.engine import motion
-    from ssph_core.engine.algebra import GalerkinAlgebra
-    from ssph_core.engine.run import substeps_for
-    from ssph_core.engine.stability import diffusion_limit, gershgorin_bound, spectral_radius
-    scene = load_scene("burgers2d-fourier-ic", overrides={"particles.n": [24, 24], "particles.motion": "mean",
-                                                          "stochastic.order": 1})
-    problem = Problem(scene)
-    algebra = GalerkinAlgebra(problem, problem.basis(1))
-    limit = diffusion_limit(problem, algebra)
-    u0 = np.stack([algebra.initial(f) for f in problem.fields])
-    state = motion.augment(problem, algebra, u0)
+    from ssph_core.engine.stability import gershgorin_bound, spectral_radius
+    problem, limit, state, make = diffusion_watch_setup("burgers2d-fourier-ic")
     mat = problem.operators.fast_operator(Laplacian(("u",))).interior.matrix
     assert gershgorin_bound(mat.indptr, mat.data) >= spectral_radius(mat)[0]
-    watch = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 0.1 * limit["dt_max"], limit,
-                                     substeps_for)
+    watch = make(0.1 * limit["dt_max"])
     assert watch(0.0, state) == 1 and watch(0.001, state) == 1
     assert watch.history[0][1] is not None and watch.history[1][1] is None       # estimated once, then bounded
     assert watch.describe()["laplacian_estimates"] == 1
@@ -446,30 +458,15 @@ def test_arpack_runs_with_blas_on_one_thread(monkeypatch):
 def test_the_diffusion_estimate_goes_with_the_checkpoint(tmp_path, monkeypatch):
     """A restored DiffusionSubsteps decides as the one it was saved from (the bound's substeps after a more
     crowded step, where a cold start would estimate); a split 2-D moving run resumes bit-identically."""
-    from test_checkpoint_validation import interrupted_run
     from ssph_core.engine import motion
-    from ssph_core.engine.algebra import GalerkinAlgebra
-    from ssph_core.engine.run import substeps_for
-    from ssph_core.engine.stability import diffusion_limit
-    scene = load_scene("burgers2d-random-viscosity", overrides={"particles.n": [24, 24], "particles.motion": "mean",
-                                                                "stochastic.order": 1})
-    problem = Problem(scene)
-    algebra = GalerkinAlgebra(problem, problem.basis(1))
-    limit = diffusion_limit(problem, algebra)
-    u0 = np.stack([algebra.initial(f) for f in problem.fields])
-    crowded, lattice = motion.augment(problem, algebra, u0), motion.augment(problem, algebra, u0)
+    problem, limit, lattice, make = diffusion_watch_setup("burgers2d-random-viscosity")
+    crowded = lattice.copy()
     rng = np.random.default_rng(3)
     p = problem.particles
     motion.motion_of(problem, crowded)[:, :2] = np.clip(p.x + rng.uniform(-0.45, 0.45, p.x.shape) / 24, 1e-4, 1 - 1e-4)
-    watch = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 2.0 * limit["dt_max"], limit,
-                                     substeps_for)
+    watch, again, cold = make(2.0 * limit["dt_max"]), make(2.0 * limit["dt_max"]), make(2.0 * limit["dt_max"])
     watch(0.0, crowded)
-    saved = watch.state()
-    again = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 2.0 * limit["dt_max"], limit,
-                                     substeps_for)
-    again.restore(saved)
-    cold = motion.DiffusionSubsteps(problem, algebra, motion.MovedProblems(), 2.0 * limit["dt_max"], limit,
-                                    substeps_for)
+    again.restore(watch.state())
     assert again(0.001, lattice) == watch(0.001, lattice) and again.history == watch.history
     assert watch.history[-1][1] is None                     # the bound sufficed after the crowded step
     cold(0.001, lattice)
@@ -477,10 +474,5 @@ def test_the_diffusion_estimate_goes_with_the_checkpoint(tmp_path, monkeypatch):
     run = load_scene("burgers2d-random-viscosity", overrides={"particles.n": [16, 16], "particles.motion": "mean",
                                                               "stochastic.order": 1, "time.t_end": 0.02,
                                                               "time.snapshots": 3})
-    whole = solve(run)
-    interrupted_run(monkeypatch, run, tmp_path, stop=13, every=4)
-    monkeypatch.undo()
-    resumed = solve(run, checkpoint_dir=tmp_path, resume=True)
-    np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
-    np.testing.assert_array_equal(resumed.positions, whole.positions)
+    resumed, whole = resumed_and_whole(run, tmp_path, monkeypatch)
     assert resumed.meta["time_stepping"] == whole.meta["time_stepping"]
