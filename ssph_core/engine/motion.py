@@ -534,13 +534,19 @@ class DiffusionSubsteps:
         self.history.append((float(t), rho, k, bound))
         return k
 
-    def state(self) -> dict:
+    def mark(self) -> tuple:
+        """Where the watch is now, cheaply (the eigenvector is replaced by each estimate, never changed in place):
+        :meth:`state` of it later gives what it is now."""
+        return len(self.history), self._estimated, self.vector
+
+    def state(self, mark: tuple | None = None) -> dict:
         """What the next step's decision depends on (for a checkpoint): the last estimate's substeps and
-        eigenvector, and the history so far."""
-        history = np.array([(t, np.nan if rho is None else rho, k, bound) for t, rho, k, bound in self.history],
-                           float).reshape(-1, 4)
-        return {"estimated": np.array(-1 if self._estimated is None else self._estimated),
-                "vector": np.zeros(0) if self.vector is None else self.vector.copy(), "history": history}
+        eigenvector, and the history so far (as of ``mark``, default now)."""
+        steps, estimated, vector = self.mark() if mark is None else mark
+        history = np.array([(t, np.nan if rho is None else rho, k, bound)
+                            for t, rho, k, bound in self.history[:steps]], float).reshape(-1, 4)
+        return {"estimated": np.array(-1 if estimated is None else estimated),
+                "vector": np.zeros(0) if vector is None else vector, "history": history}
 
     def restore(self, saved: dict) -> None:
         """Go on from :meth:`state` (a resumed run)."""

@@ -271,7 +271,7 @@ class MovingCheckpoint:
 
     def __init__(self, checkpoint, problem: Problem, shared: bool, watch=None):
         self.checkpoint, self.problem, self.shared, self.watch = checkpoint, problem, shared, watch
-        self._watched = None           # the watch's state after the last completed step
+        self._watched = None           # the watch's mark after the last completed step
 
     def bind(self, dt: float, n_steps: int, substeps: int) -> None:
         """As :meth:`Checkpoint.bind <ssph_core.engine.checkpoint.Checkpoint.bind>`."""
@@ -291,7 +291,7 @@ class MovingCheckpoint:
     def __call__(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """Offered after every step: written (in rows) when due."""
         if self.watch is not None:
-            self._watched = self.watch.state()
+            self._watched = self.watch.mark()
         if self.checkpoint.due(n):            # converted only when written
             self.write(n, u, snapshots)
             self.checkpoint.written_at()
@@ -299,7 +299,7 @@ class MovingCheckpoint:
     def write(self, n: int, u: np.ndarray, snapshots: list) -> None:
         """The state after step n and the snapshots so far, in rows (and the watch's estimate after step n)."""
         self.checkpoint.write(n, motion.as_rows(self.problem, u), [motion.as_rows(self.problem, s) for s in snapshots],
-                              self._watched)
+                              None if self._watched is None else self.watch.state(self._watched))
 
 
 def _rhs(problem: Problem, algebra, part: str, shared=None):

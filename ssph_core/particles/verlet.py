@@ -105,10 +105,9 @@ def _bounds(faces: np.ndarray, lower, upper) -> np.ndarray:
     return np.where(faces < 0, np.asarray(lower, float), np.asarray(upper, float))       # (G, d)
 
 
-def _ghost_positions(x: np.ndarray, mirror: np.ndarray, faces: np.ndarray, lower, upper) -> np.ndarray:
-    """Candidate ghosts' positions, ``2b − x_m`` on each mirrored axis."""
-    xm = x[mirror]
-    return np.where(faces != 0, 2.0 * _bounds(faces, lower, upper) - xm, xm)
+def _ghost_positions(xm: np.ndarray, faces: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """Candidate ghosts' positions from their mirrors' ``xm``: ``2b − x_m`` on each mirrored axis (``b``: :func:`_bounds`)."""
+    return np.where(faces != 0, 2.0 * bound - xm, xm)
 
 
 def box_ghosts(x: np.ndarray, volume: np.ndarray, mirror: np.ndarray, faces: np.ndarray, lower, upper) -> GhostLayer:
@@ -127,7 +126,7 @@ def box_ghosts(x: np.ndarray, volume: np.ndarray, mirror: np.ndarray, faces: np.
     xm = x[mirror]
     bound = _bounds(faces, lower, upper)
     mirrored = faces != 0
-    xg = _ghost_positions(x, mirror, faces, lower, upper)
+    xg = _ghost_positions(xm, faces, bound)
     size = mirrored.sum(axis=1)
     order = np.argsort(~mirrored, axis=1, kind="stable")        # each ghost's mirrored axes first, in axis order
     subsets = [s for s in itertools.product((False, True), repeat=d) if any(s)]
@@ -627,7 +626,7 @@ class StencilWallOperator(WallOperator):
     def __init__(self, build: "StencilBuild", values: np.ndarray, fast: bool, folded: np.ndarray):
         # the build's pattern, not the build (it holds this operator: no reference cycle keeps either alive)
         n = build.particles.n
-        self._values, self._fast = values, fast
+        self._values, self._scale, self._fast = values, 1.0, fast      # raw and ghost parts: scale × values
         self._pattern = build._wall_parts
         self.rows, self.mirror = build._ghost_rows, build.ghosts.mirror
         self._folded = folded
@@ -638,13 +637,20 @@ class StencilWallOperator(WallOperator):
     def scaled(self, scale: float) -> "StencilWallOperator":
         """``scale ×`` this operator: its folded values scaled (one pass), its raw and ghost parts on request."""
         new = object.__new__(StencilWallOperator)
-        new._values, new._fast, new._pattern = _Scaled(self._values, scale), self._fast, self._pattern
+        new._values, new._scale, new._fast, new._pattern = self._values, self._scale * scale, self._fast, self._pattern
         new.rows, new.mirror, new._build_arrays = self.rows, self.mirror, self._build_arrays
         new._folded = scale * self._folded
         fold_ptr, fold_idx, n = self._build_arrays
         new.interior = StencilBuild._matrix(fold_ptr, fold_idx, new._folded, (n, n), self._fast)
         new._raw = new._ghost = None
         return new
+
+    def _part_values(self, at: np.ndarray) -> np.ndarray:
+        """This operator's values at the full pattern's entries ``at``."""
+        values = self._values[at]
+        if self._scale != 1.0:
+            values *= self._scale
+        return values
 
     @property
     def raw(self):
@@ -653,7 +659,7 @@ class StencilWallOperator(WallOperator):
             n = self._build_arrays[2]
             pattern = self._pattern()
             self._raw = StencilBuild._matrix(pattern["raw_ptr"], pattern["raw_indices"],
-                                             _values(self._values)[pattern["raw_at"]], (n, n), self._fast)
+                                             self._part_values(pattern["raw_at"]), (n, n), self._fast)
         return self._raw
 
     @property
@@ -662,7 +668,7 @@ class StencilWallOperator(WallOperator):
         if self._ghost is None:
             pattern = self._pattern()
             self._ghost = StencilBuild._matrix(pattern["ghost_ptr"], pattern["ghost_indices"],
-                                               _values(self._values)[pattern["ghost_at"]],
+                                               self._part_values(pattern["ghost_at"]),
                                                (self.rows.size, pattern["ghosts"]), self._fast)
         return self._ghost
 
@@ -672,37 +678,20 @@ class _WallParts:
     pattern: made once, on first request, for every wall operator of the build (which hold this, not the
     build: no reference cycle)."""
 
-    def __init__(self, indptr, indices, real, ghost_rows, n: int, ghosts: int):
-        self._arrays, self._made = (indptr, indices, real, ghost_rows, n, ghosts), None
+    def __init__(self, indices, real, ghost_counts, n: int, ghosts: int):
+        self._arrays, self._made = (indices, real, ghost_counts, n, ghosts), None
 
     def __call__(self) -> dict:
         if self._made is None:
-            indptr, indices, real, ghost_rows, n, ghosts = self._arrays
+            indices, real, ghost_counts, n, ghosts = self._arrays
             real_mask = indices < n
             ghost_at = np.flatnonzero(~real_mask)
-            ghost_counts = np.diff(indptr) - real
             self._made = {
                 "raw_at": np.flatnonzero(real_mask), "raw_indices": indices[real_mask],
                 "raw_ptr": np.concatenate([[0], np.cumsum(real)]),
                 "ghost_at": ghost_at, "ghost_indices": indices[ghost_at] - n, "ghosts": ghosts,
-                "ghost_ptr": np.concatenate([[0], np.cumsum(ghost_counts[ghost_rows])])}
+                "ghost_ptr": np.concatenate([[0], np.cumsum(ghost_counts)])}
         return self._made
-
-
-class _Scaled:
-    """``scale × values``, made on first use (a scaled operator's raw and ghost parts)."""
-
-    def __init__(self, values, scale: float):
-        self.values, self.scale, self._made = values, scale, None
-
-    def get(self) -> np.ndarray:
-        if self._made is None:
-            self._made = self.scale * _values(self.values)
-        return self._made
-
-
-def _values(values) -> np.ndarray:
-    return values.get() if isinstance(values, _Scaled) else values
 
 
 class StencilBuild:
@@ -731,7 +720,7 @@ class StencilBuild:
                 self._indptr, self._indices, n, ghosts.mirror.astype(np.int64))
             ghost_counts = np.diff(self._indptr) - real
             self._ghost_rows = np.flatnonzero(ghost_counts)
-            self._wall_parts = _WallParts(self._indptr, self._indices, real, self._ghost_rows, n, ghosts.n)
+            self._wall_parts = _WallParts(self._indices, real, ghost_counts[self._ghost_rows], n, ghosts.n)
 
     def _fold_arguments(self) -> tuple:
         """The value kernels' arguments that fold the walls in the same pass (none without walls)."""
@@ -865,7 +854,7 @@ class MovingStencil:
         n = x.shape[0]
         if self.walls:
             mirror, faces = box_ghost_candidates(x, self.lower, self.upper, self.wall_axes, radius + skin)
-            xg = _ghost_positions(x, mirror, faces, self.lower, self.upper)
+            xg = _ghost_positions(x[mirror], faces, _bounds(faces, self.lower, self.upper))
         else:
             mirror, faces, xg = np.zeros(0, np.int64), np.zeros((0, x.shape[1]), np.int8), np.zeros((0, x.shape[1]))
         tree, _ = box_tree(np.concatenate([x, xg]), self.lower, self.upper, self.periodic)
