@@ -28,7 +28,7 @@ from ..geometry.fill import check_periodic, conforming_layer
 from ..particles import sph
 from ..particles.neighbors import wrap_into_box
 from ..scene.expressions import Expression, parse
-from ..scene.loading import COORDS, DISCRETISATION, Scene
+from ..scene.loading import COORDS, DISCRETISATION, Scene, q_norm
 from ..stochastic import index_sets
 from ..stochastic.basis import PolynomialBasis, input_germ, multi_indices, standard_normal_germ
 from .coefficients import (Coefficient, ConstantCoefficient, FieldCoefficient, RandomCoefficient,
@@ -486,7 +486,7 @@ class Problem:
         if kind == "anisotropic":
             return index_sets.anisotropic(p, order, self.germ_weights(), caps)
         if kind == "hyperbolic":
-            return index_sets.hyperbolic(p, order, sto["q_norm"], caps)
+            return index_sets.hyperbolic(p, order, q_norm(sto), caps)
         return multi_indices(p, order, caps)
 
     def germ_weights(self) -> np.ndarray:

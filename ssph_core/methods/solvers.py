@@ -24,7 +24,7 @@ from ..engine.run import RunState, diffusion_step, grid, march, resolve_dt, subs
 from ..engine.runtime import keep_large_allocations
 from ..errors import Interrupted, SSPHError, StabilityError
 from ..output.solution import Solution
-from ..scene.loading import as_scene
+from ..scene.loading import as_scene, q_norm
 from ..stochastic import index_sets
 from ..stochastic.basis import germs_from_uniforms, multi_indices, tensor_grid
 
@@ -222,7 +222,7 @@ def _index_set_meta(problem: Problem) -> dict:
         out["weights"] = dict(zip([g.name for g in problem.germs],
                                   index_sets.normalised_weights(problem.germ_weights()).tolist()))
     elif sto["index_set"] == "hyperbolic":
-        out["q_norm"] = sto["q_norm"]
+        out["q_norm"] = q_norm(sto)
     return out
 
 

@@ -48,6 +48,14 @@ class Key:
 
 REQUIRED = object()
 FREE = "free"  # a table whose keys are names chosen by the user
+#: ``stochastic.q_norm`` of a hyperbolic set that does not give one.
+DEFAULT_Q_NORM = 0.5
+
+def q_norm(stochastic: dict) -> float:
+    """The hyperbolic cross's s of a validated ``[stochastic]`` table (its ``q_norm``, or the default)."""
+    return DEFAULT_Q_NORM if stochastic["q_norm"] is None else float(stochastic["q_norm"])
+
+
 #: The multi-index sets ``stochastic.index_set`` names (see :mod:`ssph_core.stochastic.index_sets`).
 INDEX_SETS = ("total", "anisotropic", "hyperbolic", "adaptive")
 
@@ -191,7 +199,8 @@ SCHEMA: dict[str, Any] = {
                          "(stochastic.weights), 'hyperbolic' (stochastic.q_norm) or 'adaptive' "
                          "(stochastic.adaptive)"),
         "weights": FREE,
-        "q_norm": Key("float", 0.5, _fraction, "hyperbolic cross: (Σ α_d^s)^(1/s) ≤ q with s = q_norm"),
+        "q_norm": Key("float", None, _fraction, "hyperbolic cross: (Σ α_d^s)^(1/s) ≤ q with s = q_norm "
+                      f"(default {DEFAULT_Q_NORM}); only for index_set = 'hyperbolic'"),
         "adaptive": {
             "tolerance": Key("float", 1e-3, lambda v: None if 0 < v < 1 else "must be in (0, 1)",
                              "refine the neighbours of every term holding at least this share of the variance"),
@@ -500,6 +509,13 @@ def _check_weights(sto: dict, random_names: set) -> None:
                          f"(the scene has {sto['index_set']!r}); remove the weights or set the index set")
 
 
+def _check_q_norm(sto: dict) -> None:
+    """``stochastic.q_norm`` given for an index set that does not read it (it would be ignored silently)."""
+    if sto["q_norm"] is not None and sto["index_set"] != "hyperbolic":
+        raise SceneError(f"stochastic.q_norm: only used by stochastic.index_set = 'hyperbolic' (the scene has "
+                         f"{sto['index_set']!r}); remove stochastic.q_norm or set the index set")
+
+
 def _validate_table(prefix: str, table: Any, schema: dict) -> dict:
     """``table`` checked against ``schema`` (unknown keys refused), defaults filled in."""
     if not isinstance(table, dict):
@@ -633,6 +649,7 @@ def _validated(data: dict, source: str) -> Scene:
                                  f"{name}), got nothing; give a degree or remove the key")
             _check_type(f"stochastic.max_degree.{name}", Key("int", check=_at_least(0)), cap)
         _check_weights(sto, random_names)
+        _check_q_norm(sto)
         for name, value in out["parameters"].items():
             if name not in op_cls.parameters:
                 near = difflib.get_close_matches(name, op_cls.parameters, n=1)

@@ -107,12 +107,27 @@ def test_variance_shares():
     ({"stochastic.index_set": "anisotropic", "stochastic.weights.c": -1.0}, "expected a positive number"),
     ({"stochastic.weights.c": 2.0}, "only used by stochastic.index_set = 'anisotropic'"),
     ({"stochastic.index_set": "hyperbolic", "stochastic.q_norm": 0.0}, "stochastic.q_norm"),
+    ({"stochastic.q_norm": 0.7}, "stochastic.q_norm: only used by stochastic.index_set = 'hyperbolic'"),
+    ({"stochastic.index_set": "adaptive", "stochastic.q_norm": 0.7}, "the scene has 'adaptive'"),
     ({"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 2.0}, "stochastic.adaptive.tolerance"),
     ({"stochastic.adaptive.start": 0}, "stochastic.adaptive.start"),
 ])
 def test_scene_keys_are_checked(over, message):
     with pytest.raises(SceneError, match=message.replace("(", r"\(").replace(")", r"\)")):
         ssph_core.load_scene("advection-random-ic", over)
+
+
+def test_hyperbolic_default_q_norm_is_recorded_and_survives_revalidation(small):
+    scene = small("advection-random-ic", stochastic__order=4, **{"stochastic.index_set": "hyperbolic"})
+    assert scene.data["stochastic"]["q_norm"] is None              # not given: the default, resolved where used
+    again = ssph_core.scene.loading.validate(scene.data, "again")   # a validated scene's data validates again
+    assert again.data["stochastic"]["q_norm"] is None
+    sol = ssph_core.solve(scene)
+    assert sol.meta["index_set"] == {"kind": "hyperbolic", "q_norm": 0.5}
+    idx = np.asarray(sol.meta["multi_indices"])
+    s = 0.5
+    assert np.all(np.sum(idx.astype(float) ** s, axis=1) ** (1 / s) <= 4 + 1e-9)
+    assert (2, 2, 0) not in {tuple(r) for r in idx}                # (2^.5 + 2^.5)^2 = 8 > 4: cut by the cross
 
 
 def test_anisotropic_weights_shape_the_basis_and_are_recorded(small):
