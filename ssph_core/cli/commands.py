@@ -411,7 +411,9 @@ def cmd_stability(args) -> int:
         return 0
     lam = complex(*r["largest_eigenvalue"])
     refused, growing = r["refused"], r["dt_max"] <= 0
-    print(f"{r['scene']}: {r['integrator']} integrator, P = {r['basis_size']}")
+    which = (" (adaptive index set: the total-degree set of stochastic.order, the largest its passes can reach; "
+             "each pass runs a subset of it)" if r["index_set"] == "adaptive" else "")
+    print(f"{r['scene']}: {r['integrator']} integrator, P = {r['basis_size']}{which}")
     for name, v in r["coupling_speeds"].items():
         negative = name in r["diffusivities"] and v["min"] < 0
         bad = " (negative: the diffusion term has growing modes)" if negative else ""

@@ -253,7 +253,9 @@ def stability_report(scene, refuse: bool = True) -> dict:
     Returns
     -------
     dict
-        The :func:`estimate` figures plus ``scene``, ``dt_scene``, ``basis_size``,
+        The :func:`estimate` figures plus ``scene``, ``dt_scene``, ``basis_size``, ``index_set`` (for
+        ``"adaptive"`` the basis is the total-degree set of ``stochastic.order``, the largest the passes
+        can reach: each pass runs a subset of it),
         ``coupling_speeds``, ``refused`` (None, or why a run refuses the scene: then no step
         is stable), ``diffusivities`` (the parameters of the diffusion terms), ``remedies``
         (what to try where no step is stable, :func:`remedies`) and ``stable_at_scene_dt``
@@ -281,7 +283,8 @@ def stability_report(scene, refuse: bool = True) -> dict:
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     est = estimate(problem, algebra, u0)
     dt = scene.data["time"]["dt"]
-    est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, coupling_speeds=coupling_speeds(problem, basis),
+    est.update(scene=scene.name, dt_scene=dt, basis_size=basis.size, index_set=scene.data["stochastic"]["index_set"],
+               coupling_speeds=coupling_speeds(problem, basis),
                refused=refused, diffusivities=sorted({n for terms in problem.terms.values() for term in terms
                                                       if term.is_diffusion for n in term.params}),
                remedies=remedies(problem, algebra, shorter=True),

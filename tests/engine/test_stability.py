@@ -53,6 +53,15 @@ def test_stability_command_flags_an_unstable_scene(capsys):
     assert "predicted largest stable dt" in out and "UNSTABLE" in out
 
 
+def test_stability_command_says_what_basis_an_adaptive_scene_is_checked_on(capsys):
+    small = ["--set", "stochastic.order=3", "--set", "particles.n=[64]"]
+    assert main(["stability", "advection-random-ic", "--set", "stochastic.index_set='adaptive'"] + small) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "P = 20 (adaptive index set: the total-degree set of stochastic.order" in first
+    assert main(["stability", "advection-random-ic"] + small) == 0
+    assert capsys.readouterr().out.splitlines()[0].endswith("P = 20")
+
+
 def test_extreme_case_runner_reports_instead_of_writing_nans():
     from ssph_core import ExtremeCase as Case
     from ssph_core.cli.extreme import run_case, table
