@@ -15,7 +15,7 @@ PACKAGES = ("ssph_core", "ssph_plugins")
 
 #: What each part of the core may import (besides itself and the standard/third-party libraries);
 #: the same rules stand in each subpackage's ``__init__`` docstring.
-BASE = {"errors", "files", "version"}             # small modules every layer may use
+BASE = {"errors", "files", "memory", "version"}             # small modules every layer may use
 ALLOWED = {name: BASE for name in BASE} | {
     "contract": BASE,
     "geometry": BASE,

@@ -12,7 +12,7 @@ state, substeps, splitting, checkpoints), :mod:`.checkpoint`,
 :mod:`.resources` (memory guards), :mod:`.runtime` (allocator settings).  A new kind of term, a
 new array backend or a new integrator goes here.
 
-May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
+May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`, :mod:`ssph_core.memory`,
 :mod:`ssph_core.version`), :mod:`ssph_core.contract`,
 :mod:`ssph_core.scene`, :mod:`ssph_core.geometry`, :mod:`ssph_core.particles`,
 :mod:`ssph_core.stochastic`.

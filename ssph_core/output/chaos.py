@@ -29,6 +29,7 @@ import numpy as np
 
 from ..contract.registry import registry
 from ..errors import SSPHError
+from ..memory import check_memory
 from ..stochastic.basis import PolynomialBasis, germs_from_uniforms, input_germ, standard_normal_germ
 from ..stochastic.sensitivity import KINDS, germ_groups, sobol_indices, spatial_summary
 
@@ -261,6 +262,10 @@ def sample(sol, n: int, seed: int = 0, t_index: int = -1) -> np.ndarray:
     need_expansion(sol, "sampling the surrogate")
     n, seed, k = _check_samples(n), _check_seed(seed), time_index(sol, t_index)
     basis = basis_of(sol)
+    particles, fields = sol.coeffs.shape[1], sol.coeffs.shape[2]
+    check_memory(8 * n * (particles * fields + basis.size), f"sampling the surrogate ({n} realisations of "
+                 f"{particles} particles × {fields} fields)",
+                 "the number of realisations, or use quantiles / exceedance, which work in blocks")
     return evaluate(basis.evaluate(draw_germs(basis, n, seed)), sol.coeffs[k])
 
 

@@ -213,6 +213,12 @@ class Solution:
         Returns
         -------
         ndarray, shape (n, N, n_fields)
+
+        Raises
+        ------
+        SSPHError
+            Before drawing, where the n realisations would not fit in memory (the estimate, the limit,
+            and what to lower; :meth:`quantiles` and :meth:`prob_exceeds` work in particle blocks).
         """
         from .chaos import sample
         return sample(self, n, seed, t_index)

@@ -11,7 +11,7 @@ operators of moving particles rebuilt at every stage from neighbour candidates
 kept over several steps (:mod:`.verlet`).  New kernels
 and irregular domains go here.
 
-May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`,
+May import: :mod:`ssph_core.errors` (and the base modules :mod:`ssph_core.files`, :mod:`ssph_core.memory`,
 :mod:`ssph_core.version`), :mod:`ssph_core.geometry` (the wall pieces ghosts mirror
 across), numpy, scipy, numba.  Knows nothing of
 polynomial chaos, scenes or PDEs.

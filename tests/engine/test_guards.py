@@ -9,6 +9,7 @@ import pytest
 
 import ssph_core
 from ssph_core.cli.commands import main
+from ssph_core import memory
 from ssph_core.engine import resources
 from ssph_core.errors import SSPHError
 from ssph_core.particles import sph
@@ -104,7 +105,7 @@ def test_81_germs_are_refused_before_the_projection_of_the_initial_condition(mon
 
 
 def test_the_memory_message_has_the_estimate_the_limit_and_the_knob(monkeypatch):
-    monkeypatch.setattr(resources, "available_memory", lambda: 10 * 2**30)
+    monkeypatch.setattr(memory, "available_memory", lambda: 10 * 2**30)
     with pytest.raises(SSPHError) as info:
         resources.check_memory(9 * 2**30, "this run", "the knob")
     assert str(info.value) == ("this run needs about 9.00 GiB, more than the limit of 8.00 GiB (80% of the "

@@ -106,6 +106,17 @@ def test_samples_quantiles_and_exceedance(random_ic):
         sol.quantiles([1.5])
 
 
+def test_a_raw_sample_too_large_for_memory_is_refused_before_it_is_drawn(random_ic, monkeypatch):
+    from ssph_core import memory
+    _, sol = random_ic
+    monkeypatch.setattr(memory, "available_memory", lambda: 10 * 2**20)       # 10 MiB: 8 MiB may be used
+    with pytest.raises(SSPHError, match=r"sampling the surrogate \(20000 realisations of 64 particles × 1 fields\) "
+                                        r"needs about 0\.01 GiB.*lower the number of realisations"):
+        sol.sample(20000)                                                    # 20000 · (64 + P) · 8 B ≈ 11 MB
+    assert sol.sample(2000).shape == (2000, 64, 1)                           # ≈ 1.1 MB: fits
+    assert sol.quantiles([0.5], samples=20000).shape == (1, 64, 1)           # in blocks: not refused
+
+
 def test_quantiles_are_taken_in_particle_blocks(random_ic, monkeypatch):
     import ssph_core.output.chaos as chaos
     _, sol = random_ic

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import ssph_core
+from ssph_core import memory
 from ssph_core.engine import resources
 from ssph_core.errors import SceneError, SSPHError
 from ssph_core.contract.registry import registry
@@ -88,7 +89,7 @@ def test_huge_powers_overflow_instead_of_hanging(small):
 
 
 def test_memory_guard_refuses_with_the_estimate_and_the_knob(monkeypatch):
-    monkeypatch.setattr(resources, "available_memory", lambda: 2**20)
+    monkeypatch.setattr(memory, "available_memory", lambda: 2**20)
     scene = ssph_core.load_scene("advection-random-ic")
     with pytest.raises(SSPHError, match=r"needs about .* GiB.*lower stochastic.order"):
         ssph_core.solve(scene)
