@@ -123,6 +123,33 @@ def state_bytes(fields: int, particles: int, columns: int, snapshots: int, tempo
     return 8 * fields * particles * columns * (snapshots + temporaries)
 
 
+def regression_bytes(fields: int, particles: int, batch: int, samples: int, size: int, snapshots: int) -> int:
+    """Peak bytes of a regression-chaos fit (:func:`ssph_core.methods.solvers.regression`).
+
+    Parameters
+    ----------
+    fields, particles : int
+        The state's fields and particles.
+    batch, samples : int
+        Samples run at once, and in all.
+    size : int
+        P, the basis size.
+    snapshots : int
+        Snapshots stored.
+
+    Returns
+    -------
+    int
+        A batch's state (:func:`state_bytes`); every sample's snapshots (M = fields · particles ·
+        snapshots values each), three times: kept, copied by ``numpy.linalg.lstsq`` into its own
+        Fortran-ordered right-hand side, and the residual ``design @ coef − values``; the fitted
+        coefficients (P · M) and the design matrix with lstsq's copy of it.
+    """
+    m = fields * particles * snapshots
+    return (state_bytes(fields, particles, min(batch, samples), snapshots) + 8 * m * (3 * samples + size + 2)
+            + 16 * samples * size)
+
+
 # ----------------------------------------------------------------------- particles
 def lattice_neighbours(n_per_axis, lower, upper, h_factor: float, support: float) -> int:
     """Neighbours per particle of a lattice, bounded by the box around the kernel support.

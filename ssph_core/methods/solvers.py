@@ -18,7 +18,8 @@ import numpy as np
 
 from ..engine.algebra import GalerkinAlgebra, SampleAlgebra
 from ..engine.problem import Problem
-from ..engine.resources import check_collocation, check_galerkin, check_memory, check_triple, state_bytes
+from ..engine.resources import (check_collocation, check_galerkin, check_memory, check_triple, regression_bytes,
+                               state_bytes)
 from ..engine.rhs import warm_up
 from ..engine.run import RunState, diffusion_step, grid, march, resolve_dt, substeps_for
 from ..engine.runtime import keep_large_allocations
@@ -860,8 +861,7 @@ def regression(scene, order: int | None = None, oversampling: float = 2.0, seed:
     basis = problem.basis(q)
     samples = int(np.ceil(oversampling * basis.size))
     f, n = len(problem.fields), problem.particles.n
-    check_memory(state_bytes(f, n, min(batch, samples), n_snap) + 8 * f * n * n_snap * (samples + basis.size + 2)
-                 + 16 * samples * basis.size,
+    check_memory(regression_bytes(f, n, batch, samples, basis.size, n_snap),
                  f"regression chaos of {scene.name!r} with {samples} samples (P = {basis.size})",
                  "stochastic.order, the oversampling, time.snapshots or particles.n")
     xi = germs_from_uniforms(problem.germs, _design_uniforms(sampling, samples, len(problem.germs), seed))

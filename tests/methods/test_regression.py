@@ -51,3 +51,21 @@ def test_compare_lists_regression_beside_collocation(small):
     out = compare(small("advection-gaussian", stochastic__order=2), samples=20, orders=[2])
     assert out["regression"]["method"] == "regression" and out["regression"]["samples"] == 6
     assert "error_mean" in out["regression"]
+
+
+def test_the_memory_estimate_bounds_the_fit_peak():
+    """The estimate the run is refused by covers what the fit allocates: every sample's snapshots, lstsq's own
+    copy of them and the residual (the estimate before counted them once: 22.9 MB against a 33.9 MB peak here)."""
+    import tracemalloc
+    from ssph_core.engine.resources import regression_bytes
+    scene = ssph_core.load_scene("advection-gaussian", {"stochastic.order": 4, "particles.n": [128],
+                                                        "time.snapshots": 50})
+    ssph_core.regression(scene)                              # compiled and cached outside the measurement
+    tracemalloc.start()
+    try:
+        reg = ssph_core.regression(scene, oversampling=40.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    estimate = regression_bytes(1, 128, 1000, reg.meta["samples"], reg.coeffs.shape[-1], 50)
+    assert reg.meta["samples"] == 200 and 0.5 * estimate < peak <= estimate, (peak, estimate)
