@@ -3,6 +3,9 @@
     python docs/validation/shock_remedies.py tails [--orders 3,5]
     python docs/validation/shock_remedies.py split [--orders 5,6,8,10]
     python docs/validation/shock_remedies.py limiter REF [--orders 1-10] [--mode scale|filter] [--tolerance 0]
+    python docs/validation/shock_remedies.py clip REF [--orders 3,5,6,8,10] [--tolerance 0.3]
+    python docs/validation/shock_remedies.py closure REF [--orders 2,3,5,6,8] [--tolerance 0.2]
+    python docs/validation/shock_remedies.py elements REF [--orders 2,3,5] [--split 4x1] [--cut inf] [--quadrature]
 
 * ``tails``: how far the (stable, unlimited) expansion leaves the initial range
   at the tensor Gauss nodes with q + 1 and q + 4 points per germ, at every
@@ -17,18 +20,41 @@
   of that particle's coefficients that brings it in range), against the
   Monte Carlo reference REF (``ssph mc burgers1d-random-ic --samples 40000
   --seed 1000000 --workers 2 --out REF``).
+* ``clip`` (session 13): quadrature products (``stochastic.products =
+  "quadrature"``) whose node values are clipped to the initial range at those
+  nodes, widened by ``tolerance`` times its span, before the pointwise
+  right-hand side sees them: the coefficients are left alone, only what the
+  tails feed into the right-hand side is bounded.
+* ``closure`` (session 13): the intrusive polynomial moment method with a
+  bounded entropy (Poëtte, Després & Lucor 2009): the node values are
+  ``u(ξ) = a + (b − a) / (1 + exp(−Σ v_α Φ_α(ξ)))``, bounded in [a, b] (the
+  initial range at the nodes widened by ``tolerance`` times its span), with the
+  dual coefficients v found by Newton's method per particle and evaluation so
+  that their moments are the state's coefficients; the pointwise right-hand
+  side is projected as in the quadrature products.
+* ``elements`` (session 13): multi-element chaos (Wan & Karniadakis 2005):
+  the germs' supports split into equal-probability elements (``--split AxB``:
+  A for α, B for β), each a separate S-SPH run with its inputs truncated
+  normals (``--cut``: the outermost elements end at that many σ; default
+  unbounded), mean and variance combined by the law of total variance.
 
-The limiter and the split form live here, not in the core: they were measured
-and lost (docs/stability.md says how).
+The limiter, the split form, the clip, the closure and the elements live here,
+not in the core: they were measured and lost (docs/stability.md says how).
 """
 import argparse
+import time
 
 import numpy as np
+import scipy.stats
 
 import ssph_core
 from ssph_core import StabilityError, dx, Field, hookimpl, laplacian, Param
 from ssph_core.contract.registry import activate
+from ssph_core.engine import rhs as engine_rhs
 from ssph_core.engine import run as engine_run
+from ssph_core.engine import stability as engine_stability
+from ssph_core.engine.plan import plan_rhs
+from ssph_core.methods.reference import relative_l2
 from ssph_core.engine.problem import Problem
 from ssph_core.stochastic.basis import tensor_grid
 from ssph_plugins.burgers1d import Burgers1D
@@ -171,18 +197,163 @@ def limiter(args):
         engine_run._with_filter = original
 
 
+def node_transform_rhs(make_transform):
+    """A ``build_rhs`` for quadrature products whose node values pass through ``make_transform(V0)(V)``.
+
+    ``V0``: the initial state's values at the nodes, (fields, particles, nodes); the transform maps
+    a field's coefficients U[k] (N, P) and its plain node values to the values the pointwise
+    right-hand side sees.
+    """
+    original = engine_rhs.build_rhs
+
+    def build_rhs(problem, algebra, part="all", terms=None):
+        nodes = getattr(algebra, "node_algebra", None)
+        if nodes is None:
+            return original(problem, algebra, part, terms)
+        inner = engine_rhs.execute(plan_rhs(problem, nodes, part, terms), problem, nodes)
+        to_nodes, projection = algebra.node_values, algebra.node_projection
+        v0 = np.stack([algebra.initial(f) for f in problem.fields]) @ to_nodes
+        transform = make_transform(v0, to_nodes, projection)
+
+        def projected(t, U, out=None, derivatives=None):
+            values = np.stack([transform(k, U[k], U[k] @ to_nodes) for k in range(U.shape[0])])
+            return np.matmul(inner(t, values), projection, out=out)
+        return projected
+    return original, build_rhs
+
+
+def with_node_transform(make_transform, run):
+    """``run()`` with the engine's right-hand sides built by :func:`node_transform_rhs`."""
+    original, patched = node_transform_rhs(make_transform)
+    engine_run.build_rhs = engine_stability.build_rhs = patched
+    try:
+        return run()
+    finally:
+        engine_run.build_rhs = engine_stability.build_rhs = original
+
+
+def quadrature_orders(args, label, make_transform, counters=None):
+    ref = ssph_core.Solution.load(args.reference)
+    for q in orders(args.orders):
+        scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.products": "quadrature"})
+        if counters is not None:
+            counters.update(newton=0, calls=0)
+        try:
+            sol = with_node_transform(make_transform, lambda: ssph_core.solve(scene, order=q))
+            e = ssph_core.errors(sol, ref)
+            extra = (f"  Newton steps per closure {counters['newton'] / max(counters['calls'], 1):.2f}"
+                     if counters is not None else "")
+            print(f"q={q:2d} {label}: solve {sol.timings['solve_s']:6.2f} s  mean {e['mean']:.2e}  "
+                  f"std {e['std']:.2e}{extra}", flush=True)
+        except (StabilityError, np.linalg.LinAlgError) as exc:
+            print(f"q={q:2d} {label}: {type(exc).__name__}: {str(exc)[:72]}", flush=True)
+
+
+def clip(args):
+    def make(v0, to_nodes, projection):
+        span = v0.max(axis=1, keepdims=True) - v0.min(axis=1, keepdims=True)
+        lo = v0.min(axis=1, keepdims=True) - args.tolerance * span
+        hi = v0.max(axis=1, keepdims=True) + args.tolerance * span
+        return lambda k, coeffs, values: np.clip(values, lo[k], hi[k])
+    quadrature_orders(args, f"node values clipped (tolerance {args.tolerance:g})", make)
+
+
+def closure(args):
+    counters = {}
+
+    def make(v0, to_nodes, projection):
+        span = v0.max() - v0.min()
+        a, b = v0.min() - args.tolerance * span, v0.max() + args.tolerance * span
+        duals = {}
+
+        def bounded(k, coeffs, values):
+            v = duals.get(k)
+            if v is None or v.shape != coeffs.shape:
+                m = np.clip((coeffs[:, 0] - a) / (b - a), 1e-6, 1 - 1e-6)
+                v = np.zeros_like(coeffs)
+                v[:, 0] = np.log(m / (1 - m)) / to_nodes[0, 0]
+            for _ in range(50):
+                sig = 1.0 / (1.0 + np.exp(-(v @ to_nodes)))
+                g = (a + (b - a) * sig) @ projection - coeffs
+                if np.abs(g).max() < 1e-11:
+                    break
+                hess = (to_nodes[None] * ((b - a) * sig * (1 - sig))[:, None, :]) @ projection
+                v = v - np.linalg.solve(hess, g[..., None])[..., 0]
+                counters["newton"] += 1
+            else:
+                raise StabilityError(f"the closure's Newton iteration did not converge (residual {np.abs(g).max():.1e})")
+            counters["calls"] += 1
+            duals[k] = v
+            return a + (b - a) / (1.0 + np.exp(-(v @ to_nodes)))
+        return bounded
+    with np.errstate(over="ignore"):
+        quadrature_orders(args, f"bounded-entropy closure (tolerance {args.tolerance:g})", make, counters)
+
+
+def elements(args):
+    ref = ssph_core.Solution.load(args.reference)
+    split = [int(n) for n in args.split.split("x")]
+    inputs = (("alpha", 0.25, 0.1), ("beta", 2 * np.pi, 0.1))
+    edges = []
+    for n in split:
+        e = scipy.stats.norm.ppf(np.linspace(0.0, 1.0, n + 1))
+        e[0], e[-1] = -args.cut, args.cut
+        edges.append(e)
+    extra = {"stochastic.products": "quadrature"} if args.quadrature else {}
+    label = f"{args.split} elements{', cut at ±%gσ' % args.cut if np.isfinite(args.cut) else ''}" \
+            f"{', quadrature products' if args.quadrature else ''}"
+    for q in orders(args.orders):
+        start = time.perf_counter()
+        means, variances, weights, solve_s, failed = [], [], [], 0.0, None
+        for cell in np.ndindex(*split):
+            over = dict(extra)
+            weight = 1.0
+            for (name, mu, sigma), e, c in zip(inputs, edges, cell):
+                lo, hi = e[c], e[c + 1]
+                weight *= scipy.stats.norm.cdf(hi) - scipy.stats.norm.cdf(lo)
+                if len(e) > 2 or np.isfinite(args.cut):
+                    over[f"stochastic.inputs.{name}"] = {"dist": "TruncNormal", "mu": mu, "sigma": sigma,
+                                                          "lower": mu + sigma * lo, "upper": mu + sigma * hi}
+            try:
+                sol = ssph_core.solve(ssph_core.load_scene("burgers1d-random-ic", over), order=q)
+            except StabilityError as exc:
+                failed = f"element {cell}: {str(exc)[:60]}"
+                break
+            solve_s += sol.timings["solve_s"]
+            means.append(sol.mean[-1])
+            variances.append(sol.std[-1] ** 2)
+            weights.append(weight)
+        if failed:
+            print(f"q={q:2d} {label}: {failed}", flush=True)
+            continue
+        w = np.asarray(weights)[:, None, None] / np.sum(weights)
+        m, v = np.asarray(means), np.asarray(variances)
+        mean = (w * m).sum(0)
+        std = np.sqrt((w * (v + (m - mean) ** 2)).sum(0))
+        print(f"q={q:2d} {label}: solves {solve_s:6.2f} s (all elements, {time.perf_counter() - start:.1f} s with "
+              f"setup)  mean {relative_l2(mean, ref.mean[-1]):.2e}  std {relative_l2(std, ref.std[-1]):.2e}",
+              flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=("tails", "split", "limiter"))
+    ap.add_argument("what", choices=("tails", "split", "limiter", "clip", "closure", "elements"))
     ap.add_argument("reference", nargs="?")
     ap.add_argument("--orders", default=None)
     ap.add_argument("--mode", choices=("scale", "filter"), default="scale")
-    ap.add_argument("--tolerance", type=float, default=0.0)
+    ap.add_argument("--tolerance", type=float, default=None)
+    ap.add_argument("--split", default="4x1")
+    ap.add_argument("--cut", type=float, default=np.inf)
+    ap.add_argument("--quadrature", action="store_true")
     args = ap.parse_args()
-    args.orders = args.orders or {"tails": "3,5", "split": "5,6,8,10", "limiter": "1-10"}[args.what]
-    if args.what == "limiter" and not args.reference:
-        ap.error("limiter needs the Monte Carlo reference's run directory")
-    {"tails": tails, "split": split, "limiter": limiter}[args.what](args)
+    args.orders = args.orders or {"tails": "3,5", "split": "5,6,8,10", "limiter": "1-10", "clip": "3,5,6,8,10",
+                                  "closure": "2,3,5,6,8", "elements": "2,3,5"}[args.what]
+    if args.tolerance is None:
+        args.tolerance = {"clip": 0.3, "closure": 0.2}.get(args.what, 0.0)
+    if args.what in ("limiter", "clip", "closure", "elements") and not args.reference:
+        ap.error(f"{args.what} needs the Monte Carlo reference's run directory")
+    {"tails": tails, "split": split, "limiter": limiter, "clip": clip, "closure": closure,
+     "elements": elements}[args.what](args)
 
 
 if __name__ == "__main__":
