@@ -3,13 +3,17 @@
     python docs/validation/peers.py [--n 64] [--scenes ...] [--mc-samples 20]
 
 Reference: S-SPH, total degree 4.  For each scene, in one process: S-SPH at
-total degree 2 and 3 and with the adaptive index set (tolerance 1e-3, up to
+total degree 1, 2 and 3 and with the adaptive index set (tolerance 1e-3, up to
 degree 3); Smolyak sparse-grid collocation at levels 2 and 3; regression chaos
 (2x oversampled, scrambled Sobol) at degrees 2 and 3; Monte Carlo's
 per-sample solve time from a short run, extrapolated to 5,000 samples (stated
 as such).  Prints errors (relative L2 at t_end, largest over the fields),
 solve times, and for each peer the cheapest S-SPH run at least as accurate in
-both mean and std, with the solve-time ratio.
+both mean and std, with the solve-time ratio.  Against Monte Carlo the same
+match is made with the errors 5,000 samples are expected to have, from the
+reference's statistics: mean ‖σ‖ / (√S ‖E u‖), std ‖σ √((κ − 1)/4)‖ / (√S ‖σ‖),
+with the kurtosis κ per particle from 4,000 draws of the reference's surrogate
+(relative L2, largest over the fields, as the errors).
 """
 import argparse
 
@@ -23,6 +27,21 @@ def rel(a, b):
                for f in range(a.shape[-1]))
 
 
+def mc_expected_errors(ref, samples: int, draws: int = 4000) -> tuple[float, float]:
+    """The relative L2 errors (mean, std; largest over the fields) Monte Carlo with ``samples`` samples is
+    expected to have at t_end, from the reference's σ and its kurtosis (``draws`` surrogate samples)."""
+    u = ref.sample(draws, seed=11)                                         # (draws, N, F)
+    centred = u - u.mean(axis=0)
+    var = np.mean(centred ** 2, axis=0)
+    kurtosis = np.mean(centred ** 4, axis=0) / np.where(var > 0, var ** 2, 1.0)
+    sigma, mean = ref.std[-1], ref.mean[-1]
+    em = max(float(np.linalg.norm(sigma[:, f]) / (np.sqrt(samples) * np.linalg.norm(mean[:, f])))
+             for f in range(sigma.shape[-1]))
+    es = max(float(np.linalg.norm(sigma[:, f] * np.sqrt(np.maximum(kurtosis[:, f] - 1, 0) / 4))
+                   / (np.sqrt(samples) * np.linalg.norm(sigma[:, f]))) for f in range(sigma.shape[-1]))
+    return em, es
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=64)
@@ -33,7 +52,8 @@ def main():
         scene = ssph_core.load_scene(name, {"particles.n": [args.n, args.n]})
         adaptive = ssph_core.load_scene(name, {"particles.n": [args.n, args.n], "stochastic.index_set": "adaptive"})
         ref = ssph_core.solve(scene, order=4)
-        runs = [("S-SPH total q = 2", ssph_core.solve(scene, order=2)),
+        runs = [("S-SPH total q = 1", ssph_core.solve(scene, order=1)),
+                ("S-SPH total q = 2", ssph_core.solve(scene, order=2)),
                 ("S-SPH total q = 3", ssph_core.solve(scene, order=3)),
                 ("S-SPH adaptive 1e-3, q ≤ 3", ssph_core.solve(adaptive, order=3)),
                 ("sparse grid level 2", ssph_core.collocation(scene, level=2, order=2, sparse=True)),
@@ -64,9 +84,14 @@ def main():
                 print(f"  {label}: matched by {best[0]} ({best[3]:.2f} s): {ts / best[3]:.1f}x")
             else:
                 print(f"  {label}: no S-SPH run of the list is as accurate in both")
-        best = min(ssph, key=lambda r: r[3])
-        print(f"  Monte Carlo 5,000 (extrapolated) against the fastest S-SPH run ({best[0]}, errors "
-              f"{best[1]:.1e} / {best[2]:.1e}): {5000 * per_sample / best[3]:.0f}x")
+        em, es = mc_expected_errors(ref, 5000)
+        ok = [r for r in ssph if r[1] <= em and r[2] <= es]
+        if ok:
+            best = min(ok, key=lambda r: r[3])
+            print(f"  Monte Carlo 5,000 (extrapolated; expected errors {em:.1e} / {es:.1e}): matched by {best[0]} "
+                  f"({best[3]:.2f} s, errors {best[1]:.1e} / {best[2]:.1e}): {5000 * per_sample / best[3]:.0f}x")
+        else:
+            print(f"  Monte Carlo 5,000 (expected errors {em:.1e} / {es:.1e}): no S-SPH run of the list is as accurate")
 
 
 if __name__ == "__main__":

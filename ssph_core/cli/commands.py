@@ -162,12 +162,15 @@ class _Kept:
 
     def save(self) -> None:
         """Write the solution to ``--out``; the run is complete, so its checkpoint is spent."""
+        import shutil
         from pathlib import Path
         from ..engine.checkpoint import FILE
+        from ..methods.solvers import ADAPTIVE_FOLDER
         from ..output.solution import partial_dir
         with _signals_held():
             self.written = _save(self.sol, self.args.out)
             (Path(self.args.out) / FILE).unlink(missing_ok=True)
+            shutil.rmtree(Path(self.args.out) / ADAPTIVE_FOLDER, ignore_errors=True)    # an adaptive run's passes
             _remove_stale_partial(partial_dir(self.args.out))
 
     def reference(self, scene):

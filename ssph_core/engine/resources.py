@@ -17,7 +17,7 @@ import math
 import os
 
 from ..errors import SSPHError
-from ..memory import GiB, available_memory, check_memory, gib  # noqa: F401  (re-exported: resources' callers)
+from ..memory import check_memory
 from ..scene.loading import MAX_ORDER, time_steps
 from ..stochastic.basis import MAX_GRID_NODES, basis_size, grid_text, rule_points
 

@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from ..engine.algebra import GalerkinAlgebra, SampleAlgebra
+from ..engine.checkpoint import FILE as CHECKPOINT_FILE, fingerprint
 from ..engine.problem import Problem
 from ..engine.resources import (check_collocation, check_galerkin, check_memory, check_triple, regression_bytes,
                                state_bytes)
@@ -107,43 +108,111 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
     if scene.data["stochastic"]["index_set"] != "adaptive":
         return _galerkin_run(problem, problem.basis(order), t_start, progress, checkpoint_dir, checkpoint_every,
                              checkpoint_steps, resume)
-    # adaptive: enrichment passes (no checkpoints), the last one's run is the result when it adds nothing
+    return _adaptive_run(problem, q, t_start, progress, checkpoint_dir, checkpoint_every, checkpoint_steps, resume)
+
+
+#: Where an adaptive run with checkpoints keeps its passes: ``DIR/adaptive/passes.json`` (the passes done and
+#: their sets) and ``DIR/adaptive/pass-K/`` (pass K's checkpoint while it runs, its solution once done).
+ADAPTIVE_FOLDER = "adaptive"
+
+
+def _adaptive_state(folder, problem: Problem, q: int) -> dict:
+    """The saved passes of an adaptive run in ``folder`` (``{"passes": [], ...}`` where none), checked against
+    the scene: a record of another scene or maximum degree is refused."""
+    import json
+    from pathlib import Path
+    key = fingerprint(problem.scene.data, q)
+    path = Path(folder) / ADAPTIVE_FOLDER / "passes.json"
+    if not path.is_file():
+        return {"fingerprint": key, "passes": []}
+    state = json.loads(path.read_text())
+    if state.get("fingerprint") != key:
+        raise SSPHError(f"{path}: the adaptive passes of a different scene (or stochastic.order); remove "
+                        f"{path.parent} or run without --resume")
+    return state
+
+
+def _save_adaptive_state(folder, state: dict) -> None:
+    """Write ``DIR/adaptive/passes.json`` atomically."""
+    import json
+    from pathlib import Path
+    from ..files import atomic_write
+    path = Path(folder) / ADAPTIVE_FOLDER / "passes.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda f: json.dump(state, f, indent=1))
+
+
+def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, checkpoint_dir, checkpoint_every,
+                  checkpoint_steps, resume) -> Solution:
+    """``stochastic.index_set = "adaptive"``: enrichment passes; the last one's run is the result when it adds nothing.
+
+    With ``checkpoint_dir`` each pass checkpoints in its own folder and a finished pass's solution and set are
+    kept (:data:`ADAPTIVE_FOLDER`), so ``resume`` continues with the pass that was running, from its checkpoint;
+    the passes already done are not run again (the result is the uninterrupted run's, bit for bit).
+    """
+    from pathlib import Path
+    scene = problem.scene
     cfg = scene.data["stochastic"]["adaptive"]
     caps = [min(c, q) for c in problem.caps]
     indices = multi_indices(len(problem.germs), min(cfg["start"], q), caps)
-    history, sol = [], None
-    for n_pass in range(cfg["passes"] + 1):          # the first pass, then at most `passes` enrichments
-        try:
-            run = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, None,
-                                checkpoint_every, checkpoint_steps, False)
-        except StabilityError as exc:
-            if sol is None:
-                raise StabilityError(f"adaptive index set, first pass (P = {indices.shape[0]}): {exc}") from None
-            reason = (f"pass {n_pass} (P = {indices.shape[0]}) blew up ({str(exc).split(';')[0]}); the result is "
-                      f"pass {n_pass - 1}'s")
-            history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "blew_up": str(exc)})
-            break
-        sol = run
-        shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
-        grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
-        last = n_pass == cfg["passes"]
-        history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
-                        "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]],
-                                                           default=0.0)),
-                        "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])),
-                        "would_add": len(added), "germ_total_share": _germ_shares(problem, indices, sol.coeffs)})
+    history, sol, first, decided = [], None, 0, False
+    if checkpoint_dir is not None:
+        saved = _adaptive_state(checkpoint_dir, problem, q) if resume else \
+            {"fingerprint": fingerprint(scene.data, q), "passes": []}
+        if saved["passes"]:                     # resumed: the finished passes are not run again
+            done = saved["passes"][-1]
+            first, decided = done["pass"], True
+            sol = Solution.load(Path(checkpoint_dir) / ADAPTIVE_FOLDER / f"pass-{first}")
+            history = [p["history"] for p in saved["passes"]]
+            indices = np.asarray(done["indices"], dtype=np.int64)
+    elif resume:
+        raise SSPHError("resume = True needs a checkpoint directory (ssph run ... --out DIR --resume)")
+    reason = None
+    for n_pass in range(first, cfg["passes"] + 1):          # the first pass, then at most `passes` enrichments
+        if decided:                             # the last finished pass: its decision, made again from its run
+            decided = False
+            shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
+            grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+        else:
+            folder = None if checkpoint_dir is None else Path(checkpoint_dir) / ADAPTIVE_FOLDER / f"pass-{n_pass}"
+            try:
+                run = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, folder,
+                                    checkpoint_every, checkpoint_steps,
+                                    bool(resume and folder is not None and (folder / CHECKPOINT_FILE).is_file()))
+            except StabilityError as exc:
+                if sol is None:
+                    raise StabilityError(f"adaptive index set, first pass (P = {indices.shape[0]}): {exc}") from None
+                reason = (f"pass {n_pass} (P = {indices.shape[0]}) blew up ({str(exc).split(';')[0]}); the result "
+                          f"is pass {n_pass - 1}'s")
+                history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "blew_up": str(exc)})
+                break
+            sol = run
+            shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
+            grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+            entry = {"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
+                     "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]], default=0.0)),
+                     "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])),
+                     "would_add": len(added), "germ_total_share": _germ_shares(problem, indices, sol.coeffs)}
+            history.append(entry)
+            if folder is not None:
+                sol.save(folder)
+                (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
+                saved["passes"].append({"pass": n_pass, "indices": indices.tolist(), "history": entry})
+                _save_adaptive_state(checkpoint_dir, saved)
         if not added:
             reason = (f"converged: every term holding ≥ {cfg['tolerance']:g} of the variance has its forward "
                       f"neighbours in the set (or at total degree {q} / the caps)")
             break
-        if last:
+        if n_pass == cfg["passes"]:
             reason = (f"stopped after {cfg['passes']} enrichment passes (stochastic.adaptive.passes) with "
                       f"{len(added)} terms still worth adding")
             break
         indices = grown
     sol.meta["index_set"] = {"kind": "adaptive", "tolerance": cfg["tolerance"], "max_order": q,
                              "passes": history, "why": reason, "basis_size": int(sol.coeffs.shape[-1]),
-                             "checkpoints": "none: each pass runs from t = 0 (--resume restarts the passes)"}
+                             "checkpoints": ("none: each pass runs from t = 0" if checkpoint_dir is None else
+                                             f"each pass in {ADAPTIVE_FOLDER}/pass-K; --resume continues the "
+                                             f"running pass and does not repeat the finished ones")}
     sol.timings["adaptive_passes_s"] = float(sum(h.get("solve_s", 0.0) for h in history))
     sol.timings["total_s"] = time.perf_counter() - t_start
     return sol

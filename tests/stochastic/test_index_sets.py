@@ -199,3 +199,43 @@ def test_regression_records_the_set_it_fits(small):
     scene = small("advection-random-ic", stochastic__order=2, **{"stochastic.index_set": "adaptive"})
     reg = ssph_core.regression(scene)
     assert reg.meta["index_set"]["kind"] == "total" and reg.coeffs.shape[-1] == 10
+
+
+def test_an_interrupted_adaptive_run_resumes_in_its_running_pass(small, tmp_path, monkeypatch):
+    """Each pass checkpoints in DIR/adaptive/pass-K; a resume does not run the finished passes again, continues
+    the interrupted one from its checkpoint, and gives the uninterrupted result bit for bit."""
+    from ssph_core.engine import integrate
+    from ssph_core.methods import solvers
+    scene = small("advection-random-ic", stochastic__order=5, time__t_end=0.05,
+                  **{"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 1e-4})
+    whole = ssph_core.solve(scene)
+    assert len(whole.meta["index_set"]["passes"]) >= 3
+    original, marches = integrate._march, []
+
+    def march(*args, **kw):                      # Ctrl-C after step 11 of the third pass
+        marches.append(1)
+        checkpoint = args[12]
+
+        def offer(n, u, out):
+            checkpoint(n, u, out)
+            if len(marches) == 3 and n == 11:
+                raise KeyboardInterrupt
+        return original(*args[:12], offer, *args[13:], **kw)
+    monkeypatch.setattr(integrate, "_march", march)
+    with pytest.raises(ssph_core.Interrupted):
+        ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5)
+    monkeypatch.undo()
+    assert (tmp_path / "adaptive" / "pass-2" / "checkpoint.npz").is_file()
+    assert (tmp_path / "adaptive" / "pass-1" / "solution.npz").is_file()
+    runs = []
+    real_run = solvers._galerkin_run
+    monkeypatch.setattr(solvers, "_galerkin_run", lambda *a, **k: runs.append(a[7]) or real_run(*a, **k))
+    resumed = ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5, resume=True)
+    assert runs[0] is True and len(runs) == len(whole.meta["index_set"]["passes"]) - 2   # from pass 2 on only
+    np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
+    assert [p["basis_size"] for p in resumed.meta["index_set"]["passes"]] == \
+        [p["basis_size"] for p in whole.meta["index_set"]["passes"]]
+    assert resumed.meta["index_set"]["why"] == whole.meta["index_set"]["why"]
+    other = scene.with_overrides({"parameters.c": 0.2})
+    with pytest.raises(ssph_core.SSPHError, match="adaptive passes of a different scene"):
+        ssph_core.solve(other, checkpoint_dir=tmp_path, resume=True)
