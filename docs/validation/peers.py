@@ -1,13 +1,14 @@
 """S-SPH against its non-intrusive peers on the 2-D scenes: sparse-grid collocation and regression chaos.
 
-    python docs/validation/peers.py [--n 64] [--scenes ...] [--mc-samples 20]
+    python docs/validation/peers.py [--n 64] [--scenes ...] [--mc-samples 1000]
 
 Reference: S-SPH, total degree 4.  For each scene, in one process: S-SPH at
 total degree 1, 2 and 3 and with the adaptive index set (tolerance 1e-3, up to
 degree 3); Smolyak sparse-grid collocation at levels 2 and 3; regression chaos
 (2x oversampled, scrambled Sobol) at degrees 2 and 3; Monte Carlo's
-per-sample solve time from a short run, extrapolated to 5,000 samples (stated
-as such).  Prints errors (relative L2 at t_end, largest over the fields),
+per-sample solve time from a run of ``--mc-samples`` (default 1,000: one full
+batch, as 5,000 samples would run; a batch of 20 costs 1.6x more per sample
+at 64²), extrapolated to 5,000 samples (stated as such).  Prints errors (relative L2 at t_end, largest over the fields),
 solve times, and for each peer the cheapest S-SPH run at least as accurate in
 both mean and std, with the solve-time ratio.  Against Monte Carlo the same
 match is made with the errors 5,000 samples are expected to have, from the
@@ -46,7 +47,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=64)
     ap.add_argument("--scenes", nargs="+", default=["burgers2d-fourier-ic", "burgers2d-random-viscosity"])
-    ap.add_argument("--mc-samples", type=int, default=20)
+    ap.add_argument("--mc-samples", type=int, default=1000)
     args = ap.parse_args()
     for name in args.scenes:
         scene = ssph_core.load_scene(name, {"particles.n": [args.n, args.n]})
