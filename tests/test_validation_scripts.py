@@ -1,0 +1,49 @@
+"""The validation scripts under docs/validation whose figures the docs quote run (smoke tests at a small size).
+
+Only the scripts and subcommands added with the evidence they print are run here; each is given a small
+reference so that a change of the engine that breaks them shows up in the default run, not when a figure
+is next measured.
+"""
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ROOT / "docs" / "validation"
+
+
+def run(*args) -> str:
+    done = subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """A Monte Carlo reference of burgers1d-random-ic with 8 samples (the scripts' scene at its resolution)."""
+    out = tmp_path_factory.mktemp("ref") / "ref"
+    import ssph_core
+    ssph_core.monte_carlo(ssph_core.load_scene("burgers1d-random-ic"), samples=8, seed=1).save(out)
+    return out
+
+
+@pytest.mark.parametrize("what, extra, pattern", [
+    ("clip", [], r"q= 1 node values clipped \(tolerance 0\.3\): solve +[\d.]+ s  mean [\d.e+-]+  std [\d.e+-]+"),
+    ("closure", [], r"q= 1 bounded-entropy closure \(tolerance 0\.2\): solve +[\d.]+ s  mean [\d.e+-]+  std "
+                    r"[\d.e+-]+  Newton steps per closure [\d.]+"),
+    ("elements", ["--split", "2x1"], r"q= 1 2x1 elements: solves +[\d.]+ s \(all elements, [\d.]+ s with setup\)  "
+                                     r"mean [\d.e+-]+  std [\d.e+-]+"),
+], ids=["clip", "closure", "elements"])
+def test_shock_remedies_subcommands_run(reference, what, extra, pattern):
+    out = run(SCRIPTS / "shock_remedies.py", what, reference, "--orders", "1", *extra)
+    assert re.search(pattern, out), out
+
+
+def test_product_ceiling_prints_the_three_rates():
+    out = run(SCRIPTS / "product_ceiling.py", "--repeat", "1")
+    rates = [float(x) for x in re.findall(r"([\d.]+) G", out)]
+    assert len(rates) == 3 and all(r > 0 for r in rates), out
+    assert "% of the loop's" in out
