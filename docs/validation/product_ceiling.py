@@ -8,7 +8,8 @@ so the three rates are per core and no threading effect enters):
 * numpy's dgemm rate (1500 × 1500);
 * the rate of the generic triple-product kernel's innermost update ``o[b] += v · x[b] · y[b]`` over
   64 lanes with its three rows held in L1 and nothing else in the loop: no index loads, no transposes,
-  no cache misses, 32-byte aligned rows (:func:`update_loop`), the most a kernel of that form can do on this core;
+  no cache misses, 32-byte aligned rows (:func:`ssph_core.cli.bench.update_ceiling`, which ``ssph bench``
+  prints too), the most a kernel of that form can do on this core;
 * the generic kernel itself (:func:`ssph_core.stochastic.products._galerkin_product`) for the 2-D
   Burgers shape: 5 inputs, q = 3, P = 56, 1941 non-zeros, 16384 particles, one product.
 
@@ -16,42 +17,18 @@ Counts are those of ``ssph bench``: tensor non-zeros × particles per call.
 """
 import argparse
 
-import numba
 import numpy as np
-from threadpoolctl import threadpool_limits
 
-from ssph_core.cli.bench import _best, dgemm_rate
+from ssph_core.cli.bench import _best, update_ceiling
 from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
 from ssph_core.stochastic.products import _galerkin_product, TripleProduct
-
-
-@numba.njit(fastmath={"contract"})
-def update_loop(o, x, y, reps):
-    """The kernel's innermost loop alone: ``o[b] += v · x[b] · y[b]`` over 64 lanes, ``reps`` times."""
-    for r in range(reps):
-        v = 1e-12 * r
-        for b in range(64):
-            o[b] += v * x[b] * y[b]
-
-
-@numba.njit
-def rows():
-    """Three rows of 64 as numba allocates them (32-byte aligned, as the kernel's block buffers are:
-    numpy's 16-byte alignment splits every other 32-byte load across cache lines and halves the rate)."""
-    return np.zeros(64), np.zeros(64), np.zeros(64)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    with threadpool_limits(1):
-        gemm = dgemm_rate(repeat=args.repeat)
-    o, x, y = rows()
-    x[:], y[:] = np.random.default_rng(0).random(64), np.random.default_rng(1).random(64)
-    reps = 1_000_000
-    update_loop(o, x, y, 1)
-    loop = reps * 64 / _best(lambda: update_loop(o, x, y, reps), args.repeat, min_time=0.1)
+    loop, gemm = update_ceiling(args.repeat)
     germs = [askey_germ(f"g{d}", make_distribution("g", {"dist": "Normal", "mu": 0.0, "sigma": 1.0}),
                         {"mu": 0.0, "sigma": 1.0}) for d in range(5)]
     basis = PolynomialBasis(germs, multi_indices(5, 3))

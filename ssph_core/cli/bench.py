@@ -10,6 +10,9 @@
 * numpy's dgemm rate on the same machine (a square matrix product), so the
   kernel's efficiency reads as a fraction of the BLAS peak, and its copy
   bandwidth (``numpy.copyto`` of 256 MiB: bytes read + written per second);
+* the ceiling of the triple-product kernel's form (:func:`update_ceiling`):
+  its innermost loop ``o[b] += v · x[b] · y[b]`` over 64 lanes alone, rows in
+  L1, on one thread, against one thread's dgemm; no kernel of that form is faster;
 * one 2-D right-hand side (``burgers2d-fourier-ic``, 128², q = 3 by default)
   against its bound: every sparse-operator and triple-product kernel call of
   one evaluation is counted (the couplings of random coefficients and KL
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 
 from ..stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
@@ -125,6 +129,51 @@ def copy_bandwidth(size_mib: int = 256, repeat: int = 3) -> float:
     n = size_mib * 2**20 // 8
     a, b = np.ones(n), np.empty(n)
     return 2 * a.nbytes / _best(lambda: np.copyto(b, a), repeat, min_time=0.1)
+
+
+@numba.njit(cache=True, fastmath={"contract"})
+def update_loop(o, x, y, reps):
+    """The triple-product kernel's innermost loop alone: ``o[b] += v · x[b] · y[b]`` over 64 lanes, ``reps`` times."""
+    for r in range(reps):
+        v = 1e-12 * r
+        for b in range(64):
+            o[b] += v * x[b] * y[b]
+
+
+@numba.njit(cache=True)
+def _rows():
+    """Three rows of 64 as numba allocates them (32-byte aligned, as the kernel's block buffers are:
+    numpy's 16-byte alignment splits every other 32-byte load across cache lines and halves the rate)."""
+    return np.zeros(64), np.zeros(64), np.zeros(64)
+
+
+def update_ceiling(repeat: int = 3) -> tuple[float, float]:
+    """The kernel's innermost loop with its rows in L1, and dgemm, each on one thread (multiply-adds per second).
+
+    :mod:`ssph_core.stochastic.products` spends its time in ``o[b] += v · x[b] · y[b]`` over the 64
+    particles of a block: three loads, a store, a multiply and a multiply-add per lane, where dgemm keeps
+    its accumulators in registers.  Timed alone, with no index loads, transposes or cache misses, the loop
+    is the most a kernel of that form can do on this core.
+
+    Parameters
+    ----------
+    repeat : int
+        Timings taken; the best counts.
+
+    Returns
+    -------
+    (float, float)
+        The loop's lane updates per second and dgemm's multiply-adds per second, one thread each.
+    """
+    from threadpoolctl import threadpool_limits
+    o, x, y = _rows()
+    x[:], y[:] = np.random.default_rng(0).random(64), np.random.default_rng(1).random(64)
+    reps = 1_000_000
+    update_loop(o, x, y, 1)
+    loop = reps * 64 / _best(lambda: update_loop(o, x, y, reps), repeat, min_time=0.1)
+    with threadpool_limits(1):
+        gemm = dgemm_rate(repeat=repeat)
+    return loop, gemm
 
 
 class KernelCounter:
@@ -271,6 +320,10 @@ def main() -> int:
                       f"multiply-adds/s ({100 * k['fma_per_s'] / gemm:.1f} % of dgemm)")
     print("(multiply-adds: tensor non-zeros x particles per call; the square kernel, x * x, does about half "
           "of them and is counted at the full number)")
+    loop, gemm_1 = update_ceiling()
+    print(f"ceiling of the generic kernel's form: its update loop alone, rows in L1, one thread: {loop / 1e9:.2f} G "
+          f"multiply-adds/s against one thread's dgemm {gemm_1 / 1e9:.2f} G ({100 * loop / gemm_1:.1f} %; "
+          f"docs/validation/product_ceiling.py)")
     r = rhs_bound(gemm=gemm, bandwidth=bandwidth)
     calls = ", ".join(f"{v} {k}" for k, v in r["calls"].items())
     print(f"one right-hand side, {r['scene']}, {r['particles']} particles, P = {r['P']}: {r['seconds'] * 1e3:.1f} ms; "

@@ -34,3 +34,12 @@ def test_rhs_bound_on_a_small_2d_scene():
 
 def test_copy_bandwidth_is_a_rate():
     assert bench.copy_bandwidth(size_mib=8, repeat=1) > 1e8
+
+
+def test_the_kernel_form_ceiling_is_measured_on_one_thread():
+    loop, gemm = bench.update_ceiling(repeat=1)
+    assert loop > 1e8 and gemm > 1e8
+    o, x, y = bench._rows()
+    x[:], y[:] = 2.0, 3.0
+    bench.update_loop(o, x, y, 4)                          # v = 1e-12 · r for r = 0 … 3
+    assert np.allclose(o, 6e-12 * (0 + 1 + 2 + 3)) and o.ctypes.data % 32 == 0
