@@ -43,9 +43,10 @@ def main():
             sol = ssph_core.solve(ssph_core.load_scene(name, dict(base, **over)), order=q)
             em = max(rel(sol.mean[-1, :, f], ref.mean[-1, :, f]) for f in range(len(sol.fields)))
             es = max(rel(sol.std[-1, :, f], ref.std[-1, :, f]) for f in range(len(sol.fields)))
-            passes = sol.timings.get("adaptive_passes_s")
+            own = sol.meta["index_set"].get("result_solve_s", sol.timings["solve_s"])   # the result run alone
+            passes = sol.timings["solve_s"] if "result_solve_s" in sol.meta["index_set"] else None   # every pass
             extra = f"{passes:10.2f}" if passes is not None else f"{'':>10}"
-            print(f"{label:<34}{sol.coeffs.shape[-1]:5d}{em:11.2e}{es:11.2e}{sol.timings['solve_s']:9.2f}{extra}")
+            print(f"{label:<34}{sol.coeffs.shape[-1]:5d}{em:11.2e}{es:11.2e}{own:9.2f}{extra}")
 
 
 if __name__ == "__main__":

@@ -146,6 +146,10 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                   checkpoint_steps, resume) -> Solution:
     """``stochastic.index_set = "adaptive"``: enrichment passes; the last one's run is the result when it adds nothing.
 
+    With ``stochastic.adaptive.pilot`` the passes run at those particles (a coarser lattice: the variance
+    shares that choose the set are statistics of the solution, which a coarse lattice already has), and
+    the chosen set then runs once at the scene's particles; that run is the result.
+
     With ``checkpoint_dir`` each pass checkpoints in its own folder and a finished pass's solution and set are
     kept (:data:`ADAPTIVE_FOLDER`), so ``resume`` continues with the pass that was running, from its checkpoint;
     the passes already done are not run again (the result is the uninterrupted run's, bit for bit).
@@ -153,11 +157,14 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
     from pathlib import Path
     scene = problem.scene
     cfg = scene.data["stochastic"]["adaptive"]
+    final_problem = problem
+    if cfg["pilot"] is not None:
+        problem = Problem(scene.with_overrides({"particles.n": list(cfg["pilot"])}))
     caps = [min(c, q) for c in problem.caps]
     indices = multi_indices(len(problem.germs), min(cfg["start"], q), caps)
     history, sol, first, decided = [], None, 0, False
     if checkpoint_dir is not None:
-        saved = _adaptive_state(checkpoint_dir, problem, q) if resume else \
+        saved = _adaptive_state(checkpoint_dir, final_problem, q) if resume else \
             {"fingerprint": fingerprint(scene.data, q), "passes": []}
         if saved["passes"]:                     # resumed: the finished passes are not run again
             done = saved["passes"][-1]
@@ -208,12 +215,27 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                       f"{len(added)} terms still worth adding")
             break
         indices = grown
+    final = None
+    if final_problem is not problem:          # the pilot passes chose the set: it runs once at the scene's particles
+        chosen = np.asarray(sol.meta["multi_indices"], dtype=np.int64)
+        folder = None if checkpoint_dir is None else Path(checkpoint_dir) / ADAPTIVE_FOLDER / "final"
+        passes_s = float(sum(h.get("solve_s", 0.0) for h in history))
+        sol = _galerkin_run(final_problem, final_problem.basis(indices=chosen), time.perf_counter(), progress, folder,
+                            checkpoint_every, checkpoint_steps,
+                            bool(resume and folder is not None and (folder / CHECKPOINT_FILE).is_file()))
+        final = {"particles": list(final_problem.scene.data["particles"]["n"]), "basis_size": int(chosen.shape[0]),
+                 "solve_s": sol.timings["solve_s"], "pilot_passes_s": passes_s}
     sol.meta["index_set"] = {"kind": "adaptive", "tolerance": cfg["tolerance"], "max_order": q,
+                             "pilot": None if final is None else list(cfg["pilot"]), "final": final,
                              "passes": history, "why": reason, "basis_size": int(sol.coeffs.shape[-1]),
                              "checkpoints": ("none: each pass runs from t = 0" if checkpoint_dir is None else
                                              f"each pass in {ADAPTIVE_FOLDER}/pass-K; --resume continues the "
                                              f"running pass and does not repeat the finished ones")}
     sol.timings["adaptive_passes_s"] = float(sum(h.get("solve_s", 0.0) for h in history))
+    # the result's cost is every solve it needed (the passes, and with a pilot the run of the chosen set), so that
+    # comparisons (ssph compare, report) charge the adaptive set for its passes; the result run's own is kept
+    sol.meta["index_set"]["result_solve_s"] = sol.timings["solve_s"]
+    sol.timings["solve_s"] = sol.timings["adaptive_passes_s"] + (0.0 if final is None else final["solve_s"])
     sol.timings["total_s"] = time.perf_counter() - t_start
     return sol
 

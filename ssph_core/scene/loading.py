@@ -206,6 +206,9 @@ SCHEMA: dict[str, Any] = {
                              "refine the neighbours of every term holding at least this share of the variance"),
             "start": Key("int", 1, _at_least(1), "total degree of the first pass"),
             "passes": Key("int", 4, _at_least(1), "most enrichment passes after the first"),
+            "pilot": Key("ints", None, lambda v: None if all(n >= 2 for n in v) else "needs ≥ 2 particles per axis",
+                         "particles.n of the passes that choose the set; the chosen set then runs once at the "
+                         "scene's particles.n (default: every pass at the scene's)"),
         },
         "products": Key("str", "galerkin", lambda v: None if v in ("galerkin", "quadrature") else
                         "allowed: galerkin, quadrature",
@@ -650,6 +653,13 @@ def _validated(data: dict, source: str) -> Scene:
             _check_type(f"stochastic.max_degree.{name}", Key("int", check=_at_least(0)), cap)
         _check_weights(sto, random_names)
         _check_q_norm(sto)
+        pilot = sto["adaptive"]["pilot"]
+        if pilot is not None:
+            if len(pilot) != dim:
+                raise SceneError(f"stochastic.adaptive.pilot has {len(pilot)} entries for a {dim}-D domain")
+            if part["file"]:
+                raise SceneError("stochastic.adaptive.pilot: the particles come from particles.file, so there is no "
+                                 "coarser lattice to choose the set on; remove the pilot")
         for name, value in out["parameters"].items():
             if name not in op_cls.parameters:
                 near = difflib.get_close_matches(name, op_cls.parameters, n=1)

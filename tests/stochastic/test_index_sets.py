@@ -111,6 +111,9 @@ def test_variance_shares():
     ({"stochastic.index_set": "adaptive", "stochastic.q_norm": 0.7}, "the scene has 'adaptive'"),
     ({"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 2.0}, "stochastic.adaptive.tolerance"),
     ({"stochastic.adaptive.start": 0}, "stochastic.adaptive.start"),
+    ({"stochastic.index_set": "adaptive", "stochastic.adaptive.pilot": [32, 32]},
+     "stochastic.adaptive.pilot has 2 entries for a 1-D domain"),
+    ({"stochastic.index_set": "adaptive", "stochastic.adaptive.pilot": [1]}, "needs ≥ 2 particles per axis"),
 ])
 def test_scene_keys_are_checked(over, message):
     with pytest.raises(SceneError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -239,3 +242,65 @@ def test_an_interrupted_adaptive_run_resumes_in_its_running_pass(small, tmp_path
     other = scene.with_overrides({"parameters.c": 0.2})
     with pytest.raises(ssph_core.SSPHError, match="adaptive passes of a different scene"):
         ssph_core.solve(other, checkpoint_dir=tmp_path, resume=True)
+
+
+def test_a_pilot_chooses_the_set_on_coarse_particles_and_the_set_runs_once_at_the_scene_s(small):
+    """The passes at stochastic.adaptive.pilot particles, then the chosen set once at particles.n: the same set as
+    passes at full resolution here, the result on the scene's particles, its cost the pilots' and the run's."""
+    over = {"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 1e-4}
+    full = ssph_core.solve(small("advection-random-ic", stochastic__order=5, **over))
+    piloted = ssph_core.solve(small("advection-random-ic", stochastic__order=5,
+                                    **dict(over, **{"stochastic.adaptive.pilot": [32]})))
+    record = piloted.meta["index_set"]
+    assert record["pilot"] == [32] and record["final"]["particles"] == [128]
+    assert piloted.coeffs.shape[1] == 128 and piloted.x.shape == full.x.shape
+    assert {tuple(r) for r in piloted.meta["multi_indices"]} == {tuple(r) for r in full.meta["multi_indices"]}
+    assert [p["basis_size"] for p in record["passes"]] == [p["basis_size"] for p in full.meta["index_set"]["passes"]]
+    np.testing.assert_allclose(piloted.coeffs, full.coeffs, rtol=0, atol=1e-12)     # the same set's run
+    assert piloted.timings["solve_s"] == pytest.approx(piloted.timings["adaptive_passes_s"] + record["final"]["solve_s"])
+    assert record["result_solve_s"] == pytest.approx(record["final"]["solve_s"])
+    # without a pilot the result's cost is every pass's too, and the result run's own is kept
+    assert full.timings["solve_s"] == pytest.approx(full.timings["adaptive_passes_s"])
+    assert full.meta["index_set"]["result_solve_s"] == pytest.approx(full.meta["index_set"]["passes"][-1]["solve_s"])
+
+
+def test_a_pilot_is_refused_with_particles_from_a_file(tmp_path):
+    cloud = tmp_path / "cloud.csv"
+    x = (np.arange(64) + 0.5) / 64
+    np.savetxt(cloud, np.c_[x, np.full(64, 1 / 64)], delimiter=",", header="x,volume", comments="")
+    with pytest.raises(SceneError, match="particles come from particles.file"):
+        ssph_core.load_scene("advection-random-ic", {"particles.file": str(cloud), "stochastic.index_set": "adaptive",
+                                                     "stochastic.adaptive.pilot": [32]})
+
+
+def test_a_piloted_run_interrupted_in_its_final_run_resumes_there(small, tmp_path, monkeypatch):
+    from ssph_core.engine import integrate
+    from ssph_core.methods import solvers
+    scene = small("advection-random-ic", stochastic__order=5, time__t_end=0.05,
+                  **{"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 1e-4,
+                     "stochastic.adaptive.pilot": [32]})
+    whole = ssph_core.solve(scene)
+    n_passes = len(whole.meta["index_set"]["passes"])
+    original, marches = integrate._march, []
+
+    def march(*args, **kw):                      # Ctrl-C after step 11 of the final run (after every pass)
+        marches.append(1)
+        checkpoint = args[12]
+
+        def offer(n, u, out):
+            checkpoint(n, u, out)
+            if len(marches) == n_passes + 1 and n == 11:
+                raise KeyboardInterrupt
+        return original(*args[:12], offer, *args[13:], **kw)
+    monkeypatch.setattr(integrate, "_march", march)
+    with pytest.raises(ssph_core.Interrupted):
+        ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5)
+    monkeypatch.undo()
+    assert (tmp_path / "adaptive" / "final" / "checkpoint.npz").is_file()
+    runs = []
+    real_run = solvers._galerkin_run
+    monkeypatch.setattr(solvers, "_galerkin_run", lambda *a, **k: runs.append(a[7]) or real_run(*a, **k))
+    resumed = ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5, resume=True)
+    assert runs == [True]                        # no pass again; the final run from its checkpoint
+    np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
+    assert resumed.meta["index_set"]["final"]["basis_size"] == whole.meta["index_set"]["final"]["basis_size"]
