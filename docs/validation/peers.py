@@ -4,17 +4,19 @@
 
 Reference: S-SPH, total degree 4.  For each scene, in one process: S-SPH at
 total degree 1, 2 and 3 and with the adaptive index set (tolerance 1e-3, up to
-degree 3); Smolyak sparse-grid collocation at levels 2 and 3; regression chaos
-(2x oversampled, scrambled Sobol) at degrees 2 and 3; Monte Carlo's
-per-sample solve time from a run of ``--mc-samples`` (default 1,000: one full
-batch, as 5,000 samples would run; a batch of 20 costs 1.6x more per sample
-at 64²), extrapolated to 5,000 samples (stated as such).  Prints errors (relative L2 at t_end, largest over the fields),
-solve times, and for each peer the cheapest S-SPH run at least as accurate in
-both mean and std, with the solve-time ratio.  Against Monte Carlo the same
-match is made with the errors 5,000 samples are expected to have, from the
-reference's statistics: mean ‖σ‖ / (√S ‖E u‖), std ‖σ √((κ − 1)/4)‖ / (√S ‖σ‖),
-with the kurtosis κ per particle from 4,000 draws of the reference's surrogate
-(relative L2, largest over the fields, as the errors).
+degree 3; its solve time is every pass's), also with its passes on a pilot
+lattice of n/4 per axis; Smolyak sparse-grid collocation at levels 2 and 3;
+regression chaos (2x oversampled, scrambled Sobol) at degrees 2 and 3; Monte
+Carlo's per-sample solve time from a run of ``--mc-samples`` (default 1,000:
+one full batch, as 5,000 samples would run; a batch of 20 costs 1.6x more per
+sample at 64²), extrapolated to 5,000 samples (stated as such).  Prints errors
+(relative L2 at t_end, largest over the fields), solve times, and for each
+peer the cheapest S-SPH run at least as accurate in both mean and std, with
+the solve-time ratio.  Against Monte Carlo the same match is made with the
+errors 5,000 samples are expected to have, from the reference's statistics:
+mean ‖σ‖ / (√S ‖E u‖), std ‖σ √((κ − 1)/4)‖ / (√S ‖σ‖), with the kurtosis κ
+per particle from 4,000 draws of the reference's surrogate (relative L2,
+largest over the fields, as the errors).
 """
 import argparse
 
@@ -52,11 +54,14 @@ def main():
     for name in args.scenes:
         scene = ssph_core.load_scene(name, {"particles.n": [args.n, args.n]})
         adaptive = ssph_core.load_scene(name, {"particles.n": [args.n, args.n], "stochastic.index_set": "adaptive"})
+        pilot = max(2, args.n // 4)
+        piloted = adaptive.with_overrides({"stochastic.adaptive.pilot": [pilot, pilot]})
         ref = ssph_core.solve(scene, order=4)
         runs = [("S-SPH total q = 1", ssph_core.solve(scene, order=1)),
                 ("S-SPH total q = 2", ssph_core.solve(scene, order=2)),
                 ("S-SPH total q = 3", ssph_core.solve(scene, order=3)),
                 ("S-SPH adaptive 1e-3, q ≤ 3", ssph_core.solve(adaptive, order=3)),
+                (f"S-SPH adaptive, pilot {pilot}²", ssph_core.solve(piloted, order=3)),
                 ("sparse grid level 2", ssph_core.collocation(scene, level=2, order=2, sparse=True)),
                 ("sparse grid level 3", ssph_core.collocation(scene, level=3, order=3, sparse=True)),
                 ("regression q = 2", ssph_core.regression(scene, order=2)),
