@@ -116,14 +116,14 @@ def solve(scene, order: int | None = None, progress: bool = False, checkpoint_di
 ADAPTIVE_FOLDER = "adaptive"
 
 
-def _adaptive_state(folder, problem: Problem, q: int) -> dict:
-    """The saved passes of an adaptive run in ``folder`` (``{"passes": [], ...}`` where none), checked against
-    the scene: a record of another scene or maximum degree is refused."""
+def _adaptive_state(folder, problem: Problem, q: int, resume: bool) -> dict:
+    """The record of an adaptive run's finished passes in ``folder``: the saved one when resuming (checked
+    against the scene: another scene's or maximum degree's is refused), else a fresh one (``"passes": []``)."""
     import json
     from pathlib import Path
     key = fingerprint(problem.scene.data, q)
     path = Path(folder) / ADAPTIVE_FOLDER / "passes.json"
-    if not path.is_file():
+    if not (resume and path.is_file()):
         return {"fingerprint": key, "passes": []}
     state = json.loads(path.read_text())
     if state.get("fingerprint") != key:
@@ -164,8 +164,7 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
     indices = multi_indices(len(problem.germs), min(cfg["start"], q), caps)
     history, sol, first, decided = [], None, 0, False
     if checkpoint_dir is not None:
-        saved = _adaptive_state(checkpoint_dir, final_problem, q) if resume else \
-            {"fingerprint": fingerprint(scene.data, q), "passes": []}
+        saved = _adaptive_state(checkpoint_dir, final_problem, q, resume)
         if saved["passes"]:                     # resumed: the finished passes are not run again
             done = saved["passes"][-1]
             first, decided = done["pass"], True
@@ -174,18 +173,21 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
             indices = np.asarray(done["indices"], dtype=np.int64)
     elif resume:
         raise SSPHError("resume = True needs a checkpoint directory (ssph run ... --out DIR --resume)")
+
+    def run_set(on: Problem, chosen: np.ndarray, name: str):
+        """One Galerkin run of ``chosen`` on ``on``, checkpointed in ``DIR/adaptive/name`` (resumed where it stopped)."""
+        folder = None if checkpoint_dir is None else Path(checkpoint_dir) / ADAPTIVE_FOLDER / name
+        resumable = bool(resume and folder is not None and (folder / CHECKPOINT_FILE).is_file())
+        return _galerkin_run(on, on.basis(indices=chosen), time.perf_counter(), progress, folder, checkpoint_every,
+                             checkpoint_steps, resumable), folder
+
     reason = None
     for n_pass in range(first, cfg["passes"] + 1):          # the first pass, then at most `passes` enrichments
-        if decided:                             # the last finished pass: its decision, made again from its run
-            decided = False
-            shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
-            grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
-        else:
-            folder = None if checkpoint_dir is None else Path(checkpoint_dir) / ADAPTIVE_FOLDER / f"pass-{n_pass}"
+        ran = not decided                       # else: the last finished pass, its decision made again from its run
+        decided = False
+        if ran:
             try:
-                run = _galerkin_run(problem, problem.basis(indices=indices), time.perf_counter(), progress, folder,
-                                    checkpoint_every, checkpoint_steps,
-                                    bool(resume and folder is not None and (folder / CHECKPOINT_FILE).is_file()))
+                sol, folder = run_set(problem, indices, f"pass-{n_pass}")
             except StabilityError as exc:
                 if sol is None:
                     raise StabilityError(f"adaptive index set, first pass (P = {indices.shape[0]}): {exc}") from None
@@ -193,9 +195,9 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                           f"is pass {n_pass - 1}'s")
                 history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "blew_up": str(exc)})
                 break
-            sol = run
-            shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
-            grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+        shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
+        grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+        if ran:
             entry = {"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
                      "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]], default=0.0)),
                      "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])),
@@ -215,14 +217,11 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                       f"{len(added)} terms still worth adding")
             break
         indices = grown
+    passes_s = float(sum(h.get("solve_s", 0.0) for h in history))
     final = None
     if final_problem is not problem:          # the pilot passes chose the set: it runs once at the scene's particles
         chosen = np.asarray(sol.meta["multi_indices"], dtype=np.int64)
-        folder = None if checkpoint_dir is None else Path(checkpoint_dir) / ADAPTIVE_FOLDER / "final"
-        passes_s = float(sum(h.get("solve_s", 0.0) for h in history))
-        sol = _galerkin_run(final_problem, final_problem.basis(indices=chosen), time.perf_counter(), progress, folder,
-                            checkpoint_every, checkpoint_steps,
-                            bool(resume and folder is not None and (folder / CHECKPOINT_FILE).is_file()))
+        sol, _ = run_set(final_problem, chosen, "final")
         final = {"particles": list(final_problem.scene.data["particles"]["n"]), "basis_size": int(chosen.shape[0]),
                  "solve_s": sol.timings["solve_s"], "pilot_passes_s": passes_s}
     sol.meta["index_set"] = {"kind": "adaptive", "tolerance": cfg["tolerance"], "max_order": q,
@@ -231,11 +230,11 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                              "checkpoints": ("none: each pass runs from t = 0" if checkpoint_dir is None else
                                              f"each pass in {ADAPTIVE_FOLDER}/pass-K; --resume continues the "
                                              f"running pass and does not repeat the finished ones")}
-    sol.timings["adaptive_passes_s"] = float(sum(h.get("solve_s", 0.0) for h in history))
+    sol.timings["adaptive_passes_s"] = passes_s
     # the result's cost is every solve it needed (the passes, and with a pilot the run of the chosen set), so that
     # comparisons (ssph compare, report) charge the adaptive set for its passes; the result run's own is kept
     sol.meta["index_set"]["result_solve_s"] = sol.timings["solve_s"]
-    sol.timings["solve_s"] = sol.timings["adaptive_passes_s"] + (0.0 if final is None else final["solve_s"])
+    sol.timings["solve_s"] = passes_s + (0.0 if final is None else final["solve_s"])
     sol.timings["total_s"] = time.perf_counter() - t_start
     return sol
 

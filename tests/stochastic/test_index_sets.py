@@ -204,36 +204,45 @@ def test_regression_records_the_set_it_fits(small):
     assert reg.meta["index_set"]["kind"] == "total" and reg.coeffs.shape[-1] == 10
 
 
-def test_an_interrupted_adaptive_run_resumes_in_its_running_pass(small, tmp_path, monkeypatch):
-    """Each pass checkpoints in DIR/adaptive/pass-K; a resume does not run the finished passes again, continues
-    the interrupted one from its checkpoint, and gives the uninterrupted result bit for bit."""
+def interrupt_in_march(monkeypatch, scene, folder, march: int, step: int = 11, every: int = 5) -> None:
+    """Run ``scene`` with checkpoints every ``every`` steps until a Ctrl-C after ``step`` of its ``march``-th march."""
     from ssph_core.engine import integrate
-    from ssph_core.methods import solvers
-    scene = small("advection-random-ic", stochastic__order=5, time__t_end=0.05,
-                  **{"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 1e-4})
-    whole = ssph_core.solve(scene)
-    assert len(whole.meta["index_set"]["passes"]) >= 3
     original, marches = integrate._march, []
 
-    def march(*args, **kw):                      # Ctrl-C after step 11 of the third pass
+    def counted(*args, **kw):
         marches.append(1)
         checkpoint = args[12]
 
         def offer(n, u, out):
             checkpoint(n, u, out)
-            if len(marches) == 3 and n == 11:
+            if len(marches) == march and n == step:
                 raise KeyboardInterrupt
         return original(*args[:12], offer, *args[13:], **kw)
-    monkeypatch.setattr(integrate, "_march", march)
+    monkeypatch.setattr(integrate, "_march", counted)
     with pytest.raises(ssph_core.Interrupted):
-        ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5)
+        ssph_core.solve(scene, checkpoint_dir=folder, checkpoint_steps=every)
     monkeypatch.undo()
+
+
+def resume_recording_runs(monkeypatch, scene, folder, every: int = 5):
+    """``scene`` resumed from ``folder``, and the ``resume`` flag of every Galerkin run it made, in order."""
+    from ssph_core.methods import solvers
+    runs, real_run = [], solvers._galerkin_run
+    monkeypatch.setattr(solvers, "_galerkin_run", lambda *a, **k: runs.append(a[7]) or real_run(*a, **k))
+    return ssph_core.solve(scene, checkpoint_dir=folder, checkpoint_steps=every, resume=True), runs
+
+
+def test_an_interrupted_adaptive_run_resumes_in_its_running_pass(small, tmp_path, monkeypatch):
+    """Each pass checkpoints in DIR/adaptive/pass-K; a resume does not run the finished passes again, continues
+    the interrupted one from its checkpoint, and gives the uninterrupted result bit for bit."""
+    scene = small("advection-random-ic", stochastic__order=5, time__t_end=0.05,
+                  **{"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 1e-4})
+    whole = ssph_core.solve(scene)
+    assert len(whole.meta["index_set"]["passes"]) >= 3
+    interrupt_in_march(monkeypatch, scene, tmp_path, march=3)     # Ctrl-C after step 11 of the third pass
     assert (tmp_path / "adaptive" / "pass-2" / "checkpoint.npz").is_file()
     assert (tmp_path / "adaptive" / "pass-1" / "solution.npz").is_file()
-    runs = []
-    real_run = solvers._galerkin_run
-    monkeypatch.setattr(solvers, "_galerkin_run", lambda *a, **k: runs.append(a[7]) or real_run(*a, **k))
-    resumed = ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5, resume=True)
+    resumed, runs = resume_recording_runs(monkeypatch, scene, tmp_path)
     assert runs[0] is True and len(runs) == len(whole.meta["index_set"]["passes"]) - 2   # from pass 2 on only
     np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
     assert [p["basis_size"] for p in resumed.meta["index_set"]["passes"]] == \
@@ -274,33 +283,14 @@ def test_a_pilot_is_refused_with_particles_from_a_file(tmp_path):
 
 
 def test_a_piloted_run_interrupted_in_its_final_run_resumes_there(small, tmp_path, monkeypatch):
-    from ssph_core.engine import integrate
-    from ssph_core.methods import solvers
     scene = small("advection-random-ic", stochastic__order=5, time__t_end=0.05,
                   **{"stochastic.index_set": "adaptive", "stochastic.adaptive.tolerance": 1e-4,
                      "stochastic.adaptive.pilot": [32]})
     whole = ssph_core.solve(scene)
     n_passes = len(whole.meta["index_set"]["passes"])
-    original, marches = integrate._march, []
-
-    def march(*args, **kw):                      # Ctrl-C after step 11 of the final run (after every pass)
-        marches.append(1)
-        checkpoint = args[12]
-
-        def offer(n, u, out):
-            checkpoint(n, u, out)
-            if len(marches) == n_passes + 1 and n == 11:
-                raise KeyboardInterrupt
-        return original(*args[:12], offer, *args[13:], **kw)
-    monkeypatch.setattr(integrate, "_march", march)
-    with pytest.raises(ssph_core.Interrupted):
-        ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5)
-    monkeypatch.undo()
+    interrupt_in_march(monkeypatch, scene, tmp_path, march=n_passes + 1)   # in the final run, after every pass
     assert (tmp_path / "adaptive" / "final" / "checkpoint.npz").is_file()
-    runs = []
-    real_run = solvers._galerkin_run
-    monkeypatch.setattr(solvers, "_galerkin_run", lambda *a, **k: runs.append(a[7]) or real_run(*a, **k))
-    resumed = ssph_core.solve(scene, checkpoint_dir=tmp_path, checkpoint_steps=5, resume=True)
+    resumed, runs = resume_recording_runs(monkeypatch, scene, tmp_path)
     assert runs == [True]                        # no pass again; the final run from its checkpoint
     np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
     assert resumed.meta["index_set"]["final"]["basis_size"] == whole.meta["index_set"]["final"]["basis_size"]
