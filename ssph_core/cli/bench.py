@@ -10,9 +10,11 @@
 * numpy's dgemm rate on the same machine (a square matrix product), so the
   kernel's efficiency reads as a fraction of the BLAS peak, and its copy
   bandwidth (``numpy.copyto`` of 256 MiB: bytes read + written per second);
-* the ceiling of the triple-product kernel's form (:func:`update_ceiling`):
+* the ceiling of the triple-product kernel's first form (:func:`update_ceiling`):
   its innermost loop ``o[b] += v · x[b] · y[b]`` over 64 lanes alone, rows in
-  L1, on one thread, against one thread's dgemm; no kernel of that form is faster;
+  L1, on one thread, against one thread's dgemm; no kernel of that form is
+  faster (the generic kernel now keeps its outputs in registers instead,
+  :mod:`ssph_core.stochastic.lanes`, and is not bound by it);
 * one 2-D right-hand side (``burgers2d-fourier-ic``, 128², q = 3 by default)
   against its bound: every sparse-operator and triple-product kernel call of
   one evaluation is counted (the couplings of random coefficients and KL
@@ -150,10 +152,11 @@ def _rows():
 def update_ceiling(repeat: int = 3) -> tuple[float, float]:
     """The kernel's innermost loop with its rows in L1, and dgemm, each on one thread (multiply-adds per second).
 
-    :mod:`ssph_core.stochastic.products` spends its time in ``o[b] += v · x[b] · y[b]`` over the 64
+    The generic kernel's first form spent its time in ``o[b] += v · x[b] · y[b]`` over the 64
     particles of a block: three loads, a store, a multiply and a multiply-add per lane, where dgemm keeps
     its accumulators in registers.  Timed alone, with no index loads, transposes or cache misses, the loop
-    is the most a kernel of that form can do on this core.
+    is the most a kernel of that form can do on this core; the present kernel
+    (:mod:`ssph_core.stochastic.lanes`) keeps a block's outputs in registers and is not bound by it.
 
     Parameters
     ----------
@@ -321,7 +324,7 @@ def main() -> int:
     print("(multiply-adds: tensor non-zeros x particles per call; the square kernel, x * x, does about half "
           "of them and is counted at the full number)")
     loop, gemm_1 = update_ceiling()
-    print(f"ceiling of the generic kernel's form: its update loop alone, rows in L1, one thread: {loop / 1e9:.2f} G "
+    print(f"ceiling of the generic kernel's first form (load-add-store per non-zero): its update loop alone, rows in L1, one thread: {loop / 1e9:.2f} G "
           f"multiply-adds/s against one thread's dgemm {gemm_1 / 1e9:.2f} G ({100 * loop / gemm_1:.1f} %; "
           f"docs/validation/product_ceiling.py)")
     r = rhs_bound(gemm=gemm, bandwidth=bandwidth)

@@ -18,6 +18,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import re
 import sys
 
@@ -792,7 +793,8 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        0 on success, 1 for an unstable run, 2 for another SSPHError, 130 when interrupted.
+        0 on success, 1 for an unstable run, 2 for another SSPHError, 130 when interrupted, 141 when
+        the reader of its output left (a closed pipe).
     """
     import signal
     import warnings
@@ -800,6 +802,9 @@ def main(argv=None) -> int:
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _main(argv)
+    except BrokenPipeError:                        # e.g. ``ssph list | head``: the reader left; no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # (Python's own exit flush would fail)
+        return 141                                 # 128 + SIGPIPE, as a shell reports it
     finally:
         signal.signal(signal.SIGTERM, previous)
 

@@ -5,93 +5,59 @@ the triple tensor stored as its non-zeros (i, j, k, value).  This is the
 Galerkin projection of a quadratic term such as ``u ∂u/∂x`` (paper App. B,
 B.1.2).
 
-The kernel works on blocks of 64 particles transposed to (P, 64), so that the
-innermost loop runs over particles with unit stride and vectorises; blocks are
-spread over the cores for large particle counts.  Measured here (2 cores)
-against a naive particle-by-particle loop (~0.9 GFMA/s) and a pseudo-spectral
-product through tensor Gauss nodes: P = 10, N = 512: 0.021 ms blocked vs
-0.073 naive vs 0.035 pseudo-spectral; P = 56, N = 16384: 9.1 ms (serial) vs
-35.5 vs 370.  The blocked triple-tensor kernel is the generic one, used
-everywhere; for small bases a run may instead use kernels generated for its
-tensor (:mod:`ssph_core.stochastic.generated`, :meth:`TripleProduct.specialise`; 1.9x
-faster at P = 21).  Compiled once and cached on disk (``cache=True``).
+The generic kernel (:mod:`ssph_core.stochastic.lanes`, written by
+:mod:`~ssph_core.stochastic.lanegen`) works on blocks of 32 particles
+transposed to (P, 32), with the non-zeros grouped by their output k and a
+block's 32 outputs summed in registers (compiled with LLVM's SLP vectoriser on,
+:func:`slp_vectorised`); blocks are spread over the cores for large particle
+counts.  Measured on one core (AMD EPYC, AVX2), P = 56, N = 16384: 4.8–5.0 G
+multiply-adds/s against 3.1–3.2 for the first form (blocks of 64, one
+load–add–store of an output row per non-zero) and ~0.9 for a naive
+particle-by-particle loop; a pseudo-spectral product through tensor Gauss
+nodes was 40x slower than the first form.  For small bases a run may instead
+use kernels generated for its tensor (:mod:`ssph_core.stochastic.generated`,
+:meth:`TripleProduct.specialise`; 1.9x faster than the first form at P = 21).
+Compiled once and cached on disk (``cache=True``).
 """
 from __future__ import annotations
+
+import contextlib
 
 import numba
 import numpy as np
 
-from . import generated
+from . import generated, lanes
 
-BLOCK = 64
 PARALLEL_MIN_PARTICLES = 4096
 PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads cost more than they save
 
 
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _block(xs, ys, scales, ti, tj, tk, tv, outs, n0):
-    """``outs[f][n0:n0+64] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])`` on one block of particles.
+@contextlib.contextmanager
+def slp_vectorised():
+    """LLVM's SLP vectoriser on while numba compiles inside (it is off by default: ``NUMBA_SLP_VECTORIZE``).
 
-    F outputs share the Q left operands ``xs`` (``−u ∂x u − v ∂y u`` and
-    ``−u ∂x v − v ∂y v`` share u, v), which are transposed once per block.
-    The innermost loop runs over the block's 64 particles with a fixed trip
-    count on row views, which LLVM vectorises (the earlier form, indexing
-    ``ob[k, b]`` up to a variable count, compiled to scalar code: 3.6 vs
-    4.3 GFMA/s serial at P = 56).  In a short last block the columns past
-    the particles are zeros and are not written out.
+    The generic kernel (:mod:`~ssph_core.stochastic.lanes`) keeps a block's
+    outputs in scalar accumulators, which only the SLP vectoriser packs into
+    vector registers; without it the kernel runs scalar, about 3x slower.  Every
+    call of those kernels goes through here, so whichever call compiles them
+    (numba compiles on the first call, and caches on disk) compiles them with it.
     """
-    n_out = len(outs)
-    n_pairs = len(xs)
-    n_particles, size = outs[0].shape
-    nb = min(BLOCK, n_particles - n0)
-    xb = np.zeros((n_pairs, size, BLOCK))
-    yb = np.zeros((n_out * n_pairs, size, BLOCK))
-    ob = np.zeros((n_out, size, BLOCK))
-    for q in range(n_pairs):
-        x = xs[q]
-        for b in range(nb):
-            for p in range(size):
-                xb[q, p, b] = x[n0 + b, p]
-    for q in range(n_out * n_pairs):
-        y = ys[q]
-        s = scales[q]
-        for b in range(nb):
-            for p in range(size):
-                yb[q, p, b] = s * y[n0 + b, p]
-    for e in range(tv.shape[0]):
-        i = ti[e]
-        j = tj[e]
-        k = tk[e]
-        v = tv[e]
-        for f in range(n_out):
-            orow = ob[f, k]
-            for q in range(n_pairs):
-                xrow = xb[q, i]
-                yrow = yb[f * n_pairs + q, j]
-                for b in range(BLOCK):
-                    orow[b] += v * xrow[b] * yrow[b]
-    for f in range(n_out):
-        out = outs[f]
-        for b in range(nb):
-            for p in range(size):
-                out[n0 + b, p] = ob[f, p, b]
+    saved = numba.config.SLP_VECTORIZE
+    numba.config.SLP_VECTORIZE = 1
+    try:
+        yield
+    finally:
+        numba.config.SLP_VECTORIZE = saved
 
 
-@numba.njit(cache=True)
-def _galerkin_product(xs, ys, scales, ti, tj, tk, tv, outs):
-    """:func:`_block` over all blocks of particles, one thread."""
-    for n0 in range(0, outs[0].shape[0], BLOCK):
-        _block(xs, ys, scales, ti, tj, tk, tv, outs, n0)
-    return outs
+def galerkin_product(xs, ys, scales, tensor: "TripleProduct", outs, parallel: bool):
+    """The generic kernel: ``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])`` (tuples of (N, P) arrays).
 
-
-@numba.njit(cache=True, parallel=True)
-def _galerkin_product_parallel(xs, ys, scales, ti, tj, tk, tv, outs):
-    """:func:`_block` over all blocks of particles, blocks over the threads."""
-    n_blocks = (outs[0].shape[0] + BLOCK - 1) // BLOCK
-    for blk in numba.prange(n_blocks):
-        _block(xs, ys, scales, ti, tj, tk, tv, outs, blk * BLOCK)
-    return outs
+    ``parallel``: blocks of particles over the threads.  Compiled with :func:`slp_vectorised`.
+    """
+    kernel = lanes.product_parallel if parallel else lanes.product_serial
+    with slp_vectorised():
+        return kernel(xs, ys, scales, tensor.lane_i, tensor.lane_j, tensor.lane_ptr, tensor.lane_v, outs)
 
 
 def _same(x: np.ndarray, y: np.ndarray) -> bool:
@@ -136,6 +102,11 @@ class TripleProduct:
         self.v = np.ascontiguousarray(v, np.float64)
         self.size = size
         self.generated = None      # kernels unrolled for this tensor (:meth:`specialise`)
+        # the generic kernel's order (:mod:`.lanes`): grouped by output k, in the tensor's order within a group
+        order = np.argsort(self.k, kind="stable")
+        self.lane_i, self.lane_j, self.lane_v = self.i[order], self.j[order], self.v[order]
+        self.lane_ptr = np.zeros(size + 1, np.int64)
+        self.lane_ptr[1:] = np.cumsum(np.bincount(self.k, minlength=size)[:size])
 
     def specialise(self) -> bool:
         """Use kernels generated for this tensor (:mod:`ssph_core.stochastic.generated`) for serial-sized calls.
@@ -271,8 +242,7 @@ class TripleProduct:
                 _generated_pairs(self.generated, list(zip(xs, flat_y[f * q:(f + 1) * q])), flat_s[f * q:(f + 1) * q],
                                  out)
             return list(outs)
-        kernel = _galerkin_product_parallel if parallel else _galerkin_product
-        kernel(xs, flat_y, flat_s, self.i, self.j, self.k, self.v, outs)
+        galerkin_product(xs, flat_y, flat_s, self, outs, parallel)
         return list(outs)
 
     def compile(self, terms: int = 1, outputs: int = 1) -> None:
@@ -291,48 +261,8 @@ class TripleProduct:
                 xs = (z,) * count
                 ys = (z,) * (count * n_out)
                 outs = tuple(np.empty_like(z) for _ in range(n_out))
-                for kernel in (_galerkin_product, _galerkin_product_parallel):
-                    kernel(xs, ys, np.ones(count * n_out), self.i, self.j, self.k, self.v, outs)
-
-
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _coupling_block(x, mean, modes, ci, cj, cv, cm, out, n0):
-    """``out[n] = mean[n] x[n] + Σ_m modes[n, m] (C_m x[n])`` on one block of 64 particles.
-
-    Transposed to (P, 64) like :func:`_block`, so each non-zero of ``C_m``
-    updates a whole row of the block with unit stride (vectorised).
-    """
-    n_particles, size = out.shape
-    nb = min(BLOCK, n_particles - n0)
-    xb = np.zeros((size, BLOCK))
-    mb = np.zeros((modes.shape[1], BLOCK))
-    ob = np.zeros((size, BLOCK))
-    for b in range(nb):
-        a = mean[n0 + b]
-        for p in range(size):
-            xb[p, b] = x[n0 + b, p]
-            ob[p, b] = a * x[n0 + b, p]
-        for m in range(modes.shape[1]):
-            mb[m, b] = modes[n0 + b, m]
-    for e in range(cv.shape[0]):
-        orow = ob[ci[e]]
-        xrow = xb[cj[e]]
-        mrow = mb[cm[e]]
-        v = cv[e]
-        for b in range(BLOCK):
-            orow[b] += v * mrow[b] * xrow[b]
-    for b in range(nb):
-        for p in range(size):
-            out[n0 + b, p] = ob[p, b]
-
-
-@numba.njit(cache=True, parallel=True)
-def _field_coupling(x, mean, modes, ci, cj, cv, cm, out):
-    """:func:`_coupling_block` over all blocks of particles (in parallel)."""
-    n_blocks = (out.shape[0] + BLOCK - 1) // BLOCK
-    for blk in numba.prange(n_blocks):
-        _coupling_block(x, mean, modes, ci, cj, cv, cm, out, blk * BLOCK)
-    return out
+                for parallel in (False, True):
+                    galerkin_product(xs, ys, np.ones(count * n_out), self, outs, parallel)
 
 
 class FieldCoupling:
@@ -341,7 +271,10 @@ class FieldCoupling:
     ``a(x, ξ) = ā(x) + Σ_m c_m(x) ξ_m`` multiplies a field u as
     ``(a u)_i = ā u_i + Σ_m c_m Σ_j E[ξ_m Φ_i Φ_j] u_j`` at each particle: the
     sparse ``E[ξ_m Φ_i Φ_j]`` of all modes in one list of non-zeros, applied
-    in one pass over transposed blocks of particles (:func:`_coupling_block`;
+    in one pass over transposed blocks of particles, the non-zeros grouped by
+    output and each block's outputs summed in registers
+    (:func:`ssph_core.stochastic.lanes.coupling_parallel`, compiled with
+    :func:`slp_vectorised`; first form, one load-add-store per non-zero:
     1.2 ms per application at 128², P = 56, 5 modes, against 2.1 ms row by
     row and ~60 ms for one scipy product per mode).
 
@@ -368,6 +301,12 @@ class FieldCoupling:
         cat = (lambda parts, dtype: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype))
         self.ci, self.cj, self.cm = cat(rows, np.int64), cat(cols, np.int64), cat(which, np.int64)
         self.cv = cat(vals, np.float64)
+        # grouped by output i (stably: a group's terms in the modes' order), as lanes.coupling_parallel reads them
+        order = np.argsort(self.ci, kind="stable")
+        self.ci, self.cj, self.cm, self.cv = self.ci[order], self.cj[order], self.cm[order], self.cv[order]
+        size = np.shape(couplings[0])[0] if len(couplings) else 0
+        self.cptr = np.zeros(size + 1, np.int64)
+        self.cptr[1:] = np.cumsum(np.bincount(self.ci, minlength=size)[:size])
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``a · x``; ``out`` (C-contiguous float64, the shape of x) is written when given.
@@ -394,7 +333,11 @@ class FieldCoupling:
             out = np.empty_like(x)
         elif out.shape != x.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {x.shape}")
-        return _field_coupling(x, self.mean, self.modes, self.ci, self.cj, self.cv, self.cm, out)
+        cptr = self.cptr if len(self.cptr) > 1 else np.zeros(x.shape[1] + 1, np.int64)   # (no modes: a = ā)
+        if cptr.size != x.shape[1] + 1:
+            raise ValueError(f"x has {x.shape[1]} coefficients a particle; the couplings are {cptr.size - 1} square")
+        with slp_vectorised():
+            return lanes.coupling_parallel(x, self.mean, self.modes, cptr, self.cj, self.cv, self.cm, out)
 
 
 class RandomCoupling:

@@ -122,7 +122,9 @@ def test_quantiles_are_taken_in_particle_blocks(random_ic, monkeypatch):
     _, sol = random_ic
     whole = sol.quantiles([0.1, 0.9], samples=500, seed=1)
     monkeypatch.setattr(chaos, "BLOCK_BYTES", 8 * 500 * 5)             # five particles a block
-    np.testing.assert_array_equal(sol.quantiles([0.1, 0.9], samples=500, seed=1), whole)
+    # equal to rounding: a block changes the shape of the matrix product Φ(ξ) · c, and BLAS rounds a
+    # product's entries differently for different shapes (AVX-512 OpenBLAS did, by an ulp, in 2 of 128)
+    np.testing.assert_allclose(sol.quantiles([0.1, 0.9], samples=500, seed=1), whole, rtol=1e-13, atol=1e-15)
 
 
 def test_density_at_a_point(random_ic):

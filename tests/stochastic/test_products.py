@@ -27,10 +27,11 @@ def test_galerkin_product_is_the_projection_of_the_pointwise_product(p, q, seed)
 
 
 def test_numba_kernel_is_cached_on_disk():
-    code = ("from ssph_core.stochastic.products import TripleProduct, _galerkin_product\n"
+    code = ("from ssph_core.stochastic.products import TripleProduct\n"
+            "from ssph_core.stochastic.lanes import product_serial\n"
             "import numpy as np\n"
             "TripleProduct(np.array([0]), np.array([0]), np.array([0]), np.array([1.0]), 1).compile()\n"
-            "print(sum(_galerkin_product.stats.cache_hits.values()))\n")
+            "print(sum(product_serial.stats.cache_hits.values()))\n")
     runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
             for _ in range(2)]
     assert int(runs[1].stdout.strip()) >= 1
@@ -73,3 +74,25 @@ def test_blocked_field_coupling_equals_the_row_by_row_form(n, modes, seed):
     # row by row: (a x)_n = ā_n x_n + Σ_m c_nm E[ξ_m Φ Φ] x_n
     ref = fc.mean[:, None] * x + sum(fc.modes[:, m:m + 1] * (x @ c.toarray().T) for m, c in enumerate(couplings))
     assert np.allclose(fc(x), ref, rtol=1e-13, atol=1e-13)
+
+
+def test_lanes_module_is_the_generators_output():
+    """ssph_core/stochastic/lanes.py is what ``python -m ssph_core.stochastic.lanegen`` writes (regenerate it if not)."""
+    from ssph_core.stochastic import lanegen
+    assert lanegen.path().read_text() == lanegen.source()
+
+
+def test_generic_kernel_equals_the_load_add_store_form():
+    """The register-accumulator kernel equals the first form (one load-add-store per non-zero) to rounding,
+    for a tail block (n not a multiple of the lanes) and on the parallel path."""
+    from ssph_core.stochastic.lanes import LANES
+    basis = PolynomialBasis([askey_germ(f"g{d}", make_distribution("g", {"dist": "Normal", "mu": 0.0, "sigma": 1.0}),
+                                        {"mu": 0.0, "sigma": 1.0}) for d in range(2)], multi_indices(2, 3))
+    tp = TripleProduct(*basis.triple_tensor(), basis.size)
+    rng = np.random.default_rng(5)
+    for n in (LANES + 3, 5000):
+        x, y = rng.standard_normal((n, basis.size)), rng.standard_normal((n, basis.size))
+        expected = np.zeros_like(x)
+        for i, j, k, v in zip(tp.i, tp.j, tp.k, tp.v):     # the first form: one load-add-store per non-zero
+            expected[:, k] += v * x[:, i] * y[:, j]
+        np.testing.assert_allclose(tp(x, y), expected, rtol=1e-13, atol=1e-13)
