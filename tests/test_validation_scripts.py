@@ -47,3 +47,14 @@ def test_product_ceiling_prints_the_three_rates():
     rates = [float(x) for x in re.findall(r"([\d.]+) G", out)]
     assert len(rates) == 3 and all(r > 0 for r in rates), out
     assert "% of the loop's" in out
+
+
+def test_kernel_pair_prints_both_forms_solve_times():
+    """docs/validation/kernel_pair.py (docs/results.md): needs the first form's commit in this checkout's history."""
+    have = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", "1b988d4^{commit}"], capture_output=True)
+    if have.returncode != 0:
+        pytest.skip("commit 1b988d4 (the first-form kernels) is not in this checkout's history")
+    out = run(SCRIPTS / "kernel_pair.py", "burgers2d-random-viscosity", "--repeat", "1",
+              "--set", "particles.n=[16,16]", "--set", "time.t_end=0.02")
+    assert re.search(r"burgers2d-random-viscosity \(256 particles\): first-form kernels solve [\d.]+ s, lanes kernels "
+                     r"[\d.]+ s \(best of 1 each, alternated\): [\d.]+x", out), out
