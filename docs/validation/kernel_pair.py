@@ -9,7 +9,9 @@ first form, then with :mod:`ssph_core.stochastic.lanes`; the best solve time of 
 Used in docs/results.md ("Galerkin product kernel").
 """
 import argparse
+import atexit
 import importlib.util
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -28,7 +30,9 @@ def first_form():
     root = Path(__file__).resolve().parents[2]
     source = subprocess.run(["git", "-C", str(root), "show", f"{FIRST_FORM_COMMIT}:ssph_core/stochastic/products.py"],
                             capture_output=True, text=True, check=True).stdout
-    path = Path(tempfile.mkdtemp()) / "_first_form.py"
+    folder = tempfile.mkdtemp()
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)    # (with numba's cache of it)
+    path = Path(folder) / "_first_form.py"
     path.write_text(source)
     spec = importlib.util.spec_from_file_location("ssph_core.stochastic._first_form", path)
     module = importlib.util.module_from_spec(spec)

@@ -801,9 +801,13 @@ def main(argv=None) -> int:
     warnings.formatwarning = lambda message, *a, **k: f"{message}\n"
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return _main(argv)
+        code = _main(argv)
+        sys.stdout.flush()                         # here, not at exit: a closed pipe is then caught below
+        return code
     except BrokenPipeError:                        # e.g. ``ssph list | head``: the reader left; no traceback
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # (Python's own exit flush would fail)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())      # (Python's own exit flush would fail again)
+        os.close(devnull)
         return 141                                 # 128 + SIGPIPE, as a shell reports it
     finally:
         signal.signal(signal.SIGTERM, previous)

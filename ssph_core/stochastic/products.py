@@ -22,6 +22,7 @@ Compiled once and cached on disk (``cache=True``).
 from __future__ import annotations
 
 import contextlib
+import threading
 
 import numba
 import numpy as np
@@ -30,6 +31,9 @@ from . import generated, lanes
 
 PARALLEL_MIN_PARTICLES = 4096
 PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads cost more than they save
+
+
+_SLP_LOCK = threading.RLock()
 
 
 @contextlib.contextmanager
@@ -41,13 +45,18 @@ def slp_vectorised():
     vector registers; without it the kernel runs scalar, about 3x slower.  Every
     call of those kernels goes through here, so whichever call compiles them
     (numba compiles on the first call, and caches on disk) compiles them with it.
+    numba's disk cache does not key on the flag: a kernel of :mod:`.lanes` called
+    directly, outside this, could compile and cache scalar code
+    (``tests/stochastic/test_products.py`` checks the compiled code for packed
+    vector instructions on x86).
     """
-    saved = numba.config.SLP_VECTORIZE
-    numba.config.SLP_VECTORIZE = 1
-    try:
-        yield
-    finally:
-        numba.config.SLP_VECTORIZE = saved
+    with _SLP_LOCK:                       # one thread at a time switches the (process-wide) flag
+        saved = numba.config.SLP_VECTORIZE
+        numba.config.SLP_VECTORIZE = 1
+        try:
+            yield
+        finally:
+            numba.config.SLP_VECTORIZE = saved
 
 
 def galerkin_product(xs, ys, scales, tensor: "TripleProduct", outs, parallel: bool):
@@ -101,6 +110,11 @@ class TripleProduct:
         self.k = np.ascontiguousarray(k, np.int64)
         self.v = np.ascontiguousarray(v, np.float64)
         self.size = size
+        for name, idx in (("i", self.i), ("j", self.j), ("k", self.k)):
+            if idx.size and (idx.min() < 0 or idx.max() >= size):
+                raise ValueError(f"TripleProduct: index {name} outside 0 … {size - 1} (the basis size is {size})")
+        if not (self.i.size == self.j.size == self.k.size == self.v.size):
+            raise ValueError("TripleProduct: i, j, k and v must have one entry per non-zero")
         self.generated = None      # kernels unrolled for this tensor (:meth:`specialise`)
         # the generic kernel's order (:mod:`.lanes`): grouped by output k, in the tensor's order within a group
         order = np.argsort(self.k, kind="stable")
@@ -235,6 +249,8 @@ class TripleProduct:
             if not (o.flags.c_contiguous and o.dtype == np.float64):
                 raise ValueError("sums: outputs must be C-contiguous float64 arrays")
         n = xs[0].shape[0]
+        if any(a.ndim != 2 or a.shape != (n, self.size) for a in xs + flat_y + outs):
+            raise ValueError(f"sums: every operand and output must be ({n}, {self.size}): N particles by the basis size")
         parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(flat_y) >= PARALLEL_MIN_WORK
         if self.generated is not None and not parallel and not _overlaps(outs, xs + flat_y):
             for f, out in enumerate(outs):   # (the generated kernel writes before reading later operands)
@@ -304,7 +320,13 @@ class FieldCoupling:
         # grouped by output i (stably: a group's terms in the modes' order), as lanes.coupling_parallel reads them
         order = np.argsort(self.ci, kind="stable")
         self.ci, self.cj, self.cm, self.cv = self.ci[order], self.cj[order], self.cm[order], self.cv[order]
-        size = np.shape(couplings[0])[0] if len(couplings) else 0
+        shapes = {tuple(np.shape(mat)) for mat in couplings}
+        if len(shapes) > 1 or any(len(t) != 2 or t[0] != t[1] for t in shapes):
+            raise ValueError(f"FieldCoupling: the couplings must be square and of one size, got {sorted(shapes)}")
+        size = shapes.pop()[0] if shapes else 0
+        if self.modes.ndim != 2 or self.modes.shape[1] != len(couplings) or self.modes.shape[0] != self.mean.shape[0]:
+            raise ValueError(f"FieldCoupling: modes must be (N, {len(couplings)}) for {self.mean.shape[0]} particles, "
+                             f"got {self.modes.shape}")
         self.cptr = np.zeros(size + 1, np.int64)
         self.cptr[1:] = np.cumsum(np.bincount(self.ci, minlength=size)[:size])
 
@@ -334,8 +356,9 @@ class FieldCoupling:
         elif out.shape != x.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {x.shape}")
         cptr = self.cptr if len(self.cptr) > 1 else np.zeros(x.shape[1] + 1, np.int64)   # (no modes: a = ā)
-        if cptr.size != x.shape[1] + 1:
-            raise ValueError(f"x has {x.shape[1]} coefficients a particle; the couplings are {cptr.size - 1} square")
+        if x.ndim != 2 or cptr.size != x.shape[1] + 1 or x.shape[0] != self.mean.shape[0]:
+            raise ValueError(f"x must be ({self.mean.shape[0]}, {cptr.size - 1}): the particles by the couplings' "
+                             f"size, got {x.shape}")
         with slp_vectorised():
             return lanes.coupling_parallel(x, self.mean, self.modes, cptr, self.cj, self.cv, self.cm, out)
 

@@ -72,7 +72,7 @@ def test_other_argument_errors_still_exit_2(capsys):
     assert main(["--help"]) == 0
 
 
-def test_a_closed_pipe_ends_the_listing_without_a_traceback():
+def test_a_closed_pipe_ends_the_output_without_a_traceback():
     """``ssph list | head -1``: the reader leaves before ssph writes; ssph exits 141 (128 + SIGPIPE), stderr empty."""
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from ssph_core.cli import main; sys.exit(main())",
                              "list"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)

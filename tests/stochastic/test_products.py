@@ -82,17 +82,94 @@ def test_lanes_module_is_the_generators_output():
     assert lanegen.path().read_text() == lanegen.source()
 
 
+def _load_add_store(tp, x, y):
+    """The first form: one load-add-store of an output column per non-zero, in the tensor's order."""
+    expected = np.zeros_like(x)
+    for i, j, k, v in zip(tp.i, tp.j, tp.k, tp.v):
+        expected[:, k] += v * x[:, i] * y[:, j]
+    return expected
+
+
 def test_generic_kernel_equals_the_load_add_store_form():
-    """The register-accumulator kernel equals the first form (one load-add-store per non-zero) to rounding,
-    for a tail block (n not a multiple of the lanes) and on the parallel path."""
-    from ssph_core.stochastic.lanes import LANES
-    basis = PolynomialBasis([askey_germ(f"g{d}", make_distribution("g", {"dist": "Normal", "mu": 0.0, "sigma": 1.0}),
-                                        {"mu": 0.0, "sigma": 1.0}) for d in range(2)], multi_indices(2, 3))
+    """The register-accumulator kernel equals the first form to rounding: fewer particles than a block, a tail
+    block, several tasks of the parallel kernel (called directly: these sizes are below the work threshold)."""
+    from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
+    from ssph_core.stochastic.products import galerkin_product
+    basis = PolynomialBasis([normal(f"g{d}") for d in range(2)], multi_indices(2, 3))
     tp = TripleProduct(*basis.triple_tensor(), basis.size)
     rng = np.random.default_rng(5)
-    for n in (LANES + 3, 5000):
+    for n in (5, LANES + 3, 3 * BLOCKS_PER_TASK * LANES + 7):
         x, y = rng.standard_normal((n, basis.size)), rng.standard_normal((n, basis.size))
-        expected = np.zeros_like(x)
-        for i, j, k, v in zip(tp.i, tp.j, tp.k, tp.v):     # the first form: one load-add-store per non-zero
-            expected[:, k] += v * x[:, i] * y[:, j]
-        np.testing.assert_allclose(tp(x, y), expected, rtol=1e-13, atol=1e-13)
+        expected = _load_add_store(tp, x, y)
+        for parallel in (False, True):
+            out = np.full_like(x, np.nan)
+            galerkin_product((x,), (y,), np.ones(1), tp, (out,), parallel)
+            np.testing.assert_allclose(out, expected, rtol=1e-13, atol=1e-13)
+
+
+def test_generic_kernel_writes_in_place_and_copes_with_no_non_zeros():
+    """``out`` may be an operand (a block is read before it is written); an empty tensor gives zeros."""
+    basis = PolynomialBasis([normal("g0")], multi_indices(1, 3))
+    tp = TripleProduct(*basis.triple_tensor(), basis.size)
+    rng = np.random.default_rng(6)
+    x, y = rng.standard_normal((70, basis.size)), rng.standard_normal((70, basis.size))
+    expected = _load_add_store(tp, x, y)
+    tp.sums([x], [[y]], [[1.0]], [x])                      # x ⊛ y into x
+    np.testing.assert_allclose(x, expected, rtol=1e-13, atol=1e-13)
+    empty = TripleProduct(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), basis.size)
+    assert np.array_equal(empty(y, y), np.zeros_like(y))
+
+
+def test_triple_product_refuses_indices_and_shapes_that_do_not_fit():
+    import pytest
+    with pytest.raises(ValueError, match="index k outside 0 … 1"):
+        TripleProduct(np.array([0]), np.array([0]), np.array([2]), np.array([1.0]), 2)
+    with pytest.raises(ValueError, match="index i outside"):
+        TripleProduct(np.array([-1]), np.array([0]), np.array([0]), np.array([1.0]), 2)
+    tp = TripleProduct(np.array([0]), np.array([0]), np.array([0]), np.array([1.0]), 2)
+    with pytest.raises(ValueError, match=r"must be \(4, 2\)"):
+        tp.sums([np.ones((4, 2))], [[np.ones((4, 2))]], [[1.0]], [np.empty((4, 3))])
+
+
+def test_field_coupling_in_several_tasks_in_place_and_refusing_a_wrong_shape():
+    """The coupling over several parallel tasks equals the row-by-row form, also written into its input."""
+    import pytest
+    from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
+    from ssph_core.stochastic.products import FieldCoupling
+    b = PolynomialBasis([normal(f"g{i}") for i in range(3)], multi_indices(3, 2))
+    rng = np.random.default_rng(7)
+    n = 3 * BLOCKS_PER_TASK * LANES + 5
+    couplings = [b.linear_coupling(d) for d in range(3)]
+    fc = FieldCoupling(rng.normal(size=n), rng.normal(size=(n, 3)), couplings)
+    x = rng.normal(size=(n, b.size))
+    ref = fc.mean[:, None] * x + sum(fc.modes[:, m:m + 1] * (x @ c.toarray().T) for m, c in enumerate(couplings))
+    np.testing.assert_allclose(fc(x), ref, rtol=1e-13, atol=1e-13)
+    fc(x, out=x)
+    np.testing.assert_allclose(x, ref, rtol=1e-13, atol=1e-13)
+    with pytest.raises(ValueError, match=r"x must be \(\d+, 10\)"):
+        fc(np.ones((n, b.size + 1)))
+    with pytest.raises(ValueError, match="modes must be"):
+        FieldCoupling(np.ones(4), np.ones((4, 2)), couplings)
+
+
+def test_generic_kernel_compiles_to_packed_vector_multiply_adds(tmp_path):
+    """On x86-64 the compiled kernel's arithmetic is packed on vector registers (``vmulpd``/``vaddpd``/``vfmadd…pd``
+    on ymm or zmm; scalar code has ``vmulsd``/``vaddsd`` on xmm): the SLP vectoriser was on when it compiled (:func:`ssph_core.stochastic.products.slp_vectorised`).  Compiled afresh in
+    a subprocess with its own numba cache, as the disk cache keeps machine code only."""
+    import os
+    import platform
+    import pytest
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("the instruction check is written for x86-64")
+    code = ("import re, numpy as np\n"
+            "from ssph_core.stochastic.products import TripleProduct\n"
+            "from ssph_core.stochastic.lanes import product_serial\n"
+            "TripleProduct(np.array([0]), np.array([0]), np.array([0]), np.array([1.0]), 1).compile()\n"
+            "asm = '\\n'.join(product_serial.inspect_asm().values())\n"
+            "print(len(re.findall(r'\\bv(?:mulpd|addpd|fmadd\\w*pd)\\b[^\\n]*%[yz]mm', asm)),\n"
+            "      len(re.findall(r'\\bv(?:mulsd|addsd|fmadd\\w*sd)\\b', asm)))\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    packed, scalar = map(int, done.stdout.split()[-2:])
+    assert packed > scalar, done.stdout       # measured (AVX-512): 41 packed, 9 scalar; compiled without SLP 5 and 105
