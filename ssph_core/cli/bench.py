@@ -324,9 +324,9 @@ def main() -> int:
     print("(multiply-adds: tensor non-zeros x particles per call; the square kernel, x * x, does about half "
           "of them and is counted at the full number)")
     loop, gemm_1 = update_ceiling()
-    print(f"ceiling of the generic kernel's first form (load-add-store per non-zero): its update loop alone, rows in L1, one thread: {loop / 1e9:.2f} G "
-          f"multiply-adds/s against one thread's dgemm {gemm_1 / 1e9:.2f} G ({100 * loop / gemm_1:.1f} %; "
-          f"docs/validation/product_ceiling.py)")
+    print(f"ceiling of the generic kernel's first form (load-add-store per non-zero): its update loop alone, "
+          f"rows in L1, one thread: {loop / 1e9:.2f} G multiply-adds/s against one thread's dgemm "
+          f"{gemm_1 / 1e9:.2f} G ({100 * loop / gemm_1:.1f} %; docs/validation/product_ceiling.py)")
     r = rhs_bound(gemm=gemm, bandwidth=bandwidth)
     calls = ", ".join(f"{v} {k}" for k, v in r["calls"].items())
     print(f"one right-hand side, {r['scene']}, {r['particles']} particles, P = {r['P']}: {r['seconds'] * 1e3:.1f} ms; "

@@ -14,8 +14,8 @@ of a block, written out as scalars ``a0 … a31``:
 so that the block's outputs stay in registers for the whole group and each
 non-zero costs two loads per four lanes.  numba compiles the scalars to packed
 vector instructions only with LLVM's SLP vectoriser, which numba leaves off by
-default (``NUMBA_SLP_VECTORIZE``); :func:`ssph_core.stochastic.products.slp_vectorised`
-switches it on while these kernels compile.  The terms of an output are added
+default (``NUMBA_SLP_VECTORIZE``); :func:`ssph_core.stochastic.slp.compiled_vectorised`
+switches it on whenever these kernels compile.  The terms of an output are added
 in the tensor's order as before, so the results equal the first form's to rounding.
 
 The KL field coupling (:class:`~ssph_core.stochastic.products.FieldCoupling`,
@@ -41,6 +41,8 @@ accumulators in registers.
 """
 import numba
 import numpy as np
+
+from .slp import compiled_vectorised
 
 #: Particles per block.
 LANES = {lanes}
@@ -84,6 +86,7 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
                 out[n0 + b, p] = ob[f, p, b]
 
 
+@compiled_vectorised
 @numba.njit(cache=True)
 def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, one thread."""
@@ -100,6 +103,7 @@ def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
 BLOCKS_PER_TASK = 8
 
 
+@compiled_vectorised
 @numba.njit(cache=True, parallel=True)
 def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
@@ -140,6 +144,7 @@ def _coupling_block(x, mean, modes, kptr, cj, cv, cm, out, n0, xb, mb, ab, ob):
             out[n0 + b, p] = ob[p, b]
 
 
+@compiled_vectorised
 @numba.njit(cache=True, parallel=True)
 def coupling_parallel(x, mean, modes, kptr, cj, cv, cm, out):
     """:func:`_coupling_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""

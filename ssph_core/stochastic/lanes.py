@@ -6,6 +6,8 @@ accumulators in registers.
 import numba
 import numpy as np
 
+from .slp import compiled_vectorised
+
 #: Particles per block.
 LANES = 32
 
@@ -139,6 +141,7 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
                 out[n0 + b, p] = ob[f, p, b]
 
 
+@compiled_vectorised
 @numba.njit(cache=True)
 def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, one thread."""
@@ -155,6 +158,7 @@ def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
 BLOCKS_PER_TASK = 8
 
 
+@compiled_vectorised
 @numba.njit(cache=True, parallel=True)
 def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
@@ -286,6 +290,7 @@ def _coupling_block(x, mean, modes, kptr, cj, cv, cm, out, n0, xb, mb, ab, ob):
             out[n0 + b, p] = ob[p, b]
 
 
+@compiled_vectorised
 @numba.njit(cache=True, parallel=True)
 def coupling_parallel(x, mean, modes, kptr, cj, cv, cm, out):
     """:func:`_coupling_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""

@@ -9,7 +9,7 @@ The generic kernel (:mod:`ssph_core.stochastic.lanes`, written by
 :mod:`~ssph_core.stochastic.lanegen`) works on blocks of 32 particles
 transposed to (P, 32), with the non-zeros grouped by their output k and a
 block's 32 outputs summed in registers (compiled with LLVM's SLP vectoriser on,
-:func:`slp_vectorised`); blocks are spread over the cores for large particle
+:mod:`ssph_core.stochastic.slp`); blocks are spread over the cores for large particle
 counts.  Measured on one core (AMD EPYC, AVX2), P = 56, N = 16384: 4.8–5.0 G
 multiply-adds/s against 3.1–3.2 for the first form (blocks of 64, one
 load–add–store of an output row per non-zero) and ~0.9 for a naive
@@ -21,10 +21,6 @@ Compiled once and cached on disk (``cache=True``).
 """
 from __future__ import annotations
 
-import contextlib
-import threading
-
-import numba
 import numpy as np
 
 from . import generated, lanes
@@ -33,40 +29,24 @@ PARALLEL_MIN_PARTICLES = 4096
 PARALLEL_MIN_WORK = 2_000_000     # multiply-adds per call below which threads cost more than they save
 
 
-_SLP_LOCK = threading.RLock()
-
-
-@contextlib.contextmanager
-def slp_vectorised():
-    """LLVM's SLP vectoriser on while numba compiles inside (it is off by default: ``NUMBA_SLP_VECTORIZE``).
-
-    The generic kernel (:mod:`~ssph_core.stochastic.lanes`) keeps a block's
-    outputs in scalar accumulators, which only the SLP vectoriser packs into
-    vector registers; without it the kernel runs scalar, about 3x slower.  Every
-    call of those kernels goes through here, so whichever call compiles them
-    (numba compiles on the first call, and caches on disk) compiles them with it.
-    numba's disk cache does not key on the flag: a kernel of :mod:`.lanes` called
-    directly, outside this, could compile and cache scalar code
-    (``tests/stochastic/test_products.py`` checks the compiled code for packed
-    vector instructions on x86).
-    """
-    with _SLP_LOCK:                       # one thread at a time switches the (process-wide) flag
-        saved = numba.config.SLP_VECTORIZE
-        numba.config.SLP_VECTORIZE = 1
-        try:
-            yield
-        finally:
-            numba.config.SLP_VECTORIZE = saved
-
-
 def galerkin_product(xs, ys, scales, tensor: "TripleProduct", outs, parallel: bool):
     """The generic kernel: ``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])`` (tuples of (N, P) arrays).
 
-    ``parallel``: blocks of particles over the threads.  Compiled with :func:`slp_vectorised`.
+    ``parallel``: blocks of particles over the threads.
     """
     kernel = lanes.product_parallel if parallel else lanes.product_serial
-    with slp_vectorised():
-        return kernel(xs, ys, scales, tensor.lane_i, tensor.lane_j, tensor.lane_ptr, tensor.lane_v, outs)
+    return kernel(xs, ys, scales, tensor.lane_i, tensor.lane_j, tensor.lane_ptr, tensor.lane_v, outs)
+
+
+def _grouped(key: np.ndarray, size: int):
+    """The stable order grouping non-zeros by ``key`` (each in 0 … size − 1) and the groups' starts.
+
+    Returns ``(order, ptr)``: group g is ``order[ptr[g]:ptr[g + 1]]``, in the non-zeros' own order
+    (so each output adds its terms in the order the first form did).
+    """
+    ptr = np.zeros(size + 1, np.int64)
+    ptr[1:] = np.cumsum(np.bincount(key, minlength=size))
+    return np.argsort(key, kind="stable"), ptr
 
 
 def _same(x: np.ndarray, y: np.ndarray) -> bool:
@@ -116,11 +96,8 @@ class TripleProduct:
         if not (self.i.size == self.j.size == self.k.size == self.v.size):
             raise ValueError("TripleProduct: i, j, k and v must have one entry per non-zero")
         self.generated = None      # kernels unrolled for this tensor (:meth:`specialise`)
-        # the generic kernel's order (:mod:`.lanes`): grouped by output k, in the tensor's order within a group
-        order = np.argsort(self.k, kind="stable")
+        order, self.lane_ptr = _grouped(self.k, size)          # the generic kernel's order (:mod:`.lanes`)
         self.lane_i, self.lane_j, self.lane_v = self.i[order], self.j[order], self.v[order]
-        self.lane_ptr = np.zeros(size + 1, np.int64)
-        self.lane_ptr[1:] = np.cumsum(np.bincount(self.k, minlength=size)[:size])
 
     def specialise(self) -> bool:
         """Use kernels generated for this tensor (:mod:`ssph_core.stochastic.generated`) for serial-sized calls.
@@ -289,8 +266,7 @@ class FieldCoupling:
     sparse ``E[ξ_m Φ_i Φ_j]`` of all modes in one list of non-zeros, applied
     in one pass over transposed blocks of particles, the non-zeros grouped by
     output and each block's outputs summed in registers
-    (:func:`ssph_core.stochastic.lanes.coupling_parallel`, compiled with
-    :func:`slp_vectorised`; first form, one load-add-store per non-zero:
+    (:func:`ssph_core.stochastic.lanes.coupling_parallel`; first form, one load-add-store per non-zero:
     1.2 ms per application at 128², P = 56, 5 modes, against 2.1 ms row by
     row and ~60 ms for one scipy product per mode).
 
@@ -317,9 +293,6 @@ class FieldCoupling:
         cat = (lambda parts, dtype: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype))
         self.ci, self.cj, self.cm = cat(rows, np.int64), cat(cols, np.int64), cat(which, np.int64)
         self.cv = cat(vals, np.float64)
-        # grouped by output i (stably: a group's terms in the modes' order), as lanes.coupling_parallel reads them
-        order = np.argsort(self.ci, kind="stable")
-        self.ci, self.cj, self.cm, self.cv = self.ci[order], self.cj[order], self.cm[order], self.cv[order]
         shapes = {tuple(np.shape(mat)) for mat in couplings}
         if len(shapes) > 1 or any(len(t) != 2 or t[0] != t[1] for t in shapes):
             raise ValueError(f"FieldCoupling: the couplings must be square and of one size, got {sorted(shapes)}")
@@ -327,8 +300,8 @@ class FieldCoupling:
         if self.modes.ndim != 2 or self.modes.shape[1] != len(couplings) or self.modes.shape[0] != self.mean.shape[0]:
             raise ValueError(f"FieldCoupling: modes must be (N, {len(couplings)}) for {self.mean.shape[0]} particles, "
                              f"got {self.modes.shape}")
-        self.cptr = np.zeros(size + 1, np.int64)
-        self.cptr[1:] = np.cumsum(np.bincount(self.ci, minlength=size)[:size])
+        order, self.cptr = _grouped(self.ci, size)             # grouped by output i, as lanes.coupling_parallel reads
+        self.ci, self.cj, self.cm, self.cv = self.ci[order], self.cj[order], self.cm[order], self.cv[order]
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``a · x``; ``out`` (C-contiguous float64, the shape of x) is written when given.
@@ -359,8 +332,7 @@ class FieldCoupling:
         if x.ndim != 2 or cptr.size != x.shape[1] + 1 or x.shape[0] != self.mean.shape[0]:
             raise ValueError(f"x must be ({self.mean.shape[0]}, {cptr.size - 1}): the particles by the couplings' "
                              f"size, got {x.shape}")
-        with slp_vectorised():
-            return lanes.coupling_parallel(x, self.mean, self.modes, cptr, self.cj, self.cv, self.cm, out)
+        return lanes.coupling_parallel(x, self.mean, self.modes, cptr, self.cj, self.cv, self.cm, out)
 
 
 class RandomCoupling:

@@ -154,7 +154,7 @@ def test_field_coupling_in_several_tasks_in_place_and_refusing_a_wrong_shape():
 
 def test_generic_kernel_compiles_to_packed_vector_multiply_adds(tmp_path):
     """On x86-64 the compiled kernel's arithmetic is packed on vector registers (``vmulpd``/``vaddpd``/``vfmadd…pd``
-    on ymm or zmm; scalar code has ``vmulsd``/``vaddsd`` on xmm): the SLP vectoriser was on when it compiled (:func:`ssph_core.stochastic.products.slp_vectorised`).  Compiled afresh in
+    on ymm or zmm; scalar code has ``vmulsd``/``vaddsd`` on xmm): the SLP vectoriser was on when it compiled (:func:`ssph_core.stochastic.slp.compiled_vectorised`).  Compiled afresh in
     a subprocess with its own numba cache, as the disk cache keeps machine code only."""
     import os
     import platform
