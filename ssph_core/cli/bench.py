@@ -237,7 +237,17 @@ class KernelCounter:
             k = sum(len(row) for row in ys)
             return "triple product", tp.nnz * n * k, (len(xs) + k + len(ys)) * 8 * n * size
 
+        def derivative_sums(tp, args, result):
+            xs, derivatives, indptr, indices, datas, slots = args[:6]
+            n, size = np.asarray(xs[0]).shape
+            k = sum(len(row) for row in slots)
+            fields = len({id(f) for f, _ in derivatives})
+            kept = len(derivatives) if result is not None else 0
+            return ("derivatives and triple product, fused", tp.nnz * n * k + indices.size * size * len(derivatives),
+                    8 * n * size * (len(xs) + fields + len(slots) + kept) + indices.size * (4 + 8 * len(datas)))
+
         self._wrap(SparseOperator, "apply", spmm)
+        self._wrap(TripleProduct, "derivative_sums", derivative_sums)
         self._wrap(SparseOperator, "apply_right", spmm_right)
         self._wrap(TripleProduct, "__call__", triple_call)
         self._wrap(TripleProduct, "sum", triple_sum)

@@ -184,6 +184,37 @@ class Algebra(Protocol):
             ``outs``.
         """
 
+    def derivative_product_sums(self, xs: Sequence, derivatives: Sequence, operators, slots: Sequence,
+                                scales: Sequence, outs: Sequence, keep: bool = False) -> list | None:
+        """:meth:`product_sums` whose right operands are SPH derivatives ``D_d = A_d @ f_d`` of fields.
+
+        ``outs[f] = Σ_q scales[f][q] · product(xs[q], D[slots[f][q]])``.  An algebra may compute
+        the derivatives block by block inside the product instead of storing them
+        (:class:`GalerkinAlgebra`); :class:`_DerivativeProducts` is the plain form.
+
+        Parameters
+        ----------
+        xs : sequence of ndarray
+            The shared left operands (N, C).
+        derivatives : sequence of (ndarray, int)
+            Each derivative's field block (N, C) and the index of its matrix in ``operators``.
+        operators : FusedOperator
+            The matrices (:class:`~ssph_core.particles.spmm.FusedOperator`; fused: on one pattern).
+        slots : sequence of sequence of int
+            Per output, for each left operand, the derivative it multiplies.
+        scales : sequence of sequence of float
+            Per output, one scale per product.
+        outs : sequence of ndarray
+            The outputs, written in place.
+        keep : bool
+            Return the derivatives (each (N, C)).
+
+        Returns
+        -------
+        list of ndarray or None
+            The derivatives where ``keep``, else None.
+        """
+
     def one(self) -> np.ndarray:
         """The block of the constant 1.
 
@@ -265,7 +296,17 @@ class _BoundaryAndForcing:
         return self._data(self.problem.forcing_exprs[field], t)
 
 
-class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
+class _DerivativeProducts:
+    """:meth:`Algebra.derivative_product_sums` in its plain form: the derivatives first, then the products."""
+
+    def derivative_product_sums(self, xs, derivatives, operators, slots, scales, outs, keep=False):
+        """See :meth:`Algebra.derivative_product_sums`."""
+        values = [operators.ops[m].apply(f) for f, m in derivatives]
+        self.product_sums(xs, [[values[d] for d in row] for row in slots], scales, outs)
+        return values if keep else None
+
+
+class GalerkinAlgebra(_BoundaryAndForcing, _DerivativeProducts, DiffusionCheck):
     """Galerkin products on PC coefficients of ``basis`` (implements :class:`Algebra`).
 
     Parameters
@@ -470,6 +511,18 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         """Several outputs sharing their left operands in one kernel pass (see :meth:`Algebra.product_sums`)."""
         return self.triple.sums(xs, ys, scales, outs)
 
+    def derivative_product_sums(self, xs, derivatives, operators, slots, scales, outs, keep=False):
+        """The derivatives computed inside the product's pass over blocks of particles where the sizes call
+        for the threaded kernel and the matrices share one pattern (see :meth:`Algebra.derivative_product_sums`;
+        :meth:`~ssph_core.stochastic.products.TripleProduct.derivative_sums`); else the plain form."""
+        n_products = sum(len(row) for row in slots)
+        if operators.fused and self.triple.fuses(outs[0].shape[0], n_products):
+            indptr, indices = operators.pattern
+            return self.triple.derivative_sums(xs, derivatives, indptr, indices, operators.datas, slots, scales,
+                                               outs, keep)
+        return _DerivativeProducts.derivative_product_sums(self, xs, derivatives, operators, slots, scales, outs,
+                                                           keep)
+
     def one(self) -> np.ndarray:
         """The constant 1: coefficient 1 on Φ_0 (see :meth:`Algebra.one`)."""
         out = np.zeros((self.problem.particles.n, self.columns))
@@ -560,7 +613,7 @@ class GalerkinAlgebra(_BoundaryAndForcing, DiffusionCheck):
         self.generated_products()
 
 
-class SampleAlgebra(_BoundaryAndForcing, DiffusionCheck):
+class SampleAlgebra(_BoundaryAndForcing, _DerivativeProducts, DiffusionCheck):
     """Pointwise products on samples ``xi`` (S, p) of all germs (implements :class:`Algebra`).
 
     Parameters

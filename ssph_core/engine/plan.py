@@ -19,6 +19,9 @@ turns the declared :class:`~ssph_core.contract.terms.Term` objects into an
 6. :func:`shared_operands` — operands used by several terms are computed once per call.
 7. :func:`single_term_path` — when every field is one ``D u`` or ``a · D u``, a
    :class:`SingleTerm` per field that the executor evaluates with one kernel call.
+8. :func:`derivative_products` — product calls whose right operands are all plain
+   derivatives of one field (``u ∂x u + v ∂y u``): the algebra may compute the
+   derivatives inside the product's pass (:meth:`~.algebra.Algebra.derivative_product_sums`).
 
 A new kind of term is a new record here and its case in the executor.  The
 executor's own run-time steps (writing into the output, reusing products of
@@ -32,6 +35,7 @@ from typing import Mapping, Sequence
 
 from ..contract.terms import FieldFactor, Laplacian, Term
 from ..particles.spmm import SparseOperator
+from ..particles.walls import WallOperator
 from ..stochastic.products import FieldCoupling, RandomCoupling
 from .coefficients import ConstantCoefficient
 from .problem import Problem
@@ -161,6 +165,9 @@ class RhsPlan:
         Whether some term has no factor (the constant 1 is needed).
     single : tuple of SingleTerm or None
         The one-kernel path, where every field qualifies.
+    fused : frozenset
+        The product calls whose right operands are all plain derivatives (:func:`derivative_products`):
+        ``"joint"`` for the joint fields' call, a field's index for its own.
     """
 
     fields: tuple
@@ -168,6 +175,7 @@ class RhsPlan:
     shared: frozenset
     needs_one: bool
     single: tuple | None
+    fused: frozenset = frozenset()
 
 
 # ----------------------------------------------------------------------------- steps
@@ -290,6 +298,27 @@ def single_term_path(fields: Sequence[FieldPlan], shared: frozenset) -> tuple | 
     return tuple(out)
 
 
+def _plain_derivative(operand: Operand, shared: frozenset) -> bool:
+    """A right operand that is one sparse (or wall) operator applied to one field, used only here."""
+    return (len(operand.fields) == 1 and isinstance(operand.operator, (SparseOperator, WallOperator))
+            and operand.key not in shared)
+
+
+def derivative_products(fields: Sequence[FieldPlan], joint: tuple, shared: frozenset) -> frozenset:
+    """Step 8: the product calls (``"joint"``, or a field's index) whose every group has one right operand,
+    a plain derivative (:func:`_plain_derivative`)."""
+    def fusable(products):
+        return bool(products) and all(len(g.rights) == 1 and _plain_derivative(g.rights[0][1], shared)
+                                      for g in products)
+    calls = set()
+    if joint and all(fusable(fields[k].products) for k in joint):
+        calls.add("joint")
+    for fp in fields:
+        if fp.index not in joint and fusable(fp.products):
+            calls.add(fp.index)
+    return frozenset(calls)
+
+
 # ---------------------------------------------------------------------------- planner
 def plan_rhs(problem: Problem, algebra, part: str = "all", terms: Mapping[str, Sequence[Term]] | None = None
              ) -> RhsPlan:
@@ -347,7 +376,8 @@ def plan_rhs(problem: Problem, algebra, part: str = "all", terms: Mapping[str, S
         fields.append(FieldPlan(f, k, tuple(ProductGroup(left, tuple(rights)) for left, rights in groups),
                                 tuple(general), forced))
     shared = shared_operands(uses)
-    return RhsPlan(tuple(fields), joint_fields(fields), shared,
+    joint = joint_fields(fields)
+    return RhsPlan(tuple(fields), joint, shared,
                    any(not t.lead and not t.factors for fp in fields for t in fp.terms),
-                   single_term_path(fields, shared))
+                   single_term_path(fields, shared), derivative_products(fields, joint, shared))
 

@@ -24,7 +24,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from ..contract.terms import Derivative, Term
-from ..particles.spmm import SparseOperator, narrow_right_kernel
+from ..particles.spmm import FusedOperator, SparseOperator, narrow_right_kernel
 from ..particles.walls import WallOperator
 from ..stochastic.products import RandomCoupling
 from .plan import PARTS, RhsPlan, SingleTerm, TwoStepLaplacian, plan_rhs
@@ -114,6 +114,8 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
     one = algebra.one() if plan.needs_one else None
     shared = plan.shared
     joint = plan.joint
+    fused = plan.fused
+    fusions = {}      # FusedOperator per tuple of matrices, for this right-hand side's lifetime
 
     def rhs(t, U, out=None, derivatives=None):
         products = {}     # plain-field products by field-index tuple (prefixes reused)
@@ -209,9 +211,44 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
             y += operand(r0) if c0 != 0.0 else c0 * operand(r0)
             return y, scale
 
+        def fused_products(calls, outs):
+            """One product call whose right operands are plain derivatives (plan step 8), through
+            ``algebra.derivative_product_sums``; False (nothing done) where a wall carries data."""
+            matrices, derivs, operands, slots, scales = [], [], [], [], []
+            matrix_of, derivative_of, blocks = {}, {}, {}
+            for groups in calls:
+                slots.append([])
+                scales.append([])
+                for g in groups:
+                    c, o = g.rights[0]
+                    mat, k = o.operator, o.fields[0]
+                    if isinstance(mat, WallOperator):
+                        if wall_data(k) is not None:
+                            return False
+                        mat = mat.interior
+                    m = matrix_of.setdefault(id(mat), len(matrices))
+                    if m == len(matrices):
+                        matrices.append(mat)
+                    d = derivative_of.setdefault((k, m), len(derivs))
+                    if d == len(derivs):
+                        derivs.append((blocks.setdefault(k, U[k]), m))      # one array object per field
+                        operands.append(o)
+                    slots[-1].append(d)
+                    scales[-1].append(c)
+            key = tuple(id(m) for m in matrices)
+            if key not in fusions:
+                fusions[key] = (matrices, FusedOperator(matrices))
+            values = algebra.derivative_product_sums([operand(g.left) for g in calls[0]], derivs, fusions[key][1],
+                                                     slots, scales, outs, keep=derivatives is not None)
+            for o, arr in zip(operands, values or ()):
+                if isinstance(o.key, Derivative) and o.operator is problem.operators.fast_operator(o.key):
+                    derivatives[o.fields[0], o.key.axis] = arr
+            return True
+
         if out is None:
             out = np.empty_like(U)
-        if joint:
+        if joint and not ("joint" in fused and fused_products([plan.fields[k].products for k in joint],
+                                                              [out[k] for k in joint])):
             sums = [[right_sum(g.rights) for g in plan.fields[k].products] for k in joint]
             algebra.product_sums([operand(g.left) for g in plan.fields[joint[0]].products],
                                  [[y for y, _ in row] for row in sums], [[c for _, c in row] for row in sums],
@@ -219,7 +256,7 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
         for fp in plan.fields:
             k = fp.index
             dest, started = out[k], bool(fp.products)
-            if fp.products and k not in joint:
+            if fp.products and k not in joint and not (k in fused and fused_products([fp.products], [dest])):
                 sums = [(operand(g.left), right_sum(g.rights)) for g in fp.products]
                 algebra.product_sum([(x, y) for x, (y, _) in sums], [c for _, (_, c) in sums], out=dest)
             values = (term_value(term, into=None if started or n else dest) for n, term in enumerate(fp.terms))

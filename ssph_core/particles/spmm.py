@@ -559,6 +559,21 @@ class SparseOperator:
         return f"SparseOperator(shape={self.shape}, nnz={self.nnz})"
 
 
+def _same_array(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two arrays hold the same values: the same memory, or equal."""
+    if a.shape != b.shape:
+        return False
+    if a.__array_interface__["data"][0] == b.__array_interface__["data"][0] and a.strides == b.strides:
+        return True
+    return bool(np.array_equal(a, b))
+
+
+def _same_pattern(a: "SparseOperator", b: "SparseOperator") -> bool:
+    """Whether two real operators of one shape have the same CSR pattern."""
+    return a.shape == b.shape and a._real and b._real and _same_array(a._indptr, b._indptr) \
+        and _same_array(a._indices, b._indices)
+
+
 def _operator(op) -> SparseOperator:
     """``op`` as a SparseOperator (itself if it is one)."""
     return op if isinstance(op, SparseOperator) else SparseOperator(op)
@@ -594,8 +609,32 @@ class FusedOperator:
         if any(op.shape != self.shape for op in self.ops):
             raise ValueError(f"all matrices must have the same shape, got {[op.shape for op in self.ops]}")
         self.fused = False
+        self.datas = None          # per matrix its values on the common pattern (views; no copies when shared)
+        self._stacked = None
         if all(op._real for op in self.ops):
-            self._merge()
+            if all(_same_pattern(op, self.ops[0]) for op in self.ops[1:]):
+                self._share()
+            else:
+                self._merge()
+
+    def _share(self) -> None:
+        """The matrices already share one pattern (moving particles' operators): it is taken as it is."""
+        self._indptr, self._indices = self.ops[0]._indptr, self.ops[0]._indices
+        self.datas = tuple(op._data for op in self.ops)
+        self.fused = True
+
+    @property
+    def pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """The common CSR pattern ``(indptr, indices)`` (uint64, uint32) of a fused operator."""
+        if not self.fused:
+            raise ValueError("FusedOperator: these matrices are applied one by one (no common pattern)")
+        return self._indptr, self._indices
+
+    def _data_rows(self) -> np.ndarray:
+        """The (k, nnz) values the many-matrix kernels take (stacked once where the pattern was shared)."""
+        if self._stacked is None:
+            self._stacked = np.stack(self.datas)
+        return self._stacked
 
     def _merge(self) -> None:
         """Build the union pattern and its (k, nnz) data if the overhead allows; sets ``fused``."""
@@ -614,7 +653,8 @@ class FusedOperator:
         indptr = np.zeros(n + 1, np.int64)
         np.cumsum(np.bincount(union // max(m, 1), minlength=n), out=indptr[1:])
         self._indptr, self._indices = _index_arrays(indptr, union % max(m, 1), m)
-        self._data = data
+        self._stacked = data
+        self.datas = tuple(data[row] for row in range(len(self.ops)))
         self.fused = True
 
     @property
@@ -657,7 +697,7 @@ class FusedOperator:
         if parallel is None:
             parallel = self.nnz * X2.shape[1] >= PARALLEL_MIN_WORK
         kernel = _spmm_many_parallel if parallel else _spmm_many_serial
-        kernel(self._indptr, self._indices, self._data, X2, out.reshape(shape))
+        kernel(self._indptr, self._indices, self._data_rows(), X2, out.reshape(shape))
         return [out[m] for m in range(k)]
 
     def __repr__(self) -> str:
@@ -699,19 +739,36 @@ def apply_many(ops, X, out: np.ndarray | None = None) -> list[np.ndarray]:
     """
     if isinstance(ops, FusedOperator):
         return ops.apply(X, out)
+    return fused(ops).apply(X, out)
+
+
+def fused(ops) -> FusedOperator:
+    """The :class:`FusedOperator` of ``ops``, kept in a small cache when they are all SparseOperators.
+
+    The cache is keyed by the operators' identities and holds references to them, so an identity is
+    never reused while cached; a sequence with raw CSR matrices is merged afresh.
+
+    Parameters
+    ----------
+    ops : sequence of SparseOperator / sparse matrix
+
+    Returns
+    -------
+    FusedOperator
+    """
     ops = tuple(ops)
-    if ops and all(isinstance(op, SparseOperator) for op in ops):
-        key = tuple(id(op) for op in ops)
-        entry = _FUSED_CACHE.get(key)
-        if entry is None:
-            entry = (ops, FusedOperator(ops))
-            _FUSED_CACHE[key] = entry
-            if len(_FUSED_CACHE) > _FUSED_CACHE_SIZE:
-                _FUSED_CACHE.popitem(last=False)
-        else:
-            _FUSED_CACHE.move_to_end(key)
-        return entry[1].apply(X, out)
-    return FusedOperator(ops).apply(X, out)
+    if not (ops and all(isinstance(op, SparseOperator) for op in ops)):
+        return FusedOperator(ops)
+    key = tuple(id(op) for op in ops)
+    entry = _FUSED_CACHE.get(key)
+    if entry is None:
+        entry = (ops, FusedOperator(ops))
+        _FUSED_CACHE[key] = entry
+        if len(_FUSED_CACHE) > _FUSED_CACHE_SIZE:
+            _FUSED_CACHE.popitem(last=False)
+    else:
+        _FUSED_CACHE.move_to_end(key)
+    return entry[1]
 
 
 def compile() -> None:

@@ -50,24 +50,21 @@ LANES = {lanes}
 
 '''
 
-_BLOCK = '''@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
-def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
-    """``outs[f][n0:n0+{lanes}] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller."""
-    n_out = len(outs)
-    n_pairs = len(xs)
-    n_particles, size = outs[0].shape
-    nb = min({lanes}, n_particles - n0)
-    for q in range(n_pairs):
+_BLOCK = '''@numba.njit(cache=True, inline="always")
+def _load_left(xs, n0, nb, xb):
+    \"\"\"``xb[q, :, b] = xs[q][n0 + b]``: the block's left operands, transposed.\"\"\"
+    size = xb.shape[1]
+    for q in range(len(xs)):
         x = xs[q]
         for b in range(nb):
             for p in range(size):
                 xb[q, p, b] = x[n0 + b, p]
-    for q in range(n_out * n_pairs):
-        y = ys[q]
-        s = scales[q]
-        for b in range(nb):
-            for p in range(size):
-                yb[q, p, b] = s * y[n0 + b, p]
+
+
+@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
+def _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
+    \"\"\"``ob[f, k, :] = Σ_q Σ_(i,j) E[Φ_i Φ_j Φ_k] xb[q, i, :] yb[fQ+q, j, :]``, the {lanes} lanes in registers.\"\"\"
+    size = ob.shape[1]
     for f in range(n_out):
         for k in range(size):
 {zero}
@@ -79,17 +76,39 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
                     r = f * n_pairs + q
 {update}
 {store}
-    for f in range(n_out):
+
+
+@numba.njit(cache=True, inline="always")
+def _store(outs, ob, n0, nb):
+    \"\"\"``outs[f][n0 + b] = ob[f, :, b]``.\"\"\"
+    size = ob.shape[1]
+    for f in range(len(outs)):
         out = outs[f]
         for b in range(nb):
             for p in range(size):
                 out[n0 + b, p] = ob[f, p, b]
 
 
+@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
+def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
+    \"\"\"``outs[f][n0:n0+{lanes}] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller.\"\"\"
+    n_particles, size = outs[0].shape
+    nb = min({lanes}, n_particles - n0)
+    _load_left(xs, n0, nb, xb)
+    for q in range(len(ys)):
+        y = ys[q]
+        s = scales[q]
+        for b in range(nb):
+            for p in range(size):
+                yb[q, p, b] = s * y[n0 + b, p]
+    _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+    _store(outs, ob, n0, nb)
+
+
 @compiled_vectorised
 @numba.njit(cache=True)
 def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
-    """:func:`_block` over all blocks of particles, one thread."""
+    \"\"\":func:`_block` over all blocks of particles, one thread.\"\"\"
     size = outs[0].shape[1]
     xb = np.zeros((len(xs), size, {lanes}))
     yb = np.zeros((len(ys), size, {lanes}))
@@ -106,7 +125,7 @@ BLOCKS_PER_TASK = 8
 @compiled_vectorised
 @numba.njit(cache=True, parallel=True)
 def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
-    """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
+    \"\"\":func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads.\"\"\"
     size = outs[0].shape[1]
     n_blocks = (outs[0].shape[0] + {lanes} - 1) // {lanes}
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
@@ -115,6 +134,88 @@ def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
         ob = np.zeros((len(outs), size, {lanes}))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _block(xs, ys, scales, ti, tj, kptr, tv, outs, blk * {lanes}, xb, yb, ob)
+    return outs
+
+
+@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
+def _derivative_rows(fields, indptr, indices, datas, dfield, dop, fptr, forder, n0, nb, acc, db, derivs):
+    \"\"\"``db[d, :, b] = (A_dop[d] @ fields[dfield[d]])[n0 + b]`` for every derivative d (all operators on one
+    CSR pattern); the derivatives of one field in one pass over each row's neighbours (their rows fetched
+    once), each summed in storage order four non-zeros at a time as :func:`~ssph_core.particles.spmm._row_product`
+    sums them, so the values equal that kernel's.  Written to ``derivs[d]`` too unless ``derivs`` is empty.\"\"\"
+    size = db.shape[1]
+    for b in range(nb):
+        n = n0 + b
+        start = np.int64(indptr[n])           # (uint64 row pointers: int64 arithmetic below)
+        stop = np.int64(indptr[n + 1])
+        for g in range(len(fields)):
+            x = fields[g]
+            lo = fptr[g]
+            hi = fptr[g + 1]
+            for t in range(lo, hi):
+                for p in range(size):
+                    acc[t, p] = 0.0
+            e = start
+            while e + 3 < stop:
+                x0 = x[indices[e]]
+                x1 = x[indices[e + 1]]
+                x2 = x[indices[e + 2]]
+                x3 = x[indices[e + 3]]
+                for t in range(lo, hi):
+                    data = datas[dop[forder[t]]]
+                    a0 = data[e]
+                    a1 = data[e + 1]
+                    a2 = data[e + 2]
+                    a3 = data[e + 3]
+                    for p in range(size):
+                        acc[t, p] = (((acc[t, p] + a0 * x0[p]) + a1 * x1[p]) + a2 * x2[p]) + a3 * x3[p]
+                e += 4
+            while e < stop:
+                x0 = x[indices[e]]
+                for t in range(lo, hi):
+                    a0 = datas[dop[forder[t]]][e]
+                    for p in range(size):
+                        acc[t, p] += a0 * x0[p]
+                e += 1
+            for t in range(lo, hi):
+                d = forder[t]
+                for p in range(size):
+                    db[d, p, b] = acc[t, p]
+                if derivs.shape[0] > 0:
+                    for p in range(size):
+                        derivs[d, n, p] = acc[t, p]
+
+
+@compiled_vectorised
+@numba.njit(cache=True, parallel=True)
+def derivative_product_parallel(xs, fields, indptr, indices, datas, dfield, dop, fptr, forder, slot, scales,
+                                ti, tj, kptr, tv, outs, derivs):
+    \"\"\"``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ D[slot[fQ+q]])`` with the derivatives ``D[d] = A_dop[d] @
+    fields[dfield[d]]`` computed block by block, never stored whole (unless ``derivs``, (D, N, P), is not
+    empty: then written there as well).  ``fptr, forder``: the derivatives grouped by field.  Tasks of
+    :data:`BLOCKS_PER_TASK` blocks over the threads; the values equal the separate kernels'.\"\"\"
+    n_particles, size = outs[0].shape
+    n_blocks = (n_particles + {lanes} - 1) // {lanes}
+    n_derivs = dfield.size
+    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
+        xb = np.zeros((len(xs), size, {lanes}))
+        yb = np.zeros((slot.size, size, {lanes}))
+        ob = np.zeros((len(outs), size, {lanes}))
+        db = np.zeros((n_derivs, size, {lanes}))
+        acc = np.zeros((n_derivs, size))
+        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
+            n0 = blk * {lanes}
+            nb = min({lanes}, n_particles - n0)
+            _load_left(xs, n0, nb, xb)
+            _derivative_rows(fields, indptr, indices, datas, dfield, dop, fptr, forder, n0, nb, acc, db, derivs)
+            for r in range(slot.size):
+                s = scales[r]
+                d = slot[r]
+                for p in range(size):
+                    for b in range(nb):
+                        yb[r, p, b] = s * db[d, p, b]
+            _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+            _store(outs, ob, n0, nb)
     return outs
 '''
 

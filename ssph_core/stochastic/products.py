@@ -238,6 +238,83 @@ class TripleProduct:
         galerkin_product(xs, flat_y, flat_s, self, outs, parallel)
         return list(outs)
 
+    def fuses(self, n: int, n_products: int) -> bool:
+        """Whether :meth:`derivative_sums` runs its fused kernel for ``n`` particles and ``n_products``
+        products: the sizes at which :meth:`sums` takes the threaded generic kernel."""
+        return n >= PARALLEL_MIN_PARTICLES and n * self.nnz * n_products >= PARALLEL_MIN_WORK
+
+    def derivative_sums(self, xs, derivatives, indptr, indices, datas, slots, scales, outs, keep: bool = False):
+        """:meth:`sums` whose right operands are derivatives ``D_d = A_d @ f_d`` on one CSR pattern, each
+        computed block by block inside the product's pass (:func:`~ssph_core.stochastic.lanes.derivative_product_parallel`):
+        no derivative is written out unless ``keep``.  Values equal the separate kernels' to rounding.
+
+        Parameters
+        ----------
+        xs : sequence of ndarray, shape (N, P) each
+            The Q left operands.
+        derivatives : sequence of (ndarray, int)
+            Per derivative its field (M, P) and the index of its values in ``datas``.
+        indptr, indices : ndarray
+            The common pattern (N rows, M columns): uint64 row pointers, uint32 columns.
+        datas : sequence of ndarray
+            Each matrix's values on the pattern.
+        slots : sequence of sequence of int
+            ``slots[f][q]``: the derivative output f multiplies with ``xs[q]``.
+        scales : sequence of sequence of float
+        outs : sequence of ndarray, shape (N, P) each
+            C-contiguous float64 outputs, written.
+        keep : bool
+            Also write the derivatives and return them.
+
+        Returns
+        -------
+        list of ndarray or None
+            The derivatives (N, P) where ``keep``, else None.
+
+        Raises
+        ------
+        ValueError
+            For operands of another shape, slots or scales that do not fit, or outputs that are not
+            C-contiguous float64.
+        """
+        xs = tuple(np.ascontiguousarray(x, np.float64) for x in xs)
+        outs = tuple(outs)
+        n = outs[0].shape[0] if outs else 0
+        fields, dfield = [], []
+        for f, _ in derivatives:                 # one entry per distinct field (the same array object)
+            where = next((g for g, known in enumerate(fields) if known is f), None)
+            if where is None:
+                fields.append(f)
+                where = len(fields) - 1
+            dfield.append(where)
+        fields = tuple(np.ascontiguousarray(f, np.float64) for f in fields)
+        dfield = np.asarray(dfield, np.int64)
+        dop = np.asarray([m for _, m in derivatives], np.int64)
+        slot = np.asarray([d for row in slots for d in row], np.int64)
+        flat_s = np.asarray([c for row in scales for c in row], np.float64)
+        datas = tuple(np.ascontiguousarray(d, np.float64) for d in datas)
+        if any(len(row) != len(xs) for row in slots) or len(scales) != len(slots) or len(outs) != len(slots) \
+                or flat_s.size != slot.size:
+            raise ValueError("derivative_sums: every output needs one derivative and one scale per left operand")
+        if slot.size and (slot.min() < 0 or slot.max() >= len(derivatives)) or \
+                dop.size and (dop.min() < 0 or dop.max() >= len(datas)):
+            raise ValueError("derivative_sums: a slot or matrix index outside the derivatives or matrices given")
+        for o in outs:
+            if not (o.flags.c_contiguous and o.dtype == np.float64):
+                raise ValueError("derivative_sums: outputs must be C-contiguous float64 arrays")
+        if any(a.ndim != 2 or a.shape != (n, self.size) for a in xs + outs) or \
+                any(f.ndim != 2 or f.shape[1] != self.size for f in fields) or indptr.size != n + 1 or \
+                any(d.size != indices.size for d in datas):
+            raise ValueError(f"derivative_sums: operands and outputs must be ({n}, {self.size}), the matrices "
+                             f"{n} rows on one pattern")
+        order = np.argsort(dfield, kind="stable")
+        fptr = np.zeros(len(fields) + 1, np.int64)
+        fptr[1:] = np.cumsum(np.bincount(dfield, minlength=len(fields)))
+        kept = np.empty((len(derivatives), n, self.size)) if keep else np.zeros((0, 0, 0))
+        lanes.derivative_product_parallel(xs, fields, indptr, indices, datas, dfield, dop, fptr, order, slot, flat_s,
+                                          self.lane_i, self.lane_j, self.lane_ptr, self.lane_v, outs, kept)
+        return [kept[d] for d in range(len(derivatives))] if keep else None
+
     def compile(self, terms: int = 1, outputs: int = 1) -> None:
         """Trigger (or load from cache) the kernels for sums of ``terms`` products into 1 and ``outputs`` arrays.
 

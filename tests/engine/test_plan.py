@@ -97,3 +97,37 @@ def test_the_problem_is_immutable(small):
         problem.terms["u"] = ()
     with pytest.raises(TypeError):
         problem.coefficients["c"] = None
+
+
+def test_plain_derivative_products_are_planned_as_one_fused_call(small):
+    """Step 8: a product call whose right operands are all plain derivatives (2-D Burgers' advection) is marked;
+    1-D Burgers' group ``u ⊛ (−∂x u − ½ν Δ(u²))`` sums two right operands and is not."""
+    problem, algebra = galerkin(small, "burgers2d-manufactured", particles__n=[8, 8])
+    assert plan_rhs(problem, algebra, "rest").fused == frozenset({"joint"})
+    assert plan_rhs(problem, algebra, "diffusion").fused == frozenset()
+    problem, algebra = galerkin(small, "burgers1d-random-ic", particles__n=[32])
+    assert plan_rhs(problem, algebra).fused == frozenset()
+
+
+@pytest.mark.parametrize("name", ["burgers2d-fourier-ic", "burgers2d-manufactured"])
+def test_fused_derivative_products_equal_the_separate_kernels(small, name, monkeypatch):
+    """At 64² (the threaded kernels' sizes) the fused call equals the derivatives-then-products form to rounding,
+    and hands the moving particles' transport term the same derivatives; a wall with data (the manufactured
+    scene) takes the separate form, as the fused kernel knows no ghost data."""
+    from ssph_core.engine import plan as plan_module
+    problem, algebra = galerkin(small, name, order=3, particles__n=[64, 64])
+    U = state(problem, algebra)
+    calls = []
+    original = type(algebra).derivative_product_sums
+    monkeypatch.setattr(type(algebra), "derivative_product_sums",
+                        lambda self, *a, **k: calls.append(1) or original(self, *a, **k))
+    seen = {}
+    fused = build_rhs(problem, algebra, "rest")(0.0, U, derivatives=seen)
+    monkeypatch.setattr(plan_module, "derivative_products", lambda *args: frozenset())
+    plain_seen = {}
+    plain = build_rhs(problem, algebra, "rest")(0.0, U, derivatives=plain_seen)
+    np.testing.assert_allclose(fused, plain, rtol=1e-12, atol=1e-12 * np.abs(plain).max())
+    assert sorted(seen) == sorted(plain_seen) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    for key in seen:
+        np.testing.assert_allclose(seen[key], plain_seen[key], rtol=1e-12, atol=1e-12 * np.abs(plain_seen[key]).max())
+    assert len(calls) == (1 if name == "burgers2d-fourier-ic" else 0)

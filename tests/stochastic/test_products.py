@@ -173,3 +173,73 @@ def test_generic_kernel_compiles_to_packed_vector_multiply_adds(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     packed, scalar = map(int, done.stdout.split()[-2:])
     assert packed > scalar, done.stdout       # measured (AVX-512): 41 packed, 9 scalar; compiled without SLP 5 and 105
+
+
+def _random_pattern_operators(rng, n, m, per_row, k, shared):
+    """k sparse operators of n × m with ~per_row entries a row: on one pattern, or each its own."""
+    import scipy.sparse as sp
+    from ssph_core.particles.spmm import SparseOperator
+    base = sp.random(n, m, density=per_row / m, random_state=rng, format="csr")
+    ops = []
+    for _ in range(k):
+        mat = base.copy()
+        mat.data = rng.standard_normal(mat.nnz)
+        if not shared:                        # drop a few entries: patterns that differ
+            mat.data[rng.random(mat.nnz) < 0.05] = 0.0
+            mat.eliminate_zeros()
+        ops.append(SparseOperator(mat))
+    return ops
+
+
+def test_derivative_sums_equal_the_derivatives_then_the_products():
+    """The fused kernel (derivatives block by block inside the product) equals applying the operators and then
+    :meth:`TripleProduct.sums`, to rounding: two fields, two operators each, several parallel tasks and a tail
+    block, operators on one pattern or merged onto their union (explicit zeros), derivatives kept or not."""
+    from ssph_core.particles.spmm import FusedOperator
+    from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
+    basis = PolynomialBasis([normal(f"g{d}") for d in range(2)], multi_indices(2, 2))
+    tp = TripleProduct(*basis.triple_tensor(), basis.size)
+    rng = np.random.default_rng(8)
+    n = 2 * BLOCKS_PER_TASK * LANES + 9
+    u, v = rng.standard_normal((n, basis.size)), rng.standard_normal((n, basis.size))
+    for shared in (True, False):
+        ops = _random_pattern_operators(rng, n, n, 7, 2, shared)
+        fused = FusedOperator(ops)
+        assert fused.fused and (fused.datas[0] is ops[0]._data) == shared     # a shared pattern is not copied
+        derivs = [(u, 0), (u, 1), (v, 0), (v, 1)]                 # ∂x u, ∂y u, ∂x v, ∂y v
+        slots, scales = [[0, 1], [2, 3]], [[-1.0, -0.5], [2.0, -1.0]]
+        values = [ops[m].apply(f) for f, m in derivs]
+        expected = [np.empty_like(u), np.empty_like(u)]
+        tp.sums([u, v], [[values[d] for d in row] for row in slots], scales, expected)
+        for keep in (False, True):
+            outs = [np.full_like(u, np.nan), np.full_like(u, np.nan)]
+            indptr, indices = fused.pattern
+            kept = tp.derivative_sums([u, v], derivs, indptr, indices, fused.datas, slots, scales, outs, keep)
+            for got, ref in zip(outs, expected):
+                np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+            assert (kept is None) != keep
+            for got, ref in zip(kept or (), values):
+                np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+
+
+def test_derivative_sums_refuse_what_does_not_fit():
+    import pytest
+    from ssph_core.particles.spmm import FusedOperator
+    basis = PolynomialBasis([normal("g0")], multi_indices(1, 2))
+    tp = TripleProduct(*basis.triple_tensor(), basis.size)
+    rng = np.random.default_rng(9)
+    u = rng.standard_normal((40, basis.size))
+    fused = FusedOperator(_random_pattern_operators(rng, 40, 40, 5, 1, True))
+    indptr, indices = fused.pattern
+    call = (lambda slots, scales, outs, derivs=((u, 0),):
+            tp.derivative_sums([u], list(derivs), indptr, indices, fused.datas, slots, scales, outs))
+    with pytest.raises(ValueError, match="one derivative and one scale per left operand"):
+        call([[0, 0]], [[1.0]], [np.empty_like(u)])
+    with pytest.raises(ValueError, match="slot or matrix index outside"):
+        call([[1]], [[1.0]], [np.empty_like(u)])
+    with pytest.raises(ValueError, match="slot or matrix index outside"):
+        call([[0]], [[1.0]], [np.empty_like(u)], derivs=((u, 3),))
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        call([[0]], [[1.0]], [np.empty((basis.size, 40)).T])
+    with pytest.raises(ValueError, match=r"must be \(40, 3\)"):
+        call([[0]], [[1.0]], [np.empty((40, 4))])
