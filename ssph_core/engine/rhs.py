@@ -24,7 +24,8 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from ..contract.terms import Derivative, Term
-from ..particles.spmm import FusedOperator, SparseOperator, narrow_right_kernel
+from ..particles import spmm
+from ..particles.spmm import SparseOperator, narrow_right_kernel
 from ..particles.walls import WallOperator
 from ..stochastic.products import RandomCoupling
 from .plan import PARTS, RhsPlan, SingleTerm, TwoStepLaplacian, plan_rhs
@@ -115,7 +116,7 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
     shared = plan.shared
     joint = plan.joint
     fused = plan.fused
-    fusions = {}      # FusedOperator per tuple of matrices, for this right-hand side's lifetime
+    fusions = {}      # FusedOperator per tuple of matrices (ids), for this right-hand side's lifetime
 
     def rhs(t, U, out=None, derivatives=None):
         products = {}     # plain-field products by field-index tuple (prefixes reused)
@@ -237,8 +238,8 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
                     scales[-1].append(c)
             key = tuple(id(m) for m in matrices)
             if key not in fusions:
-                fusions[key] = (matrices, FusedOperator(matrices))
-            values = algebra.derivative_product_sums([operand(g.left) for g in calls[0]], derivs, fusions[key][1],
+                fusions[key] = spmm.fused(matrices)
+            values = algebra.derivative_product_sums([operand(g.left) for g in calls[0]], derivs, fusions[key],
                                                      slots, scales, outs, keep=derivatives is not None)
             for o, arr in zip(operands, values or ()):
                 if isinstance(o.key, Derivative) and o.operator is problem.operators.fast_operator(o.key):

@@ -746,7 +746,8 @@ def fused(ops) -> FusedOperator:
     """The :class:`FusedOperator` of ``ops``, kept in a small cache when they are all SparseOperators.
 
     The cache is keyed by the operators' identities and holds references to them, so an identity is
-    never reused while cached; a sequence with raw CSR matrices is merged afresh.
+    never reused while cached; a sequence with raw CSR matrices is merged afresh, and operators that
+    already share one pattern (moving particles' operators, rebuilt at every stage) are not cached.
 
     Parameters
     ----------
@@ -757,8 +758,9 @@ def fused(ops) -> FusedOperator:
     FusedOperator
     """
     ops = tuple(ops)
-    if not (ops and all(isinstance(op, SparseOperator) for op in ops)):
-        return FusedOperator(ops)
+    if not (ops and all(isinstance(op, SparseOperator) for op in ops)) or \
+            all(_same_pattern(op, ops[0]) for op in ops[1:]):
+        return FusedOperator(ops)       # (a shared pattern costs nothing to fuse: nothing is kept)
     key = tuple(id(op) for op in ops)
     entry = _FUSED_CACHE.get(key)
     if entry is None:
