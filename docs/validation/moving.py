@@ -1,6 +1,7 @@
 """Moving particles (particles.motion = "mean", issue 18): the figures of docs/stability.md#moving-particles.
 
-    python docs/validation/moving.py [--only 1d|2d] [--n2d 64] [--shifting 0,3] [--scene NAME] [--reference same]
+    python docs/validation/moving.py [--only 1d|2d] [--n2d 64] [--shifting 0,3] [--h fixed,adaptive] [--scene NAME]
+                                     [--reference same]
 
 1. deterministic inviscid Burgers (order 0, u0 = sin 2πx, no stabilisation) to t = 0.15 against the
    method of characteristics, fixed against moving particles;
@@ -8,7 +9,7 @@
 3. burgers1d-random-ic at T = 0.2 and 0.5 against the exact entropy solution (fixed, moving, moving with
    particle shifting), with the smallest and largest particle spacing at T and the solve times;
 4. both 2-D scenes at --n2d² (q = 3): finite, the particles inside the walls, fixed and moving (with each
-   --shifting strength) against a fixed run at twice the resolution, solve times measured one after the
+   --shifting strength and --h rule) against a fixed run at twice the resolution, solve times measured one after the
    other in this process, the neighbours per particle at T and the diffusion substeps the moving run took.
 """
 import argparse
@@ -58,7 +59,8 @@ def neighbours_per_particle(x, h):
     return (tree.count_neighbors(tree, 2.0 * h) - len(x)) / len(x)
 
 
-def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic", "burgers2d-random-viscosity")):
+def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic", "burgers2d-random-viscosity"),
+          rules=("fixed",)):
     label_ref = f"{2 * n}²" if fine_reference else f"{n}²"
     print(f"4. 2-D scenes at {n}², q = 3, T = 0.5: fixed, then moving, one after the other; both against a fixed "
           f"run at {label_ref} (the reference, interpolated linearly to each run's positions; points within 0.1 of "
@@ -70,28 +72,29 @@ def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic
         print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, {neighbours_per_particle(fixed.x, h):.1f} "
               f"neighbours per particle", flush=True)
         runs = [("fixed", fixed)]
-        for a in shifting:
-            over = {"particles.motion": "mean", "particles.n": [n, n], "particles.shifting": a}
+        for a, rule in [(a, rule) for rule in rules for a in shifting]:
+            over = {"particles.motion": "mean", "particles.n": [n, n], "particles.shifting": a, "particles.h": rule}
+            label = f"moving, shifting {a:g}" + ("" if rule == "fixed" else f", h {rule}")
             try:
                 moving = solve(load_scene(name, overrides=over))
             except SSPHError as exc:
-                print(f"   moving, shifting {a:g}: {type(exc).__name__}: {exc}", flush=True)
+                print(f"   {label}: {type(exc).__name__}: {exc}", flush=True)
                 continue
             x = moving.x_at(-1)
             stepping = moving.meta["time_stepping"]
-            print(f"   moving, shifting {a:g}: solve {moving.timings['solve_s']:.1f} s "
+            print(f"   {label}: solve {moving.timings['solve_s']:.1f} s "
                   f"({moving.timings['solve_s'] / fixed.timings['solve_s']:.2f}x the fixed run); finite: "
                   f"{bool(np.isfinite(moving.mean).all() and np.isfinite(moving.std).all())}; every particle inside "
                   f"the walls: {bool(((x > 0) & (x < 1)).all())} (nearest {np.min(np.minimum(x, 1 - x)):.4f}); "
                   f"{neighbours_per_particle(x, h):.1f} neighbours per particle at T; diffusion substeps "
                   f"{stepping.get('diffusion_substeps_min', 1)}…{stepping.get('diffusion_substeps_max', 1)}",
                   flush=True)
-            runs.append((f"moving, shifting {a:g}", moving))
+            runs.append((label, moving))
         for label, sol in runs:
             pts = sol.x_at(-1)
             inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
             ref = fine.on_points(pts)
-            print(f"      {label:20s} against {label_ref} fixed: mean "
+            print(f"      {label:29s} against {label_ref} fixed: mean "
                   f"{relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}, std "
                   f"{relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}", flush=True)
 
@@ -103,6 +106,8 @@ if __name__ == "__main__":
     ap.add_argument("--shifting", default="0", help="comma-separated particles.shifting values of the 2-D moving "
                     "runs (default 0)")
     ap.add_argument("--scene", action="append", help="a 2-D scene (repeatable; default both)")
+    ap.add_argument("--h", default="fixed", help="comma-separated particles.h rules of the 2-D moving runs "
+                    "(fixed, adaptive; default fixed)")
     ap.add_argument("--reference", choices=("fine", "same"), default="fine",
                     help="2-D reference: a fixed run at twice the resolution (default), or the fixed run itself")
     args = ap.parse_args()
@@ -110,4 +115,4 @@ if __name__ == "__main__":
         one_d()
     if args.only != "1d":
         two_d(args.n2d, args.reference == "fine", [float(a) for a in args.shifting.split(",")],
-              args.scene or ("burgers2d-fourier-ic", "burgers2d-random-viscosity"))
+              args.scene or ("burgers2d-fourier-ic", "burgers2d-random-viscosity"), args.h.split(","))
