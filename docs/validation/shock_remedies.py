@@ -3,7 +3,7 @@
     python docs/validation/shock_remedies.py tails [--orders 3,5]
     python docs/validation/shock_remedies.py split [--orders 5,6,8,10]
     python docs/validation/shock_remedies.py limiter REF [--orders 1-10] [--mode scale|filter] [--tolerance 0]
-    python docs/validation/shock_remedies.py clip REF [--orders 3,5,6,8,10] [--tolerance 0.3]
+    python docs/validation/shock_remedies.py clip REF [--orders 3,5,6,8,10] [--tolerance 0.3] [--below 1e-4]
     python docs/validation/shock_remedies.py closure REF [--orders 2,3,5,6,8] [--tolerance 0.2]
     python docs/validation/shock_remedies.py elements REF [--orders 2,3,5] [--split 4x1] [--cut inf] [--quadrature]
 
@@ -254,8 +254,13 @@ def clip(args):
         span = v0.max(axis=1, keepdims=True) - v0.min(axis=1, keepdims=True)
         lo = v0.min(axis=1, keepdims=True) - args.tolerance * span
         hi = v0.max(axis=1, keepdims=True) + args.tolerance * span
+        if args.below is None:
+            return lambda k, coeffs, values: np.clip(values, lo[k], hi[k])
+        tail = projection[:, 0] < args.below          # the nodes' weights (Φ_0 = 1): clip only the far tails
+        lo, hi = np.where(tail, lo, -np.inf), np.where(tail, hi, np.inf)
         return lambda k, coeffs, values: np.clip(values, lo[k], hi[k])
-    quadrature_orders(args, f"node values clipped (tolerance {args.tolerance:g})", make)
+    where = "" if args.below is None else f", nodes of weight < {args.below:g} only"
+    quadrature_orders(args, f"node values clipped (tolerance {args.tolerance:g}{where})", make)
 
 
 def closure(args):
@@ -345,6 +350,8 @@ def main():
     ap.add_argument("--split", default="4x1")
     ap.add_argument("--cut", type=float, default=np.inf)
     ap.add_argument("--quadrature", action="store_true")
+    ap.add_argument("--below", type=float, default=None,
+                    help="clip: only the nodes whose quadrature weight is below this (default: every node)")
     args = ap.parse_args()
     args.orders = args.orders or {"tails": "3,5", "split": "5,6,8,10", "limiter": "1-10", "clip": "3,5,6,8,10",
                                   "closure": "2,3,5,6,8", "elements": "2,3,5"}[args.what]
