@@ -94,7 +94,7 @@ def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic
             pts = sol.x_at(-1)
             inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
             ref = fine.on_points(pts)
-            print(f"      {label:29s} against {label_ref} fixed: mean "
+            print(f"      {label:20s} against {label_ref} fixed: mean "
                   f"{relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}, std "
                   f"{relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}", flush=True)
 
