@@ -58,3 +58,19 @@ def test_kernel_pair_prints_both_forms_solve_times():
               "--set", "particles.n=[16,16]", "--set", "time.t_end=0.02")
     assert re.search(r"burgers2d-random-viscosity \(256 particles\): first-form kernels solve [\d.]+ s, lanes kernels "
                      r"[\d.]+ s \(best of 1 each, alternated\): [\d.]+x", out), out
+
+
+def test_shock_remedies_clip_on_the_far_tails_only(reference):
+    out = run(SCRIPTS / "shock_remedies.py", "clip", reference, "--orders", "1", "--tolerance", "0", "--below", "1e-4")
+    assert re.search(r"q= 1 node values clipped \(tolerance 0, nodes of weight < 0\.0001 only\): solve +[\d.]+ s  "
+                     r"mean [\d.e+-]+  std [\d.e+-]+", out), out
+
+
+def test_fused_pair_prints_both_forms_and_their_difference():
+    """docs/validation/fused_pair.py (docs/results.md) at 64², where the fused kernel runs, for a few steps."""
+    out = run(SCRIPTS / "fused_pair.py", "burgers2d-fourier-ic", "--n", "64", "--repeat", "1",
+              "--set", "time.t_end=0.004", "--set", "time.snapshots=2")
+    m = re.search(r"burgers2d-fourier-ic at 64², q = 3: separate kernels solve [\d.]+ s, derivatives fused into the "
+                  r"product [\d.]+ s \(best of 1 each, alternated\): [\d.]+x; largest difference in mean or std "
+                  r"([\d.e+-]+)", out)
+    assert m and float(m.group(1)) < 1e-12, out
