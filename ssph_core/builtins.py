@@ -1,5 +1,5 @@
 """The core's own kernels, stochastic bases and integrators, registered as a plugin."""
-from .stochastic.basis import askey_germ
+from .stochastic.basis import askey_germ, uniform_germ
 from .contract.hookspecs import hookimpl
 from .engine.integrate import BUILTIN_INTEGRATORS
 from .particles.kernels import BUILTIN_KERNELS
@@ -19,14 +19,14 @@ def ssph_kernels():
 
 @hookimpl
 def ssph_bases():
-    """The default germ builder, under the name ``"askey"``.
+    """The germ builders: ``"askey"`` (the default) and ``"uniform"`` (every input through its inverse CDF).
 
     Returns
     -------
     dict
-        ``{"askey": askey_germ}``.
+        ``{"askey": askey_germ, "uniform": uniform_germ}``.
     """
-    return {"askey": askey_germ}
+    return {"askey": askey_germ, "uniform": uniform_germ}
 
 
 @hookimpl

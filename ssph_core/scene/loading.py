@@ -192,7 +192,9 @@ SCHEMA: dict[str, Any] = {
         "order": Key("int", REQUIRED, lambda v: None if 0 <= v <= MAX_ORDER else
                      f"must be in 0 … {MAX_ORDER}; give a total degree in that range",
                      "maximum total degree q (Eq. 11)"),
-        "basis": Key("str", "askey"),
+        "basis": Key("str", "askey", doc="the germs of the scene's inputs: 'askey' (Normal → Hermite, LogNormal → "
+                     "Hermite of the underlying normal, Uniform → Legendre, else Stieltjes) or 'uniform' (every input "
+                     "F⁻¹((ξ + 1)/2) of a Legendre germ ξ ~ U(−1, 1): bounded germs, for shocks), or a plugin's"),
         "index_set": Key("str", "total", lambda v: None if v in INDEX_SETS else
                          f"allowed: {', '.join(INDEX_SETS)}",
                          "which multi-indices up to stochastic.order: 'total' (Eq. 11), 'anisotropic' "

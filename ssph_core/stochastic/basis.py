@@ -299,6 +299,44 @@ def askey_germ(name: str, dist, params: dict) -> Germ:
                 from_value=lambda v: np.asarray(v, float))
 
 
+def uniform_germ(name: str, dist, params: dict) -> Germ:
+    """The bounded germ (``stochastic.basis = "uniform"``): every input through its inverse CDF.
+
+    The input X of CDF F is ``F⁻¹((ξ + 1)/2)`` with ξ ~ U(−1, 1) and Legendre polynomials in ξ, the
+    isoprobabilistic transform of generalised polynomial chaos: the same law as the
+    :func:`askey_germ` input, on a bounded germ.  A Gaussian input is then not linear in its germ
+    (its projection converges more slowly in the order), but the Gauss nodes stay inside the
+    germ's support instead of reaching 5–8 standard deviations out, where a Galerkin expansion
+    through shocks grows without bound (docs/stability.md, issue 20).  A Uniform input is the
+    askey germ itself (linear).
+
+    Parameters
+    ----------
+    name : str
+        Germ name.
+    dist : chaospy.Distribution
+        The input's law.
+    params : dict
+        The parameters ``dist`` was built from.
+
+    Returns
+    -------
+    Germ
+        A Legendre germ and its maps to and from the input's values.
+    """
+    kind = type(dist).__name__
+    if kind == "Uniform":
+        return askey_germ(name, dist, params)
+
+    def to_value(xi):
+        return np.asarray(dist.inv(np.clip((np.asarray(xi, float) + 1.0) / 2.0, 0.0, 1.0)), float)
+
+    def from_value(v):
+        return 2.0 * np.asarray(dist.fwd(np.asarray(v, float)), float) - 1.0
+    return Germ(name, chaospy.Uniform(-1, 1), to_value, f"Legendre (through the {kind} inverse CDF)",
+                from_value=from_value)
+
+
 def standard_normal_germ(name: str) -> Germ:
     """A Hermite germ ξ ~ N(0, 1) whose value is ξ itself (KL variables, Eq. 29).
 

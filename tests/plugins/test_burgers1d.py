@@ -142,3 +142,18 @@ def test_the_compare_table_does_not_change_a_checkpoint_fingerprint():
     b = ssph_core.load_scene("burgers1d-random-ic", {"compare.reference_samples": 10})
     c = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 4})
     assert fingerprint(a.data, 21) == fingerprint(b.data, 21) != fingerprint(c.data, 21)
+
+
+def test_bounded_germs_keep_the_galerkin_system_through_the_shocks_finite():
+    """Issue 20: at the paper's discretisation order 6 blows up with Hermite germs (the expansion grows without
+    bound at the Gauss nodes 5σ out) and runs with ``stochastic.basis = "uniform"`` (the same inputs through
+    their inverse CDF of Legendre germs), its statistics close to order 5's."""
+    from ssph_core.errors import StabilityError
+    with pytest.raises(StabilityError, match="unstable at step"):
+        ssph_core.solve(ssph_core.load_scene("burgers1d-random-ic", {"stochastic.basis": "askey"}), order=6)
+    bounded = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.basis": "uniform"})
+    six, five = ssph_core.solve(bounded, order=6), ssph_core.solve(bounded, order=5)
+    assert [g["family"] for g in six.meta["problem"]["germs"]] == ["Legendre (through the Normal inverse CDF)"] * 2
+    assert np.isfinite(six.mean).all() and np.isfinite(six.std).all()
+    assert ssph_core.relative_l2(six.mean[-1], five.mean[-1]) < 1e-2
+    assert ssph_core.relative_l2(six.std[-1], five.std[-1]) < 5e-2

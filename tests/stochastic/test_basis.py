@@ -128,3 +128,31 @@ def test_unknown_distribution_and_bad_parameters():
         make_distribution("stochastic.inputs.c", {"dist": "Normall"})
     with pytest.raises(SceneError, match="sigmaa"):
         make_distribution("stochastic.inputs.c", {"dist": "Normal", "sigmaa": 1})
+
+
+@pytest.mark.parametrize("kind", sorted(DISTS))
+def test_uniform_basis_is_the_same_law_on_a_bounded_legendre_germ(kind):
+    """``stochastic.basis = "uniform"``: X = F⁻¹((ξ + 1)/2), ξ ~ U(−1, 1).  The mean and variance of the input
+    by Gauss–Legendre quadrature in ξ are the distribution's; ``from_value`` inverts ``to_value``; the nodes
+    map inside the input's quantiles (no node beyond the 0.5/n-quantile's reach of a Hermite rule)."""
+    from ssph_core.stochastic.basis import uniform_germ
+    params = DISTS[kind]
+    dist = make_distribution("a", {"dist": kind, **params})
+    g = uniform_germ("a", dist, params)
+    assert g.family.startswith("Legendre")
+    nodes, w = g.gauss(60)
+    values = g.to_value(nodes)
+    mean = float(w @ values)
+    var = float(w @ (values - mean) ** 2)
+    assert mean == pytest.approx(float(dist.mom(1)), rel=2e-3)
+    assert var == pytest.approx(float(dist.mom(2)) - float(dist.mom(1)) ** 2, rel=2e-2)
+    probe = np.linspace(-0.9, 0.9, 7)
+    np.testing.assert_allclose(g.from_value(g.to_value(probe)), probe, atol=1e-9)
+    assert np.all(np.abs(nodes) < 1.0)
+
+
+def test_uniform_basis_keeps_a_uniform_input_linear():
+    from ssph_core.stochastic.basis import uniform_germ
+    params = DISTS["Uniform"]
+    g = uniform_germ("a", make_distribution("a", {"dist": "Uniform", **params}), params)
+    np.testing.assert_allclose(g.to_value(np.array([-1.0, 0.0, 1.0])), [-2.0, 0.5, 3.0])
