@@ -77,7 +77,8 @@ def test_a_billion_particles_are_refused_before_the_lattice(monkeypatch, capsys)
 
 def test_order_60_is_refused_by_the_triple_tensor_estimate(monkeypatch):
     monkeypatch.setattr(PolynomialBasis, "triple_tensor", boom)
-    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 60})
+    # Hermite germs: their triple tensor at P = 1,891 has ~6e9 non-zeros (the scene's Legendre germs ~3e8, which fit)
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.order": 60, "stochastic.basis": "askey"})
     t0 = time.perf_counter()
     with pytest.raises(SSPHError, match=r"triple tensor .* P = 1,891 .*non-zeros.*GiB, more than the limit"):
         ssph_core.solve(scene)

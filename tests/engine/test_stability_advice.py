@@ -45,7 +45,8 @@ def test_a_nonlinear_blow_up_says_the_prediction_does_not_explain_it():
 def test_a_blow_up_at_the_automatic_step_suggests_a_smaller_one():
     msg = blow_up("burgers1d-random-ic", **{"particles.n": [128], "stochastic.order": 6,
                                              "parameters.nu_linear": 0.0, "parameters.nu_quad": 0.0,
-                                             "time.snapshots": 2, "time.dt": "auto"})
+                                             "time.snapshots": 2, "time.dt": "auto",
+                                             "stochastic.basis": "askey"})     # Hermite germs: a blow-up
     failed = failed_step(msg)
     assert failed < 0.0124 and "does not explain this blow-up" in msg
     assert all(s < failed for s in suggested_steps(msg)), msg

@@ -191,6 +191,7 @@ def test_adaptive_stops_after_its_passes(small):
 def test_a_pass_that_blows_up_returns_the_last_stable_one(small):
     scene = small("burgers1d-random-ic", particles__n=[128], **{
         "time.dt": 1e-3, "stochastic.order": 9, "stochastic.index_set": "adaptive",
+        "stochastic.basis": "askey",          # Hermite germs: the high orders blow up through the shocks
         "stochastic.adaptive.tolerance": 1e-9, "stochastic.adaptive.start": 5, "stochastic.adaptive.passes": 4})
     sol = ssph_core.solve(scene)
     record = sol.meta["index_set"]
