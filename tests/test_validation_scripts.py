@@ -74,3 +74,12 @@ def test_fused_pair_prints_both_forms_and_their_difference():
                   r"product [\d.]+ s \(best of 1 each, alternated\): [\d.]+x; largest difference in mean or std "
                   r"([\d.e+-]+)", out)
     assert m and float(m.group(1)) < 1e-12, out
+
+
+def test_bounded_germs_prints_both_bases_and_the_matched_order(reference):
+    out = run(SCRIPTS / "bounded_germs.py", reference, "--orders", "1,2", "--samples", "20",
+              "--set", "particles.n=[64]", "--set", "time.t_end=0.05")
+    for basis in ("askey", "uniform"):
+        assert re.search(rf"{basis} +q= 2 P=  6 solve +[\d.]+ s  mean [\d.e+-]+  std [\d.e+-]+", out), out
+        assert re.search(rf"{basis} *: (cheapest order no worse|no order no worse)", out), out
+    assert re.search(r"Monte Carlo 20 \(seed 0\): solve [\d.]+ s  realised mean", out), out

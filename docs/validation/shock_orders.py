@@ -1,7 +1,7 @@
 """burgers1d-random-ic through the shocks (T = 0.5): S-SPH by order against a Monte Carlo reference.
 
     ssph mc burgers1d-random-ic --samples 40000 --seed 1000000 --out REF     # the reference (about 7 min)
-    python docs/validation/shock_orders.py REF [--orders 1-10] [--dt 1e-3 2.5e-4] [--set KEY=VALUE ...]
+    python docs/validation/shock_orders.py REF [--orders 1-10] [--dt 1e-3 2.5e-4] [--basis askey] [--set KEY=VALUE ...]
     python docs/validation/shock_orders.py --viscosity [--orders 4,5,6]
 
 The first form prints, for each step and order, whether the run stays finite,
@@ -35,7 +35,8 @@ def sweep(args):
     extra = {k: ssph_core.scene.loading.parse_value(v) for k, v in extra.items()}
     for dt in args.dt:
         for q in orders(args.orders):
-            scene = ssph_core.load_scene("burgers1d-random-ic", dict(extra, **{"time.dt": dt}))
+            scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.basis": args.basis, **extra,
+                                                                 "time.dt": dt})
             try:
                 sol = ssph_core.solve(scene, order=q)
                 e = ssph_core.errors(sol, ref)
@@ -46,7 +47,8 @@ def sweep(args):
 
 
 def viscosity(args):
-    scene = ssph_core.load_scene("burgers1d-random-ic", {"time.t_end": 0.35, "time.snapshots": 8})
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"time.t_end": 0.35, "time.snapshots": 8,
+                                                         "stochastic.basis": "askey"})   # (Hermite germs: ±3.5σ)
     g = np.linspace(-3.5, 3.5, 41)
     X, Y = np.meshgrid(g, g, indexing="ij")
     xi = np.stack([X.ravel(), Y.ravel()], 1)
@@ -74,6 +76,8 @@ def main():
     ap.add_argument("--dt", nargs="+", type=float, default=[1e-3])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--viscosity", action="store_true")
+    ap.add_argument("--basis", default="askey", help="stochastic.basis of the sweep (default askey: Hermite germs, "
+                    "as the figures of docs/stability.md were measured; the scene itself now takes 'uniform')")
     args = ap.parse_args()
     if args.viscosity:
         viscosity(args)

@@ -76,6 +76,12 @@ class Plugin:
         return [SplitForm]
 
 
+def scene_of(overrides=None):
+    """burgers1d-random-ic with Hermite germs (``stochastic.basis = "askey"``), as the remedies here were measured:
+    they are remedies for the Hermite expansion's blow-up, which the scene's bounded germs avoid (session 15)."""
+    return ssph_core.load_scene("burgers1d-random-ic", {"stochastic.basis": "askey", **(overrides or {})})
+
+
 def orders(text):
     if "-" in text:
         a, b = text.split("-")
@@ -90,7 +96,7 @@ def nodes_of(basis, extra):
 
 def tails(args):
     for q in orders(args.orders):
-        scene = ssph_core.load_scene("burgers1d-random-ic", {"time.snapshots": 11})
+        scene = scene_of({"time.snapshots": 11})
         sol = ssph_core.solve(scene, order=q)
         basis = Problem(scene).basis(q)
         for extra in (0, 3):
@@ -107,7 +113,7 @@ def tails(args):
 def split(args):
     with activate(Plugin()):
         for q in orders(args.orders):
-            scene = ssph_core.load_scene("burgers1d-random-ic", {"operator": "burgers1d_split_form",
+            scene = scene_of({"operator": "burgers1d_split_form",
                                                                  "stochastic.products": "quadrature"})
             try:
                 sol = ssph_core.solve(scene, order=q)
@@ -115,7 +121,7 @@ def split(args):
             except StabilityError as exc:
                 print(f"q={q:2d} split form, quadrature products: {str(exc)[:72]}", flush=True)
                 t_last = exc.time or 0.3
-                scene = ssph_core.load_scene("burgers1d-random-ic", {
+                scene = scene_of({
                     "operator": "burgers1d_split_form", "stochastic.products": "quadrature",
                     "time.t_end": round(0.05 * int(t_last / 0.05 - 1e-9), 3) or 0.05, "time.snapshots": 4})
                 sol = ssph_core.solve(scene, order=q)
@@ -184,7 +190,7 @@ def limiter(args):
     engine_run._with_filter = with_limiter
     try:
         for q in orders(args.orders):
-            scene = ssph_core.load_scene("burgers1d-random-ic")
+            scene = scene_of()
             try:
                 sol = ssph_core.solve(scene, order=q)
                 e = ssph_core.errors(sol, ref)
@@ -235,7 +241,7 @@ def with_node_transform(make_transform, run):
 def quadrature_orders(args, label, make_transform, counters=None):
     ref = ssph_core.Solution.load(args.reference)
     for q in orders(args.orders):
-        scene = ssph_core.load_scene("burgers1d-random-ic", {"stochastic.products": "quadrature"})
+        scene = scene_of({"stochastic.products": "quadrature"})
         if counters is not None:
             counters.update(newton=0, calls=0)
         try:
@@ -320,7 +326,7 @@ def elements(args):
                     over[f"stochastic.inputs.{name}"] = {"dist": "TruncNormal", "mu": mu, "sigma": sigma,
                                                           "lower": mu + sigma * lo, "upper": mu + sigma * hi}
             try:
-                sol = ssph_core.solve(ssph_core.load_scene("burgers1d-random-ic", over), order=q)
+                sol = ssph_core.solve(scene_of(over), order=q)
             except StabilityError as exc:
                 failed = f"element {cell}: {str(exc)[:60]}"
                 break
