@@ -77,8 +77,7 @@ def test_fused_pair_prints_both_forms_and_their_difference():
 
 
 def test_bounded_germs_prints_both_bases_and_the_matched_order(reference):
-    out = run(SCRIPTS / "bounded_germs.py", reference, "--orders", "1,2", "--samples", "20",
-              "--set", "particles.n=[64]", "--set", "time.t_end=0.05")
+    out = run(SCRIPTS / "bounded_germs.py", reference, "--orders", "1,2", "--samples", "20")
     for basis in ("askey", "uniform"):
         assert re.search(rf"{basis} +q= 2 P=  6 solve +[\d.]+ s  mean [\d.e+-]+  std [\d.e+-]+", out), out
         assert re.search(rf"{basis} *: (cheapest order no worse|no order no worse)", out), out
