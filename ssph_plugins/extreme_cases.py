@@ -20,6 +20,11 @@ CASES = [
     Case("shock-forming Burgers, twice the amplitude", "burgers1d-random-ic",
          {"stochastic.inputs.alpha.mu": 0.5, "stochastic.inputs.alpha.sigma": 0.2, "stochastic.order": 3},
          "α ~ N(0.5, 0.2)"),
+    Case("stronger shock at high order (T = 1, q = 8)", "burgers1d-random-ic",
+         {"stochastic.inputs.alpha.mu": 0.5, "stochastic.inputs.alpha.sigma": 0.2, "time.t_end": 1.0,
+          "stochastic.order": 8},
+         "α ~ N(0.5, 0.2), twice the scene's amplitude, to T = 1, on the scene's bounded germs (with Hermite germs, "
+         "stochastic.basis = askey, it blows up at step 21, and at time.dt = auto too)"),
     Case("moving particles through the mean shock (T = 1)", "burgers1d-random-ic",
          {"particles.motion": "mean", "particles.h": "adaptive", "time.t_end": 1.0, "stochastic.order": 3},
          "particles.motion = mean, adaptive h, q = 3: the particles collapse onto the mean shock at x = 0.5 and "

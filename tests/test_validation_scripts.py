@@ -82,3 +82,9 @@ def test_bounded_germs_prints_both_bases_and_the_matched_order(reference):
         assert re.search(rf"{basis} +q= 2 P=  6 solve +[\d.]+ s  mean [\d.e+-]+  std [\d.e+-]+", out), out
         assert re.search(rf"{basis} *: (cheapest order no worse|no order no worse)", out), out
     assert re.search(r"Monte Carlo 20 \(seed 0\): solve [\d.]+ s  realised mean", out), out
+
+
+def test_entropy_configs_prints_sssph_and_monte_carlo_rows():
+    out = run(SCRIPTS / "entropy_configs.py", "--particles", "512", "--orders", "1", "--seeds", "0", "--samples", "20")
+    assert re.search(r"S-SPH J=  512 q= 1: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+  std", out), out
+    assert re.search(r"MC-20 J=  512 seed 0: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+", out), out

@@ -137,3 +137,15 @@ def test_extreme_runner_reports_growing_modes_instead_of_bisecting_towards_zero(
     if r["outcome"].startswith("unstable"):
         assert "time.dt = auto does not apply" in r["outcome"]
     assert "none (growing modes)" in table([r])
+
+
+@pytest.mark.slow
+def test_the_stronger_shock_case_runs_at_high_order_on_bounded_germs():
+    """The suite's case "stronger shock at high order" (α ~ N(0.5, 0.2), T = 1, q = 8) is stable at the scene's
+    dt with the scene's bounded germs (issue 20; with Hermite germs it blows up at step 21)."""
+    from ssph_core.cli.extreme import run_case
+    from ssph_plugins.extreme_cases import CASES
+    case = next(c for c in CASES if c.name == "stronger shock at high order (T = 1, q = 8)")
+    r = run_case(case, bisect=False)
+    assert r["outcome"] == "stable at the scene's dt", r["outcome"]
+    assert r["error_mean"] < 0.05 and r["error_std"] < 0.15
