@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import SceneError, SSPHError
 from ..stochastic import generated
-from ..stochastic.basis import PolynomialBasis
+from ..stochastic.basis import KL_POINTS, PolynomialBasis
 from ..stochastic.products import PARALLEL_MIN_PARTICLES, TripleProduct
 from .coefficients import Coefficient, RandomCoefficient
 from .diffusion import DiffusionCheck
@@ -420,7 +420,7 @@ class GalerkinAlgebra(_BoundaryAndForcing, _DerivativeProducts, DiffusionCheck):
             Symmetric, (P, P), one per KL germ.
         """
         return self._memo(("linear", c.name), f"coupling:{c.name}",
-                          lambda: [self.basis.linear_coupling(d) for d in c.dims])
+                          lambda: [self.basis.kl_coupling(d) for d in c.dims])
 
     def coefficient_fn(self, name: str, scale: float = 1.0):
         """``X ↦ scale · Galerkin(a X)`` for coefficient ``name``, the scale folded into its coupling.
@@ -537,16 +537,24 @@ class GalerkinAlgebra(_BoundaryAndForcing, _DerivativeProducts, DiffusionCheck):
         p, b = self.problem, self.basis
         expr = p.initial_exprs[field]
         name = expr.text.strip()
-        if name in p.field_names:   # a KL field is linear in its germs: exact coefficients
+        if name in p.field_names:   # a KL field is a sum of one-germ terms: exact (or 1-D) coefficients
             out = np.zeros((p.particles.n, b.size))
             out[:, 0] = p.operators.field_mean(name)
             modes = p.operators.kl_expansion(name).modes
             for m, d in enumerate(p.germ_dims[name]):
-                unit = np.zeros(b.dim, int)
-                unit[d] = 1
-                hit = np.flatnonzero((b.indices == unit).all(axis=1))
-                if hit.size:
-                    out[:, hit[0]] = modes[:, m]
+                germ, degree = p.germs[d], int(b.degree[d])
+                if germ.affine:            # ξ_m is the germ itself: coefficient 1 on its degree-1 polynomial
+                    coef = {1: 1.0}
+                else:                      # ξ_m = to_value(g): its 1-D projection E[ξ_m φ_k(g)], k ≤ degree
+                    nodes, weights = germ.gauss(degree + KL_POINTS)
+                    proj = (weights * germ.to_value(nodes)) @ germ.evaluate(nodes, degree)
+                    coef = dict(enumerate(proj))
+                for k, c in coef.items():
+                    unit = np.zeros(b.dim, int)
+                    unit[d] = k
+                    hit = np.flatnonzero((b.indices == unit).all(axis=1))
+                    if hit.size:
+                        out[:, hit[0]] += modes[:, m] * c
             return out
         key = ("initial", expr.text)          # fields with the same initial expression share one projection
         if key not in self._apply:

@@ -274,7 +274,7 @@ class FieldCoefficient(Coefficient):
     def _per_mode(self, algebra):
         """The mean, the KL modes (N, M) and the dense ``E[ξ_m Φ_i Φ_j]`` (M, P, P)."""
         ops = algebra.problem.operators
-        mats = np.stack([algebra.basis.linear_coupling(d).toarray() for d in self.dims])
+        mats = np.stack([algebra.basis.kl_coupling(d).toarray() for d in self.dims])
         return self.mean(algebra.problem), ops.kl_expansion(self.name).modes, mats
 
     def galerkin_bound(self, algebra):
@@ -317,8 +317,9 @@ class FieldCoefficient(Coefficient):
 
     def sampled(self, algebra):
         """``ā(x_n) + Σ_m c_nm ξ_{s,m}``: an (N, S) array."""
+        from .problem import kl_values
         modes = algebra.problem.operators.kl_expansion(self.name).modes
-        return self.mean(algebra.problem)[:, None] + modes @ algebra.xi[:, list(self.dims)].T
+        return self.mean(algebra.problem)[:, None] + modes @ kl_values(algebra.problem, self.name, algebra.xi).T
 
 
 def input_law(problem, name: str) -> dict:

@@ -30,7 +30,7 @@ from ..particles.neighbors import wrap_into_box
 from ..scene.expressions import Expression, parse
 from ..scene.loading import COORDS, DISCRETISATION, Scene, q_norm
 from ..stochastic import index_sets
-from ..stochastic.basis import PolynomialBasis, input_germ, multi_indices, standard_normal_germ
+from ..stochastic.basis import PolynomialBasis, input_germ, kl_germ, multi_indices
 from .coefficients import (Coefficient, ConstantCoefficient, FieldCoefficient, RandomCoefficient,
                            SpatialCoefficient)
 from .operators import OperatorCache
@@ -184,7 +184,7 @@ class Problem:
             if name in used:
                 kl = self.operators.kl_expansion(name)
                 start = len(self.germs)
-                self.germs += [standard_normal_germ(f"{name}[{k + 1}]") for k in range(kl.modes.shape[1])]
+                self.germs += [kl_germ(basis_builder, f"{name}[{k + 1}]") for k in range(kl.modes.shape[1])]
                 self.germ_dims[name] = tuple(range(start, len(self.germs)))
         self.caps = [UNCAPPED] * len(self.germs)   # per-germ degree caps (stochastic.max_degree)
         for name, cap in sto["max_degree"].items():
@@ -340,8 +340,7 @@ class Problem:
                 values[name] = self.germs[d].to_value(xi[:, col[d]])[None, :]
             elif name in self.field_names:
                 kl = self.operators.kl_expansion(name)
-                cols = [col[d] for d in self.germ_dims[name]]
-                values[name] = self.operators.field_mean(name)[:, None] + kl.modes @ xi[:, cols].T
+                values[name] = self.operators.field_mean(name)[:, None] + kl.modes @ kl_values(self, name, xi, col).T
         out = np.asarray(expr(**values), float)
         if not expr.key.startswith("exact.") and not np.isfinite(out).all():
             self._not_finite(expr, out, xi, col, x, t)
@@ -536,3 +535,13 @@ class Problem:
             "built": self.built,
         }
 
+
+def kl_values(problem: Problem, name: str, xi: np.ndarray, col: dict | None = None) -> np.ndarray:
+    """The KL variables ξ_m of random field ``name`` at germ samples ``xi``: (Q, M).
+
+    Each column is its germ's value (``Germ.to_value``): the germ itself for Hermite germs, the standard
+    normal's inverse CDF of a bounded germ (``stochastic.basis = "uniform"``).  ``col`` maps germ indices to
+    columns of ``xi`` (default: column d is germ d).
+    """
+    dims = problem.germ_dims[name]
+    return np.stack([problem.germs[d].to_value(xi[:, d if col is None else col[d]]) for d in dims], axis=1)

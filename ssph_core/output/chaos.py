@@ -30,7 +30,7 @@ import numpy as np
 from ..contract.registry import registry
 from ..errors import SSPHError
 from ..memory import check_memory
-from ..stochastic.basis import PolynomialBasis, germs_from_uniforms, input_germ, standard_normal_germ
+from ..stochastic.basis import PolynomialBasis, germs_from_uniforms, input_germ, kl_germ
 from ..stochastic.sensitivity import KINDS, germ_groups, sobol_indices, spatial_summary
 
 #: Surrogate samples taken by default for quantiles, exceedance probabilities and densities.
@@ -97,7 +97,7 @@ def basis_of(sol) -> PolynomialBasis:
         if name in sto.get("inputs", {}):
             germs.append(input_germ(builder, name, sto["inputs"][name]))
         elif name.split("[")[0] in sto.get("fields", {}):
-            germs.append(standard_normal_germ(name))
+            germs.append(kl_germ(builder, name))
         else:
             raise SSPHError(f"germ {name!r} of the saved expansion is neither an input nor a random field of "
                             f"the scene in its metadata")

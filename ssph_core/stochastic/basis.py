@@ -37,6 +37,8 @@ from scipy.linalg import eigh_tridiagonal
 
 from ..errors import SceneError, SSPHError
 
+#: Gauss points beyond the degree for the 1-D integrals of a KL variable carried by a germ that is not affine.
+KL_POINTS = 1000
 #: Most nodes :func:`tensor_grid` builds (a backstop: the solvers estimate the memory of a rule first).
 MAX_GRID_NODES = 10**8
 #: Parameters that must be positive wherever a chaospy distribution has them (scales and shapes).
@@ -64,6 +66,10 @@ class Germ:
         The inverse of ``to_value``: input values to germ values (what a
         surrogate evaluated in the scene's units needs); None where the
         basis plugin gives none.
+    affine : bool, optional
+        Whether ``to_value`` is affine in ξ (a KL variable's coefficients and its
+        couplings ``E[ξ Φ_i Φ_j]`` are then exact in the germ); False: they are
+        projected by quadrature.
     _rec : tuple, optional
         Internal cache of the recurrence coefficients; leave unset.
     """
@@ -73,6 +79,7 @@ class Germ:
     to_value: Callable[[np.ndarray], np.ndarray]
     family: str
     from_value: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
+    affine: bool = False
     _rec: tuple = field(default=None, repr=False)
 
     def recurrence(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -280,7 +287,7 @@ def askey_germ(name: str, dist, params: dict) -> Germ:
     if kind == "Normal":
         mu, sigma = params.get("mu", 0.0), params.get("sigma", 1.0)
         return Germ(name, chaospy.Normal(0, 1), lambda xi: mu + sigma * xi, "Hermite",
-                    from_value=lambda v: (np.asarray(v, float) - mu) / sigma)
+                    from_value=lambda v: (np.asarray(v, float) - mu) / sigma, affine=True)
     if kind == "LogNormal":
         mu, sigma = params.get("mu", 0.0), params.get("sigma", 1.0)
         shift, scale = params.get("shift", 0.0), params.get("scale", 1.0)
@@ -294,9 +301,9 @@ def askey_germ(name: str, dist, params: dict) -> Germ:
     if kind == "Uniform":
         lo, hi = params.get("lower", 0.0), params.get("upper", 1.0)
         return Germ(name, chaospy.Uniform(-1, 1), lambda xi: lo + (hi - lo) * (xi + 1.0) / 2.0, "Legendre",
-                    from_value=lambda v: 2.0 * (np.asarray(v, float) - lo) / (hi - lo) - 1.0)
+                    from_value=lambda v: 2.0 * (np.asarray(v, float) - lo) / (hi - lo) - 1.0, affine=True)
     return Germ(name, dist, lambda xi: xi, f"orthonormal for {kind} (Stieltjes)",
-                from_value=lambda v: np.asarray(v, float))
+                from_value=lambda v: np.asarray(v, float), affine=True)
 
 
 def uniform_germ(name: str, dist, params: dict) -> Germ:
@@ -350,7 +357,8 @@ def standard_normal_germ(name: str) -> Germ:
     Germ
         The standard normal germ.
     """
-    return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite", from_value=lambda v: np.asarray(v, float))
+    return Germ(name, chaospy.Normal(0, 1), lambda xi: xi, "Hermite", from_value=lambda v: np.asarray(v, float),
+                affine=True)
 
 
 def input_germ(builder: Callable, name: str, table: dict) -> Germ:
@@ -380,6 +388,26 @@ def input_germ(builder: Callable, name: str, table: dict) -> Germ:
     """
     params = {k: v for k, v in table.items() if k != "dist"}
     return builder(name, make_distribution(f"stochastic.inputs.{name}", table), params)
+
+
+def kl_germ(builder: Callable, name: str) -> Germ:
+    """The germ of one Karhunen–Loève variable (a standard normal, Eq. 29) from a basis plugin.
+
+    With the default basis a Hermite germ whose value is itself; with ``stochastic.basis = "uniform"``
+    a bounded Legendre germ through the standard normal's inverse CDF.
+
+    Parameters
+    ----------
+    builder : callable
+        A registered stochastic basis, ``builder(name, dist, params) -> Germ``.
+    name : str
+        The germ's name, ``field[k]``.
+
+    Returns
+    -------
+    Germ
+    """
+    return input_germ(builder, name, {"dist": "Normal", "mu": 0.0, "sigma": 1.0})
 
 
 def germs_from_uniforms(germs: Sequence[Germ], u: np.ndarray) -> np.ndarray:
@@ -837,6 +865,28 @@ class PolynomialBasis:
             Entries below 1e-13 in magnitude dropped.
         """
         mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=1, physical=False)
+        mat[np.abs(mat) < 1e-13] = 0.0
+        return sp.csr_matrix(mat)
+
+    def kl_coupling(self, germ: int) -> sp.csr_matrix:
+        """``E[v_m Φ_i Φ_j]`` with ``v_m`` germ m's value, the KL variable it carries: :meth:`linear_coupling`
+        where the germ is affine (exact), else by a Gauss rule :data:`KL_POINTS` points above the degree (a
+        bounded germ through the standard normal's inverse CDF, ``stochastic.basis = "uniform"``, whose log
+        singularities at ±1 make the rule converge as n⁻²: 33 points are 1e-3 off, 1000 points 8e-7).
+
+        Parameters
+        ----------
+        germ : int
+            Index m of the germ.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (P, P)
+            Entries below 1e-13 in magnitude dropped.
+        """
+        if self.germs[germ].affine:
+            return self.linear_coupling(germ)
+        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=KL_POINTS, physical=True)
         mat[np.abs(mat) < 1e-13] = 0.0
         return sp.csr_matrix(mat)
 

@@ -156,3 +156,43 @@ def test_uniform_basis_keeps_a_uniform_input_linear():
     params = DISTS["Uniform"]
     g = uniform_germ("a", make_distribution("a", {"dist": "Uniform", **params}), params)
     np.testing.assert_allclose(g.to_value(np.array([-1.0, 0.0, 1.0])), [-2.0, 0.5, 3.0])
+
+
+def test_bounded_kl_germs_project_the_field_and_its_coupling():
+    """A KL field on bounded germs (``stochastic.basis = "uniform"``): its initial coefficients are the 1-D
+    projections of the standard normal's inverse CDF (mean exact, variance from below towards the field's), its
+    coupling ``E[ξ_m Φ_i Φ_j]`` is that of the KL variable (brute force with 3000 Gauss–Legendre points), and Monte
+    Carlo draws the same KL variables as with Hermite germs for one seed."""
+    import scipy.special as sps
+    import ssph_core
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.problem import Problem
+    over = {"stochastic.fields.u0.modes": 2, "particles.n": [64], "time.t_end": 0.01, "time.snapshots": 2}
+    askey = Problem(ssph_core.load_scene("burgers1d-random-field", over))
+    bounded = Problem(ssph_core.load_scene("burgers1d-random-field", dict(over, **{"stochastic.basis": "uniform"})))
+    assert [g.family for g in bounded.germs] == ["Legendre (through the Normal inverse CDF)"] * 2
+    assert [g.affine for g in askey.germs] == [True, True] and [g.affine for g in bounded.germs] == [False, False]
+    exact_var = askey.basis(1).variance(GalerkinAlgebra(askey, askey.basis(1)).initial("u"))
+    for q, share in ((1, 3 / np.pi), (5, None)):
+        alg = GalerkinAlgebra(bounded, bounded.basis(q))
+        u0 = alg.initial("u")
+        np.testing.assert_allclose(u0[:, 0], askey.operators.field_mean("u0"), rtol=0, atol=1e-15)
+        ratio = bounded.basis(q).variance(u0) / exact_var
+        if share is not None:                      # degree 1: corr(ξ, Φ⁻¹(U))² = 3/π of the variance
+            np.testing.assert_allclose(ratio, share, rtol=2e-6)    # (1000 Gauss points: 8e-7)
+        else:
+            assert np.all((ratio > 0.99) & (ratio < 1.0))
+    basis = bounded.basis(3)
+    x, w = np.polynomial.legendre.leggauss(3000)
+    v = sps.ndtri((x + 1) / 2)
+    for d in range(2):
+        table = bounded.germs[d].evaluate(x, 3)                   # E[v φ_a φ_b] in germ d; δ in the other
+        one_d = table.T @ ((0.5 * w * v)[:, None] * table)
+        other = [e for e in range(2) if e != d]
+        same = np.all(basis.indices[:, None, other] == basis.indices[None, :, other], axis=2)
+        brute = np.where(same, one_d[basis.indices[:, None, d], basis.indices[None, :, d]], 0.0)
+        np.testing.assert_allclose(basis.kl_coupling(d).toarray(), brute, atol=2e-6)
+    a = ssph_core.monte_carlo(ssph_core.load_scene("burgers1d-random-field", over), samples=6, seed=4)
+    b = ssph_core.monte_carlo(ssph_core.load_scene("burgers1d-random-field", dict(over, **{"stochastic.basis":
+                                                                                        "uniform"})), samples=6, seed=4)
+    np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12, atol=1e-15)
