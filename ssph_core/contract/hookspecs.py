@@ -27,7 +27,11 @@ def ssph_operators():
 def ssph_bases():
     """Return ``{name: builder}``; ``builder(name, dist, params) -> Germ`` maps a
     chaospy distribution (and its scene parameters) to a standardised germ with
-    its orthonormal family (see :func:`ssph_core.stochastic.basis.askey_germ`).
+    its orthonormal family (see :func:`ssph_core.stochastic.basis.askey_germ` and
+    :func:`~ssph_core.stochastic.basis.uniform_germ`).  It makes the germs of the
+    scene's inputs and of each KL variable of a random field (a standard normal:
+    :func:`~ssph_core.stochastic.basis.kl_germ`); ``Germ.affine`` says whether the
+    germ's value is affine in it.
 
     Returns
     -------

@@ -29,6 +29,7 @@ from ..errors import SceneError, SSPHError
 from ..stochastic import generated
 from ..stochastic.basis import KL_POINTS, PolynomialBasis
 from ..stochastic.products import PARALLEL_MIN_PARTICLES, TripleProduct
+from ..stochastic.products import overlaps
 from .coefficients import Coefficient, RandomCoefficient
 from .diffusion import DiffusionCheck
 from .problem import Problem
@@ -516,7 +517,9 @@ class GalerkinAlgebra(_BoundaryAndForcing, _DerivativeProducts, DiffusionCheck):
         for the threaded kernel and the matrices share one pattern (see :meth:`Algebra.derivative_product_sums`;
         :meth:`~ssph_core.stochastic.products.TripleProduct.derivative_sums`); else the plain form."""
         n_products = sum(len(row) for row in slots)
-        if operators.fused and self.triple.fuses(outs[0].shape[0], n_products):
+        inputs = list(xs) + [f for f, _ in derivatives]
+        if operators.fused and self.triple.fuses(outs[0].shape[0], n_products) and not overlaps(outs, inputs):
+            # (an output written over a field would feed later blocks' derivatives: the plain form then)
             indptr, indices = operators.pattern
             return self.triple.derivative_sums(xs, derivatives, indptr, indices, operators.datas, slots, scales,
                                                outs, keep)

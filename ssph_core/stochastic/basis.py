@@ -864,7 +864,11 @@ class PolynomialBasis:
         scipy.sparse.csr_matrix, shape (P, P)
             Entries below 1e-13 in magnitude dropped.
         """
-        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=1, physical=False)
+        return self._one_germ_coupling(germ, extra=1, physical=False)
+
+    def _one_germ_coupling(self, germ: int, extra: int, physical: bool) -> sp.csr_matrix:
+        """``E[g Φ_i Φ_j]`` (germ values) or ``E[v Φ_i Φ_j]`` (``physical``: the germ's values), sparse."""
+        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=extra, physical=physical)
         mat[np.abs(mat) < 1e-13] = 0.0
         return sp.csr_matrix(mat)
 
@@ -886,9 +890,7 @@ class PolynomialBasis:
         """
         if self.germs[germ].affine:
             return self.linear_coupling(germ)
-        mat = self.coupling_matrix(lambda v: next(iter(v.values())), [germ], extra=KL_POINTS, physical=True)
-        mat[np.abs(mat) < 1e-13] = 0.0
-        return sp.csr_matrix(mat)
+        return self._one_germ_coupling(germ, extra=KL_POINTS, physical=True)
 
     def triple_tensor(self, tol: float = 1e-13) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Non-zeros of ``E[Φ_i Φ_j Φ_k]`` as (i, j, k, value) arrays.

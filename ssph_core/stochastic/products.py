@@ -57,7 +57,7 @@ def _same(x: np.ndarray, y: np.ndarray) -> bool:
             and x.__array_interface__["data"][0] == y.__array_interface__["data"][0])
 
 
-def _overlaps(outs, inputs) -> bool:
+def overlaps(outs, inputs) -> bool:
     """Whether an output may share memory with an input (the generic kernel copes: it reads a block first)."""
     return any(np.may_share_memory(o, a) for o in outs for a in inputs)
 
@@ -181,7 +181,7 @@ class TripleProduct:
                 return None
         if out is None:
             out = np.empty((n, self.size))
-        elif out.dtype != np.float64 or not out.flags.c_contiguous or _overlaps((out,), arrays):
+        elif out.dtype != np.float64 or not out.flags.c_contiguous or overlaps((out,), arrays):
             return None
         _generated_pairs(self.generated, pairs, scales, out)
         return out
@@ -229,7 +229,7 @@ class TripleProduct:
         if any(a.ndim != 2 or a.shape != (n, self.size) for a in xs + flat_y + outs):
             raise ValueError(f"sums: every operand and output must be ({n}, {self.size}): N particles by the basis size")
         parallel = n >= PARALLEL_MIN_PARTICLES and n * self.nnz * len(flat_y) >= PARALLEL_MIN_WORK
-        if self.generated is not None and not parallel and not _overlaps(outs, xs + flat_y):
+        if self.generated is not None and not parallel and not overlaps(outs, xs + flat_y):
             for f, out in enumerate(outs):   # (the generated kernel writes before reading later operands)
                 q = len(xs)
                 _generated_pairs(self.generated, list(zip(xs, flat_y[f * q:(f + 1) * q])), flat_s[f * q:(f + 1) * q],

@@ -131,3 +131,15 @@ def test_fused_derivative_products_equal_the_separate_kernels(small, name, monke
     for key in seen:
         np.testing.assert_allclose(seen[key], plain_seen[key], rtol=1e-12, atol=1e-12 * np.abs(plain_seen[key]).max())
     assert len(calls) == (1 if name == "burgers2d-fourier-ic" else 0)
+
+
+def test_fused_derivative_products_written_over_their_field_take_the_plain_form(small):
+    """``rhs(t, U, out=U)``: an output that is a differentiated field would feed the fused kernel's later blocks
+    overwritten values; the algebra then takes the plain form, and the result is the out-of-place one."""
+    problem, algebra = galerkin(small, "burgers2d-fourier-ic", order=3, particles__n=[64, 64])
+    U = state(problem, algebra)
+    rhs = build_rhs(problem, algebra, "rest")
+    expected = rhs(0.0, U)
+    inplace = U.copy()
+    rhs(0.0, inplace, out=inplace)
+    np.testing.assert_allclose(inplace, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
