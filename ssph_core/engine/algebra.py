@@ -28,8 +28,7 @@ import numpy as np
 from ..errors import SceneError, SSPHError
 from ..stochastic import generated
 from ..stochastic.basis import KL_POINTS, PolynomialBasis
-from ..stochastic.products import PARALLEL_MIN_PARTICLES, TripleProduct
-from ..stochastic.products import overlaps
+from ..stochastic.products import PARALLEL_MIN_PARTICLES, TripleProduct, overlaps
 from .coefficients import Coefficient, RandomCoefficient
 from .diffusion import DiffusionCheck
 from .problem import Problem
