@@ -1,10 +1,11 @@
 """burgers1d-random-ic through the shocks by order, Hermite germs against bounded (Legendre) germs (issue 20).
 
-    python docs/validation/bounded_germs.py REF [--orders 1-10] [--bases askey,uniform] [--samples 5000]
-                                                [--seed 0] [--set KEY=VALUE ...]
+    python docs/validation/bounded_germs.py REF [--scene burgers1d-random-ic] [--orders 1-10]
+                                                [--bases askey,uniform] [--samples 5000] [--seed 0]
+                                                [--set KEY=VALUE ...]
 
 REF is the directory of an independent Monte Carlo run of the same discretisation (``ssph mc
-burgers1d-random-ic --samples 40000 --seed 1000000 --out REF``).  For each ``stochastic.basis`` and
+burgers1d-random-ic --samples 40000 --seed 1000000 --out REF``; another ``--scene``, its own).  For each ``stochastic.basis`` and
 order: the S-SPH solve time and its mean and std errors against REF (relative L2 at T), or where it
 blows up.  Then, in the same process, Monte Carlo with ``--samples`` samples: its solve time, its
 realised errors against REF, and its expected errors (its own standard-error band combined with
@@ -30,6 +31,7 @@ def orders(text):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("reference")
+    ap.add_argument("--scene", default="burgers1d-random-ic")
     ap.add_argument("--orders", default="1-10")
     ap.add_argument("--bases", default="askey,uniform")
     ap.add_argument("--samples", type=int, default=5000)
@@ -45,7 +47,7 @@ def main():
     runs = {}
     for basis in args.bases.split(","):
         for q in orders(args.orders):
-            scene = ssph_core.load_scene("burgers1d-random-ic", dict(overrides, **{"stochastic.basis": basis}))
+            scene = ssph_core.load_scene(args.scene, dict(overrides, **{"stochastic.basis": basis}))
             try:
                 sol = ssph_core.solve(scene, order=q)
             except StabilityError as exc:
@@ -55,7 +57,7 @@ def main():
             runs[basis, q] = (sol.timings["solve_s"], e)
             print(f"{basis:7s} q={q:2d} P={sol.coeffs.shape[-1]:3d} solve {sol.timings['solve_s']:6.2f} s  "
                   f"mean {e['mean']:.2e}  std {e['std']:.2e}", flush=True)
-    scene = ssph_core.load_scene("burgers1d-random-ic", overrides)
+    scene = ssph_core.load_scene(args.scene, overrides)
     mc = ssph_core.monte_carlo(scene, samples=args.samples, seed=args.seed)
     e = ssph_core.errors(mc, ref)
     band = mc_band(mc, ref)
