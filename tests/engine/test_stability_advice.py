@@ -95,8 +95,10 @@ def test_the_stability_command_on_growing_modes_does_not_advise_a_smaller_step(c
 
 @pytest.mark.slow
 def test_burgers_at_order_6_blows_up_without_suggesting_a_larger_step():
-    """The scene itself at q = 6 (512 particles): step 395 of 500 at dt = 1e-3, the t = 0 limit 2.2e-3 (30–70 s on 2 cores)."""
-    msg = blow_up("burgers1d-random-ic", **{"stochastic.order": 6, "time.t_end": 0.4, "time.snapshots": 2})
+    """The scene at q = 6 (512 particles) with Hermite germs: step 395 of 500 at dt = 1e-3, the t = 0 limit 2.2e-3
+    (30–70 s on 2 cores).  (The scene's own bounded germs run through: tests/plugins/test_burgers1d.py.)"""
+    msg = blow_up("burgers1d-random-ic", **{"stochastic.order": 6, "time.t_end": 0.4, "time.snapshots": 2,
+                                             "stochastic.basis": "askey"})
     assert "step 395 of 400" in msg and "does not explain this blow-up" in msg
     assert all(s < 1e-3 for s in suggested_steps(msg)), msg
     assert "a lower stochastic.order (now 6)" in msg and "parameters.nu_quad" in msg
