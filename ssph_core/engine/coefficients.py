@@ -317,9 +317,19 @@ class FieldCoefficient(Coefficient):
 
     def sampled(self, algebra):
         """``ā(x_n) + Σ_m c_nm ξ_{s,m}``: an (N, S) array."""
-        from .problem import kl_values
         modes = algebra.problem.operators.kl_expansion(self.name).modes
         return self.mean(algebra.problem)[:, None] + modes @ kl_values(algebra.problem, self.name, algebra.xi).T
+
+
+def kl_values(problem, name: str, xi: np.ndarray, col: dict | None = None) -> np.ndarray:
+    """The KL variables ξ_m of random field ``name`` at germ samples ``xi``: (Q, M).
+
+    Each column is its germ's value (``Germ.to_value``): the germ itself for Hermite germs, the standard
+    normal's inverse CDF of a bounded germ (``stochastic.basis = "uniform"``).  ``col`` maps germ indices to
+    columns of ``xi`` (default: column d is germ d).
+    """
+    dims = problem.germ_dims[name]
+    return np.stack([problem.germs[d].to_value(xi[:, d if col is None else col[d]]) for d in dims], axis=1)
 
 
 def input_law(problem, name: str) -> dict:

@@ -32,7 +32,7 @@ from ..scene.loading import COORDS, DISCRETISATION, Scene, q_norm
 from ..stochastic import index_sets
 from ..stochastic.basis import PolynomialBasis, input_germ, kl_germ, multi_indices
 from .coefficients import (Coefficient, ConstantCoefficient, FieldCoefficient, RandomCoefficient,
-                           SpatialCoefficient)
+                           SpatialCoefficient, kl_values)
 from .operators import OperatorCache
 from .resources import check_lattice
 
@@ -534,14 +534,3 @@ class Problem:
                    for n, k in self.operators.kl.items()},
             "built": self.built,
         }
-
-
-def kl_values(problem: Problem, name: str, xi: np.ndarray, col: dict | None = None) -> np.ndarray:
-    """The KL variables ξ_m of random field ``name`` at germ samples ``xi``: (Q, M).
-
-    Each column is its germ's value (``Germ.to_value``): the germ itself for Hermite germs, the standard
-    normal's inverse CDF of a bounded germ (``stochastic.basis = "uniform"``).  ``col`` maps germ indices to
-    columns of ``xi`` (default: column d is germ d).
-    """
-    dims = problem.germ_dims[name]
-    return np.stack([problem.germs[d].to_value(xi[:, d if col is None else col[d]]) for d in dims], axis=1)
