@@ -522,8 +522,7 @@ class GalerkinAlgebra(_BoundaryAndForcing, _DerivativeProducts, DiffusionCheck):
             indptr, indices = operators.pattern
             return self.triple.derivative_sums(xs, derivatives, indptr, indices, operators.datas, slots, scales,
                                                outs, keep)
-        return _DerivativeProducts.derivative_product_sums(self, xs, derivatives, operators, slots, scales, outs,
-                                                           keep)
+        return super().derivative_product_sums(xs, derivatives, operators, slots, scales, outs, keep)
 
     def one(self) -> np.ndarray:
         """The constant 1: coefficient 1 on Φ_0 (see :meth:`Algebra.one`)."""

@@ -609,6 +609,7 @@ class FusedOperator:
         if any(op.shape != self.shape for op in self.ops):
             raise ValueError(f"all matrices must have the same shape, got {[op.shape for op in self.ops]}")
         self.fused = False
+        self.shared = False        # whether the matrices came on one pattern (taken as it is, :meth:`_share`)
         self.datas = None          # per matrix its values on the common pattern (views; no copies when shared)
         self._stacked = None
         if all(op._real for op in self.ops):
@@ -621,7 +622,7 @@ class FusedOperator:
         """The matrices already share one pattern (moving particles' operators): it is taken as it is."""
         self._indptr, self._indices = self.ops[0]._indptr, self.ops[0]._indices
         self.datas = tuple(op._data for op in self.ops)
-        self.fused = True
+        self.fused = self.shared = True
 
     @property
     def pattern(self) -> tuple[np.ndarray, np.ndarray]:
@@ -758,19 +759,19 @@ def fused(ops) -> FusedOperator:
     FusedOperator
     """
     ops = tuple(ops)
-    if not (ops and all(isinstance(op, SparseOperator) for op in ops)) or \
-            all(_same_pattern(op, ops[0]) for op in ops[1:]):
-        return FusedOperator(ops)       # (a shared pattern costs nothing to fuse: nothing is kept)
+    if not (ops and all(isinstance(op, SparseOperator) for op in ops)):
+        return FusedOperator(ops)
     key = tuple(id(op) for op in ops)
     entry = _FUSED_CACHE.get(key)
-    if entry is None:
-        entry = (ops, FusedOperator(ops))
-        _FUSED_CACHE[key] = entry
+    if entry is not None:
+        _FUSED_CACHE.move_to_end(key)
+        return entry[1]
+    fused_op = FusedOperator(ops)
+    if not fused_op.shared:             # (a shared pattern costs nothing to fuse again: nothing is kept)
+        _FUSED_CACHE[key] = (ops, fused_op)
         if len(_FUSED_CACHE) > _FUSED_CACHE_SIZE:
             _FUSED_CACHE.popitem(last=False)
-    else:
-        _FUSED_CACHE.move_to_end(key)
-    return entry[1]
+    return fused_op
 
 
 def compile() -> None:

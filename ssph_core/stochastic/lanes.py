@@ -193,11 +193,11 @@ def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
 
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _derivative_rows(fields, indptr, indices, datas, dfield, dop, fptr, forder, n0, nb, acc, db, derivs):
-    """``db[d, :, b] = (A_dop[d] @ fields[dfield[d]])[n0 + b]`` for every derivative d (all operators on one
-    CSR pattern); the derivatives of one field in one pass over each row's neighbours (their rows fetched
-    once), each summed in storage order four non-zeros at a time as :func:`~ssph_core.particles.spmm._row_product`
-    sums them, so the values equal that kernel's.  Written to ``derivs[d]`` too unless ``derivs`` is empty."""
+def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, acc, db, derivs):
+    """``db[d, :, b] = (A_dop[d] @ its field)[n0 + b]`` for every derivative d (all operators on one CSR
+    pattern), the derivatives of field g being ``forder[fptr[g]:fptr[g + 1]]``; those of one field in one pass
+    over each row's neighbours (their rows fetched once), each summed in storage order four non-zeros at a time
+    as :func:`~ssph_core.particles.spmm._row_product` sums them, so the values equal that kernel's.  Written to ``derivs[d]`` too unless ``derivs`` is empty."""
     size = db.shape[1]
     for b in range(nb):
         n = n0 + b
@@ -243,15 +243,15 @@ def _derivative_rows(fields, indptr, indices, datas, dfield, dop, fptr, forder, 
 
 @compiled_vectorised
 @numba.njit(cache=True, parallel=True)
-def derivative_product_parallel(xs, fields, indptr, indices, datas, dfield, dop, fptr, forder, slot, scales,
+def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
                                 ti, tj, kptr, tv, outs, derivs):
     """``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ D[slot[fQ+q]])`` with the derivatives ``D[d] = A_dop[d] @
-    fields[dfield[d]]`` computed block by block, never stored whole (unless ``derivs``, (D, N, P), is not
+    (its field)`` computed block by block, never stored whole (unless ``derivs``, (D, N, P), is not
     empty: then written there as well).  ``fptr, forder``: the derivatives grouped by field.  Tasks of
     :data:`BLOCKS_PER_TASK` blocks over the threads; the values equal the separate kernels'."""
     n_particles, size = outs[0].shape
     n_blocks = (n_particles + 32 - 1) // 32
-    n_derivs = dfield.size
+    n_derivs = dop.size
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
         xb = np.zeros((len(xs), size, 32))
         yb = np.zeros((slot.size, size, 32))
@@ -262,7 +262,7 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dfield, dop,
             n0 = blk * 32
             nb = min(32, n_particles - n0)
             _load_left(xs, n0, nb, xb)
-            _derivative_rows(fields, indptr, indices, datas, dfield, dop, fptr, forder, n0, nb, acc, db, derivs)
+            _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, acc, db, derivs)
             for r in range(slot.size):
                 s = scales[r]
                 d = slot[r]

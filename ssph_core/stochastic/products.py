@@ -311,7 +311,7 @@ class TripleProduct:
         fptr = np.zeros(len(fields) + 1, np.int64)
         fptr[1:] = np.cumsum(np.bincount(dfield, minlength=len(fields)))
         kept = np.empty((len(derivatives), n, self.size)) if keep else np.zeros((0, 0, 0))
-        lanes.derivative_product_parallel(xs, fields, indptr, indices, datas, dfield, dop, fptr, order, slot, flat_s,
+        lanes.derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, order, slot, flat_s,
                                           self.lane_i, self.lane_j, self.lane_ptr, self.lane_v, outs, kept)
         return [kept[d] for d in range(len(derivatives))] if keep else None
 
