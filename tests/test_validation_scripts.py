@@ -88,3 +88,25 @@ def test_entropy_configs_prints_sssph_and_monte_carlo_rows():
     out = run(SCRIPTS / "entropy_configs.py", "--particles", "512", "--orders", "1", "--seeds", "0", "--samples", "20")
     assert re.search(r"S-SPH J=  512 q= 1: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+  std", out), out
     assert re.search(r"MC-20 J=  512 seed 0: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+", out), out
+
+
+@pytest.fixture(scope="module")
+def two_field_references(tmp_path_factory):
+    """Two 8-sample Monte Carlo runs of burgers1d-random-field with different seeds."""
+    import ssph_core
+    scene = ssph_core.load_scene("burgers1d-random-field")
+    paths = []
+    for seed in (1, 2):
+        out = tmp_path_factory.mktemp(f"field{seed}") / "ref"
+        ssph_core.monte_carlo(scene, samples=8, seed=seed).save(out)
+        paths.append(out)
+    return paths
+
+
+def test_two_references_prints_bands_pool_and_the_initial_data(two_field_references):
+    out = run(SCRIPTS / "two_references.py", *two_field_references, "--orders", "1", "--collocation", "1")
+    assert re.search(r"A against B: mean [\d.e+-]+  std [\d.e+-]+; expected from their bands", out), out
+    assert re.search(r"pool \(16 samples\): band mean", out), out
+    assert len(re.findall(r"pool: mean [\d.e+-]+ \([\d.]+ bands\)  std [\d.e+-]+ \([\d.]+ bands\)", out)) == 3, out
+    assert "at t = 0 (the initial data" in out
+    assert re.search(r"sparse grid level 1 \(\d+ nodes, the Monte Carlo samples' solver\) against S-SPH q = 1", out), out

@@ -10,7 +10,10 @@ order: the S-SPH solve time and its mean and std errors against REF (relative L2
 blows up.  Then, in the same process, Monte Carlo with ``--samples`` samples: its solve time, its
 realised errors against REF, and its expected errors (its own standard-error band combined with
 REF's, ``√(b_MC² + b_REF²)``); and for each basis the cheapest order no worse than that expectation
-in both statistics, with the ratio of the Monte Carlo solve time to its solve time.
+in both statistics, with the ratio of the Monte Carlo solve time to its solve time, split as
+``M / P`` (samples over chaos terms) times a sample's cost over a term's: a Galerkin run applies the
+same SPH operators to its P coefficient columns as Monte Carlo does to its M sample columns and adds
+the triple products, so a term costs at least a sample and ``M / P`` bounds the ratio.
 Used in docs/stability.md ("Bounded germs").
 """
 import argparse
@@ -54,7 +57,7 @@ def main():
                 print(f"{basis:7s} q={q:2d} blew up: {str(exc)[:80]}", flush=True)
                 continue
             e = ssph_core.errors(sol, ref)
-            runs[basis, q] = (sol.timings["solve_s"], e)
+            runs[basis, q] = (sol.timings["solve_s"], e, sol.coeffs.shape[-1])
             print(f"{basis:7s} q={q:2d} P={sol.coeffs.shape[-1]:3d} solve {sol.timings['solve_s']:6.2f} s  "
                   f"mean {e['mean']:.2e}  std {e['std']:.2e}", flush=True)
     scene = ssph_core.load_scene(args.scene, overrides)
@@ -67,12 +70,13 @@ def main():
           f"{e['std']:.2e}; expected (own band with the reference's) mean {expected['mean']:.2e}  std "
           f"{expected['std']:.2e}")
     for basis in args.bases.split(","):
-        matched = [(q, t) for (b, q), (t, err) in sorted(runs.items())
+        matched = [(q, t, p) for (b, q), (t, err, p) in sorted(runs.items())
                    if b == basis and err["mean"] <= expected["mean"] and err["std"] <= expected["std"]]
         if matched:
-            q, t = min(matched, key=lambda qt: qt[1])
+            q, t, p = min(matched, key=lambda qtp: qtp[1])
             print(f"{basis:7s}: cheapest order no worse than MC-{args.samples}'s expected errors: q = {q} "
-                  f"(solve {t:.2f} s), {mc_s / t:.0f}x faster")
+                  f"(solve {t:.2f} s), {mc_s / t:.0f}x faster = M/P {args.samples / p:.0f} (samples / terms: "
+                  f"a term costs at least a sample) x sample/term cost {(mc_s / args.samples) / (t / p):.2f}")
         else:
             print(f"{basis:7s}: no order no worse than MC-{args.samples}'s expected errors")
 

@@ -7,6 +7,10 @@ For each particle count J (``time.dt`` scaled with the spacing, 1e-3 at J = 512)
 solve time (the scene's germs) and its mean and std errors (relative L2 at T = 0.5) against the
 entropy solution (``exact_like``: the Hopf–Lax solution averaged over the inputs by the scene's Gauss
 rule).  At J = 512, Monte Carlo with 5,000 samples for each seed, against the same entropy solution.
+Each S-SPH line also prints its ceiling against that Monte Carlo run, ``M (512 / J)² / P``: a Galerkin
+run applies the same SPH operators to its P coefficient columns as Monte Carlo to its M samples, on
+J particles for J / 512 times the steps, and adds the triple products, so no kernel can make it faster
+than that ratio.
 Used in docs/stability.md ("Bounded germs").
 """
 import argparse
@@ -34,8 +38,10 @@ def main():
                 continue
             exact = exact_like(sol, scene) if exact is None else exact
             e = errors(sol, exact)
+            ceiling = args.samples * (512 / J) ** 2 / sol.coeffs.shape[-1]
             print(f"S-SPH J={J:5d} q={q:2d}: solve {sol.timings['solve_s']:6.2f} s  against the entropy solution: "
-                  f"mean {e['mean']:.2e}  std {e['std']:.2e}", flush=True)
+                  f"mean {e['mean']:.2e}  std {e['std']:.2e}  (ceiling against MC-{args.samples} at J = 512: "
+                  f"{ceiling:.0f}x)", flush=True)
         if J == 512 and args.seeds:
             for seed in [int(s) for s in args.seeds.split(",")]:
                 mc = ssph_core.monte_carlo(scene, samples=args.samples, seed=seed)

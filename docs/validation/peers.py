@@ -45,6 +45,17 @@ def mc_expected_errors(ref, samples: int, draws: int = 4000) -> tuple[float, flo
     return em, es
 
 
+def ceiling(m: int, seconds: float, ssph_row) -> str:
+    """The ratio split as (M / P) x (a node's cost / a term's cost): ``M`` nodes or samples against ``P`` terms.
+
+    A Galerkin run applies the same SPH operators to its P coefficient columns as the
+    deterministic solver does to M sample columns, in the same batched kernels, and adds the
+    triple products: a term costs at least a node, so M / P bounds the ratio whatever the kernels.
+    """
+    p, t = ssph_row[4], ssph_row[3]
+    return f" = M/P {m / p:.1f} x node/term cost {(seconds / m) / (t / p):.2f}"
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=64)
@@ -76,18 +87,18 @@ def main():
             size = sol.meta.get("nodes") or sol.meta.get("samples") if not label.startswith("S-SPH") else \
                 sol.coeffs.shape[-1]
             em, es = rel(sol.mean, ref.mean), rel(sol.std, ref.std)
-            rows.append((label, em, es, sol.timings["solve_s"]))
+            rows.append((label, em, es, sol.timings["solve_s"], size))
             print(f"{label:<30}{size:>10}{em:11.2e}{es:11.2e}{sol.timings['solve_s']:10.2f}")
         print(f"Monte Carlo: {per_sample:.3f} s per sample (from {args.mc_samples} samples); 5,000 samples "
               f"extrapolated: {5000 * per_sample:.0f} s")
         ssph = [r for r in rows if r[0].startswith("S-SPH")]
-        for label, em, es, ts in rows:
+        for label, em, es, ts, size in rows:
             if label.startswith("S-SPH"):
                 continue
             ok = [r for r in ssph if r[1] <= em and r[2] <= es]
             if ok:
                 best = min(ok, key=lambda r: r[3])
-                print(f"  {label}: matched by {best[0]} ({best[3]:.2f} s): {ts / best[3]:.1f}x")
+                print(f"  {label}: matched by {best[0]} ({best[3]:.2f} s): {ts / best[3]:.1f}x{ceiling(size, ts, best)}")
             else:
                 print(f"  {label}: no S-SPH run of the list is as accurate in both")
         em, es = mc_expected_errors(ref, 5000)
@@ -95,7 +106,8 @@ def main():
         if ok:
             best = min(ok, key=lambda r: r[3])
             print(f"  Monte Carlo 5,000 (extrapolated; expected errors {em:.1e} / {es:.1e}): matched by {best[0]} "
-                  f"({best[3]:.2f} s, errors {best[1]:.1e} / {best[2]:.1e}): {5000 * per_sample / best[3]:.0f}x")
+                  f"({best[3]:.2f} s, errors {best[1]:.1e} / {best[2]:.1e}): {5000 * per_sample / best[3]:.0f}x"
+                  f"{ceiling(5000, 5000 * per_sample, best)}")
         else:
             print(f"  Monte Carlo 5,000 (expected errors {em:.1e} / {es:.1e}): no S-SPH run of the list is as accurate")
 
