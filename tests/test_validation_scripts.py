@@ -110,3 +110,16 @@ def test_two_references_prints_bands_pool_and_the_initial_data(two_field_referen
     assert len(re.findall(r"pool: mean [\d.e+-]+ \([\d.]+ bands\)  std [\d.e+-]+ \([\d.]+ bands\)", out)) == 3, out
     assert "at t = 0 (the initial data" in out
     assert re.search(r"sparse grid level 1 \(\d+ nodes, the Monte Carlo samples' solver\) against S-SPH q = 1", out), out
+
+
+def test_quadrature_reference_checks_itself_and_feeds_bounded_germs(reference, tmp_path):
+    out = tmp_path / "col"
+    text = run(SCRIPTS / "quadrature_reference.py", "--levels", "2,3", "--orders", "1", "--mc", reference,
+               "--out", out)
+    assert re.search(r"tensor Gauss level 3: 16 nodes, [\d.]+ s", text), text
+    assert re.search(r"level 2 against level 3: at T mean [\d.e+-]+  std [\d.e+-]+;  at t = 0 mean", text), text
+    assert re.search(r"Monte Carlo 8 \(seed 1\) against level 3: mean [\d.e+-]+ \([\d.]+ bands\)", text), text
+    assert re.search(r"S-SPH q =  1 \(P =   3, solve [\d.]+ s\): at T mean", text), text
+    text = run(SCRIPTS / "bounded_germs.py", out, "--orders", "1", "--bases", "uniform", "--samples", "20")
+    assert "reference: tensor Gauss level 3 (16 nodes)" in text, text
+    assert re.search(r"uniform +q= 1 P=  3 solve", text), text

@@ -5,7 +5,8 @@
                                                 [--set KEY=VALUE ...]
 
 REF is the directory of an independent Monte Carlo run of the same discretisation (``ssph mc
-burgers1d-random-ic --samples 40000 --seed 1000000 --out REF``; another ``--scene``, its own).  For each ``stochastic.basis`` and
+burgers1d-random-ic --samples 40000 --seed 1000000 --out REF``; another ``--scene``, its own), or of a
+tensor Gauss reference on the same solver (``quadrature_reference.py --out REF``: no band of its own).  For each ``stochastic.basis`` and
 order: the S-SPH solve time and its mean and std errors against REF (relative L2 at T), or where it
 blows up.  Then, in the same process, Monte Carlo with ``--samples`` samples: its solve time, its
 realised errors against REF, and its expected errors (its own standard-error band combined with
@@ -13,7 +14,7 @@ REF's, ``√(b_MC² + b_REF²)``); and for each basis the cheapest order no wors
 in both statistics, with the ratio of the Monte Carlo solve time to its solve time, split as
 ``M / P`` (samples over chaos terms) times a sample's cost over a term's: a Galerkin run applies the
 same SPH operators to its P coefficient columns as Monte Carlo does to its M sample columns and adds
-the triple products, so a term costs at least a sample and ``M / P`` bounds the ratio.
+the triple products, so a term costs about a sample or more and ``M / P`` is what the ratio can reach.
 Used in docs/stability.md ("Bounded germs").
 """
 import argparse
@@ -44,9 +45,13 @@ def main():
     import tomllib
     overrides = {k: tomllib.loads(f"v = {v}")["v"] for k, v in (s.split("=", 1) for s in args.set)}
     ref = ssph_core.Solution.load(args.reference)
-    ref_band = mc_band(ref)
-    print(f"reference: {ref.meta.get('samples', '?')} Monte Carlo samples, band mean {ref_band['mean']:.2e} / std "
-          f"{ref_band['std']:.2e}")
+    if ref.mean_se is None:             # a quadrature reference (quadrature_reference.py --out): no sampling band
+        ref_band = {"mean": 0.0, "std": 0.0}
+        print(f"reference: tensor Gauss level {ref.meta.get('level', '?')} ({ref.meta.get('nodes', '?')} nodes)")
+    else:
+        ref_band = mc_band(ref)
+        print(f"reference: {ref.meta.get('samples', '?')} Monte Carlo samples, band mean {ref_band['mean']:.2e} / "
+              f"std {ref_band['std']:.2e}")
     runs = {}
     for basis in args.bases.split(","):
         for q in orders(args.orders):
@@ -75,8 +80,8 @@ def main():
         if matched:
             q, t, p = min(matched, key=lambda qtp: qtp[1])
             print(f"{basis:7s}: cheapest order no worse than MC-{args.samples}'s expected errors: q = {q} "
-                  f"(solve {t:.2f} s), {mc_s / t:.0f}x faster = M/P {args.samples / p:.0f} (samples / terms: "
-                  f"a term costs at least a sample) x sample/term cost {(mc_s / args.samples) / (t / p):.2f}")
+                  f"(solve {t:.2f} s), {mc_s / t:.0f}x faster = M/P {args.samples / p:.0f} (samples / terms) "
+                  f"x sample/term cost {(mc_s / args.samples) / (t / p):.2f}")
         else:
             print(f"{basis:7s}: no order no worse than MC-{args.samples}'s expected errors")
 

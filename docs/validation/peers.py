@@ -50,7 +50,8 @@ def ceiling(m: int, seconds: float, ssph_row) -> str:
 
     A Galerkin run applies the same SPH operators to its P coefficient columns as the
     deterministic solver does to M sample columns, in the same batched kernels, and adds the
-    triple products: a term costs at least a node, so M / P bounds the ratio whatever the kernels.
+    triple products: a term costs about a node or more, so M / P is what the ratio can reach whatever the
+    kernels (measured 0.61-1.20 nodes a term, docs/results.md).
     """
     p, t = ssph_row[4], ssph_row[3]
     return f" = M/P {m / p:.1f} x node/term cost {(seconds / m) / (t / p):.2f}"
