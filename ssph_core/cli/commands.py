@@ -767,7 +767,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--samples", type=SAMPLES, required=True, metavar="N",
                    help="Monte Carlo samples (at least 2)")
     c.add_argument("--seed", type=SEED, default=0, help="seed of the draws, 0 to 2**63 - 1 (default 0)")
-    c.add_argument("--reference", choices=("exact", "monte-carlo"), default=None,
+    c.add_argument("--reference", choices=("exact", "monte-carlo", "quadrature"), default=None,
                    help="what errors are measured against (default: the scene's compare.reference)")
     c.add_argument("--reference-samples", type=REFERENCE_SAMPLES, default=None, metavar="N",
                    help="samples of a monte-carlo reference (default: the scene's compare.reference_samples)")

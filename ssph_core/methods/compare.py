@@ -5,7 +5,8 @@ import time
 
 import numpy as np
 
-from ..errors import SSPHError
+from ..engine.problem import Problem
+from ..errors import SceneError, SSPHError
 from .reference import errors, errors_against, exact, mc_band
 from .solvers import collocation, monte_carlo, regression, solve
 
@@ -69,8 +70,15 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
         raise SSPHError(f"workers = {workers}: need at least 1 process for the reference Monte Carlo run")
     cmp_ = scene.data["compare"]
     kind = kind or cmp_["reference"]
-    if kind not in ("exact", "monte-carlo"):
-        raise SSPHError(f"reference = {kind!r}: allowed: exact, monte-carlo")
+    if kind not in ("exact", "monte-carlo", "quadrature"):
+        raise SSPHError(f"reference = {kind!r}: allowed: exact, monte-carlo, quadrature")
+    if kind == "quadrature":
+        if reference_samples is not None or workers > 1:
+            raise SSPHError("reference_samples and workers apply to a monte-carlo reference, and this comparison's "
+                            "reference is a quadrature: pass reference='monte-carlo' (--reference monte-carlo) or "
+                            "drop them")
+        ref, label = quadrature_reference(scene)
+        return kind, ref, label, None
     if kind == "exact":
         if reference_samples is not None or workers > 1:
             raise SSPHError("reference_samples and workers apply to a monte-carlo reference, and this comparison's "
@@ -127,6 +135,49 @@ def monte_carlo_reference(scene, samples: int, seed: int = 0, executor=None):
     return ref, f"monte-carlo ({samples} samples, seed {REFERENCE_SEED + seed}) of the same discretisation"
 
 
+#: The most runs a quadrature reference may take ((level + 1)^p): beyond, Monte Carlo is the reference to use.
+QUADRATURE_MAX_NODES = 200_000
+
+
+def quadrature_reference(scene, level: int | None = None):
+    """A tensor Gauss rule on the germs through the scene's deterministic solver, and its label.
+
+    ``level + 1`` Gauss points a germ (default ``compare.reference_level``), so
+    ``(level + 1)^p`` runs of the same discretisation as every Monte Carlo
+    sample; the mean and std are the rule's moments (:func:`~.solvers.collocation`).
+    For a few inputs its error is the rule's, far below a sampling run's: on
+    ``burgers1d-random-ic`` level 40 and 80 agree to 6e-5 (mean) and 6e-4 (std)
+    at T, where a 40,000-sample run is ±3.6e-3 in the std (docs/stability.md).
+
+    Parameters
+    ----------
+    scene : Scene
+        A loaded scene.
+    level : int, optional
+        Default ``compare.reference_level``.
+
+    Returns
+    -------
+    ref : Solution
+    label : str
+
+    Raises
+    ------
+    SceneError
+        A rule of more than :data:`QUADRATURE_MAX_NODES` nodes (too many inputs for a tensor rule).
+    """
+    level = int(scene.data["compare"]["reference_level"] if level is None else level)
+    p = len(Problem(scene).germs)
+    nodes = (level + 1) ** p
+    if nodes > QUADRATURE_MAX_NODES:
+        raise SceneError(f"compare.reference_level = {level}: a tensor rule on the scene's {p} germs has "
+                         f"{nodes:.3g} nodes (more than {QUADRATURE_MAX_NODES:,}); lower the level or use "
+                         f"compare.reference = 'monte-carlo'")
+    ref = collocation(scene, level=level, order=1)
+    return ref, (f"tensor Gauss quadrature (level {level}, {ref.meta['nodes']} runs) of the same "
+                 f"discretisation")
+
+
 def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | None = None,
             reference_samples: int | None = None, workers: int = 1) -> dict:
     """S-SPH vs Monte Carlo (and collocation, regression chaos) in one process; errors and time ratios.
@@ -145,7 +196,12 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
       errors against it mostly measure that; the statistics of the
       discretisation itself are what the stochastic methods approximate.
       Where an exact solution exists too, the errors against it are listed
-      under ``exact_errors``.
+      under ``exact_errors``;
+    * ``"quadrature"`` — a tensor Gauss rule on the germs through the same
+      deterministic solver (:func:`quadrature_reference`, level
+      ``compare.reference_level``): for two or three inputs closer to the
+      discretisation's statistics than any affordable sampling run; errors
+      against an exact solution listed too, as for ``"monte-carlo"``.
 
     ``matched`` is the lowest order whose mean and std errors are both no
     worse than Monte Carlo's.  Solve times of S-SPH runs under
@@ -164,7 +220,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     orders : iterable of int, optional
         S-SPH orders swept; default 1 to ``stochastic.order``.
     reference : str, optional
-        ``"exact"`` or ``"monte-carlo"``; default ``compare.reference``.
+        ``"exact"``, ``"monte-carlo"`` or ``"quadrature"``; default ``compare.reference``.
     reference_samples : int, optional
         Samples of a Monte Carlo reference; default ``compare.reference_samples``.
     workers : int
@@ -186,7 +242,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     """
     q = scene.data["stochastic"]["order"]
     kind, ref, label, ref_band = _reference(scene, samples, seed, reference, reference_samples, workers)
-    exact_too = try_exact(scene) if kind == "monte-carlo" else None
+    exact_too = try_exact(scene) if kind in ("monte-carlo", "quadrature") else None
     mc = monte_carlo(scene, samples=samples, seed=seed)
     sweep = {}
     for order in (orders or range(1, q + 1)):

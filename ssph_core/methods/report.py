@@ -5,7 +5,8 @@ For each scene, S-SPH is swept over orders, Monte Carlo over sample counts
 levels and regression chaos (least squares, oversampled 2× on a scrambled
 Sobol design) over orders.  Every run's error is measured against the best reference the scene
 has — the scene's ``compare.reference`` (an independent Monte Carlo run of
-``compare.reference_samples`` where it says ``"monte-carlo"``, as for
+``compare.reference_samples`` where it says ``"monte-carlo"``, a tensor Gauss
+rule of ``compare.reference_level`` where it says ``"quadrature"``, as for
 ``ssph compare``), else the exact solution where the operator provides one,
 else the highest-fidelity run of the sweep (named in the output) — and its wall time
 is split into set-up, compilation and solve.  Written: ``report.csv`` (one
@@ -182,6 +183,9 @@ def sweep(name_or_scene, quick: bool = False, overrides: dict | None = None, exe
     if scene.data["compare"]["reference"] == "monte-carlo":      # as ``ssph compare``
         from .compare import monte_carlo_reference
         ref, ref_name = monte_carlo_reference(scene, scene.data["compare"]["reference_samples"], executor=executor)
+    elif scene.data["compare"]["reference"] == "quadrature":
+        from .compare import quadrature_reference
+        ref, ref_name = quadrature_reference(scene)
     if ref is None:
         try:
             ref, ref_name = exact(scene, times=next(iter(runs.values())).t[-1:]), "exact"

@@ -230,12 +230,16 @@ SCHEMA: dict[str, Any] = {
         "fields": FREE,
     },
     "compare": {
-        "reference": Key("str", "exact", lambda v: None if v in ("exact", "monte-carlo") else
-                         "allowed: exact, monte-carlo",
-                         "what `ssph compare` measures every method's error against: 'exact' (the operator's "
-                         "exact solution; without one, the Monte Carlo run itself) or 'monte-carlo' (an "
-                         "independent, larger Monte Carlo run of the same discretisation)"),
+        "reference": Key("str", "exact", lambda v: None if v in ("exact", "monte-carlo", "quadrature") else
+                         "allowed: exact, monte-carlo, quadrature",
+                         "what `ssph compare` and `ssph report` measure every method's error against: 'exact' "
+                         "(the operator's exact solution; without one, the Monte Carlo run itself), "
+                         "'monte-carlo' (an independent, larger Monte Carlo run of the same discretisation) or "
+                         "'quadrature' (a tensor Gauss rule on the germs through the same deterministic solver, "
+                         "compare.reference_level: for a few inputs far closer than a sampling run)"),
         "reference_samples": Key("int", 40000, _at_least(2), "samples of a 'monte-carlo' reference"),
+        "reference_level": Key("int", 40, _at_least(1), "a 'quadrature' reference's level: level + 1 Gauss "
+                               "points a germ, (level + 1)^p runs of the deterministic solver"),
     },
     "parameters": FREE,
     "initial": FREE,

@@ -21,10 +21,18 @@ def test_quick_report_writes_csv_markdown_and_png(tmp_path, capsys):
 
 def test_report_takes_the_scenes_monte_carlo_reference(tmp_path):
     assert main(["report", "burgers1d-random-ic", "--quick", "--out", str(tmp_path), *TINY,
-                 "--set", "compare.reference_samples=60"]) == 0
+                 "--set", 'compare.reference="monte-carlo"', "--set", "compare.reference_samples=60"]) == 0
     rows = list(csv.DictReader(open(tmp_path / "report.csv")))
     assert rows[0]["reference"].startswith("monte-carlo (60 samples, seed 1000000)")
     assert all(float(r["error_std"]) > 0 for r in rows)      # no run is the reference itself
+
+
+def test_report_takes_the_scenes_quadrature_reference(tmp_path):
+    assert main(["report", "burgers1d-random-ic", "--quick", "--out", str(tmp_path), *TINY,
+                 "--set", "compare.reference_level=8"]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "report.csv")))
+    assert rows[0]["reference"] == "tensor Gauss quadrature (level 8, 81 runs) of the same discretisation"
+    assert all(float(r["error_std"]) > 0 for r in rows)
 
 
 def test_monte_carlo_and_collocation_report_their_kernel_warm_up_as_compile_time():
@@ -117,5 +125,5 @@ def test_particle_counts_refine_every_axis_alike():
 
 def test_the_reference_seed_is_not_a_sweep_seed(tmp_path, capsys):
     assert main(["report", "burgers1d-random-ic", "--out", str(tmp_path), "--seeds", "0,1000000",
-                 "--orders", "1", "--levels", "1", "--samples", "10"]) == 2
+                 "--orders", "1", "--levels", "1", "--samples", "10", "--set", 'compare.reference="monte-carlo"']) == 2
     assert "seed of the scene's Monte Carlo reference" in capsys.readouterr().err

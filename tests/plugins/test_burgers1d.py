@@ -98,15 +98,15 @@ def test_random_field_scene_runs_and_builds_the_triple_tensor():
 
 
 def test_compare_against_a_monte_carlo_reference_of_the_same_discretisation(capsys):
-    """The scene's compare.reference = "monte-carlo": every error is measured against an independent,
-    larger Monte Carlo run (its own band reported), the entropy-solution errors are listed beside."""
+    """compare.reference = "monte-carlo": every error is measured against an independent, larger Monte
+    Carlo run (its own band reported), the entropy-solution errors are listed beside."""
     import json
     from ssph_core.cli.commands import main
     from ssph_core.methods.compare import REFERENCE_SEED
     from ssph_core.methods.reference import errors
     overrides = ["--set", "particles.n=[64]", "--set", "stochastic.order=2", "--set", "time.t_end=0.3"]
-    assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--reference-samples", "90", "--json",
-                 *overrides]) == 0
+    assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--reference", "monte-carlo",
+                 "--reference-samples", "90", "--json", *overrides]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["reference"].startswith("monte-carlo (90 samples, seed %d)" % REFERENCE_SEED)
     assert 0 < out["reference_band"]["std"] < out["monte_carlo"]["band_std"]     # 3x the samples: a tighter band
@@ -131,9 +131,33 @@ def test_compare_refuses_a_bad_reference_setting():
     with pytest.raises(SSPHError, match="workers"):
         compare(scene, samples=4, workers=0)
     with pytest.raises(SSPHError, match="at least 2 samples"):
-        compare(scene, samples=4, reference_samples=0)
+        compare(scene, samples=4, reference="monte-carlo", reference_samples=0)
+    with pytest.raises(SSPHError, match="apply to a monte-carlo reference"):
+        compare(scene, samples=4, reference_samples=100)           # the scene's reference is a quadrature
+    with pytest.raises(SceneError, match="compare.reference_level = 1000"):
+        compare(scene.with_overrides({"compare.reference_level": 1000}), samples=4)
     with pytest.raises(SSPHError, match="apply to a monte-carlo reference"):
         compare(scene, samples=4, reference="exact", reference_samples=100)
+
+
+def test_compare_against_the_scenes_quadrature_reference(capsys):
+    """burgers1d-random-ic's compare.reference = "quadrature": a tensor Gauss rule on the germs through the
+    same solver; no band of its own; the errors are the rule's moments against each run's."""
+    import json
+    from ssph_core.cli.commands import main
+    from ssph_core.methods.reference import errors
+    overrides = ["--set", "particles.n=[64]", "--set", "stochastic.order=2", "--set", "time.t_end=0.3",
+                 "--set", "compare.reference_level=12"]
+    assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--json", *overrides]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reference"] == "tensor Gauss quadrature (level 12, 169 runs) of the same discretisation"
+    assert "reference_band" not in out and "ssph_order_2" in out["exact_errors"]
+    scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [64], "stochastic.order": 2,
+                                                         "time.t_end": 0.3})
+    ref = ssph_core.collocation(scene, level=12, order=1)
+    assert out["ssph"]["error_std"] == pytest.approx(errors(ssph_core.solve(scene), ref)["std"], rel=1e-9)
+    # the rule is far closer to the discretisation's statistics than the 30 samples: S-SPH q = 2 beats them
+    assert out["ssph"]["error_std"] < out["monte_carlo"]["error_std"]
 
 
 def test_the_compare_table_does_not_change_a_checkpoint_fingerprint():
