@@ -123,3 +123,33 @@ def test_quadrature_reference_checks_itself_and_feeds_bounded_germs(reference, t
     text = run(SCRIPTS / "bounded_germs.py", out, "--orders", "1", "--bases", "uniform", "--samples", "20")
     assert "reference: tensor Gauss level 3 (16 nodes)" in text, text
     assert re.search(r"uniform +q= 1 P=  3 solve", text), text
+
+
+def test_two_references_pools_like_the_concatenated_samples():
+    import importlib.util
+    import numpy as np
+    import ssph_core
+    spec = importlib.util.spec_from_file_location("two_references", SCRIPTS / "two_references.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    scene = ssph_core.load_scene("burgers1d-random-field", {"time.t_end": 0.05})
+    a, b = (ssph_core.monte_carlo(scene, samples=8, seed=s, keep_samples=True) for s in (1, 2))
+    pool = mod.pooled(a, b)
+    both = np.concatenate([a.samples, b.samples])                  # (16, N, F) at the last snapshot
+    np.testing.assert_allclose(pool.mean[-1], both.mean(axis=0), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(pool.std[-1], both.std(axis=0, ddof=1), rtol=1e-10, atol=1e-15)
+    assert pool.meta["samples"] == 16
+    with pytest.raises(SystemExit, match="hold 8 and 4 samples"):
+        mod.pooled(a, ssph_core.monte_carlo(scene, samples=4, seed=3))
+
+
+def test_peers_split_multiplies_back_to_the_ratio():
+    """docs/validation/peers.py: each matched ratio printed as M/P x node/term cost, whose product is the ratio."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("peers", SCRIPTS / "peers.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    row = ("S-SPH total q = 3", 1e-5, 1e-5, 6.33, 56)          # label, errors, solve s, P
+    m = re.fullmatch(r" = M/P ([\d.]+) x node/term cost ([\d.]+)", mod.split(286, 38.84, row))
+    assert m and float(m.group(1)) == pytest.approx(286 / 56, abs=0.05)
+    assert float(m.group(1)) * float(m.group(2)) == pytest.approx(38.84 / 6.33, rel=0.02)

@@ -14,7 +14,8 @@ REF's, ``√(b_MC² + b_REF²)``); and for each basis the cheapest order no wors
 in both statistics, with the ratio of the Monte Carlo solve time to its solve time, split as
 ``M / P`` (samples over chaos terms) times a sample's cost over a term's: a Galerkin run applies the
 same SPH operators to its P coefficient columns as Monte Carlo does to its M sample columns and adds
-the triple products, so a term costs about a sample or more and ``M / P`` is what the ratio can reach.
+the triple products, so ``M / P`` is the ratio at equal cost per column and the second factor is how
+far the kernels move it.
 Used in docs/stability.md ("Bounded germs").
 """
 import argparse
@@ -45,7 +46,7 @@ def main():
     import tomllib
     overrides = {k: tomllib.loads(f"v = {v}")["v"] for k, v in (s.split("=", 1) for s in args.set)}
     ref = ssph_core.Solution.load(args.reference)
-    if ref.mean_se is None:             # a quadrature reference (quadrature_reference.py --out): no sampling band
+    if ref.meta.get("method") == "collocation":    # a quadrature reference (quadrature_reference.py --out): no band
         ref_band = {"mean": 0.0, "std": 0.0}
         print(f"reference: tensor Gauss level {ref.meta.get('level', '?')} ({ref.meta.get('nodes', '?')} nodes)")
     else:

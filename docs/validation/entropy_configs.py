@@ -7,10 +7,11 @@ For each particle count J (``time.dt`` scaled with the spacing, 1e-3 at J = 512)
 solve time (the scene's germs) and its mean and std errors (relative L2 at T = 0.5) against the
 entropy solution (``exact_like``: the Hopf–Lax solution averaged over the inputs by the scene's Gauss
 rule).  At J = 512, Monte Carlo with 5,000 samples for each seed, against the same entropy solution.
-Each S-SPH line also prints its ceiling against that Monte Carlo run, ``M (512 / J)² / P``: a Galerkin
-run applies the same SPH operators to its P coefficient columns as Monte Carlo to its M samples, on
-J particles for J / 512 times the steps, and adds the triple products, so no kernel can make it faster
-than that ratio.
+Each S-SPH line also prints its "ceiling" against that Monte Carlo run, ``M (512 / J)² / P``: its
+speed-up at equal cost per column (a Galerkin run applies the same SPH operators to its P coefficient
+columns as Monte Carlo to its M samples, on J particles for J / 512 times the steps, and adds the triple
+products); the kernels move the real ratio by the cost of a sample over a term's, which
+``bounded_germs.py`` prints (0.22-0.40 on this scene: a term costs 2.5-4.5 samples).
 Used in docs/stability.md ("Bounded germs").
 """
 import argparse

@@ -45,13 +45,13 @@ def mc_expected_errors(ref, samples: int, draws: int = 4000) -> tuple[float, flo
     return em, es
 
 
-def ceiling(m: int, seconds: float, ssph_row) -> str:
+def split(m: int, seconds: float, ssph_row) -> str:
     """The ratio split as (M / P) x (a node's cost / a term's cost): ``M`` nodes or samples against ``P`` terms.
 
     A Galerkin run applies the same SPH operators to its P coefficient columns as the
     deterministic solver does to M sample columns, in the same batched kernels, and adds the
-    triple products: a term costs about a node or more, so M / P is what the ratio can reach whatever the
-    kernels (measured 0.61-1.20 nodes a term, docs/results.md).
+    triple products: at equal cost per column the ratio is M / P, and the second factor says
+    how far the kernels move it (measured 0.61-1.20: a term costs 0.83-1.6 nodes, docs/results.md).
     """
     p, t = ssph_row[4], ssph_row[3]
     return f" = M/P {m / p:.1f} x node/term cost {(seconds / m) / (t / p):.2f}"
@@ -99,7 +99,7 @@ def main():
             ok = [r for r in ssph if r[1] <= em and r[2] <= es]
             if ok:
                 best = min(ok, key=lambda r: r[3])
-                print(f"  {label}: matched by {best[0]} ({best[3]:.2f} s): {ts / best[3]:.1f}x{ceiling(size, ts, best)}")
+                print(f"  {label}: matched by {best[0]} ({best[3]:.2f} s): {ts / best[3]:.1f}x{split(size, ts, best)}")
             else:
                 print(f"  {label}: no S-SPH run of the list is as accurate in both")
         em, es = mc_expected_errors(ref, 5000)
@@ -108,7 +108,7 @@ def main():
             best = min(ok, key=lambda r: r[3])
             print(f"  Monte Carlo 5,000 (extrapolated; expected errors {em:.1e} / {es:.1e}): matched by {best[0]} "
                   f"({best[3]:.2f} s, errors {best[1]:.1e} / {best[2]:.1e}): {5000 * per_sample / best[3]:.0f}x"
-                  f"{ceiling(5000, 5000 * per_sample, best)}")
+                  f"{split(5000, 5000 * per_sample, best)}")
         else:
             print(f"  Monte Carlo 5,000 (expected errors {em:.1e} / {es:.1e}): no S-SPH run of the list is as accurate")
 

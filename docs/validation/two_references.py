@@ -13,7 +13,8 @@ Printed: each reference's band; the two references' distance against the band it
 reference's band.  The project's test of agreement is "within 2 bands" (tests/plugins/
 test_paper_figures.py); an error that stays at a fixed multiple of the band against every reference
 and falls with the pool is the references' noise, not the method's.  The same comparison at t = 0,
-where S-SPH holds the initial data's exact projection, shows the references' noise alone; and
+where S-SPH holds the initial data's projection onto its basis (exact for Gaussian inputs on Hermite
+germs, as for burgers1d-random-field), shows the references' noise alone; and
 ``--collocation LEVEL`` runs a sparse grid on the samples' own deterministic solver, which a converged
 S-SPH run must match far inside the band.
 Used in docs/stability.md ("Bounded germs").
@@ -28,13 +29,29 @@ import ssph_core
 from ssph_core.methods.reference import mc_band
 
 
+def sample_count(sol) -> int:
+    """The samples a Monte Carlo run holds (``samples_completed`` of a partial run)."""
+    return int(sol.meta.get("samples_completed", sol.meta.get("samples", 0)))
+
+
 def pooled(a, b):
-    """The pool of two equal-size Monte Carlo runs: mean, std and standard errors of the 2n samples."""
+    """The pool of two Monte Carlo runs of n samples each: mean, std (ddof 1) and standard errors of the 2n.
+
+    With ``s²`` the runs' unbiased variances, the pool's is ``((n − 1)(s_A² + s_B²) + n/2 (m_A − m_B)²) / (2n − 1)``;
+    its standard errors are the two runs' combined, ``√(se_A² + se_B²) / 2``.  Runs of different sizes, or a
+    partial run, are refused (their pool would need weights this script does not take).
+    """
+    n, nb = sample_count(a), sample_count(b)
+    if n != nb or a.meta.get("partial") or b.meta.get("partial"):
+        raise SystemExit(f"two_references.py: the references hold {n} and {nb} samples"
+                         f"{' (one is partial)' if a.meta.get('partial') or b.meta.get('partial') else ''}; "
+                         f"pool two complete runs of the same size")
     mean = (a.mean + b.mean) / 2
-    var = (a.std ** 2 + b.std ** 2) / 2 + ((a.mean - b.mean) / 2) ** 2
-    return dataclasses.replace(a, mean=mean, std=np.sqrt(var),
+    var = ((n - 1) * (a.std ** 2 + b.std ** 2) + n / 2 * (a.mean - b.mean) ** 2) / (2 * n - 1)
+    return dataclasses.replace(a, mean=mean, std=np.sqrt(var), samples=None, timings={},
                                mean_se=np.hypot(a.mean_se, b.mean_se) / 2, std_se=np.hypot(a.std_se, b.std_se) / 2,
-                               meta=dict(a.meta, samples=a.meta.get("samples", 0) + b.meta.get("samples", 0)))
+                               meta={"method": "monte-carlo", "samples": 2 * n,
+                                     "seed": f"{a.meta.get('seed')} + {b.meta.get('seed')}"})
 
 
 def ratio_line(label, e, band):
@@ -62,7 +79,7 @@ def main():
     bands = {k: mc_band(r) for k, r in refs.items()}
     for k in ("A", "B"):
         r = refs[k]
-        print(f"reference {k}: {r.meta.get('samples', '?')} samples (seed {r.meta.get('seed', '?')}), band mean "
+        print(f"reference {k}: {sample_count(r)} samples (seed {r.meta.get('seed', '?')}), band mean "
               f"{bands[k]['mean']:.2e} / std {bands[k]['std']:.2e}")
     d = ssph_core.errors(refs["A"], refs["B"])
     expected = {s: math.hypot(bands["A"][s], bands["B"][s]) for s in ("mean", "std")}
@@ -78,7 +95,8 @@ def main():
         for k, r in refs.items():
             print("   " + ratio_line(k, ssph_core.errors(sol, r), bands[k]), flush=True)
         first = {k: mc_band(r, index=0) for k, r in refs.items()}
-        print("   at t = 0 (the initial data, which S-SPH projects exactly):")
+        print("   at t = 0 (the initial data: S-SPH holds their projection onto its basis, exact for Gaussian "
+              "inputs on Hermite germs):")
         for k, r in refs.items():
             print("   " + ratio_line(k, ssph_core.errors(sol, r, index=0), first[k]), flush=True)
     if args.collocation:

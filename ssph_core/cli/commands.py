@@ -368,6 +368,12 @@ def cmd_compare(args) -> int:
     """``ssph compare SCENE``: errors and solve times of S-SPH, Monte Carlo, collocation and regression chaos."""
     from ..methods.compare import compare
     scene = _load(args)
+    if args.reference_level is not None:
+        kind = args.reference or scene.data["compare"]["reference"]
+        if kind != "quadrature":
+            raise SSPHError(f"--reference-level {args.reference_level}: applies to a quadrature reference, and this "
+                            f"comparison's is {kind!r}; add --reference quadrature or drop --reference-level")
+        scene = scene.with_overrides({"compare.reference_level": args.reference_level})
     out = compare(scene, args.samples, args.seed, reference=args.reference,
                   reference_samples=args.reference_samples, workers=args.workers)
     if args.json:
@@ -636,6 +642,7 @@ def _directory(text: str) -> str:
 
 SAMPLES = _integer(2, "an integer of at least 2 (a standard error needs two samples)")
 REFERENCE_SAMPLES = _integer(2, "an integer of at least 2 (a Monte Carlo reference needs two samples)")
+REFERENCE_LEVEL = _integer(1, "an integer of at least 1 (a quadrature reference's level: L + 1 Gauss points a germ)")
 BATCH = _integer(1, "a positive integer")
 WORKERS = _integer(1, "a positive integer (1 runs in this process)")
 SEED = _integer(0, "an integer from 0 to 2**63 - 1", SEED_LIMIT)
@@ -771,6 +778,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what errors are measured against (default: the scene's compare.reference)")
     c.add_argument("--reference-samples", type=REFERENCE_SAMPLES, default=None, metavar="N",
                    help="samples of a monte-carlo reference (default: the scene's compare.reference_samples)")
+    c.add_argument("--reference-level", type=REFERENCE_LEVEL, default=None, metavar="L",
+                   help="level of a quadrature reference: L + 1 Gauss points a germ (default: the scene's "
+                        "compare.reference_level)")
     c.add_argument("--workers", type=WORKERS, default=1, metavar="N",
                    help="processes for the reference Monte Carlo run (the timed runs stay in this process)")
     c.add_argument("--json", action="store_true", help="print the figures as JSON")

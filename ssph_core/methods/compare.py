@@ -6,7 +6,7 @@ import time
 import numpy as np
 
 from ..engine.problem import Problem
-from ..errors import SceneError, SSPHError
+from ..errors import SceneError, SSPHError, StabilityError
 from .reference import errors, errors_against, exact, mc_band
 from .solvers import collocation, monte_carlo, regression, solve
 
@@ -74,9 +74,10 @@ def _reference(scene, samples: int, seed: int, kind: str | None, reference_sampl
         raise SSPHError(f"reference = {kind!r}: allowed: exact, monte-carlo, quadrature")
     if kind == "quadrature":
         if reference_samples is not None or workers > 1:
-            raise SSPHError("reference_samples and workers apply to a monte-carlo reference, and this comparison's "
-                            "reference is a quadrature: pass reference='monte-carlo' (--reference monte-carlo) or "
-                            "drop them")
+            raise SSPHError(f"reference_samples ({reference_samples}) and workers ({workers}) apply to a monte-carlo "
+                            f"reference, and this comparison's reference is a quadrature: pass "
+                            f"reference='monte-carlo' (--reference monte-carlo) or drop --reference-samples and "
+                            f"--workers")
         ref, label = quadrature_reference(scene)
         return kind, ref, label, None
     if kind == "exact":
@@ -140,14 +141,19 @@ QUADRATURE_MAX_NODES = 200_000
 
 
 def quadrature_reference(scene, level: int | None = None):
-    """A tensor Gauss rule on the germs through the scene's deterministic solver, and its label.
+    """A tensor Gauss rule on bounded germs through the scene's deterministic solver, and its label.
 
     ``level + 1`` Gauss points a germ (default ``compare.reference_level``), so
     ``(level + 1)^p`` runs of the same discretisation as every Monte Carlo
     sample; the mean and std are the rule's moments (:func:`~.solvers.collocation`).
-    For a few inputs its error is the rule's, far below a sampling run's: on
-    ``burgers1d-random-ic`` level 40 and 80 agree to 6e-5 (mean) and 6e-4 (std)
-    at T, where a 40,000-sample run is ±3.6e-3 in the std (docs/stability.md).
+    The rule is built on the bounded germs of ``stochastic.basis = "uniform"``
+    (each input through its inverse CDF, Gauss–Legendre nodes) and without the
+    scene's ``stochastic.max_degree`` caps, whatever basis the judged run uses:
+    Gauss–Hermite nodes of a high level reach ±9σ, where shock-forming samples
+    blow up, and a cap would thin the rule.  For a few inputs its error is the
+    rule's, far below a sampling run's: on ``burgers1d-random-ic`` level 40 and
+    80 agree to 6e-5 (mean) and 6e-4 (std) at T, where a 40,000-sample run is
+    ±3.6e-3 in the std (docs/stability.md).
 
     Parameters
     ----------
@@ -165,17 +171,29 @@ def quadrature_reference(scene, level: int | None = None):
     ------
     SceneError
         A rule of more than :data:`QUADRATURE_MAX_NODES` nodes (too many inputs for a tensor rule).
+    StabilityError
+        A node's deterministic run blew up (the message names the reference).
     """
     level = int(scene.data["compare"]["reference_level"] if level is None else level)
-    p = len(Problem(scene).germs)
+    rule_scene = scene.with_overrides({"stochastic.basis": "uniform", "stochastic.max_degree": {}})
+    p = len(Problem(rule_scene).germs)
     nodes = (level + 1) ** p
     if nodes > QUADRATURE_MAX_NODES:
-        raise SceneError(f"compare.reference_level = {level}: a tensor rule on the scene's {p} germs has "
-                         f"{nodes:.3g} nodes (more than {QUADRATURE_MAX_NODES:,}); lower the level or use "
-                         f"compare.reference = 'monte-carlo'")
-    ref = collocation(scene, level=level, order=1)
-    return ref, (f"tensor Gauss quadrature (level {level}, {ref.meta['nodes']} runs) of the same "
-                 f"discretisation")
+        largest = int(round(QUADRATURE_MAX_NODES ** (1 / p))) if p else level
+        while largest ** p > QUADRATURE_MAX_NODES:
+            largest -= 1
+        raise SceneError(f"compare.reference_level = {level}: a tensor rule on the scene's {p} germs would take "
+                         f"{nodes:,} deterministic runs (at most {QUADRATURE_MAX_NODES:,}); use a level of at most "
+                         f"{largest - 1} (--set compare.reference_level={largest - 1}) or a Monte Carlo reference "
+                         f"(--reference monte-carlo, or compare.reference = 'monte-carlo' in the scene)")
+    try:
+        ref = collocation(rule_scene, level=level, order=1)
+    except StabilityError as exc:
+        raise StabilityError(f"the quadrature reference (compare.reference = 'quadrature', level {level}): a node's "
+                             f"run blew up: {exc}. Use a lower compare.reference_level or a Monte Carlo reference "
+                             f"(--reference monte-carlo)", step=exc.step, time=exc.time) from None
+    return ref, (f"tensor Gauss–Legendre quadrature on bounded germs (level {level}, {ref.meta['nodes']} runs) "
+                 f"of the same discretisation")
 
 
 def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | None = None,
@@ -197,7 +215,7 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
       discretisation itself are what the stochastic methods approximate.
       Where an exact solution exists too, the errors against it are listed
       under ``exact_errors``;
-    * ``"quadrature"`` — a tensor Gauss rule on the germs through the same
+    * ``"quadrature"`` — a tensor Gauss–Legendre rule on bounded germs through the same
       deterministic solver (:func:`quadrature_reference`, level
       ``compare.reference_level``): for two or three inputs closer to the
       discretisation's statistics than any affordable sampling run; errors
@@ -238,7 +256,8 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
     ------
     SSPHError
         For ``workers < 1``, an unknown ``reference``, ``reference_samples`` or ``workers`` with
-        an exact reference, or fewer than 2 reference samples; and whatever the solvers raise.
+        an exact or quadrature reference, or fewer than 2 reference samples; a quadrature reference
+        of too many nodes (SceneError, :func:`quadrature_reference`); and whatever the solvers raise.
     """
     q = scene.data["stochastic"]["order"]
     kind, ref, label, ref_band = _reference(scene, samples, seed, reference, reference_samples, workers)

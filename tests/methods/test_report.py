@@ -31,7 +31,8 @@ def test_report_takes_the_scenes_quadrature_reference(tmp_path):
     assert main(["report", "burgers1d-random-ic", "--quick", "--out", str(tmp_path), *TINY,
                  "--set", "compare.reference_level=8"]) == 0
     rows = list(csv.DictReader(open(tmp_path / "report.csv")))
-    assert rows[0]["reference"] == "tensor Gauss quadrature (level 8, 81 runs) of the same discretisation"
+    assert rows[0]["reference"] == ("tensor Gauss–Legendre quadrature on bounded germs (level 8, 81 runs) of the "
+                                    "same discretisation")
     assert all(float(r["error_std"]) > 0 for r in rows)
 
 

@@ -146,11 +146,12 @@ def test_compare_against_the_scenes_quadrature_reference(capsys):
     import json
     from ssph_core.cli.commands import main
     from ssph_core.methods.reference import errors
-    overrides = ["--set", "particles.n=[64]", "--set", "stochastic.order=2", "--set", "time.t_end=0.3",
-                 "--set", "compare.reference_level=12"]
-    assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--json", *overrides]) == 0
+    overrides = ["--set", "particles.n=[64]", "--set", "stochastic.order=2", "--set", "time.t_end=0.3"]
+    assert main(["compare", "burgers1d-random-ic", "--samples", "30", "--reference-level", "12", "--json",
+                 *overrides]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["reference"] == "tensor Gauss quadrature (level 12, 169 runs) of the same discretisation"
+    assert out["reference"] == ("tensor Gauss–Legendre quadrature on bounded germs (level 12, 169 runs) of the same "
+                                "discretisation")
     assert "reference_band" not in out and "ssph_order_2" in out["exact_errors"]
     scene = ssph_core.load_scene("burgers1d-random-ic", {"particles.n": [64], "stochastic.order": 2,
                                                          "time.t_end": 0.3})
@@ -158,6 +159,19 @@ def test_compare_against_the_scenes_quadrature_reference(capsys):
     assert out["ssph"]["error_std"] == pytest.approx(errors(ssph_core.solve(scene), ref)["std"], rel=1e-9)
     # the rule is far closer to the discretisation's statistics than the 30 samples: S-SPH q = 2 beats them
     assert out["ssph"]["error_std"] < out["monte_carlo"]["error_std"]
+
+
+def test_the_quadrature_reference_ignores_the_judged_runs_basis_and_degree_caps():
+    """Built on bounded germs without stochastic.max_degree whatever the scene's: Hermite nodes of a high level
+    reach ±9σ, where the shock-forming samples blow up, and a cap would thin the rule."""
+    from ssph_core.methods.compare import quadrature_reference
+    base = {"particles.n": [64], "time.t_end": 0.5, "compare.reference_level": 40}
+    a, label = quadrature_reference(ssph_core.load_scene("burgers1d-random-ic", base))
+    b, _ = quadrature_reference(ssph_core.load_scene("burgers1d-random-ic", dict(
+        base, **{"stochastic.basis": "askey", "stochastic.max_degree": {"alpha": 2}})))
+    assert "level 40, 1681 runs" in label and b.meta["nodes"] == 1681
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.std, b.std)
 
 
 def test_the_compare_table_does_not_change_a_checkpoint_fingerprint():
@@ -181,3 +195,11 @@ def test_bounded_germs_keep_the_galerkin_system_through_the_shocks_finite():
     assert np.isfinite(six.mean).all() and np.isfinite(six.std).all()
     assert ssph_core.relative_l2(six.mean[-1], five.mean[-1]) < 1e-2
     assert ssph_core.relative_l2(six.std[-1], five.std[-1]) < 5e-2
+
+
+def test_compare_refuses_a_reference_level_without_a_quadrature_reference(capsys):
+    from ssph_core.cli.commands import main
+    assert main(["compare", "burgers1d-random-ic", "--samples", "4", "--reference", "monte-carlo",
+                 "--reference-level", "4", "--set", "particles.n=[32]"]) == 2
+    err = capsys.readouterr().err
+    assert "--reference-level 4: applies to a quadrature reference" in err and "Traceback" not in err
