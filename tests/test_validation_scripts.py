@@ -153,3 +153,9 @@ def test_peers_split_multiplies_back_to_the_ratio():
     m = re.fullmatch(r" = M/P ([\d.]+) x node/term cost ([\d.]+)", mod.split(286, 38.84, row))
     assert m and float(m.group(1)) == pytest.approx(286 / 56, abs=0.05)
     assert float(m.group(1)) * float(m.group(2)) == pytest.approx(38.84 / 6.33, rel=0.02)
+
+
+def test_band_check_prints_the_ratio_of_each_statistic(reference):
+    out = run(SCRIPTS / "band_check.py", reference, "--runs", "2", "--samples", "4")
+    assert re.search(r"burgers1d-random-ic: 2 Monte Carlo runs of 4 samples against monte-carlo", out), out
+    assert len(re.findall(r"(mean|std) +at (T|t = 0) *: rms [\d.]+  median [\d.]+  largest [\d.]+", out)) == 4, out
