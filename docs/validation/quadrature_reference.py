@@ -1,4 +1,4 @@
-"""A tensor Gauss reference of a scene with few inputs, on the Monte Carlo samples' own solver, checked against itself and against Monte Carlo references (issue 20).
+"""A tensor Gauss reference on the Monte Carlo samples' own solver, checked against itself and Monte Carlo (issue 20).
 
     python docs/validation/quadrature_reference.py [--scene burgers1d-random-ic] [--levels 40,80]
                                                    [--mc REF ...] [--orders 4,5,6,8,10] [--out DIR]

@@ -403,6 +403,13 @@ def cmd_compare(args) -> int:
               f"ratio {m['ratio_mc_over_ssph']:.1f}x")
     elif "matched" in out:
         print("  matched accuracy: no order of the sweep is no worse than Monte Carlo in both mean and std")
+    if out.get("matched_expected"):
+        m = out["matched_expected"]
+        print(f"  matched against Monte Carlo's expected errors (mean {m['mc_expected_mean']:.3e}, std "
+              f"{m['mc_expected_std']:.3e}): order {m['order']} (mean {m['error_mean']:.3e}, "
+              f"std {m['error_std']:.3e}), ratio {m['ratio_mc_over_ssph']:.1f}x")
+    elif "matched_expected" in out:
+        print("  matched against Monte Carlo's expected errors: no order of the sweep is no worse in both")
     return 0
 
 

@@ -222,7 +222,11 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
       against an exact solution listed too, as for ``"monte-carlo"``.
 
     ``matched`` is the lowest order whose mean and std errors are both no
-    worse than Monte Carlo's.  Solve times of S-SPH runs under
+    worse than Monte Carlo's realised ones (one seed's luck included);
+    ``matched_expected`` the lowest no worse than the errors Monte Carlo is
+    expected to have, its standard-error band combined with a Monte Carlo
+    reference's (``√(b_MC² + b_ref²)``; an exact or quadrature reference has
+    none).  Solve times of S-SPH runs under
     ``REPEAT_BELOW_S`` are medians of repeats (see :func:`_timed_solve`);
     the Monte Carlo, collocation and regression runs are timed once (regression: at the scene's order,
     oversampled 2× on a scrambled Sobol design, :func:`~.solvers.regression`).
@@ -250,7 +254,8 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
         ``scene``, ``reference`` (its label), ``samples``, ``seed``, ``kl``; one entry each for
         ``ssph``, ``monte_carlo``, ``collocation`` and ``regression`` (method, solve_s, total_s, error_mean,
         error_std where measured), the S-SPH ``orders``, ``ratio_mc_over_ssph`` and
-        ``ssph_vs_mc``; ``reference_band``, ``exact_errors`` and ``matched`` where they apply.
+        ``ssph_vs_mc``; ``reference_band``, ``exact_errors``, ``matched`` and ``matched_expected`` where they
+        apply.
 
     Raises
     ------
@@ -305,6 +310,13 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
                                   ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
         else:
             out["matched"] = None
+        band = mc_band(mc, ref)
+        expected = {k: float(np.hypot(band[k], (ref_band or {}).get(k, 0.0))) for k in ("mean", "std")}
+        ok = [o for o, s in sweep.items() if _no_worse(errors_against(s, ref, scene), expected)]
+        out["matched_expected"] = None if not ok else dict(
+            entry(sweep[min(ok)], "s-sph"), order=min(ok), mc_expected_mean=expected["mean"],
+            mc_expected_std=expected["std"],
+            ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[min(ok)].timings["solve_s"])
     vs_mc = errors(main, mc, align=True)
     mc_band_own = mc_band(mc)
     out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],

@@ -159,6 +159,12 @@ def test_compare_against_the_scenes_quadrature_reference(capsys):
     assert out["ssph"]["error_std"] == pytest.approx(errors(ssph_core.solve(scene), ref)["std"], rel=1e-9)
     # the rule is far closer to the discretisation's statistics than the 30 samples: S-SPH q = 2 beats them
     assert out["ssph"]["error_std"] < out["monte_carlo"]["error_std"]
+    # matched against MC's expected errors: its own band alone (the rule has none)
+    m = out["matched_expected"]
+    assert m["mc_expected_std"] == pytest.approx(out["monte_carlo"]["band_std"], rel=0.05)
+    ok = [o["order"] for o in out["orders"]
+          if o["error_mean"] <= m["mc_expected_mean"] and o["error_std"] <= m["mc_expected_std"]]
+    assert m["order"] == min(ok)
 
 
 def test_the_quadrature_reference_ignores_the_judged_runs_basis_and_degree_caps():
