@@ -85,8 +85,11 @@ def test_bounded_germs_prints_both_bases_and_the_matched_order(reference):
 
 
 def test_entropy_configs_prints_sssph_and_monte_carlo_rows():
-    out = run(SCRIPTS / "entropy_configs.py", "--particles", "512", "--orders", "1", "--seeds", "0", "--samples", "20")
-    assert re.search(r"S-SPH J=  512 q= 1: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+  std", out), out
+    out = run(SCRIPTS / "entropy_configs.py", "--particles", "512", "--orders", "1", "--seeds", "0", "--samples", "20",
+              "--points", "6")
+    assert re.search(r"S-SPH J=  512 q= 1: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+  std "
+                     r"[\d.e+-]+  \(ceiling against MC-20 at J = 512: \d+x\)", out), out
+    assert re.search(r"the default rule \(the operator's points\) against 6² nodes: mean [\d.e+-]+", out), out
     assert re.search(r"MC-20 J=  512 seed 0: solve +[\d.]+ s  against the entropy solution: mean [\d.e+-]+", out), out
 
 
