@@ -300,23 +300,20 @@ def compare(scene, samples: int, seed: int = 0, orders=None, reference: str | No
         out["exact_errors"] = {name: errors_against(sol, exact_too, scene) for name, sol in
                                [("monte_carlo", mc), ("collocation", col), ("regression", reg)] +
                                [(f"ssph_order_{o}", s) for o, s in sweep.items()]}
-    if ref is not None:
-        emc = errors(mc, ref, align=True)
-        ok = [o for o, s in sweep.items()
-              if _no_worse(errors_against(s, ref, scene), emc)]
-        if ok:
-            o = min(ok)
-            out["matched"] = dict(entry(sweep[o], "s-sph"), order=o,
-                                  ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[o].timings["solve_s"])
-        else:
-            out["matched"] = None
-        band = mc_band(mc, ref)
+    if ref is not None:                   # (base is ref: out["orders"] holds each order's errors against it)
+        by_order = {d["order"]: d for d in out["orders"]}
+
+        def lowest_no_worse(than: dict, **extra):
+            ok = [o for o, d in by_order.items() if _no_worse({"mean": d["error_mean"], "std": d["error_std"]}, than)]
+            if not ok:
+                return None
+            return dict(by_order[min(ok)], **extra,
+                        ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[min(ok)].timings["solve_s"])
+
+        out["matched"] = lowest_no_worse(errors(mc, ref, align=True))
         expected = {k: float(np.hypot(band[k], (ref_band or {}).get(k, 0.0))) for k in ("mean", "std")}
-        ok = [o for o, s in sweep.items() if _no_worse(errors_against(s, ref, scene), expected)]
-        out["matched_expected"] = None if not ok else dict(
-            entry(sweep[min(ok)], "s-sph"), order=min(ok), mc_expected_mean=expected["mean"],
-            mc_expected_std=expected["std"],
-            ratio_mc_over_ssph=mc.timings["solve_s"] / sweep[min(ok)].timings["solve_s"])
+        out["matched_expected"] = lowest_no_worse(expected, mc_expected_mean=expected["mean"],
+                                                  mc_expected_std=expected["std"])
     vs_mc = errors(main, mc, align=True)
     mc_band_own = mc_band(mc)
     out["ssph_vs_mc"] = {"mean": vs_mc["mean"], "std": vs_mc["std"],
