@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 from ..errors import Interrupted, StabilityError
+from .blas import one_blas_thread
 
 
 PARALLEL_MIN_SIZE = 1 << 17     # state entries above which Heun's updates run as parallel numba loops
@@ -330,8 +331,9 @@ def integrate(rhs: Callable, u0: np.ndarray, step: Callable, dt: float, n_steps:
     wanted = set(int(s) for s in snapshot_steps)
     last = {"done": (start_step, u)}       # the last completed step, for a checkpoint on interruption
     try:
-        _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
-               checkpoint, last, substeps, rows)
+        with one_blas_thread():        # no BLAS worker left spinning on the cores the kernels use
+            _march(rhs, u, step, dt, n_steps, wanted, out, fields, integrator, progress, limit2, start_step,
+                   checkpoint, last, substeps, rows)
     except (KeyboardInterrupt, SystemError) as exc:
         # a signal that lands inside a threaded numba kernel surfaces as a SystemError caused by it
         if isinstance(exc, SystemError) and not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):

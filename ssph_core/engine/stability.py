@@ -29,6 +29,7 @@ import scipy.sparse.linalg as spla
 
 from ..contract.terms import Laplacian
 from ..errors import SceneError
+from .blas import one_blas_thread
 from .coefficients import RandomCoefficient
 from .rhs import build_rhs, warm_up
 
@@ -351,23 +352,6 @@ def _largest_row_sum(indptr, data):
     return best
 
 
-_BLAS = []          # the process's threadpoolctl controller, made on first use (~0.4 ms to find the libraries)
-
-
-def _one_blas_thread():
-    """A context in which BLAS runs on one thread (ARPACK's dot products and updates of N-vectors).
-
-    After each call OpenBLAS's idle workers busy-wait (about 0.1 s) and take the
-    cores from the numba kernels that follow: a moving run that estimates ρ(L) every
-    step (:class:`~.motion.DiffusionSubsteps`) ran ``burgers2d-fourier-ic`` at 128² in
-    245 ms a step with them, 180 ms with ARPACK on one thread (2 cores).
-    """
-    if not _BLAS:
-        from threadpoolctl import ThreadpoolController
-        _BLAS.append(ThreadpoolController())
-    return _BLAS[0].limit(limits=1, user_api="blas")
-
-
 def spectral_radius(mat, v0: np.ndarray | None = None, ncv: int | None = None) -> tuple[float, np.ndarray | None]:
     """The largest |eigenvalue| of a square operator: dense eigenvalues up to 400 rows, else ARPACK (tolerance 1e-3).
 
@@ -392,7 +376,7 @@ def spectral_radius(mat, v0: np.ndarray | None = None, ncv: int | None = None) -
         return float(np.abs(np.linalg.eigvals(mat.toarray())).max()), None
     start = np.random.default_rng(0).standard_normal(n) if v0 is None else v0
     try:
-        with _one_blas_thread():
+        with one_blas_thread():
             out = spla.eigs(mat, k=1, which="LM", v0=start, return_eigenvectors=v0 is not None, tol=1e-3,
                             maxiter=5000, ncv=ncv)
     except spla.ArpackNoConvergence:
