@@ -60,7 +60,7 @@ def neighbours_per_particle(x, h):
 
 
 def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic", "burgers2d-random-viscosity"),
-          rules=("fixed",)):
+          rules=("fixed",), remesh=(0,)):
     label_ref = f"{2 * n}²" if fine_reference else f"{n}²"
     print(f"4. 2-D scenes at {n}², q = 3, T = 0.5: fixed, then moving, one after the other; both against a fixed "
           f"run at {label_ref} (the reference, interpolated linearly to each run's positions; points within 0.1 of "
@@ -72,9 +72,11 @@ def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic
         print(f"   {name}: fixed solve {fixed.timings['solve_s']:.1f} s, {neighbours_per_particle(fixed.x, h):.1f} "
               f"neighbours per particle", flush=True)
         runs = [("fixed", fixed)]
-        for a, rule in [(a, rule) for rule in rules for a in shifting]:
-            over = {"particles.motion": "mean", "particles.n": [n, n], "particles.shifting": a, "particles.h": rule}
-            label = f"moving, shifting {a:g}" + ("" if rule == "fixed" else f", h {rule}")
+        for a, rule, k in [(a, rule, k) for rule in rules for a in shifting for k in remesh]:
+            over = {"particles.motion": "mean", "particles.n": [n, n], "particles.shifting": a, "particles.h": rule,
+                    "particles.remesh": k}
+            label = (f"moving, shifting {a:g}" + ("" if rule == "fixed" else f", h {rule}")
+                     + (f", remesh {k}" if k else ""))
             try:
                 moving = solve(load_scene(name, overrides=over))
             except SSPHError as exc:
@@ -94,7 +96,7 @@ def two_d(n, fine_reference=True, shifting=(0.0,), scenes=("burgers2d-fourier-ic
             pts = sol.x_at(-1)
             inner = np.all((pts > 0.1) & (pts < 0.9), axis=1)
             ref = fine.on_points(pts)
-            print(f"      {label:20s} against {label_ref} fixed: mean "
+            print(f"      {label:30s} against {label_ref} fixed: mean "
                   f"{relative_l2(sol.mean[-1][inner], ref.mean[-1][inner]):.3e}, std "
                   f"{relative_l2(sol.std[-1][inner], ref.std[-1][inner]):.3e}", flush=True)
 
@@ -108,6 +110,8 @@ if __name__ == "__main__":
     ap.add_argument("--scene", action="append", help="a 2-D scene (repeatable; default both)")
     ap.add_argument("--h", default="fixed", help="comma-separated particles.h rules of the 2-D moving runs "
                     "(fixed, adaptive; default fixed)")
+    ap.add_argument("--remesh", default="0", help="comma-separated particles.remesh values of the 2-D moving runs "
+                    "(steps between remeshes onto the lattice; default 0: never)")
     ap.add_argument("--reference", choices=("fine", "same"), default="fine",
                     help="2-D reference: a fixed run at twice the resolution (default), or the fixed run itself")
     args = ap.parse_args()
@@ -115,4 +119,5 @@ if __name__ == "__main__":
         one_d()
     if args.only != "1d":
         two_d(args.n2d, args.reference == "fine", [float(a) for a in args.shifting.split(",")],
-              args.scene or ("burgers2d-fourier-ic", "burgers2d-random-viscosity"), args.h.split(","))
+              args.scene or ("burgers2d-fourier-ic", "burgers2d-random-viscosity"), args.h.split(","),
+              [int(k) for k in args.remesh.split(",")])

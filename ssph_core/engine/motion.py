@@ -169,10 +169,21 @@ class MovedProblems:
 
     def __init__(self, keep: int = 2):
         self.keep, self.entries = keep, []
+        self.pinned_key, self.pinned = None, None
+
+    def pin(self, x: np.ndarray, volume: np.ndarray) -> None:
+        """Keep the shared motion's problem at ``x`` and ``volume`` once built, never released (a remeshed run's
+        lattice, :mod:`.remesh`: every step after a remesh starts there)."""
+        self.pinned_key = (None, x.tobytes(), volume.tobytes())
 
     def get(self, problem: Problem, algebra, x: np.ndarray, volume: np.ndarray, column):
         """``(moved problem, moved algebra)`` at ``x`` and ``volume`` (for ``column``, where each moves alone)."""
         key = (column, x.tobytes(), volume.tobytes())
+        if key == self.pinned_key:
+            if self.pinned is None:
+                moved = problem.moved(x, volume, track=("motion", column))
+                self.pinned = (moved, algebra.moved(moved))
+            return self.pinned
         for k, value in self.entries:
             if k == key:
                 return value

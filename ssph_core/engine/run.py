@@ -55,6 +55,8 @@ class RunState:
     crossing : list or None
         Moving particles: the crossing time (:func:`~.motion.crossing_time`) of every stage of the
         last :func:`march` that moved them.
+    remesh : dict or None
+        Moving particles with ``particles.remesh``: :meth:`~.remesh.Remesher.describe` of the last march.
     """
 
     resolved_dt: float | None = None
@@ -63,6 +65,7 @@ class RunState:
     fixed_substeps: tuple | None = None
     positions: list | None = None
     crossing: list | None = None
+    remesh: dict | None = None
 
 
 def grid(problem: Problem, state: RunState):
@@ -220,8 +223,15 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         k_march = 1
     else:
         state.stepping = info
-        rhs, step, k_march = _rhs(problem, algebra, "all"), problem.integrator, k
+        shared = motion.MovedProblems() if problem.moves else None
+        rhs, step, k_march = _rhs(problem, algebra, "all", shared), problem.integrator, k
     step = _with_filter(problem, algebra, step, dt / k_march)
+    every = problem.scene.data["particles"]["remesh"]
+    remesher = None
+    if problem.moves and every:           # back onto the lattice every `every` steps (engine/remesh.py)
+        from .remesh import Remesher, remeshing
+        remesher = Remesher(problem, algebra, shared)
+        step = remeshing(step, remesher, every * k_march, dt / k_march)
     names, rows = problem.fields, None
     start, current, stored = 0, u0, None
     if problem.moves:                     # positions and volumes marched with the fields (engine.motion)
@@ -256,6 +266,7 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         bar.close()
     if problem.moves:
         state.crossing = list(rhs.crossing) or None
+        state.remesh = None if remesher is None else remesher.describe()
     if watch is not None:
         state.stepping = dict(state.stepping or {}, **watch.describe())
     return _fields_only(problem, state, states), snaps * dt, dt, time.perf_counter() - t0

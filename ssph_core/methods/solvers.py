@@ -292,7 +292,7 @@ def _galerkin_run(problem: Problem, basis, t_start: float, progress: bool, check
     meta["time_stepping"] = run.stepping or {"substeps": 1}
     if run.positions is not None:
         from ..engine import motion
-        meta["motion"] = motion.describe(problem, run.positions, run.crossing, dt)
+        meta["motion"] = dict(motion.describe(problem, run.positions, run.crossing, dt), **(run.remesh or {}))
     if ckpt is not None:
         meta["checkpoints_written"] = ckpt.written
     return finish(states, times, solve_s)

@@ -908,6 +908,7 @@ class MovingStencil:
         self.length = np.where(self.periodic, self.upper - self.lower, 1.0)
         self.rebuilds = 0
         self._ref = None
+        self._home = None      # the first candidates (the lattice's): a remeshed run comes back to them
 
     def _reach(self, h_max: float) -> tuple[float, float]:
         radius = self.kernel.support * h_max
@@ -915,12 +916,16 @@ class MovingStencil:
 
     def needs_rebuild(self, x: np.ndarray, h_max: float) -> bool:
         """Whether the candidates may miss a pair or a ghost at positions ``x`` with largest smoothing length ``h_max``."""
-        if self._ref is None or self._ref["n"] != x.shape[0]:
-            return True
-        shift = x - self._ref["x"]
+        return not self._fits(self._ref, x, h_max)
+
+    def _fits(self, ref, x: np.ndarray, h_max: float) -> bool:
+        """Whether the candidates ``ref`` hold every pair and ghost at ``x`` (no particle moved half the skin)."""
+        if ref is None or ref["n"] != x.shape[0]:
+            return False
+        shift = x - ref["x"]
         shift = np.where(self.periodic, shift - self.length * np.round(shift / self.length), shift)
         moved = float(np.sqrt(np.max(np.sum(shift * shift, axis=1)))) if x.shape[0] else 0.0
-        return 2.0 * moved + self.kernel.support * max(0.0, h_max - self._ref["h"]) >= self._ref["skin"]
+        return 2.0 * moved + self.kernel.support * max(0.0, h_max - ref["h"]) < ref["skin"]
 
     def _rebuild(self, x: np.ndarray, h_max: float) -> None:
         radius, skin = self._reach(h_max)
@@ -940,6 +945,8 @@ class MovingStencil:
         rows.sort_indices()
         self._ref = {"n": n, "x": x.copy(), "h": h_max, "skin": skin, "mirror": mirror, "faces": faces,
                      "ptr": rows.indptr.astype(np.int64), "j": rows.indices.astype(np.int32)}
+        if self._home is None:
+            self._home = self._ref
         self.rebuilds += 1
 
     def build(self, particles: ParticleSet) -> StencilBuild:
@@ -956,7 +963,10 @@ class MovingStencil:
         """
         x, n = particles.x, particles.n
         if self.needs_rebuild(x, particles.h):
-            self._rebuild(x, particles.h)
+            if self._fits(self._home, x, particles.h):       # back near the first positions (particles.remesh)
+                self._ref = self._home
+            else:
+                self._rebuild(x, particles.h)
         ref = self._ref
         ghosts = box_ghosts(x, particles.volume, ref["mirror"], ref["faces"], self.lower, self.upper) \
             if self.walls else None

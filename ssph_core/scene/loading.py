@@ -164,6 +164,10 @@ SCHEMA: dict[str, Any] = {
         "shifting": Key("float", 0.0, lambda v: None if v >= 0 and math.isfinite(v) else "must be ≥ 0",
                         "moving particles: A of the Fickian particle shift w_s = −A h max|w| ∇C (Lind et al. "
                         "2012), which keeps them regular in compressions and expansions; 0 = off"),
+        "remesh": Key("int", 0, lambda v: None if v >= 0 else "must be ≥ 0",
+                      "moving particles: put them back on the lattice every this many steps, the fields "
+                      "interpolated there by the M4' kernel over the particles and their wall ghosts "
+                      "(remeshed SPH; engine/remesh.py); 0 = never"),
         "fill": Key("str", "lattice", lambda v: None if v in ("lattice", "conforming") else
                     "allowed: lattice, conforming",
                     "domain.shapes: 'lattice' (the box's cell centres inside the shapes) or 'conforming' (those "
