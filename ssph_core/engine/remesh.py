@@ -24,8 +24,8 @@ remeshes, and builds nothing of this.
 """
 from __future__ import annotations
 
-import itertools
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -76,50 +76,134 @@ class RemeshOperator:
         n = np.asarray(n_per_axis, np.int64)
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
         dx = (upper - lower) / n
-        x = np.asarray(x, float)
-        s = (x - lower) / dx - 0.5              # node i of axis a at s_a = i
-        base = np.floor(s).astype(np.int64) - 1
-        rows, cols, vals, deltas = [], [], [], []
-        source = np.arange(x.shape[0])
-        for offsets in itertools.product(range(4), repeat=x.shape[1]):
-            value = np.asarray(weight, float).copy()
-            keep = np.ones(x.shape[0], bool)
-            index = []
-            for a, o in enumerate(offsets):
-                i = base[:, a] + o
-                value *= m4prime(s[:, a] - i)
-                if periodic[a]:
-                    i = np.mod(i, n[a])
-                else:
-                    keep &= (i >= 0) & (i < n[a])
-                index.append(i)
-            keep &= value != 0.0
-            rows.append(np.ravel_multi_index(tuple(i[keep] for i in index), tuple(n)))
-            cols.append(source[keep])
-            vals.append(value[keep])
-            # δ = x_j − X_i with X_i the node's own image: (s_a − i_a) dx_a before any wrap
-            deltas.append(np.stack([(s[keep, a] - (base[keep, a] + o)) * dx[a]
-                                    for a, o in enumerate(offsets)], axis=1))
-        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        delta = np.concatenate(deltas)
-        nodes = int(np.prod(n))
-        total = np.bincount(rows, vals, minlength=nodes)
-        empty = np.flatnonzero(total <= 0.0)
-        if empty.size:
-            raise StabilityError(f"remeshing: lattice node {int(empty[0])} has no particle within {REACH:g} spacings "
+        s = np.ascontiguousarray((np.asarray(x, float) - lower) / dx - 0.5)     # node i of axis a at s_a = i
+        node, value, delta = _entries(s, np.ascontiguousarray(weight, np.float64), n,
+                                      np.asarray(periodic, np.bool_), dx)
+        self.nodes = int(np.prod(n))
+        self.ptr, self.col, self.share, self.delta, empty = _rows(node, value, delta, self.nodes)
+        if empty >= 0:
+            raise StabilityError(f"remeshing: lattice node {empty} has no particle within {REACH:g} spacings "
                                  f"(the motion opened a hole); remesh more often (a smaller particles.remesh) or "
                                  f"use particles.shifting")
-        share = vals / total[rows]
-        shape = (nodes, x.shape[0])
-        self.matrix = sp.csr_matrix((share, (rows, cols)), shape=shape)
-        self.moments = [sp.csr_matrix((share * delta[:, a], (rows, cols)), shape=shape) for a in range(x.shape[1])]
+        self.shape = (self.nodes, x.shape[0])
+
+    @property
+    def matrix(self) -> sp.csr_matrix:
+        """The normalised weights ``ŵ`` as a sparse matrix (nodes, S)."""
+        return sp.csr_matrix((self.share, self.col, self.ptr), shape=self.shape)
+
+    @property
+    def moments(self) -> list:
+        """``ŵ_ij δ_ij,a`` per axis, as sparse matrices (nodes, S)."""
+        return [sp.csr_matrix((self.share * self.delta[:, a], self.col, self.ptr), shape=self.shape)
+                for a in range(self.delta.shape[1])]
 
     def apply(self, values: np.ndarray, gradients: list) -> np.ndarray:
         """The lattice values (nodes, C) from the sources' ``values`` (S, C) and gradients (per axis, (S, C))."""
-        out = self.matrix @ values
-        for moment, g in zip(self.moments, gradients):
-            out -= moment @ g
+        out = np.empty((self.nodes, values.shape[1]))
+        _apply(self.ptr, self.col, self.share, self.delta, np.ascontiguousarray(values, np.float64),
+               np.ascontiguousarray(np.stack(gradients), np.float64), out)
         return out
+
+
+@numba.njit(cache=True, inline="always")
+def _m4(a):
+    a = abs(a)
+    if a < 1.0:
+        return 1.0 - 2.5 * a * a + 1.5 * a * a * a
+    if a < 2.0:
+        return 0.5 * (2.0 - a) * (2.0 - a) * (1.0 - a)
+    return 0.0
+
+
+@numba.njit(cache=True, parallel=True)
+def _entries(s, weight, n, periodic, dx):
+    """Per source and each of its 4^d nearest nodes: the node (−1: outside a wall axis or zero weight), the weight
+    ``V_j/V_cell · Π_a M4'(s_a − i_a)`` and ``δ = x_j − X_i`` (the node's own image)."""
+    count, d = s.shape
+    k_all = 4 ** d
+    node = np.full((count, k_all), -1, np.int64)
+    value = np.zeros((count, k_all))
+    delta = np.zeros((count, k_all, d))
+    for j in numba.prange(count):
+        for k in range(k_all):
+            w = weight[j]
+            flat = 0
+            inside = True
+            code = k
+            for a in range(d):
+                o = code % 4
+                code //= 4
+                i = np.int64(np.floor(s[j, a])) - 1 + o
+                off = s[j, a] - i
+                w *= _m4(off)
+                delta[j, k, a] = off * dx[a]
+                if periodic[a]:
+                    i = i % n[a]
+                elif i < 0 or i >= n[a]:
+                    inside = False
+                flat = flat * n[a] + i
+            if inside and w != 0.0:
+                node[j, k] = flat
+                value[j, k] = w
+    return node, value, delta
+
+
+@numba.njit(cache=True)
+def _rows(node, value, delta, nodes):
+    """The entries sorted by node (a counting sort) and normalised per node; the first node without any (−1: none)."""
+    count, k_all, d = delta.shape
+    ptr = np.zeros(nodes + 1, np.int64)
+    for j in range(count):
+        for k in range(k_all):
+            if node[j, k] >= 0:
+                ptr[node[j, k] + 1] += 1
+    for i in range(nodes):
+        ptr[i + 1] += ptr[i]
+    fill = ptr[:-1].copy()
+    col = np.empty(ptr[nodes], np.int64)
+    share = np.empty(ptr[nodes])
+    dl = np.empty((ptr[nodes], d))
+    total = np.zeros(nodes)
+    for j in range(count):
+        for k in range(k_all):
+            i = node[j, k]
+            if i >= 0:
+                e = fill[i]
+                fill[i] += 1
+                col[e] = j
+                share[e] = value[j, k]
+                total[i] += value[j, k]
+                for a in range(d):
+                    dl[e, a] = delta[j, k, a]
+    empty = -1
+    for i in range(nodes):
+        if total[i] <= 0.0:
+            if empty < 0:
+                empty = i
+            continue
+        for e in range(ptr[i], ptr[i + 1]):
+            share[e] /= total[i]
+    return ptr, col, share, dl, empty
+
+
+@numba.njit(cache=True, parallel=True)
+def _apply(ptr, col, share, delta, values, grads, out):
+    """``out[i] = Σ_e share_e (values[col_e] − Σ_a delta_e,a grads[a, col_e])`` over node i's entries."""
+    nodes, size = out.shape
+    d = grads.shape[0]
+    for i in numba.prange(nodes):
+        for c in range(size):
+            out[i, c] = 0.0
+        for e in range(ptr[i], ptr[i + 1]):
+            j = col[e]
+            w = share[e]
+            for c in range(size):
+                out[i, c] += w * values[j, c]
+            for a in range(d):
+                wd = w * delta[e, a]
+                for c in range(size):
+                    out[i, c] -= wd * grads[a, j, c]
 
 
 def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, moves: bool) -> None:
