@@ -162,3 +162,11 @@ def test_band_check_prints_the_ratio_of_each_statistic(reference):
     out = run(SCRIPTS / "band_check.py", reference, "--runs", "2", "--samples", "4")
     assert re.search(r"burgers1d-random-ic: 2 Monte Carlo runs of 4 samples against monte-carlo", out), out
     assert len(re.findall(r"(mean|std) +at (T|t = 0) *: rms [\d.]+  median [\d.]+  largest [\d.]+", out)) == 4, out
+
+
+def test_moving_runs_remeshed_2d_runs():
+    out = run(SCRIPTS / "moving.py", "--only", "2d", "--n2d", "12", "--reference", "same", "--scene",
+              "burgers2d-random-viscosity", "--shifting", "0", "--remesh", "4")
+    assert re.search(r"moving, shifting 0, remesh 4: solve [\d.]+ s \([\d.]+x the fixed run\); finite: True; every "
+                     r"particle inside the walls: True", out), out
+    assert re.search(r"moving, shifting 0, remesh 4 +against 12² fixed: mean [\d.e+-]+, std [\d.e+-]+", out), out
