@@ -48,6 +48,7 @@ from ..errors import SceneError, StabilityError
 from ..particles.neighbors import box_tree, wrap_into_box
 from ..particles.walls import WallOperator
 from .problem import Problem
+from .remesh import RemeshOperator
 from .rhs import build_rhs
 
 #: Particle-columns up to which every column of a sampling run (each sample moves on its own) keeps its
@@ -577,3 +578,95 @@ class DiffusionSubsteps:
                 "diffusion_substeps_rule": "per step, from the Gershgorin bound of the current particles' "
                                            "Laplacian where its substeps are no more than the last estimate's, "
                                            "else from its spectral radius (ARPACK, warm-started; engine/motion.py)"}
+
+
+class Remesher:
+    """Puts a moving state's particles back on the lattice (``particles.remesh``, :mod:`.remesh`); counts what it did.
+
+    Parameters
+    ----------
+    problem : Problem
+        The fixed-particle problem (its particles are the lattice).
+    algebra : Algebra
+    cache : MovedProblems
+        The run's moved problems: the ghosts and wall data at the particles' positions come from there.
+    """
+
+    def __init__(self, problem: Problem, algebra, cache: MovedProblems):
+        self.problem, self.algebra, self.cache = problem, algebra, cache
+        dom = problem.scene.data["domain"]
+        self.lattice = (problem.scene.data["particles"]["n"], dom["lower"], dom["upper"], dom["periodic"])
+        self.cell = float(np.prod((np.asarray(dom["upper"], float) - np.asarray(dom["lower"], float))
+                                  / np.asarray(self.lattice[0], float)))
+        self.count = 0
+        self.largest_shift = 0.0            # the largest distance a particle came back, over all remeshes
+
+    def _column(self, t: float, u: np.ndarray, x: np.ndarray, volume: np.ndarray, column) -> np.ndarray:
+        """The fields ``u`` (F, N, C) of particles at ``x`` with ``volume`` on the lattice (:class:`RemeshOperator`)."""
+        moved, alg = self.cache.get(self.problem, self.algebra, np.ascontiguousarray(x, np.float64),
+                                    np.ascontiguousarray(volume, np.float64), column)
+        ops, dim = moved.operators, self.problem.scene.dim
+        ghosts = ops.ghosts()
+        walled = ghosts is not None and ghosts.n > 0
+        if walled:
+            gvol = volume[ghosts.mirror] if ghosts.volume is None else ghosts.volume
+            src, vol = np.concatenate([x, ghosts.x]), np.concatenate([volume, gvol])
+            # a ghost's gradient is its mirror's reflected: ∇u_g = sign_g R ∇u_m (R flips the mirrored axes)
+            flips = np.where(np.abs(ghosts.x - x[ghosts.mirror]) > 0, -1.0, 1.0)
+        else:
+            src, vol = x, volume
+        remesh = RemeshOperator(src, vol / self.cell, *self.lattice)
+        out = np.empty_like(u)
+        for k, field in enumerate(self.problem.fields):
+            data = alg.boundary(field, t) if walled else None
+            grads = []
+            for a in range(dim):
+                op = ops.fast_operator(Derivative((field,), a))
+                grads.append(op.apply(u[k], data) if isinstance(op, WallOperator) else op @ u[k])
+            out[k] = remesh.apply(u[k], grads, (ghosts.mirror, ghosts.sign, flips) if walled else None, data)
+        gone = x - self.problem.particles.x
+        box = np.asarray(self.lattice[2], float) - np.asarray(self.lattice[1], float)
+        gone = np.where(np.asarray(self.lattice[3], bool), gone - box * np.round(gone / box), gone)   # periodic: nearest image
+        self.largest_shift = max(self.largest_shift, float(np.abs(gone).max()))
+        return out
+
+    def __call__(self, t: float, state: np.ndarray) -> np.ndarray:
+        """The state at time ``t`` with its particles on the lattice (a new array)."""
+        p = self.problem
+        lattice_rows = np.concatenate([p.particles.x, np.log(p.particles.volume)[:, None]], axis=1)   # (N, d + 1)
+        if state.ndim == 1:                   # the shared motion: one set of positions
+            x, volume = shared_positions(p, state)
+            new = state.copy()
+            fields = fields_of(p, new)
+            fields[:] = self._column(t, fields_of(p, state), x, volume, None)
+            motion_of(p, new)[:] = lattice_rows
+            if self.cache.pinned_key is None:     # the lattice's operators, kept: each step after a remesh starts there
+                self.cache.pin(*(np.ascontiguousarray(a, np.float64) for a in shared_positions(p, new)))
+        else:                                 # samples: every column moves on its own
+            nf, d = len(p.fields), p.scene.dim
+            new = state.copy()
+            for c in range(state.shape[2]):
+                x = np.ascontiguousarray(state[nf:nf + d, :, c].T)
+                with np.errstate(over="ignore"):
+                    volume = np.exp(state[nf + d, :, c])
+                new[:nf, :, c:c + 1] = self._column(t, state[:nf, :, c:c + 1], x, volume, c)
+            new[nf:, :, :] = lattice_rows.T[:, :, None]
+        self.count += 1
+        return new
+
+    def describe(self) -> dict:
+        """For ``meta["motion"]``: how often the run remeshed and how far the particles had gone."""
+        every = self.problem.scene.data["particles"]["remesh"]
+        return {"remesh": every, "remeshes": self.count, "remesh_largest_return": self.largest_shift,
+                "remesh_kernel": "M4' (Monaghan 1985), normalised and gradient-corrected, real particles and wall ghosts"}
+
+
+def remeshing(step, remesher: Remesher, every: int, dt: float):
+    """``step`` followed, after every ``every``-th step (counted from t = 0 by the step's time), by ``remesher``."""
+    def stepped(rhs, t, u, h):
+        out = step(rhs, t, u, h)
+        n = int(round((t + h) / dt))
+        if n % every == 0:
+            out = remesher(t + h, out)
+        return out
+    return stepped

@@ -20,7 +20,8 @@ they are (``M4'(0) = 1``, ``M4'(±1) = M4'(±2) = 0``), linear fields come back
 exactly, and the error on smoothly moved particles is second order in dx.  The
 positions become the lattice's and the volumes the cell's.  Between remeshes the particles move as
 without them (paper Alg. 3); ``particles.remesh = 0``, the default, never
-remeshes, and builds nothing of this.
+remeshes, and builds nothing of this.  :class:`~.motion.Remesher` applies it to a
+moving state (run every K steps by :func:`~.motion.remeshing`).
 """
 from __future__ import annotations
 
@@ -29,9 +30,7 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from ..contract.terms import Derivative
 from ..errors import SceneError, StabilityError
-from ..particles.walls import WallOperator
 
 #: M4' reaches two lattice spacings on each side.
 REACH = 2.0
@@ -98,11 +97,24 @@ class RemeshOperator:
         return [sp.csr_matrix((self.share * self.delta[:, a], self.col, self.ptr), shape=self.shape)
                 for a in range(self.delta.shape[1])]
 
-    def apply(self, values: np.ndarray, gradients: list) -> np.ndarray:
-        """The lattice values (nodes, C) from the sources' ``values`` (S, C) and gradients (per axis, (S, C))."""
+    def apply(self, values: np.ndarray, gradients: list, ghosts=None, data=None) -> np.ndarray:
+        """The lattice values (nodes, C) from the sources' ``values`` and gradients (per axis).
+
+        Without ``ghosts`` every source's: (S, C) each.  With ``ghosts`` ``(mirror, sign, flip)`` (G,), (G,),
+        (G, d), the real particles' only, (N, C) each: source ``N + g`` is ghost g, of value
+        ``sign_g values[mirror_g] + data_g`` (``data``: (G, C), or None for zero wall data) and gradient
+        ``sign_g flip_g,a gradients[a][mirror_g]`` (the mirror's, reflected), read in place.
+        """
+        values = np.ascontiguousarray(values, np.float64)
+        grads = np.ascontiguousarray(np.stack(gradients), np.float64)
         out = np.empty((self.nodes, values.shape[1]))
-        _apply(self.ptr, self.col, self.share, self.delta, np.ascontiguousarray(values, np.float64),
-               np.ascontiguousarray(np.stack(gradients), np.float64), out)
+        if ghosts is None:
+            mirror, sign, flip = np.zeros(0, np.int64), np.zeros(0), np.zeros((0, grads.shape[0]))
+        else:
+            mirror, sign, flip = (np.ascontiguousarray(a) for a in ghosts)
+        wall = np.zeros((0, values.shape[1])) if data is None else np.ascontiguousarray(data, np.float64)
+        _apply(self.ptr, self.col, self.share, self.delta, values, grads, values.shape[0],
+               mirror.astype(np.int64), sign.astype(np.float64), flip.astype(np.float64), wall, out)
         return out
 
 
@@ -188,22 +200,38 @@ def _rows(node, value, delta, nodes):
 
 
 @numba.njit(cache=True, parallel=True)
-def _apply(ptr, col, share, delta, values, grads, out):
-    """``out[i] = Σ_e share_e (values[col_e] − Σ_a delta_e,a grads[a, col_e])`` over node i's entries."""
+def _apply(ptr, col, share, delta, values, grads, n_real, mirror, sign, flip, wall, out):
+    """``out[i] = Σ_e share_e (v[col_e] − Σ_a delta_e,a g_a[col_e])`` over node i's entries; a source
+    ``j ≥ n_real`` is ghost ``j − n_real``: ``v = sign values[mirror] + wall``, ``g_a = sign flip_a grads[a, mirror]``."""
     nodes, size = out.shape
     d = grads.shape[0]
+    has_wall = wall.shape[0] > 0
     for i in numba.prange(nodes):
         for c in range(size):
             out[i, c] = 0.0
         for e in range(ptr[i], ptr[i + 1]):
             j = col[e]
             w = share[e]
-            for c in range(size):
-                out[i, c] += w * values[j, c]
-            for a in range(d):
-                wd = w * delta[e, a]
+            if j < n_real:
                 for c in range(size):
-                    out[i, c] -= wd * grads[a, j, c]
+                    out[i, c] += w * values[j, c]
+                for a in range(d):
+                    wd = w * delta[e, a]
+                    for c in range(size):
+                        out[i, c] -= wd * grads[a, j, c]
+            else:
+                g = j - n_real
+                m = mirror[g]
+                ws = w * sign[g]
+                for c in range(size):
+                    out[i, c] += ws * values[m, c]
+                if has_wall:
+                    for c in range(size):
+                        out[i, c] += w * wall[g, c]
+                for a in range(d):
+                    wd = ws * flip[g, a] * delta[e, a]
+                    for c in range(size):
+                        out[i, c] -= wd * grads[a, m, c]
 
 
 def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, moves: bool) -> None:
@@ -226,102 +254,3 @@ def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, move
         raise SceneError(f"particles.remesh = {every}: the M4' kernel reaches {REACH:g} spacings "
                          f"({REACH * dx.max():.3g}) beyond the walls, but the ghosts only "
                          f"{kernel_support * particles.h:.3g} (the kernel support); raise particles.h_factor")
-
-
-class Remesher:
-    """Puts a moving state's particles back on the lattice (see the module docstring); counts what it did.
-
-    Parameters
-    ----------
-    problem : Problem
-        The fixed-particle problem (its particles are the lattice).
-    algebra : Algebra
-    cache : MovedProblems
-        The run's moved problems: the ghosts and wall data at the particles' positions come from there.
-    """
-
-    def __init__(self, problem, algebra, cache):
-        from . import motion                   # motion imports the rhs machinery; remesh stays import-light
-        self.motion, self.problem, self.algebra, self.cache = motion, problem, algebra, cache
-        self.shared = motion.shared_motion(algebra)
-        dom = problem.scene.data["domain"]
-        self.lattice = (problem.scene.data["particles"]["n"], dom["lower"], dom["upper"], dom["periodic"])
-        self.cell = float(np.prod((np.asarray(dom["upper"], float) - np.asarray(dom["lower"], float))
-                                  / np.asarray(self.lattice[0], float)))
-        self.count = 0
-        self.largest_shift = 0.0            # the largest distance a particle came back, over all remeshes
-
-    def _column(self, t: float, u: np.ndarray, x: np.ndarray, volume: np.ndarray, column) -> np.ndarray:
-        """The fields ``u`` (F, N, C) of particles at ``x`` with ``volume`` on the lattice (:class:`RemeshOperator`)."""
-        moved, alg = self.cache.get(self.problem, self.algebra, np.ascontiguousarray(x, np.float64),
-                                    np.ascontiguousarray(volume, np.float64), column)
-        ops, dim = moved.operators, self.problem.scene.dim
-        ghosts = ops.ghosts()
-        walled = ghosts is not None and ghosts.n > 0
-        if walled:
-            gvol = volume[ghosts.mirror] if ghosts.volume is None else ghosts.volume
-            src, vol = np.concatenate([x, ghosts.x]), np.concatenate([volume, gvol])
-            # a ghost's gradient is its mirror's reflected: ∇u_g = sign_g R ∇u_m (R flips the mirrored axes)
-            flips = [np.where(np.abs(ghosts.x[:, a] - x[ghosts.mirror, a]) > 0, -1.0, 1.0) for a in range(dim)]
-        else:
-            src, vol = x, volume
-        remesh = RemeshOperator(src, vol / self.cell, *self.lattice)
-        out = np.empty_like(u)
-        for k, field in enumerate(self.problem.fields):
-            data = alg.boundary(field, t) if walled else None
-            values, grads = u[k], []
-            for a in range(dim):
-                op = ops.fast_operator(Derivative((field,), a))
-                grads.append(op.apply(u[k], data) if isinstance(op, WallOperator) else op @ u[k])
-            if walled:
-                image = ghosts.sign[:, None] * values[ghosts.mirror]
-                values = np.concatenate([values, image if data is None else image + data])
-                grads = [np.concatenate([g, (ghosts.sign * flips[a])[:, None] * g[ghosts.mirror]])
-                         for a, g in enumerate(grads)]
-            out[k] = remesh.apply(values, grads)
-        gone = x - self.problem.particles.x
-        box = np.asarray(self.lattice[2], float) - np.asarray(self.lattice[1], float)
-        gone = np.where(np.asarray(self.lattice[3], bool), gone - box * np.round(gone / box), gone)   # periodic: nearest image
-        self.largest_shift = max(self.largest_shift, float(np.abs(gone).max()))
-        return out
-
-    def __call__(self, t: float, state: np.ndarray) -> np.ndarray:
-        """The state at time ``t`` with its particles on the lattice (a new array)."""
-        p, motion = self.problem, self.motion
-        lattice_rows = np.concatenate([p.particles.x, np.log(p.particles.volume)[:, None]], axis=1)   # (N, d + 1)
-        if state.ndim == 1:                   # the shared motion: one set of positions
-            x, volume = motion.shared_positions(p, state)
-            new = state.copy()
-            fields = motion.fields_of(p, new)
-            fields[:] = self._column(t, motion.fields_of(p, state), x, volume, None)
-            motion.motion_of(p, new)[:] = lattice_rows
-            if self.cache.pinned_key is None:     # the lattice's operators, kept: each step after a remesh starts there
-                self.cache.pin(*(np.ascontiguousarray(a, np.float64) for a in motion.shared_positions(p, new)))
-        else:                                 # samples: every column moves on its own
-            nf, d = len(p.fields), p.scene.dim
-            new = state.copy()
-            for c in range(state.shape[2]):
-                x = np.ascontiguousarray(state[nf:nf + d, :, c].T)
-                with np.errstate(over="ignore"):
-                    volume = np.exp(state[nf + d, :, c])
-                new[:nf, :, c:c + 1] = self._column(t, state[:nf, :, c:c + 1], x, volume, c)
-            new[nf:, :, :] = lattice_rows.T[:, :, None]
-        self.count += 1
-        return new
-
-    def describe(self) -> dict:
-        """For ``meta["motion"]``: how often the run remeshed and how far the particles had gone."""
-        every = self.problem.scene.data["particles"]["remesh"]
-        return {"remesh": every, "remeshes": self.count, "remesh_largest_return": self.largest_shift,
-                "remesh_kernel": "M4' (Monaghan 1985), normalised and gradient-corrected, real particles and wall ghosts"}
-
-
-def remeshing(step, remesher: Remesher, every: int, dt: float):
-    """``step`` followed, after every ``every``-th step (counted from t = 0 by the step's time), by ``remesher``."""
-    def stepped(rhs, t, u, h):
-        out = step(rhs, t, u, h)
-        n = int(round((t + h) / dt))
-        if n % every == 0:
-            out = remesher(t + h, out)
-        return out
-    return stepped

@@ -56,7 +56,7 @@ class RunState:
         Moving particles: the crossing time (:func:`~.motion.crossing_time`) of every stage of the
         last :func:`march` that moved them.
     remesh : dict or None
-        Moving particles with ``particles.remesh``: :meth:`~.remesh.Remesher.describe` of the last march.
+        Moving particles with ``particles.remesh``: :meth:`~.motion.Remesher.describe` of the last march.
     """
 
     resolved_dt: float | None = None
@@ -229,9 +229,8 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     every = problem.scene.data["particles"]["remesh"]
     remesher = None
     if problem.moves and every:           # back onto the lattice every `every` steps (engine/remesh.py)
-        from .remesh import Remesher, remeshing
-        remesher = Remesher(problem, algebra, shared)
-        step = remeshing(step, remesher, every * k_march, dt / k_march)
+        remesher = motion.Remesher(problem, algebra, shared)
+        step = motion.remeshing(step, remesher, every * k_march, dt / k_march)
     names, rows = problem.fields, None
     start, current, stored = 0, u0, None
     if problem.moves:                     # positions and volumes marched with the fields (engine.motion)

@@ -114,3 +114,22 @@ def test_remeshing_refuses_what_it_cannot_do(over, words):
             {"particles.n": [16, 16], "time.t_end": 0.002, "time.snapshots": 2}, **over)))
     for w in words:
         assert w in str(info.value)
+
+
+def test_ghost_sources_read_in_place_equal_their_values_written_out():
+    """A ghost's value ``sign u_mirror + data`` and reflected gradient, read in the kernel, as if concatenated."""
+    rng = np.random.default_rng(3)
+    x = np.stack(np.meshgrid((np.arange(8) + 0.5) / 8, (np.arange(5) + 0.5) / 5, indexing="ij"), -1).reshape(-1, 2)
+    x = x + rng.uniform(-0.02, 0.02, x.shape)
+    mirror = np.arange(0, 40, 3)
+    gx = x[mirror] * [1, -1]                                     # mirrored across y = 0
+    sign, flip = -np.ones(mirror.size), np.tile([1.0, -1.0], (mirror.size, 1))
+    u, gu, gv = (rng.standard_normal((40, 3)) for _ in range(3))
+    data = rng.standard_normal((mirror.size, 3))
+    src = np.concatenate([x, gx])
+    op = RemeshOperator(src, rng.uniform(0.5, 1.5, len(src)), (6, 6), [0, 0], [1, 1], [False, False])
+    written = op.apply(np.concatenate([u, sign[:, None] * u[mirror] + data]),
+                       [np.concatenate([gu, (sign * flip[:, 0])[:, None] * gu[mirror]]),
+                        np.concatenate([gv, (sign * flip[:, 1])[:, None] * gv[mirror]])])
+    in_place = op.apply(u, [gu, gv], (mirror, sign, flip), data)
+    np.testing.assert_allclose(in_place, written, rtol=1e-13, atol=1e-13)
