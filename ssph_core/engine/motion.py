@@ -484,6 +484,11 @@ class DiffusionSubsteps:
       (:func:`~.stability.gershgorin_bound`, one pass over its values) gives substeps that are stable
       for certain; where they are no more than the last estimate's, they are taken (fewer where the
       particles spread);
+    * else, within ``RECALIBRATE`` steps of the last estimate ρ_e (made where the bound was G_e), the
+      estimate scaled as the bound has changed, ``CALIBRATION_MARGIN · ρ_e · G / G_e``, where its substeps
+      are no more than the estimate's (the ratio G/ρ is the particles' arrangement, which a step changes
+      little: 1.68 on the 128² lattice; ``burgers2d-random-viscosity`` sits at 0.63 of its one-substep
+      limit with G at 1.05 of it, and estimated every step without this);
     * else ρ(L) is computed by ARPACK as at the start (tolerance 1e-3), warm-started from the last
       estimate's eigenvector with ``KRYLOV`` Krylov vectors (about 7 ms at 128², against 70 ms from a
       random start), and the substeps are those of ``SUBSTEP_SAFETY`` × its limit.
@@ -509,6 +514,8 @@ class DiffusionSubsteps:
     """
 
     KRYLOV = 8          # Krylov vectors of a warm-started estimate (a few ms at 128²; cold: ARPACK's default)
+    CALIBRATION_MARGIN = 1.25    # the scaled estimate's allowance for the ratio G/ρ to drift
+    RECALIBRATE = 25             # steps after which a scaled estimate is no longer trusted: ARPACK again
 
     def __init__(self, problem: Problem, algebra, cache: MovedProblems, half_step: float, limit: dict,
                  substeps_for):
@@ -539,6 +546,12 @@ class DiffusionSubsteps:
         if self._estimated is not None and k <= self._estimated:
             self.history.append((float(t), None, k, bound))
             return k
+        last = next((i for i in range(len(self.history) - 1, -1, -1) if self.history[i][1] is not None), None)
+        if last is not None and len(self.history) - last < self.RECALIBRATE:
+            _, rho_e, _, bound_e = self.history[last]
+            if self._substeps(self.CALIBRATION_MARGIN * rho_e * bound / bound_e) <= self._estimated:
+                self.history.append((float(t), None, self._estimated, bound))
+                return self._estimated
         start = self.vector if self.vector is not None else \
             np.random.default_rng(0).standard_normal(self.problem.particles.n)
         rho, self.vector = spectral_radius(mat, start, self.KRYLOV if self.history else None)
@@ -577,7 +590,9 @@ class DiffusionSubsteps:
                 "laplacian_estimates": int(sum(h[1] is not None for h in self.history)),
                 "diffusion_substeps_rule": "per step, from the Gershgorin bound of the current particles' "
                                            "Laplacian where its substeps are no more than the last estimate's, "
-                                           "else from its spectral radius (ARPACK, warm-started; engine/motion.py)"}
+                                           "else from the last estimate scaled as the bound has changed (x 1.25, "
+                                           "within 25 steps of it), else from its spectral radius (ARPACK, "
+                                           "warm-started; engine/motion.py)"}
 
 
 class Remesher:

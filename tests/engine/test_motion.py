@@ -330,6 +330,7 @@ def test_the_diffusion_substeps_follow_the_moving_particles():
     limit = diffusion_limit(problem, algebra)
     cache = motion.MovedProblems()
     watch = motion.DiffusionSubsteps(problem, algebra, cache, 0.5 * limit["dt_max"], limit, substeps_for)
+    watch.RECALIBRATE = 0            # two unrelated arrangements, not steps: ARPACK for each
     u0 = np.stack([algebra.initial(f) for f in problem.fields])
     rng = np.random.default_rng(0)
     p = problem.particles
@@ -435,6 +436,27 @@ def test_the_gershgorin_bound_spares_the_estimate_where_it_asks_no_more_substeps
     watch.half_step = 3.0 * limit["dt_max"]                                      # the bound asks for more
     k = watch(0.002, state)
     assert watch.history[-1][1] is not None and k == watch._substeps(watch.history[-1][1]) > 1
+
+
+def test_a_scaled_estimate_spares_arpack_where_it_keeps_a_margin_and_only_for_a_while():
+    """The one-substep limit at 1.4 ρ(L), between 1.25 ρ (the scaled estimate's margin) and the Gershgorin bound
+    (1.68 ρ on the lattice): no estimate for RECALIBRATE − 1 steps, then ARPACK again; crowded particles whose
+    bound grows past the margin estimate at once."""
+    from ssph_core.engine import motion
+    from ssph_core.engine.run import SUBSTEP_SAFETY
+    problem, limit, state, make = diffusion_watch_setup("burgers2d-random-viscosity")
+    watch = make(SUBSTEP_SAFETY * limit["dt_max"] / 1.4)
+    assert watch(0.0, state) == 1 and watch.history[-1][1] is not None
+    for n in range(1, watch.RECALIBRATE):
+        assert watch(n * 1e-3, state) == 1
+        assert watch.history[-1][1] is None                      # neither the bound nor ARPACK: the scaled estimate
+    assert watch(watch.RECALIBRATE * 1e-3, state) == 1 and watch.history[-1][1] is not None
+    crowded = state.copy()
+    rows = motion.motion_of(problem, crowded)
+    rows[:, :2] = 0.5 + 0.8 * (rows[:, :2] - 0.5)                # 0.8 of the spacing: the bound grows past the margin
+    watch(0.1, crowded)
+    assert watch.history[-1][1] is not None and watch.history[-1][1] > watch.history[0][1]
+    assert watch.describe()["laplacian_estimates"] == 3
 
 
 def test_arpack_runs_with_blas_on_one_thread(monkeypatch):
