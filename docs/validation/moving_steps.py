@@ -17,12 +17,13 @@ from ssph_core.methods.solvers import solve
 from ssph_core.scene.loading import load_scene
 
 
-def step_times(name: str, n: int, steps: int, motion: str, shifting: float) -> np.ndarray:
+def step_times(name: str, n: int, steps: int, motion: str, shifting: float, remesh: int = 0) -> np.ndarray:
     """Seconds of each of ``steps`` steps of scene ``name`` at n² (after a 2-step run that compiles)."""
     dt = load_scene(name).data["time"]["dt"]
     over = {"particles.n": [n, n], "time.t_end": steps * dt, "time.snapshots": 2, "particles.motion": motion}
     if motion == "mean":
         over["particles.shifting"] = shifting
+        over["particles.remesh"] = remesh
     solve(load_scene(name, overrides=dict(over, **{"time.t_end": 2 * dt})))
     march, stamps = integrate_module._march, []
 
@@ -47,11 +48,13 @@ if __name__ == "__main__":
     ap.add_argument("--n", type=int, default=128)
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--shifting", type=float, default=0.0)
+    ap.add_argument("--remesh", type=int, default=0, help="particles.remesh of the moving run (default 0: never)")
     args = ap.parse_args()
     for name in args.scene or ("burgers2d-fourier-ic", "burgers2d-random-viscosity"):
         fixed = step_times(name, args.n, args.steps, "fixed", 0.0)
-        moving = step_times(name, args.n, args.steps, "mean", args.shifting)
+        moving = step_times(name, args.n, args.steps, "mean", args.shifting, args.remesh)
         skip = args.steps // 10
         a, b = 1e3 * np.median(fixed[skip:]), 1e3 * np.median(moving[skip:])
         print(f"{name} at {args.n}², steps {skip + 1}…{args.steps}: fixed {a:.1f} ms a step, moving "
-              f"(shifting {args.shifting:g}) {b:.1f} ms a step (median), {b / a:.2f}x", flush=True)
+              f"(shifting {args.shifting:g}{f', remesh {args.remesh}' if args.remesh else ''}) {b:.1f} ms a step "
+              f"(median), {b / a:.2f}x", flush=True)
