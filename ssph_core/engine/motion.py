@@ -245,7 +245,7 @@ def describe(problem: Problem, positions: list, crossing: list | None = None, dt
     positions : list of ndarray, shape (N, d, C)
         The snapshot positions (column 0: the shared motion).
     crossing : list of float, optional
-        :func:`crossing_time` of every stage of the run.
+        :func:`crossing_time` at the first stage of every step of the run.
     dt : float, optional
         The step, to compare with the smallest crossing time.
 
@@ -296,7 +296,8 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
     problem.operators.record("motion:mean")
     cache = MovedProblems() if cache is None else cache
     shifting = float(problem.scene.data["particles"]["shifting"])
-    crossing = []              # per stage of a shared motion: how soon two neighbours would meet
+    crossing = []              # per step of a shared motion: how soon two neighbours would meet
+    first = [True]             # the next stage is a step's first (rhs.step_starts(), called by the run's step)
 
     def stage(t, u, x, volume, column=None, into=None):
         """The fields' right-hand side at positions x (N, d) (written to ``into`` when given) and the rates of x and V."""
@@ -355,8 +356,9 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
         velocity_parts = tuple(np.ascontiguousarray(wa, np.float64) for wa in w)
         for k in range(nf):
             _add_transport(out[k], velocity_parts, tuple(np.ascontiguousarray(grad(k, a)) for a in range(dim)))
-        if column is None:                # the shared motion's step limit (meta["motion"] is the Galerkin run's)
+        if column is None and first[0]:   # the shared motion's step limit (meta["motion"] is the Galerkin run's)
             crossing.append(crossing_time(moved, w))
+            first[0] = False
         return out, np.stack([wa[:, 0] if wa.shape[1] == 1 else wa for wa in w]), div
 
     def rhs(t, state):
@@ -386,7 +388,11 @@ def moving_rhs(problem: Problem, algebra, part: str = "all", cache: MovedProblem
                 out[nf + dim, :, c] = div[:, 0]
         return out
 
-    rhs.crossing = crossing
+    def step_starts() -> None:
+        """The next stage is the first of a step: its crossing time is recorded (once a step: 2.6 ms at 128²)."""
+        first[0] = True
+
+    rhs.crossing, rhs.step_starts = crossing, step_starts
     return rhs
 
 

@@ -226,6 +226,8 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         shared = motion.MovedProblems() if problem.moves else None
         rhs, step, k_march = _rhs(problem, algebra, "all", shared), problem.integrator, k
     step = _with_filter(problem, algebra, step, dt / k_march)
+    if problem.moves:                     # the crossing time at each step's first stage (motion.moving_rhs)
+        step = _marking_step_starts(step, rhs)
     every = problem.scene.data["particles"]["remesh"]
     remesher = None
     if problem.moves and every:           # back onto the lattice every `every` steps (engine/remesh.py)
@@ -310,6 +312,14 @@ class MovingCheckpoint:
         """The state after step n and the snapshots so far, in rows (and the watch's estimate after step n)."""
         self.checkpoint.write(n, motion.as_rows(self.problem, u), [motion.as_rows(self.problem, s) for s in snapshots],
                               None if self._watched is None else self.watch.state(self._watched))
+
+
+def _marking_step_starts(step, rhs):
+    """``step`` that first tells a moving ``rhs`` a step starts (:func:`~.motion.moving_rhs`'s ``step_starts``)."""
+    def stepped(f, t, u, h):
+        rhs.step_starts()
+        return step(f, t, u, h)
+    return stepped
 
 
 def _rhs(problem: Problem, algebra, part: str, shared=None):

@@ -200,6 +200,8 @@ def test_the_run_reports_how_close_neighbours_came_to_meeting():
     scene = load_scene("burgers1d-random-ic", overrides=dict(BURGERS_DETERMINISTIC, **{"particles.motion": "mean"}))
     motion = solve(scene).meta["motion"]
     assert 0.0 < motion["crossing_time_min"] <= 1 / (2 * np.pi) + 1e-9
+    # recorded at every step: by t = 0.149 the characteristics are about 1/(2π) − 0.149 from meeting
+    assert motion["crossing_time_min"] < 1 / (2 * np.pi) - 0.1
     assert motion["steps_to_crossing_min"] == pytest.approx(motion["crossing_time_min"] / 1e-3)
 
 
