@@ -122,7 +122,9 @@ def cmd_run(args) -> int:
             print(f"particles moved with the mean of {', '.join(mo['velocity'])} (ALE form): spacing at t_end "
                   f"{mo['spacing_min'][-1]:.3g} … {mo['spacing_max'][-1]:.3g} (at t = 0: {mo['spacing_min'][0]:.3g})"
                   + (f"; neighbours came within {mo['steps_to_crossing_min']:.3g} steps of meeting"
-                     if "steps_to_crossing_min" in mo else ""))
+                     if "steps_to_crossing_min" in mo else "")
+                  + (f"; remeshed onto the lattice {mo['remeshes']} times (every {mo['remesh']} steps; particles "
+                     f"had moved up to {mo['remesh_largest_return']:.3g} from it)" if mo.get("remesh") else ""))
         for line in _kl_lines(sol):
             print(line)
         if kept.written:

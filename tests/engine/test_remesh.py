@@ -133,3 +133,12 @@ def test_ghost_sources_read_in_place_equal_their_values_written_out():
                         np.concatenate([gv, (sign * flip[:, 1])[:, None] * gv[mirror]])])
     in_place = op.apply(u, [gu, gv], (mirror, sign, flip), data)
     np.testing.assert_allclose(in_place, written, rtol=1e-13, atol=1e-13)
+
+
+def test_ssph_run_reports_the_remeshes(capsys):
+    from ssph_core.cli.commands import main
+    assert main(["run", "burgers2d-random-viscosity", "--quiet", "--set", "particles.motion=mean", "--set",
+                 "particles.remesh=5", "--set", "particles.n=[16,16]", "--set", "stochastic.order=1", "--set",
+                 "time.t_end=0.02", "--set", "time.snapshots=2"]) == 0
+    out = capsys.readouterr().out
+    assert "remeshed onto the lattice 4 times (every 5 steps; particles had moved up to" in out, out
