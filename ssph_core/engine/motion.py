@@ -494,7 +494,8 @@ class DiffusionSubsteps:
       estimate scaled as the bound has changed, ``CALIBRATION_MARGIN · ρ_e · G / G_e``, where its substeps
       are no more than the estimate's (the ratio G/ρ is the particles' arrangement, which a step changes
       little: 1.68 on the 128² lattice; ``burgers2d-random-viscosity`` sits at 0.63 of its one-substep
-      limit with G at 1.05 of it, and estimated every step without this);
+      limit with G at 1.05 of it, and estimated every step without this); not on the step after a
+      remesh (``particles.remesh``), which changes the arrangement at once;
     * else ρ(L) is computed by ARPACK as at the start (tolerance 1e-3), warm-started from the last
       estimate's eigenvector with ``KRYLOV`` Krylov vectors (about 7 ms at 128², against 70 ms from a
       random start), and the substeps are those of ``SUBSTEP_SAFETY`` × its limit.
@@ -553,7 +554,9 @@ class DiffusionSubsteps:
             self.history.append((float(t), None, k, bound))
             return k
         last = next((i for i in range(len(self.history) - 1, -1, -1) if self.history[i][1] is not None), None)
-        if last is not None and len(self.history) - last < self.RECALIBRATE:
+        every = self.problem.scene.data["particles"]["remesh"]
+        remeshed = every and round(t / (2.0 * self.half_step)) % every == 0       # a new arrangement: estimate
+        if last is not None and len(self.history) - last < self.RECALIBRATE and not remeshed:
             _, rho_e, _, bound_e = self.history[last]
             if self._substeps(self.CALIBRATION_MARGIN * rho_e * bound / bound_e) <= self._estimated:
                 self.history.append((float(t), None, self._estimated, bound))
@@ -619,8 +622,8 @@ class Remesher:
         self.lattice = (problem.scene.data["particles"]["n"], dom["lower"], dom["upper"], dom["periodic"])
         self.cell = float(np.prod((np.asarray(dom["upper"], float) - np.asarray(dom["lower"], float))
                                   / np.asarray(self.lattice[0], float)))
-        self.count = 0
-        self.largest_shift = 0.0            # the largest distance a particle came back, over all remeshes
+        self.count = 0                      # remeshes since t = 0
+        self.largest_shift = 0.0            # the largest distance a particle came back, since the run (re)started
 
     def _column(self, t: float, u: np.ndarray, x: np.ndarray, volume: np.ndarray, column) -> np.ndarray:
         """The fields ``u`` (F, N, C) of particles at ``x`` with ``volume`` on the lattice (:class:`RemeshOperator`)."""
@@ -633,7 +636,7 @@ class Remesher:
             gvol = volume[ghosts.mirror] if ghosts.volume is None else ghosts.volume
             src, vol = np.concatenate([x, ghosts.x]), np.concatenate([volume, gvol])
             # a ghost's gradient is its mirror's reflected: ∇u_g = sign_g R ∇u_m (R flips the mirrored axes)
-            flips = np.where(np.abs(ghosts.x - x[ghosts.mirror]) > 0, -1.0, 1.0)
+            flips = np.where(_mirrored_axes(moved, ghosts), -1.0, 1.0)
         else:
             src, vol = x, volume
         remesh = RemeshOperator(src, vol / self.cell, *self.lattice)
@@ -648,11 +651,12 @@ class Remesher:
         gone = x - self.problem.particles.x
         box = np.asarray(self.lattice[2], float) - np.asarray(self.lattice[1], float)
         gone = np.where(np.asarray(self.lattice[3], bool), gone - box * np.round(gone / box), gone)   # periodic: nearest image
-        self.largest_shift = max(self.largest_shift, float(np.abs(gone).max()))
+        self.largest_shift = max(self.largest_shift, float(np.sqrt(np.max(np.sum(gone * gone, axis=1)))))
         return out
 
-    def __call__(self, t: float, state: np.ndarray) -> np.ndarray:
-        """The state at time ``t`` with its particles on the lattice (a new array)."""
+    def __call__(self, t: float, state: np.ndarray, count: int) -> np.ndarray:
+        """The state at time ``t`` with its particles on the lattice (a new array); ``count``: this remesh's number,
+        counted from t = 0 (so that a resumed run reports what the uninterrupted one does)."""
         p = self.problem
         lattice_rows = np.concatenate([p.particles.x, np.log(p.particles.volume)[:, None]], axis=1)   # (N, d + 1)
         if state.ndim == 1:                   # the shared motion: one set of positions
@@ -672,7 +676,7 @@ class Remesher:
                     volume = np.exp(state[nf + d, :, c])
                 new[:nf, :, c:c + 1] = self._column(t, state[:nf, :, c:c + 1], x, volume, c)
             new[nf:, :, :] = lattice_rows.T[:, :, None]
-        self.count += 1
+        self.count = count
         return new
 
     def describe(self) -> dict:
@@ -682,12 +686,24 @@ class Remesher:
                 "remesh_kernel": "M4' (Monaghan 1985), normalised and gradient-corrected, real particles and wall ghosts"}
 
 
+def _mirrored_axes(moved: Problem, ghosts) -> np.ndarray:
+    """Per ghost and axis, whether the ghost is its mirror's image across a wall normal to that axis, (G, d).
+
+    Compared with the moved problem's (wrapped) positions: a mirror moved across a periodic face is not
+    mirrored there; a mirror on a wall face is (its image there coincides with it).
+    """
+    xm = moved.particles.x[ghosts.mirror]
+    walls = np.asarray(moved.wall_axes, bool)
+    on_face = walls & ((xm == moved.particles.lower) | (xm == moved.particles.upper))
+    return walls & ((np.abs(ghosts.x - xm) > 0) | on_face)
+
+
 def remeshing(step, remesher: Remesher, every: int, dt: float):
     """``step`` followed, after every ``every``-th step (counted from t = 0 by the step's time), by ``remesher``."""
     def stepped(rhs, t, u, h):
         out = step(rhs, t, u, h)
         n = int(round((t + h) / dt))
         if n % every == 0:
-            out = remesher(t + h, out)
+            out = remesher(t + h, out, n // every)
         return out
     return stepped

@@ -117,8 +117,9 @@ class OperatorCache:
         if self.geometry is not None or part["laplacian"] != "brookshaw":
             return None
         p = self.particles
+        home = bool(part["remesh"]) and track == ("motion", None)      # the shared motion comes back to the lattice
         return self.memo(("stencil", track), lambda: MovingStencil(self.kernel, p.lower, p.upper, p.periodic,
-                                                                   self.wall_axes, part["correction"]),
+                                                                   self.wall_axes, part["correction"], home),
                          tag="neighbours:verlet")
 
     def _stencil_build(self):

@@ -12,10 +12,11 @@ corrected by the particles' SPH gradients (:class:`RemeshOperator`)::
 
     u(X_i) = Σ_j ŵ_ij (u_j − (x_j − X_i)·∇u_j),   ŵ_ij ∝ V_j M4'((X_i − x_j)/dx),  Σ_j ŵ_ij = 1
 
-over the real particles and their wall ghosts (the odd extension with the wall
-data, as every operator sees them: ``u_g = sign_g u_mirror + data``, its gradient
-the mirror's reflected; the data's own gradient along the wall is left out, exact
-for constant wall data); periodic axes wrap.  Particles on the lattice are left as
+over the real particles and their wall ghosts (the odd extension, as every operator
+sees them: ``u_g = sign_g u_mirror``, its gradient the mirror's reflected; walls
+with Dirichlet data are refused, whose data's own gradient this does not build);
+periodic axes wrap.  Memory: ``4^d (d + 2)`` numbers a particle while it is built
+(about 2.5 kB in 3-D).  Particles on the lattice are left as
 they are (``M4'(0) = 1``, ``M4'(±1) = M4'(±2) = 0``), linear fields come back
 exactly, and the error on smoothly moved particles is second order in dx.  The
 positions become the lattice's and the volumes the cell's.  Between remeshes the particles move as
@@ -34,6 +35,9 @@ from ..errors import SceneError, StabilityError
 
 #: M4' reaches two lattice spacings on each side.
 REACH = 2.0
+
+#: The least share of a full node's weight (1 on a lattice) that a node must get from the particles.
+MIN_COVER = 0.1
 
 
 def m4prime(s: np.ndarray) -> np.ndarray:
@@ -79,11 +83,12 @@ class RemeshOperator:
         node, value, delta = _entries(s, np.ascontiguousarray(weight, np.float64), n,
                                       np.asarray(periodic, np.bool_), dx)
         self.nodes = int(np.prod(n))
-        self.ptr, self.col, self.share, self.delta, empty = _rows(node, value, delta, self.nodes)
+        self.ptr, self.col, self.share, self.delta, empty, cover = _rows(node, value, delta, self.nodes, MIN_COVER)
         if empty >= 0:
-            raise StabilityError(f"remeshing: lattice node {empty} has no particle within {REACH:g} spacings "
-                                 f"(the motion opened a hole); remesh more often (a smaller particles.remesh) or "
-                                 f"use particles.shifting")
+            raise StabilityError(f"remeshing: lattice node {empty} gets {cover:.3g} of a full node's weight from the "
+                                 f"particles within {REACH:g} spacings (at least {MIN_COVER:g} needed: the motion "
+                                 f"opened a hole); remesh more often (a smaller particles.remesh) or use "
+                                 f"particles.shifting")
         self.shape = (self.nodes, x.shape[0])
 
     @property
@@ -162,8 +167,9 @@ def _entries(s, weight, n, periodic, dx):
 
 
 @numba.njit(cache=True)
-def _rows(node, value, delta, nodes):
-    """The entries sorted by node (a counting sort) and normalised per node; the first node without any (−1: none)."""
+def _rows(node, value, delta, nodes, least):
+    """The entries sorted by node (a counting sort) and normalised per node; the first node whose total weight is
+    below ``least`` (−1: none) and that total."""
     count, k_all, d = delta.shape
     ptr = np.zeros(nodes + 1, np.int64)
     for j in range(count):
@@ -189,14 +195,16 @@ def _rows(node, value, delta, nodes):
                 for a in range(d):
                     dl[e, a] = delta[j, k, a]
     empty = -1
+    cover = 0.0
     for i in range(nodes):
-        if total[i] <= 0.0:
+        if total[i] < least:
             if empty < 0:
                 empty = i
+                cover = total[i]
             continue
         for e in range(ptr[i], ptr[i + 1]):
             share[e] /= total[i]
-    return ptr, col, share, dl, empty
+    return ptr, col, share, dl, empty, cover
 
 
 @numba.njit(cache=True, parallel=True)
@@ -245,12 +253,20 @@ def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, move
                          f"particles.motion = 'fixed' they never leave it (set particles.remesh = 0, or "
                          f"particles.motion = 'mean')")
     if not on_lattice:
-        raise SceneError(f"particles.remesh = {every}: remeshing needs the scene's own particle lattice "
-                         f"(not domain.shapes or particles.file); set particles.remesh = 0")
+        raise SceneError(f"particles.remesh = {every}: remeshing needs the scene's own particle lattice, and these "
+                         f"particles are not it (domain.shapes, particles.file, or particles given to Problem); "
+                         f"set particles.remesh = 0")
     dom = scene.data["domain"]
     dx = (np.asarray(dom["upper"], float) - np.asarray(dom["lower"], float)) / np.asarray(part["n"], float)
     walls = dom["walls"] == "dirichlet" and not all(dom["periodic"])
     if walls and kernel_support * particles.h < REACH * float(dx.max()):
+        least = REACH * float(dx.max()) / (kernel_support * particles.h) * part["h_factor"]
         raise SceneError(f"particles.remesh = {every}: the M4' kernel reaches {REACH:g} spacings "
                          f"({REACH * dx.max():.3g}) beyond the walls, but the ghosts only "
-                         f"{kernel_support * particles.h:.3g} (the kernel support); raise particles.h_factor")
+                         f"{kernel_support * particles.h:.3g} (the kernel support); raise particles.h_factor "
+                         f"to at least {least:.3g}")
+    if walls and scene.data["boundary"]:
+        raise SceneError(f"particles.remesh = {every}: the walls carry Dirichlet data for "
+                         f"{', '.join(sorted(scene.data['boundary']))}; remeshing reflects the particles' gradients "
+                         f"into the ghosts, which is exact for zero wall data only (the data's own gradient along "
+                         f"the wall is not built); set particles.remesh = 0 or remove [boundary]")

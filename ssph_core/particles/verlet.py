@@ -892,6 +892,9 @@ class MovingStencil:
         Per axis, whether its faces are Dirichlet walls (ghosts).
     correction : bool
         ``particles.correction``: the gradient's correction matrices (Eq. 27–28).
+    keep_home : bool, optional
+        Keep the first candidates (the lattice's) beside the current ones and go back to them where they
+        fit again (``particles.remesh``: every step after a remesh starts on the lattice).
 
     Attributes
     ----------
@@ -899,8 +902,8 @@ class MovingStencil:
         How often the candidates were found again (the first time included).
     """
 
-    def __init__(self, kernel, lower, upper, periodic, wall_axes, correction: bool):
-        self.kernel, self.correction = kernel, bool(correction)
+    def __init__(self, kernel, lower, upper, periodic, wall_axes, correction: bool, keep_home: bool = False):
+        self.kernel, self.correction, self.keep_home = kernel, bool(correction), bool(keep_home)
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.periodic = np.asarray(periodic, bool)
         self.walls = any(wall_axes)
@@ -945,7 +948,7 @@ class MovingStencil:
         rows.sort_indices()
         self._ref = {"n": n, "x": x.copy(), "h": h_max, "skin": skin, "mirror": mirror, "faces": faces,
                      "ptr": rows.indptr.astype(np.int64), "j": rows.indices.astype(np.int32)}
-        if self._home is None:
+        if self._home is None and self.keep_home:
             self._home = self._ref
         self.rebuilds += 1
 

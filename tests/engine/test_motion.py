@@ -407,15 +407,15 @@ def test_the_stage_check_names_the_first_bad_particle():
     assert _first_bad_particle(x, volume, lower, upper, periodic) == (3, False)
 
 
-def diffusion_watch_setup(name: str):
-    """A 24², order-1 moving problem of scene ``name``, its Galerkin algebra, initial diffusion limit and state,
-    and ``watch(half_step)`` making a DiffusionSubsteps with a cache of its own."""
+def diffusion_watch_setup(name: str, **extra):
+    """A 24², order-1 moving problem of scene ``name`` (with ``extra`` overrides), its Galerkin algebra, initial
+    diffusion limit and state, and ``watch(half_step)`` making a DiffusionSubsteps with a cache of its own."""
     from ssph_core.engine import motion
     from ssph_core.engine.algebra import GalerkinAlgebra
     from ssph_core.engine.run import substeps_for
     from ssph_core.engine.stability import diffusion_limit
-    problem = Problem(load_scene(name, overrides={"particles.n": [24, 24], "particles.motion": "mean",
-                                                  "stochastic.order": 1}))
+    problem = Problem(load_scene(name, overrides=dict({"particles.n": [24, 24], "particles.motion": "mean",
+                                                       "stochastic.order": 1}, **extra)))
     algebra = GalerkinAlgebra(problem, problem.basis(1))
     limit = diffusion_limit(problem, algebra)
     state = motion.augment(problem, algebra, np.stack([algebra.initial(f) for f in problem.fields]))
@@ -459,6 +459,17 @@ def test_a_scaled_estimate_spares_arpack_where_it_keeps_a_margin_and_only_for_a_
     watch(0.1, crowded)
     assert watch.history[-1][1] is not None and watch.history[-1][1] > watch.history[0][1]
     assert watch.describe()["laplacian_estimates"] == 3
+
+
+def test_the_step_after_a_remesh_estimates_again():
+    """A remesh changes the arrangement at once: the scaled estimate is not trusted on the step after it."""
+    from ssph_core.engine.run import SUBSTEP_SAFETY
+    problem, limit, state, make = diffusion_watch_setup("burgers2d-random-viscosity", **{"particles.remesh": 3})
+    h = SUBSTEP_SAFETY * limit["dt_max"] / 1.4
+    watch = make(h)
+    for n in range(5):                                   # steps start at t = n · 2h; remeshes after steps 3, 6, ...
+        watch(n * 2 * h, state)
+    assert [rho is not None for _, rho, _, _ in watch.history] == [True, False, False, True, False]
 
 
 def test_arpack_runs_with_blas_on_one_thread(monkeypatch):

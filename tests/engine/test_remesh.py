@@ -63,7 +63,7 @@ def test_remeshing_is_exact_for_linear_fields_and_second_order_on_moved_particle
 def test_a_node_without_particles_is_a_stability_error():
     from ssph_core.errors import StabilityError
     x = np.array([[0.05], [0.15], [0.85], [0.95]])
-    with pytest.raises(StabilityError, match="lattice node .* no particle"):
+    with pytest.raises(StabilityError, match="lattice node .* of a full node's weight"):
         RemeshOperator(x, np.ones(4), (10,), [0.0], [1.0], [False])
 
 
@@ -83,13 +83,28 @@ def test_a_remeshed_2d_run_ends_on_the_lattice_close_to_the_fixed_run():
     assert np.abs(sol.mean[-1][edge]).max() < 1.5 * np.abs(fixed.mean[-1][edge]).max() + 1e-3
 
 
-def test_monte_carlo_samples_remesh_each_on_its_own():
+def test_monte_carlo_samples_remesh_each_on_its_own(monkeypatch):
+    """Every sample's particles go back on the lattice (each column of the state), every 4 steps."""
+    from ssph_core.engine import motion
     over = {"particles.motion": "mean", "particles.n": [64], "time.t_end": 0.02, "time.snapshots": 2,
             "particles.remesh": 4}
     scene = load_scene("burgers1d-random-ic", overrides=over)
+    seen, original = [], motion.Remesher.__call__
+
+    def spy(self, t, state, count):
+        new = original(self, t, state, count)
+        seen.append((count, state.ndim, new[1].copy(), state[1].copy()))
+        return new
+    monkeypatch.setattr(motion.Remesher, "__call__", spy)
     mc = monte_carlo(scene, samples=3, batch=3)
-    galerkin = solve(load_scene("burgers1d-random-ic", overrides=dict(over, **{"stochastic.order": 2})))
     assert np.isfinite(mc.mean).all()
+    assert [c for c, *_ in seen] == [1, 2, 3, 4, 5] and all(ndim == 3 for _, ndim, *_ in seen)
+    lattice = (np.arange(64) + 0.5) / 64
+    for _, _, after, before in seen:         # row 1: the positions, one column per sample
+        np.testing.assert_array_equal(after, np.broadcast_to(lattice[:, None], after.shape))
+        assert not np.allclose(before[:, 0], before[:, 1])           # the samples had moved apart
+    monkeypatch.undo()
+    galerkin = solve(load_scene("burgers1d-random-ic", overrides=dict(over, **{"stochastic.order": 2})))
     np.testing.assert_allclose(galerkin.positions[-1], galerkin.x)
     assert galerkin.meta["motion"]["remeshes"] == 5
 
@@ -98,9 +113,11 @@ def test_a_remeshing_run_resumes_bit_identically(tmp_path, monkeypatch):
     import sys, pathlib
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
     from test_motion import resumed_and_whole
-    resumed_and_whole(load_scene("burgers1d-random-ic", overrides={
+    # interrupted after step 13, resumed from step 12: between the remeshes after steps 10 and 15
+    resumed, whole = resumed_and_whole(load_scene("burgers1d-random-ic", overrides={
         "particles.motion": "mean", "stochastic.order": 2, "particles.n": [64], "time.t_end": 0.03,
-        "particles.remesh": 3}), tmp_path, monkeypatch)
+        "particles.remesh": 5}), tmp_path, monkeypatch)
+    assert resumed.meta["motion"]["remeshes"] == whole.meta["motion"]["remeshes"] == 6
 
 
 @pytest.mark.parametrize("over, words", [
@@ -142,3 +159,42 @@ def test_ssph_run_reports_the_remeshes(capsys):
                  "time.t_end=0.02", "--set", "time.snapshots=2"]) == 0
     out = capsys.readouterr().out
     assert "remeshed onto the lattice 4 times (every 5 steps; particles had moved up to" in out, out
+
+
+def test_the_remesher_is_second_order_at_walls_and_across_a_periodic_face():
+    """u = sin(πy) cos(2πx) (odd at the walls y = 0, 1; x periodic) on particles sheared off the lattice (the
+    rows next to the walls too, so their ghosts weigh) and shifted across the periodic face (positions
+    unwrapped, as the state keeps them): the error falls as fast next to the walls as inside (6.2e-3, 7.5e-4,
+    9.3e-5 at 16², 32², 64²; with the gradients not reflected into the ghosts 5.6e-2, 2.8e-2, 1.4e-2)."""
+    from ssph_core.engine import motion
+    from ssph_core.engine.algebra import GalerkinAlgebra
+    from ssph_core.engine.problem import Problem
+
+    def field(x, y):
+        return np.sin(np.pi * y) * np.cos(2 * np.pi * x)
+
+    errs, edges = [], []
+    for n in (16, 32, 64):
+        problem = Problem(load_scene("burgers2d-random-viscosity", overrides={
+            "particles.n": [n, n], "domain.periodic": [True, False], "particles.motion": "mean",
+            "particles.remesh": 5, "stochastic.order": 0}))
+        algebra = GalerkinAlgebra(problem, problem.basis(0))
+        X = problem.particles.x
+        # a shear (Jacobian 1) that moves the rows next to the walls off the lattice, and a shift in x
+        x = X + np.stack([np.full(len(X), 0.6 / n), 0.3 / n * np.cos(2 * np.pi * X[:, 0])], 1)
+        jac = np.ones(len(X))
+        u0 = np.stack([algebra.initial(f) for f in problem.fields])
+        state = motion.augment(problem, algebra, u0)
+        motion.fields_of(problem, state)[:] = field(x[:, 0], x[:, 1])[None, :, None]
+        rows = motion.motion_of(problem, state)
+        rows[:, :2] = x
+        rows[:, 2] = np.log(problem.particles.volume * jac)
+        new = motion.Remesher(problem, algebra, motion.MovedProblems())(0.0, state, 1)
+        err = np.abs(motion.fields_of(problem, new)[0, :, 0] - field(X[:, 0], X[:, 1]))
+        edge = (X[:, 1] < 2.0 / n) | (X[:, 1] > 1 - 2.0 / n)
+        errs.append(err.max())
+        edges.append(err[edge].max())
+        np.testing.assert_array_equal(motion.motion_of(problem, new)[:, :2], X)
+    for e in (errs, edges):        # third order here, next to the walls too (1st order without the reflection)
+        rates = np.log2(np.array(e[:-1]) / np.array(e[1:]))
+        assert (rates > 2.5).all(), (e, rates)
