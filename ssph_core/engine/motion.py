@@ -180,10 +180,8 @@ class MovedProblems:
     def get(self, problem: Problem, algebra, x: np.ndarray, volume: np.ndarray, column):
         """``(moved problem, moved algebra)`` at ``x`` and ``volume`` (for ``column``, where each moves alone)."""
         key = (column, x.tobytes(), volume.tobytes())
-        if key == self.pinned_key:
-            if self.pinned is None:
-                moved = problem.moved(x, volume, track=("motion", column))
-                self.pinned = (moved, algebra.moved(moved))
+        pinned = key == self.pinned_key
+        if pinned and self.pinned is not None:
             return self.pinned
         for k, value in self.entries:
             if k == key:
@@ -193,6 +191,9 @@ class MovedProblems:
             track = None              # a sampling batch too large for one kept neighbour list per column
         moved = problem.moved(x, volume, track=track)
         value = (moved, algebra.moved(moved) if column is None else algebra.moved(moved, column))
+        if pinned:                    # kept apart from the entries: never released
+            self.pinned = value
+            return value
         for _, (old, old_algebra) in self.entries[self.keep - 1:]:      # no stage uses them again
             release(old, old_algebra)
         self.entries = [(key, value)] + self.entries[:self.keep - 1]

@@ -162,7 +162,7 @@ class Problem:
             raise SceneError(f"particles.motion = {part['motion']!r}: moving particles in a domain of "
                              f"domain.shapes or particles.file are not supported yet (their walls mirror vectors across the box's "
                              f"faces only); use particles.motion = 'fixed'")
-        check_remesh(scene, self.particles, self.kernel.support, self.on_lattice, self.moves)
+        check_remesh(scene, self.particles, self.kernel.support, self.on_lattice, self.moves, any(self.wall_axes))
         self.operators = OperatorCache(scene, self.particles, self.kernel, self.wall_axes, kl_expansions,
                                        lattice=self.on_lattice, geometry=self.geometry if walled else None)
         used_params = {p for terms in self.terms.values() for t in terms for p in t.params}

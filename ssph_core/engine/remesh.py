@@ -40,14 +40,6 @@ REACH = 2.0
 MIN_COVER = 0.1
 
 
-def m4prime(s: np.ndarray) -> np.ndarray:
-    """Monaghan's M4' kernel at ``s`` (in lattice spacings): 1 − 5s²/2 + 3|s|³/2 within 1, (2 − |s|)²(1 − |s|)/2 within 2."""
-    a = np.abs(s)
-    inner = 1.0 - 2.5 * a * a + 1.5 * a * a * a
-    outer = 0.5 * (2.0 - a) ** 2 * (1.0 - a)
-    return np.where(a < 1.0, inner, np.where(a < 2.0, outer, 0.0))
-
-
 class RemeshOperator:
     """Interpolation from sources at ``x`` (real particles and ghosts) onto the cell-centred lattice (Eq. R below).
 
@@ -125,12 +117,19 @@ class RemeshOperator:
 
 @numba.njit(cache=True, inline="always")
 def _m4(a):
+    """Monaghan's M4' kernel at ``a`` (in lattice spacings): 1 − 5a²/2 + 3|a|³/2 within 1, (2 − |a|)²(1 − |a|)/2
+    within 2, 0 beyond."""
     a = abs(a)
     if a < 1.0:
         return 1.0 - 2.5 * a * a + 1.5 * a * a * a
     if a < 2.0:
         return 0.5 * (2.0 - a) * (2.0 - a) * (1.0 - a)
     return 0.0
+
+
+def m4prime(s: np.ndarray) -> np.ndarray:
+    """:func:`_m4` elementwise on an array (lattice spacings)."""
+    return np.vectorize(_m4, otypes=[float])(np.asarray(s, float))
 
 
 @numba.njit(cache=True, parallel=True)
@@ -242,7 +241,7 @@ def _apply(ptr, col, share, delta, values, grads, n_real, mirror, sign, flip, wa
                         out[i, c] -= wd * grads[a, m, c]
 
 
-def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, moves: bool) -> None:
+def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, moves: bool, walls: bool) -> None:
     """Refuse ``particles.remesh`` where it cannot work (SceneError naming the key and what to do)."""
     part = scene.data["particles"]
     every = part["remesh"]
@@ -258,7 +257,6 @@ def check_remesh(scene, particles, kernel_support: float, on_lattice: bool, move
                          f"set particles.remesh = 0")
     dom = scene.data["domain"]
     dx = (np.asarray(dom["upper"], float) - np.asarray(dom["lower"], float)) / np.asarray(part["n"], float)
-    walls = dom["walls"] == "dirichlet" and not all(dom["periodic"])
     if walls and kernel_support * particles.h < REACH * float(dx.max()):
         least = REACH * float(dx.max()) / (kernel_support * particles.h) * part["h_factor"]
         raise SceneError(f"particles.remesh = {every}: the M4' kernel reaches {REACH:g} spacings "

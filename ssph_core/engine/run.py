@@ -205,13 +205,13 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
     split = splits(problem)
     k, info = substeps(problem, algebra, 0.5 * dt if split else dt, state)
     watch = None                          # moving particles' diffusion substeps (motion.DiffusionSubsteps)
+    shared = motion.MovedProblems() if problem.moves else None     # one cache for every part's stages
     if split:
         state.stepping = dict(info or {}, substeps=1, splitting="strang", diffusion_substeps=k,
                               reason=f"Strang splitting: the diffusion terms in {k} substep{'s' * (k > 1)} of "
                                      f"{dt / (2 * k):.3g} per half step, the rest once per dt = {dt:g}"
                                      + (f" (diffusion limit {info['dt_max']:.3g} of the {tim['integrator']} "
                                         f"integrator)" if info else ""))
-        shared = motion.MovedProblems() if problem.moves else None
         rhs = _rhs(problem, algebra, "rest", shared)
         count = k
         if problem.moves and motion.shared_motion(algebra) and tim["substeps"] == "auto":
@@ -223,7 +223,6 @@ def march(problem: Problem, algebra, u0: np.ndarray, state: RunState, progress: 
         k_march = 1
     else:
         state.stepping = info
-        shared = motion.MovedProblems() if problem.moves else None
         rhs, step, k_march = _rhs(problem, algebra, "all", shared), problem.integrator, k
     step = _with_filter(problem, algebra, step, dt / k_march)
     if problem.moves:                     # the crossing time at each step's first stage (motion.moving_rhs)
