@@ -78,6 +78,35 @@ def _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
 {store}
 
 
+@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
+def _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob):
+    \"\"\":func:`_accumulate` for two outputs in one pass over each group: per non-zero and pair the product
+    ``v · xb[q, i, :]`` is formed once and both outputs' {lanes} lanes are updated with it, so the left operand is
+    loaded once for both (2-D Burgers: ``u ∂x u + v ∂y u`` and ``u ∂x v + v ∂y v``).  Same terms in the same
+    order as :func:`_accumulate`: equal results.\"\"\"
+    size = ob.shape[1]
+    for k in range(size):
+{zero2a}
+{zero2}
+        for e in range(kptr[k], kptr[k + 1]):
+            v = tv[e]
+            i = ti[e]
+            j = tj[e]
+            for q in range(n_pairs):
+                r = n_pairs + q
+{update2}
+{store2}
+
+
+@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
+def _accumulate_any(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
+    \"\"\":func:`_accumulate_two` for two outputs, :func:`_accumulate` otherwise.\"\"\"
+    if n_out == 2:
+        _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob)
+    else:
+        _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob)
+
+
 @numba.njit(cache=True, inline="always")
 def _store(outs, ob, n0, nb):
     \"\"\"``outs[f][n0 + b] = ob[f, :, b]``.\"\"\"
@@ -101,7 +130,7 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
         for b in range(nb):
             for p in range(size):
                 yb[q, p, b] = s * y[n0 + b, p]
-    _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+    _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
     _store(outs, ob, n0, nb)
 
 
@@ -214,7 +243,7 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, f
                 for p in range(size):
                     for b in range(nb):
                         yb[r, p, b] = s * db[d, p, b]
-            _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+            _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
             _store(outs, ob, n0, nb)
     return outs
 '''
@@ -270,7 +299,13 @@ def source(lanes: int = LANES) -> str:
     start = "\n".join(f"        a{b} = ab[{b}] * xb[i, {b}]" for b in range(lanes))
     couple = "\n".join(f"            a{b} += v * mb[m, {b}] * xb[j, {b}]" for b in range(lanes))
     cstore = "\n".join(f"        ob[i, {b}] = a{b}" for b in range(lanes))
-    return (_HEADER.format(lanes=lanes) + _BLOCK.format(lanes=lanes, zero=zero, update=update, store=store)
+    zero2 = "\n".join(f"        a{b} = 0.0" for b in range(lanes))
+    zero2b = "\n".join(f"        c{b} = 0.0" for b in range(lanes))
+    update2 = "\n".join(f"                t{b} = v * xb[q, i, {b}]\n                a{b} += t{b} * yb[q, j, {b}]\n"
+                         f"                c{b} += t{b} * yb[r, j, {b}]" for b in range(lanes))
+    store2 = "\n".join(f"        ob[0, k, {b}] = a{b}\n        ob[1, k, {b}] = c{b}" for b in range(lanes))
+    return (_HEADER.format(lanes=lanes) + _BLOCK.format(lanes=lanes, zero=zero, update=update, store=store, zero2=zero2b, update2=update2,
+                                                                                store2=store2, zero2a=zero2)
             + _COUPLING.format(lanes=lanes, start=start, couple=couple, cstore=cstore))
 
 

@@ -133,6 +133,255 @@ def _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
             ob[f, k, 31] = a31
 
 
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob):
+    """:func:`_accumulate` for two outputs in one pass over each group: per non-zero and pair the product
+    ``v · xb[q, i, :]`` is formed once and both outputs' 32 lanes are updated with it, so the left operand is
+    loaded once for both (2-D Burgers: ``u ∂x u + v ∂y u`` and ``u ∂x v + v ∂y v``).  Same terms in the same
+    order as :func:`_accumulate`: equal results."""
+    size = ob.shape[1]
+    for k in range(size):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        a4 = 0.0
+        a5 = 0.0
+        a6 = 0.0
+        a7 = 0.0
+        a8 = 0.0
+        a9 = 0.0
+        a10 = 0.0
+        a11 = 0.0
+        a12 = 0.0
+        a13 = 0.0
+        a14 = 0.0
+        a15 = 0.0
+        a16 = 0.0
+        a17 = 0.0
+        a18 = 0.0
+        a19 = 0.0
+        a20 = 0.0
+        a21 = 0.0
+        a22 = 0.0
+        a23 = 0.0
+        a24 = 0.0
+        a25 = 0.0
+        a26 = 0.0
+        a27 = 0.0
+        a28 = 0.0
+        a29 = 0.0
+        a30 = 0.0
+        a31 = 0.0
+        c0 = 0.0
+        c1 = 0.0
+        c2 = 0.0
+        c3 = 0.0
+        c4 = 0.0
+        c5 = 0.0
+        c6 = 0.0
+        c7 = 0.0
+        c8 = 0.0
+        c9 = 0.0
+        c10 = 0.0
+        c11 = 0.0
+        c12 = 0.0
+        c13 = 0.0
+        c14 = 0.0
+        c15 = 0.0
+        c16 = 0.0
+        c17 = 0.0
+        c18 = 0.0
+        c19 = 0.0
+        c20 = 0.0
+        c21 = 0.0
+        c22 = 0.0
+        c23 = 0.0
+        c24 = 0.0
+        c25 = 0.0
+        c26 = 0.0
+        c27 = 0.0
+        c28 = 0.0
+        c29 = 0.0
+        c30 = 0.0
+        c31 = 0.0
+        for e in range(kptr[k], kptr[k + 1]):
+            v = tv[e]
+            i = ti[e]
+            j = tj[e]
+            for q in range(n_pairs):
+                r = n_pairs + q
+                t0 = v * xb[q, i, 0]
+                a0 += t0 * yb[q, j, 0]
+                c0 += t0 * yb[r, j, 0]
+                t1 = v * xb[q, i, 1]
+                a1 += t1 * yb[q, j, 1]
+                c1 += t1 * yb[r, j, 1]
+                t2 = v * xb[q, i, 2]
+                a2 += t2 * yb[q, j, 2]
+                c2 += t2 * yb[r, j, 2]
+                t3 = v * xb[q, i, 3]
+                a3 += t3 * yb[q, j, 3]
+                c3 += t3 * yb[r, j, 3]
+                t4 = v * xb[q, i, 4]
+                a4 += t4 * yb[q, j, 4]
+                c4 += t4 * yb[r, j, 4]
+                t5 = v * xb[q, i, 5]
+                a5 += t5 * yb[q, j, 5]
+                c5 += t5 * yb[r, j, 5]
+                t6 = v * xb[q, i, 6]
+                a6 += t6 * yb[q, j, 6]
+                c6 += t6 * yb[r, j, 6]
+                t7 = v * xb[q, i, 7]
+                a7 += t7 * yb[q, j, 7]
+                c7 += t7 * yb[r, j, 7]
+                t8 = v * xb[q, i, 8]
+                a8 += t8 * yb[q, j, 8]
+                c8 += t8 * yb[r, j, 8]
+                t9 = v * xb[q, i, 9]
+                a9 += t9 * yb[q, j, 9]
+                c9 += t9 * yb[r, j, 9]
+                t10 = v * xb[q, i, 10]
+                a10 += t10 * yb[q, j, 10]
+                c10 += t10 * yb[r, j, 10]
+                t11 = v * xb[q, i, 11]
+                a11 += t11 * yb[q, j, 11]
+                c11 += t11 * yb[r, j, 11]
+                t12 = v * xb[q, i, 12]
+                a12 += t12 * yb[q, j, 12]
+                c12 += t12 * yb[r, j, 12]
+                t13 = v * xb[q, i, 13]
+                a13 += t13 * yb[q, j, 13]
+                c13 += t13 * yb[r, j, 13]
+                t14 = v * xb[q, i, 14]
+                a14 += t14 * yb[q, j, 14]
+                c14 += t14 * yb[r, j, 14]
+                t15 = v * xb[q, i, 15]
+                a15 += t15 * yb[q, j, 15]
+                c15 += t15 * yb[r, j, 15]
+                t16 = v * xb[q, i, 16]
+                a16 += t16 * yb[q, j, 16]
+                c16 += t16 * yb[r, j, 16]
+                t17 = v * xb[q, i, 17]
+                a17 += t17 * yb[q, j, 17]
+                c17 += t17 * yb[r, j, 17]
+                t18 = v * xb[q, i, 18]
+                a18 += t18 * yb[q, j, 18]
+                c18 += t18 * yb[r, j, 18]
+                t19 = v * xb[q, i, 19]
+                a19 += t19 * yb[q, j, 19]
+                c19 += t19 * yb[r, j, 19]
+                t20 = v * xb[q, i, 20]
+                a20 += t20 * yb[q, j, 20]
+                c20 += t20 * yb[r, j, 20]
+                t21 = v * xb[q, i, 21]
+                a21 += t21 * yb[q, j, 21]
+                c21 += t21 * yb[r, j, 21]
+                t22 = v * xb[q, i, 22]
+                a22 += t22 * yb[q, j, 22]
+                c22 += t22 * yb[r, j, 22]
+                t23 = v * xb[q, i, 23]
+                a23 += t23 * yb[q, j, 23]
+                c23 += t23 * yb[r, j, 23]
+                t24 = v * xb[q, i, 24]
+                a24 += t24 * yb[q, j, 24]
+                c24 += t24 * yb[r, j, 24]
+                t25 = v * xb[q, i, 25]
+                a25 += t25 * yb[q, j, 25]
+                c25 += t25 * yb[r, j, 25]
+                t26 = v * xb[q, i, 26]
+                a26 += t26 * yb[q, j, 26]
+                c26 += t26 * yb[r, j, 26]
+                t27 = v * xb[q, i, 27]
+                a27 += t27 * yb[q, j, 27]
+                c27 += t27 * yb[r, j, 27]
+                t28 = v * xb[q, i, 28]
+                a28 += t28 * yb[q, j, 28]
+                c28 += t28 * yb[r, j, 28]
+                t29 = v * xb[q, i, 29]
+                a29 += t29 * yb[q, j, 29]
+                c29 += t29 * yb[r, j, 29]
+                t30 = v * xb[q, i, 30]
+                a30 += t30 * yb[q, j, 30]
+                c30 += t30 * yb[r, j, 30]
+                t31 = v * xb[q, i, 31]
+                a31 += t31 * yb[q, j, 31]
+                c31 += t31 * yb[r, j, 31]
+        ob[0, k, 0] = a0
+        ob[1, k, 0] = c0
+        ob[0, k, 1] = a1
+        ob[1, k, 1] = c1
+        ob[0, k, 2] = a2
+        ob[1, k, 2] = c2
+        ob[0, k, 3] = a3
+        ob[1, k, 3] = c3
+        ob[0, k, 4] = a4
+        ob[1, k, 4] = c4
+        ob[0, k, 5] = a5
+        ob[1, k, 5] = c5
+        ob[0, k, 6] = a6
+        ob[1, k, 6] = c6
+        ob[0, k, 7] = a7
+        ob[1, k, 7] = c7
+        ob[0, k, 8] = a8
+        ob[1, k, 8] = c8
+        ob[0, k, 9] = a9
+        ob[1, k, 9] = c9
+        ob[0, k, 10] = a10
+        ob[1, k, 10] = c10
+        ob[0, k, 11] = a11
+        ob[1, k, 11] = c11
+        ob[0, k, 12] = a12
+        ob[1, k, 12] = c12
+        ob[0, k, 13] = a13
+        ob[1, k, 13] = c13
+        ob[0, k, 14] = a14
+        ob[1, k, 14] = c14
+        ob[0, k, 15] = a15
+        ob[1, k, 15] = c15
+        ob[0, k, 16] = a16
+        ob[1, k, 16] = c16
+        ob[0, k, 17] = a17
+        ob[1, k, 17] = c17
+        ob[0, k, 18] = a18
+        ob[1, k, 18] = c18
+        ob[0, k, 19] = a19
+        ob[1, k, 19] = c19
+        ob[0, k, 20] = a20
+        ob[1, k, 20] = c20
+        ob[0, k, 21] = a21
+        ob[1, k, 21] = c21
+        ob[0, k, 22] = a22
+        ob[1, k, 22] = c22
+        ob[0, k, 23] = a23
+        ob[1, k, 23] = c23
+        ob[0, k, 24] = a24
+        ob[1, k, 24] = c24
+        ob[0, k, 25] = a25
+        ob[1, k, 25] = c25
+        ob[0, k, 26] = a26
+        ob[1, k, 26] = c26
+        ob[0, k, 27] = a27
+        ob[1, k, 27] = c27
+        ob[0, k, 28] = a28
+        ob[1, k, 28] = c28
+        ob[0, k, 29] = a29
+        ob[1, k, 29] = c29
+        ob[0, k, 30] = a30
+        ob[1, k, 30] = c30
+        ob[0, k, 31] = a31
+        ob[1, k, 31] = c31
+
+
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _accumulate_any(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
+    """:func:`_accumulate_two` for two outputs, :func:`_accumulate` otherwise."""
+    if n_out == 2:
+        _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob)
+    else:
+        _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob)
+
+
 @numba.njit(cache=True, inline="always")
 def _store(outs, ob, n0, nb):
     """``outs[f][n0 + b] = ob[f, :, b]``."""
@@ -156,7 +405,7 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
         for b in range(nb):
             for p in range(size):
                 yb[q, p, b] = s * y[n0 + b, p]
-    _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+    _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
     _store(outs, ob, n0, nb)
 
 
@@ -269,7 +518,7 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, f
                 for p in range(size):
                     for b in range(nb):
                         yb[r, p, b] = s * db[d, p, b]
-            _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+            _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
             _store(outs, ob, n0, nb)
     return outs
 

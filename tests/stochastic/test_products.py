@@ -107,6 +107,28 @@ def test_generic_kernel_equals_the_load_add_store_form():
             np.testing.assert_allclose(out, expected, rtol=1e-13, atol=1e-13)
 
 
+def test_two_output_kernel_equals_the_load_add_store_form():
+    """Two outputs sharing their left operands (the 2-D Burgers shape, :func:`lanes._accumulate_two`) equal the
+    first form per output to rounding, serial and parallel, with a tail block and several tasks."""
+    from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
+    from ssph_core.stochastic.products import galerkin_product
+    basis = PolynomialBasis([normal(f"g{d}") for d in range(3)], multi_indices(3, 3))
+    tp = TripleProduct(*basis.triple_tensor(), basis.size)
+    rng = np.random.default_rng(8)
+    for n in (5, 2 * BLOCKS_PER_TASK * LANES + 11):
+        for pairs in (1, 2, 3):
+            xs = tuple(rng.standard_normal((n, basis.size)) for _ in range(pairs))
+            ys = tuple(rng.standard_normal((n, basis.size)) for _ in range(2 * pairs))
+            scales = rng.standard_normal(2 * pairs)
+            expected = [sum(scales[f * pairs + q] * _load_add_store(tp, xs[q], ys[f * pairs + q])
+                            for q in range(pairs)) for f in range(2)]
+            for parallel in (False, True):
+                outs = tuple(np.full_like(xs[0], np.nan) for _ in range(2))
+                galerkin_product(xs, ys, scales, tp, outs, parallel)
+                for f in range(2):
+                    np.testing.assert_allclose(outs[f], expected[f], rtol=1e-12, atol=1e-12)
+
+
 def test_generic_kernel_writes_in_place_and_copes_with_no_non_zeros():
     """``out`` may be an operand (a block is read before it is written); an empty tensor gives zeros."""
     basis = PolynomialBasis([normal("g0")], multi_indices(1, 3))
