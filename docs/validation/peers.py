@@ -1,6 +1,6 @@
 """S-SPH against its non-intrusive peers on the 2-D scenes: sparse-grid collocation and regression chaos.
 
-    python docs/validation/peers.py [--n 64] [--scenes ...] [--mc-samples 1000]
+    python docs/validation/peers.py [--n 64] [--scenes ...] [--mc-samples 1000] [--high]
 
 Reference: S-SPH, total degree 4.  For each scene, in one process: S-SPH at
 total degree 1, 2 and 3 and with the adaptive index set (tolerance 1e-3, up to
@@ -12,7 +12,9 @@ one full batch, as 5,000 samples would run; a batch of 20 costs 1.6x more per
 sample at 64²), extrapolated to 5,000 samples (stated as such).  Prints errors
 (relative L2 at t_end, largest over the fields), solve times, and for each
 peer the cheapest S-SPH run at least as accurate in both mean and std, with
-the solve-time ratio.  Against Monte Carlo the same match is made with the
+the solve-time ratio.  ``--high`` takes the reference at total degree 5 and adds a step
+of accuracy on every side: S-SPH total degree 4 and the adaptive set up to degree 4
+(tolerance 3e-4, pilot n/4), sparse grid level 4 and regression degree 4.  Against Monte Carlo the same match is made with the
 errors 5,000 samples are expected to have, from the reference's statistics:
 mean ‖σ‖ / (√S ‖E u‖), std ‖σ √((κ − 1)/4)‖ / (√S ‖σ‖), with the kurtosis κ
 per particle from 4,000 draws of the reference's surrogate (relative L2,
@@ -62,13 +64,15 @@ def main():
     ap.add_argument("--n", type=int, default=64)
     ap.add_argument("--scenes", nargs="+", default=["burgers2d-fourier-ic", "burgers2d-random-viscosity"])
     ap.add_argument("--mc-samples", type=int, default=1000)
+    ap.add_argument("--high", action="store_true", help="reference at degree 5; degree-4 runs of every method")
     args = ap.parse_args()
+    ref_order = 5 if args.high else 4
     for name in args.scenes:
         scene = ssph_core.load_scene(name, {"particles.n": [args.n, args.n]})
         adaptive = ssph_core.load_scene(name, {"particles.n": [args.n, args.n], "stochastic.index_set": "adaptive"})
         pilot = max(2, args.n // 4)
         piloted = adaptive.with_overrides({"stochastic.adaptive.pilot": [pilot, pilot]})
-        ref = ssph_core.solve(scene, order=4)
+        ref = ssph_core.solve(scene, order=ref_order)
         runs = [("S-SPH total q = 1", ssph_core.solve(scene, order=1)),
                 ("S-SPH total q = 2", ssph_core.solve(scene, order=2)),
                 ("S-SPH total q = 3", ssph_core.solve(scene, order=3)),
@@ -78,9 +82,15 @@ def main():
                 ("sparse grid level 3", ssph_core.collocation(scene, level=3, order=3, sparse=True)),
                 ("regression q = 2", ssph_core.regression(scene, order=2)),
                 ("regression q = 3", ssph_core.regression(scene, order=3))]
+        if args.high:
+            high = piloted.with_overrides({"stochastic.adaptive.tolerance": 3e-4})
+            runs[5:5] = [("S-SPH total q = 4", ssph_core.solve(scene, order=4)),
+                         (f"S-SPH adaptive 3e-4, q ≤ 4, {pilot}²", ssph_core.solve(high, order=4))]
+            runs += [("sparse grid level 4", ssph_core.collocation(scene, level=4, order=4, sparse=True)),
+                     ("regression q = 4", ssph_core.regression(scene, order=4))]
         mc = ssph_core.monte_carlo(scene, samples=args.mc_samples, seed=0)
         per_sample = mc.timings["solve_s"] / args.mc_samples
-        print(f"\n{name} at {args.n}², t = {ref.t[-1]:g}; reference S-SPH total q = 4 (P = {ref.coeffs.shape[-1]}, "
+        print(f"\n{name} at {args.n}², t = {ref.t[-1]:g}; reference S-SPH total q = {ref_order} (P = {ref.coeffs.shape[-1]}, "
               f"solve {ref.timings['solve_s']:.1f} s)")
         print(f"{'run':<30}{'P / nodes':>10}{'mean err':>11}{'std err':>11}{'solve s':>10}")
         rows = []

@@ -4,9 +4,10 @@
 
 * the Galerkin triple-product kernel's throughput in multiply-adds per second
   (non-zeros of E[Φ_i Φ_j Φ_k] × particles per call) for the shapes of the
-  built-in scenes, next to
-  — the generic kernel and, for bases up to ``generated.MAX_SIZE``, the
-  kernels generated for the tensor (:mod:`ssph_core.stochastic.generated`) — next to
+  built-in scenes — the generic kernel and, for bases up to ``generated.MAX_SIZE``, the
+  kernels generated for the tensor (:mod:`ssph_core.stochastic.generated`); for the 2-D
+  shape also the call a 2-D Burgers right-hand side makes (two outputs of two products
+  each, ``u ∂x u + v ∂y u`` and ``u ∂x v + v ∂y v``) — next to
 * numpy's dgemm rate on the same machine (a square matrix product), so the
   kernel's efficiency reads as a fraction of the BLAS peak, and its copy
   bandwidth (``numpy.copyto`` of 256 MiB: bytes read + written per second);
@@ -89,7 +90,9 @@ def product_rates(repeat: int = 3) -> list[dict]:
     -------
     list of dict
         Per case: ``case``, ``particles``, ``P``, ``nnz`` and, per kernel (``generic``, and ``generated`` and
-        ``generated_square`` where the tensor is small enough), ``{"seconds", "fma_per_s"}``.
+        ``generated_square`` where the tensor is small enough, and ``generic_two_outputs`` for the 2-D case: the
+        call a 2-D Burgers right-hand side makes, two outputs of two products each sharing their left
+        operands, counted at 4 x nnz x N), ``{"seconds", "fma_per_s"}``.
     """
     rows = []
     for label, p, q, n in CASES:
@@ -110,6 +113,12 @@ def product_rates(repeat: int = 3) -> list[dict]:
         for name, fn in kernels.items():
             sec = _best(fn, repeat)
             row[name] = {"seconds": sec, "fma_per_s": tp.nnz * n / sec}
+        if p == 5:              # the call a 2-D Burgers right-hand side makes: two outputs sharing two left operands
+            xs = (x, y)
+            ys = [[rng.random((n, basis.size)) for _ in range(2)] for _ in range(2)]
+            outs = [np.empty_like(x), np.empty_like(x)]
+            sec = _best(lambda: tp.sums(xs, ys, [[-1.0, -1.0], [-1.0, -1.0]], outs), repeat)
+            row["generic_two_outputs"] = {"seconds": sec, "fma_per_s": 4 * tp.nnz * n / sec}
         rows.append(row)
     return rows
 
@@ -312,6 +321,10 @@ def rhs_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3,
             "bytes": moved, "bound_s": bound, "calls": kinds, "gemm": gemm, "bandwidth": bandwidth}
 
 
+#: Printed names of :func:`product_rates`' kernels other than ``<name> kernel``.
+KERNEL_LABELS = {"generic_two_outputs": "2-D Burgers call"}
+
+
 def main() -> int:
     """Print the dgemm rate and every kernel's throughput (``ssph bench``).
 
@@ -326,13 +339,14 @@ def main() -> int:
           f"{bandwidth / 1e9:.1f} GB/s")
     for r in product_rates():
         print(f"triple product, {r['case']}: N = {r['particles']}, P = {r['P']}, nnz = {r['nnz']}:")
-        for name in ("generic", "generated", "generated_square"):
+        for name in ("generic", "generated", "generated_square", "generic_two_outputs"):
             if name in r:
                 k = r[name]
-                print(f"  {name + ' kernel':<24} {k['seconds'] * 1e3:8.3f} ms/call, {k['fma_per_s'] / 1e9:6.2f} G "
+                label = KERNEL_LABELS.get(name, name + " kernel")
+                print(f"  {label:<24} {k['seconds'] * 1e3:8.3f} ms/call, {k['fma_per_s'] / 1e9:6.2f} G "
                       f"multiply-adds/s ({100 * k['fma_per_s'] / gemm:.1f} % of dgemm)")
-    print("(multiply-adds: tensor non-zeros x particles per call; the square kernel, x * x, does about half "
-          "of them and is counted at the full number)")
+    print("(multiply-adds: tensor non-zeros x particles per call, x4 for the 2-D Burgers call (two outputs of two "
+          "products each); the square kernel, x * x, does about half of them and is counted at the full number)")
     loop, gemm_1 = update_ceiling()
     print(f"ceiling of the generic kernel's first form (load-add-store per non-zero): its update loop alone, "
           f"rows in L1, one thread: {loop / 1e9:.2f} G multiply-adds/s against one thread's dgemm "

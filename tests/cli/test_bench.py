@@ -43,3 +43,13 @@ def test_the_kernel_form_ceiling_is_measured_on_one_thread():
     x[:], y[:] = 2.0, 3.0
     bench.update_loop(o, x, y, 4)                          # v = 1e-12 · r for r = 0 … 3
     assert np.allclose(o, 6e-12 * (0 + 1 + 2 + 3)) and o.ctypes.data % 32 == 0
+
+
+def test_product_rates_time_the_2d_burgers_call_beside_the_single_product(monkeypatch):
+    """The 2-D shape also times the call a 2-D Burgers right-hand side makes, counted at 4 x nnz x N."""
+    monkeypatch.setattr(bench, "CASES", [("1-D", 2, 2, 40), ("2-D", 5, 1, 70)])
+    rows = bench.product_rates(repeat=1)
+    assert "generic_two_outputs" not in rows[0]
+    two = rows[1]["generic_two_outputs"]
+    assert two["fma_per_s"] == pytest.approx(4 * rows[1]["nnz"] * 70 / two["seconds"])
+    assert rows[1]["generic"]["seconds"] > 0
