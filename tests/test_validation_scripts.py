@@ -158,6 +158,26 @@ def test_peers_split_multiplies_back_to_the_ratio():
     assert float(m.group(1)) * float(m.group(2)) == pytest.approx(38.84 / 6.33, rel=0.02)
 
 
+def test_pruned_sets_prints_every_set_against_the_reference():
+    out = run(SCRIPTS / "pruned_sets.py", "--n", "6", "--pilot", "3", "--reference", "3", "--order", "3",
+              "--tolerances", "1e-3", "--scenes", "burgers2d-fourier-ic")
+    assert "burgers2d-fourier-ic at 6², t = 0.5; reference total degree 3 (P = 56" in out, out
+    rows = re.findall(r"^(total q = 3|enriched 1e-3, q ≤ 3|pruned 0.001, q ≤ 3) +(\d+)  \[[\d, ]+\] +"
+                      r"([\d.e+-]+) +([\d.e+-]+) +[\d.]+$", out, re.M)
+    assert [r[0] for r in rows] == ["total q = 3", "enriched 1e-3, q ≤ 3", "pruned 0.001, q ≤ 3"], out
+    assert float(rows[0][2]) == 0.0 and int(rows[2][1]) <= 56                   # total 3 is the reference itself
+
+
+@pytest.mark.slow
+def test_peers_high_runs_every_method_at_degree_4():
+    """docs/validation/peers.py --high on a tiny lattice: the degree-4 runs of every method are printed and matched."""
+    out = run(SCRIPTS / "peers.py", "--n", "8", "--scenes", "burgers2d-random-viscosity", "--mc-samples", "20", "--high")
+    assert "reference S-SPH total q = 5 (P = 252" in out, out
+    for label in ("S-SPH total q = 4", "S-SPH adaptive 3e-4, q ≤ 4, 2²", "sparse grid level 4", "regression q = 4"):
+        assert re.search(rf"^{re.escape(label)} +\d+ +[\d.e+-]+ +[\d.e+-]+ +[\d.]+$", out, re.M), (label, out)
+    assert re.search(r"  sparse grid level 4: (matched by|no S-SPH run)", out), out
+
+
 def test_band_check_prints_the_ratio_of_each_statistic(reference):
     out = run(SCRIPTS / "band_check.py", reference, "--runs", "2", "--samples", "4")
     assert re.search(r"burgers1d-random-ic: 2 Monte Carlo runs of 4 samples against monte-carlo", out), out

@@ -146,6 +146,10 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                   checkpoint_steps, resume) -> Solution:
     """``stochastic.index_set = "adaptive"``: enrichment passes; the last one's run is the result when it adds nothing.
 
+    With ``stochastic.adaptive.method = "prune"`` there is one pass, of total degree ``q`` on the pilot
+    lattice, and the set that runs at the scene's particles is its terms holding at least the tolerance of the
+    variance with their backward neighbours (:func:`~ssph_core.stochastic.index_sets.prune`).
+
     With ``stochastic.adaptive.pilot`` the passes run at those particles (a coarser lattice: the variance
     shares that choose the set are statistics of the solution, which a coarse lattice already has), and
     the chosen set then runs once at the scene's particles; that run is the result.
@@ -161,7 +165,9 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
     if cfg["pilot"] is not None:
         problem = Problem(scene.with_overrides({"particles.n": list(cfg["pilot"])}))
     caps = [min(c, q) for c in problem.caps]
-    indices = multi_indices(len(problem.germs), min(cfg["start"], q), caps)
+    pruning = cfg["method"] == "prune"      # one pass of the whole set on the pilot, then the terms that hold
+    indices = multi_indices(len(problem.germs), q if pruning else min(cfg["start"], q), caps)
+    last_pass = 0 if pruning else cfg["passes"]
     history, sol, first, decided = [], None, 0, False
     if checkpoint_dir is not None:
         saved = _adaptive_state(checkpoint_dir, final_problem, q, resume)
@@ -182,7 +188,7 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                              checkpoint_steps, resumable), folder
 
     reason = None
-    for n_pass in range(first, cfg["passes"] + 1):          # the first pass, then at most `passes` enrichments
+    for n_pass in range(first, last_pass + 1):          # the first pass, then at most `passes` enrichments
         ran = not decided                       # else: the last finished pass, its decision made again from its run
         decided = False
         if ran:
@@ -196,18 +202,32 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
                 history.append({"pass": n_pass, "basis_size": int(indices.shape[0]), "blew_up": str(exc)})
                 break
         shares = index_sets.variance_shares(np.moveaxis(sol.coeffs, 1, -2))    # (n_t, F, N, P) → (P,)
-        grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
+        if pruning:
+            grown, dropped = index_sets.prune(indices, shares, cfg["tolerance"])
+            added = []
+        else:
+            grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
         if ran:
             entry = {"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
                      "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]], default=0.0)),
                      "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])),
                      "would_add": len(added), "germ_total_share": _germ_shares(problem, indices, sol.coeffs)}
+            if pruning:
+                entry["kept"] = int(grown.shape[0])
+                gone = set(dropped)
+                entry["largest_share_dropped"] = float(max(
+                    [s for r, s in zip(indices.tolist(), shares) if tuple(r) in gone], default=0.0))
             history.append(entry)
             if folder is not None:
                 sol.save(folder)
                 (folder / CHECKPOINT_FILE).unlink(missing_ok=True)
                 saved["passes"].append({"pass": n_pass, "indices": indices.tolist(), "history": entry})
                 _save_adaptive_state(checkpoint_dir, saved)
+        if pruning:
+            reason = (f"pruned: kept the {grown.shape[0]} of the {indices.shape[0]} terms of total degree {q} "
+                      f"that hold ≥ {cfg['tolerance']:g} of the variance on the pilot, with their backward "
+                      f"neighbours ({len(dropped)} dropped)")
+            break
         if not added:
             reason = (f"converged: every term holding ≥ {cfg['tolerance']:g} of the variance has its forward "
                       f"neighbours in the set (or at total degree {q} / the caps)")
@@ -220,11 +240,11 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
     passes_s = float(sum(h.get("solve_s", 0.0) for h in history))
     final = None
     if final_problem is not problem:          # the pilot passes chose the set: it runs once at the scene's particles
-        chosen = np.asarray(sol.meta["multi_indices"], dtype=np.int64)
+        chosen = grown if pruning else np.asarray(sol.meta["multi_indices"], dtype=np.int64)
         sol, _ = run_set(final_problem, chosen, "final")
         final = {"particles": list(final_problem.scene.data["particles"]["n"]), "basis_size": int(chosen.shape[0]),
                  "solve_s": sol.timings["solve_s"], "pilot_passes_s": passes_s}
-    sol.meta["index_set"] = {"kind": "adaptive", "tolerance": cfg["tolerance"], "max_order": q,
+    sol.meta["index_set"] = {"kind": "adaptive", "method": cfg["method"], "tolerance": cfg["tolerance"], "max_order": q,
                              "pilot": None if final is None else list(cfg["pilot"]), "final": final,
                              "passes": history, "why": reason, "basis_size": int(sol.coeffs.shape[-1]),
                              "checkpoints": ("none: each pass runs from t = 0" if checkpoint_dir is None else

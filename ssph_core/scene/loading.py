@@ -208,8 +208,14 @@ SCHEMA: dict[str, Any] = {
         "q_norm": Key("float", None, _fraction, "hyperbolic cross: (Σ α_d^s)^(1/s) ≤ q with s = q_norm "
                       f"(default {DEFAULT_Q_NORM}); only for index_set = 'hyperbolic'"),
         "adaptive": {
+            "method": Key("str", "enrich", lambda v: None if v in ("enrich", "prune") else "allowed: enrich, prune",
+                          "'enrich': passes from total degree adaptive.start that add the forward neighbours of "
+                          "the terms at the tolerance; 'prune': one pass of total degree stochastic.order on the "
+                          "pilot lattice (adaptive.pilot, required), keeping the terms at the tolerance and their "
+                          "backward neighbours"),
             "tolerance": Key("float", 1e-3, lambda v: None if 0 < v < 1 else "must be in (0, 1)",
-                             "refine the neighbours of every term holding at least this share of the variance"),
+                             "enrich: refine the neighbours of every term holding at least this share of the "
+                             "variance; prune: keep every term holding at least this share"),
             "start": Key("int", 1, _at_least(1), "total degree of the first pass"),
             "passes": Key("int", 4, _at_least(1), "most enrichment passes after the first"),
             "pilot": Key("ints", None, lambda v: None if all(n >= 2 for n in v) else "needs ≥ 2 particles per axis",
@@ -664,6 +670,10 @@ def _validated(data: dict, source: str) -> Scene:
         _check_weights(sto, random_names)
         _check_q_norm(sto)
         pilot = sto["adaptive"]["pilot"]
+        if sto["index_set"] == "adaptive" and sto["adaptive"]["method"] == "prune" and pilot is None:
+            raise SceneError("stochastic.adaptive.method = 'prune' needs stochastic.adaptive.pilot (the coarser "
+                             "particles.n its pass of total degree stochastic.order runs at); give one, e.g. a "
+                             "quarter of particles.n per axis, or use method 'enrich'")
         if pilot is not None:
             if len(pilot) != dim:
                 raise SceneError(f"stochastic.adaptive.pilot has {len(pilot)} entries for a {dim}-D domain")

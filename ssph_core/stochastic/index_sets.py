@@ -16,7 +16,10 @@ germs, so any such set works.  The sets here (each also capped per germ by
   forward neighbours ``α + e_d`` of every index whose share of the variance
   (``Σ_j û_α(x_j)² / Σ_j Var u(x_j)``, the partial variances the Sobol
   indices are made of) is at least a tolerance, keeping the set downward
-  closed (:func:`enrich`), and runs again until nothing is added.
+  closed (:func:`enrich`), and runs again until nothing is added; or, with
+  ``stochastic.adaptive.method = "prune"``, one run of total degree q on a
+  coarse pilot lattice and the terms holding at least the tolerance kept
+  with their backward neighbours (:func:`prune`).
 
 Rows are ordered as :func:`~.basis.multi_indices` orders them: by total
 degree, then with earlier germs first; the first row is the zero index.
@@ -176,6 +179,46 @@ def variance_shares(coeffs: np.ndarray) -> np.ndarray:
     out = share.reshape(-1, share.shape[-1]).max(axis=0)
     out[0] = 0.0
     return out
+
+
+def prune(indices: np.ndarray, shares: np.ndarray, tolerance: float) -> tuple[np.ndarray, list[tuple[int, ...]]]:
+    """Keep the indices whose variance share is ≥ ``tolerance``, with the zero index and every backward
+    neighbour of a kept index (so the set stays downward closed); drop the rest.
+
+    The pruning form of the adaptive set (``stochastic.adaptive.method = "prune"``): ``shares`` come from a
+    run of the whole set ``indices`` (total degree q on a coarse pilot lattice), and the kept set is what the
+    scene's particles then run.  Unlike :func:`enrich` it can keep a degree-(q) term while dropping
+    lower-degree ones that hold less.
+
+    Parameters
+    ----------
+    indices : ndarray, shape (P, p)
+        A downward-closed set.
+    shares : ndarray, shape (P,)
+        :func:`variance_shares` of a run on that set.
+    tolerance : float
+        The share a term needs to be kept.
+
+    Returns
+    -------
+    kept : ndarray, shape (P', p)
+        In :func:`canonical_order`.
+    dropped : list of tuple
+        The indices left out.
+    """
+    indices = np.asarray(indices, dtype=np.int64)
+    p = indices.shape[1]
+    present = {(0,) * p}
+    stack = [tuple(r) for r, s in zip(indices.tolist(), shares) if s >= tolerance]
+    while stack:                       # each kept index with all its backward neighbours
+        row = stack.pop()
+        if row in present:
+            continue
+        present.add(row)
+        stack.extend(tuple(n - (k == d) for k, n in enumerate(row)) for d in range(p) if row[d] > 0)
+    dropped = [tuple(r) for r in indices.tolist() if tuple(r) not in present]
+    out = np.array(sorted(present), dtype=np.int64).reshape(len(present), p)
+    return canonical_order(out), dropped
 
 
 def enrich(indices: np.ndarray, shares: np.ndarray, tolerance: float, order: int,

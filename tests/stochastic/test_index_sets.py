@@ -295,3 +295,50 @@ def test_a_piloted_run_interrupted_in_its_final_run_resumes_there(small, tmp_pat
     assert runs == [True]                        # no pass again; the final run from its checkpoint
     np.testing.assert_array_equal(resumed.coeffs, whole.coeffs)
     assert resumed.meta["index_set"]["final"]["basis_size"] == whole.meta["index_set"]["final"]["basis_size"]
+
+
+def test_pruning_keeps_the_terms_at_the_tolerance_and_their_backward_neighbours():
+    full = multi_indices(2, 3)                                  # (0,0) (1,0) (0,1) (2,0) (1,1) (0,2) (3,0) ...
+    shares = np.zeros(len(full))
+    rows = [tuple(r) for r in full.tolist()]
+    shares[rows.index((1, 2))] = 1e-3                            # a degree-3 term whose ancestors hold nothing
+    shares[rows.index((1, 0))] = 0.5
+    shares[rows.index((3, 0))] = 1e-7                            # below the tolerance
+    kept, dropped = index_sets.prune(full, shares, 1e-4)
+    assert {tuple(r) for r in kept} == {(0, 0), (1, 0), (0, 1), (1, 1), (0, 2), (1, 2)}
+    assert index_sets.is_downward_closed(kept) and len(kept) + len(dropped) == len(full)
+    assert (3, 0) in dropped and (2, 0) in dropped
+    only_mean, _ = index_sets.prune(full, np.zeros(len(full)), 1e-4)
+    assert only_mean.tolist() == [[0, 0]]
+
+
+def test_a_pruned_set_runs_its_pilot_pass_at_the_whole_degree_and_keeps_what_holds(small):
+    """method 'prune': one pass of total degree q on the pilot, the kept terms (and their ancestors) once at
+    the scene's particles; closer to total degree q than total degree q - 1 is, with fewer terms than q."""
+    over = {"stochastic.index_set": "adaptive", "stochastic.adaptive.method": "prune",
+            "stochastic.adaptive.tolerance": 1e-7, "stochastic.adaptive.pilot": [32]}
+    scene = small("advection-random-ic", stochastic__order=6, **over)
+    pruned = ssph_core.solve(scene)
+    record = pruned.meta["index_set"]
+    assert record["method"] == "prune" and len(record["passes"]) == 1
+    total = {q: ssph_core.solve(small("advection-random-ic", stochastic__order=q)) for q in (5, 6)}
+    full = total[6].coeffs.shape[-1]
+    assert record["passes"][0]["basis_size"] == full                            # the pilot ran total degree 6
+    kept = np.asarray(pruned.meta["multi_indices"])
+    assert index_sets.is_downward_closed(kept) and record["passes"][0]["kept"] == len(kept) == record["basis_size"]
+    assert record["final"]["particles"] == [128] and pruned.coeffs.shape[1] == 128
+    assert record["why"].startswith(f"pruned: kept the {len(kept)} of the {full} terms")
+    assert record["passes"][0]["largest_share_dropped"] < 1e-7
+    assert len(kept) < full
+    e_pruned = ssph_core.errors(pruned, total[6])
+    e_lower = ssph_core.errors(total[5], total[6])
+    assert e_pruned["std"] < e_lower["std"]
+    assert pruned.timings["solve_s"] == pytest.approx(record["passes"][0]["solve_s"] + record["final"]["solve_s"])
+
+
+def test_pruning_needs_a_pilot():
+    with pytest.raises(SceneError, match="method = 'prune' needs stochastic.adaptive.pilot"):
+        ssph_core.load_scene("advection-random-ic", {"stochastic.index_set": "adaptive",
+                                                     "stochastic.adaptive.method": "prune"})
+    with pytest.raises(SceneError, match="allowed: enrich, prune"):
+        ssph_core.load_scene("advection-random-ic", {"stochastic.adaptive.method": "trim"})
