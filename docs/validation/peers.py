@@ -13,8 +13,9 @@ sample at 64²), extrapolated to 5,000 samples (stated as such).  Prints errors
 (relative L2 at t_end, largest over the fields), solve times, and for each
 peer the cheapest S-SPH run at least as accurate in both mean and std, with
 the solve-time ratio.  ``--high`` takes the reference at total degree 5 and adds a step
-of accuracy on every side: S-SPH total degree 4 and the adaptive set up to degree 4
-(tolerance 3e-4, pilot n/4), sparse grid level 4 and regression degree 4.  Against Monte Carlo the same match is made with the
+of accuracy on every side: S-SPH total degree 4, the enriched adaptive set up to degree 4
+(tolerance 3e-4, pilot n/4) and the pruned one (``stochastic.adaptive.method = "prune"``,
+tolerances 3e-5, 3e-6 and 1e-6, pilot n/4), sparse grid level 4 and regression degree 4.  Against Monte Carlo the same match is made with the
 errors 5,000 samples are expected to have, from the reference's statistics:
 mean ‖σ‖ / (√S ‖E u‖), std ‖σ √((κ − 1)/4)‖ / (√S ‖σ‖), with the kurtosis κ
 per particle from 4,000 draws of the reference's surrogate (relative L2,
@@ -84,22 +85,26 @@ def main():
                 ("regression q = 3", ssph_core.regression(scene, order=3))]
         if args.high:
             high = piloted.with_overrides({"stochastic.adaptive.tolerance": 3e-4})
+            pruned = {"stochastic.adaptive.method": "prune"}
             runs[5:5] = [("S-SPH total q = 4", ssph_core.solve(scene, order=4)),
-                         (f"S-SPH adaptive 3e-4, q ≤ 4, {pilot}²", ssph_core.solve(high, order=4))]
+                         (f"S-SPH adaptive 3e-4, q ≤ 4, {pilot}²", ssph_core.solve(high, order=4))] + [
+                (f"S-SPH pruned {tol:g}, q ≤ 4, {pilot}²",
+                 ssph_core.solve(piloted.with_overrides(dict(pruned, **{"stochastic.adaptive.tolerance": tol})), order=4))
+                for tol in (3e-5, 3e-6, 1e-6)]
             runs += [("sparse grid level 4", ssph_core.collocation(scene, level=4, order=4, sparse=True)),
                      ("regression q = 4", ssph_core.regression(scene, order=4))]
         mc = ssph_core.monte_carlo(scene, samples=args.mc_samples, seed=0)
         per_sample = mc.timings["solve_s"] / args.mc_samples
         print(f"\n{name} at {args.n}², t = {ref.t[-1]:g}; reference S-SPH total q = {ref_order} (P = {ref.coeffs.shape[-1]}, "
               f"solve {ref.timings['solve_s']:.1f} s)")
-        print(f"{'run':<30}{'P / nodes':>10}{'mean err':>11}{'std err':>11}{'solve s':>10}")
+        print(f"{'run':<34}{'P / nodes':>10}{'mean err':>11}{'std err':>11}{'solve s':>10}")
         rows = []
         for label, sol in runs:
             size = sol.meta.get("nodes") or sol.meta.get("samples") if not label.startswith("S-SPH") else \
                 sol.coeffs.shape[-1]
             em, es = rel(sol.mean, ref.mean), rel(sol.std, ref.std)
             rows.append((label, em, es, sol.timings["solve_s"], size))
-            print(f"{label:<30}{size:>10}{em:11.2e}{es:11.2e}{sol.timings['solve_s']:10.2f}")
+            print(f"{label:<34}{size:>10}{em:11.2e}{es:11.2e}{sol.timings['solve_s']:10.2f}")
         print(f"Monte Carlo: {per_sample:.3f} s per sample (from {args.mc_samples} samples); 5,000 samples "
               f"extrapolated: {5000 * per_sample:.0f} s")
         ssph = [r for r in rows if r[0].startswith("S-SPH")]
