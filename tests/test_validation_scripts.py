@@ -170,10 +170,11 @@ def test_pruned_sets_prints_every_set_against_the_reference():
 
 @pytest.mark.slow
 def test_peers_high_runs_every_method_at_degree_4():
-    """docs/validation/peers.py --high on a tiny lattice: the degree-4 runs of every method are printed and matched."""
-    out = run(SCRIPTS / "peers.py", "--n", "8", "--scenes", "burgers2d-random-viscosity", "--mc-samples", "20", "--high")
+    """docs/validation/peers.py --high on a tiny lattice (12², pilot 3²: the pilot needs a particle per KL mode):
+    the degree-4 runs of every method are printed and matched."""
+    out = run(SCRIPTS / "peers.py", "--n", "12", "--scenes", "burgers2d-random-viscosity", "--mc-samples", "20", "--high")
     assert "reference S-SPH total q = 5 (P = 252" in out, out
-    for label in ("S-SPH total q = 4", "S-SPH adaptive 3e-4, q ≤ 4, 2²", "S-SPH pruned 1e-06, q ≤ 4, 2²",
+    for label in ("S-SPH total q = 4", "S-SPH adaptive 3e-4, q ≤ 4, 3²", "S-SPH pruned 1e-06, q ≤ 4, 3²",
                   "sparse grid level 4", "regression q = 4"):
         assert re.search(rf"^{re.escape(label)} +\d+ +[\d.e+-]+ +[\d.e+-]+ +[\d.]+$", out, re.M), (label, out)
     assert re.search(r"  sparse grid level 4: (matched by|no S-SPH run)", out), out

@@ -11,7 +11,8 @@ run at n².  Prints P (and the kept terms by degree), the relative L2 errors of 
 t_end against the reference (largest over the fields), and the solve time charged to each run (an
 adaptive run's: its pilot passes and its final run).  A pruned set of degree ``--order`` judged
 against a reference of the same total degree is a subset of it: take ``--reference`` above
-``--order`` for an unbiased error (at 32² or 64²).
+``--order`` for an unbiased error (at 32² or 64²).  The defaults (reference 4 at 128²) are the
+biased reading, chosen for cost: total degree 5 at 128² is P = 252.
 """
 import argparse
 

@@ -166,6 +166,8 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
         problem = Problem(scene.with_overrides({"particles.n": list(cfg["pilot"])}))
     caps = [min(c, q) for c in problem.caps]
     pruning = cfg["method"] == "prune"      # one pass of the whole set on the pilot, then the terms that hold
+    if pruning and final_problem is problem:
+        raise SSPHError("stochastic.adaptive.method = 'prune' needs stochastic.adaptive.pilot")
     indices = multi_indices(len(problem.germs), q if pruning else min(cfg["start"], q), caps)
     last_pass = 0 if pruning else cfg["passes"]
     history, sol, first, decided = [], None, 0, False
@@ -208,15 +210,17 @@ def _adaptive_run(problem: Problem, q: int, t_start: float, progress: bool, chec
         else:
             grown, added = index_sets.enrich(indices, shares, cfg["tolerance"], q, caps)
         if ran:
+            at_tolerance = float(max([s for s in shares if s >= cfg["tolerance"]], default=0.0))
             entry = {"pass": n_pass, "basis_size": int(indices.shape[0]), "solve_s": sol.timings["solve_s"],
-                     "largest_share_refined": float(max([s for s in shares if s >= cfg["tolerance"]], default=0.0)),
                      "terms_at_tolerance": int(np.sum(shares >= cfg["tolerance"])),
-                     "would_add": len(added), "germ_total_share": _germ_shares(problem, indices, sol.coeffs)}
+                     "germ_total_share": _germ_shares(problem, indices, sol.coeffs)}
             if pruning:
-                entry["kept"] = int(grown.shape[0])
                 gone = set(dropped)
-                entry["largest_share_dropped"] = float(max(
-                    [s for r, s in zip(indices.tolist(), shares) if tuple(r) in gone], default=0.0))
+                entry.update(kept=int(grown.shape[0]), largest_share_kept=at_tolerance,
+                             largest_share_dropped=float(max(
+                                 [s for r, s in zip(indices.tolist(), shares) if tuple(r) in gone], default=0.0)))
+            else:
+                entry.update(largest_share_refined=at_tolerance, would_add=len(added))
             history.append(entry)
             if folder is not None:
                 sol.save(folder)

@@ -671,6 +671,9 @@ def _validated(data: dict, source: str) -> Scene:
         _check_q_norm(sto)
         pilot = sto["adaptive"]["pilot"]
         if sto["index_set"] == "adaptive" and sto["adaptive"]["method"] == "prune" and pilot is None:
+            if part["file"]:
+                raise SceneError("stochastic.adaptive.method = 'prune' needs a pilot lattice, and the particles come "
+                                 "from particles.file; use stochastic.adaptive.method = 'enrich'")
             raise SceneError("stochastic.adaptive.method = 'prune' needs stochastic.adaptive.pilot (the coarser "
                              "particles.n its pass of total degree stochastic.order runs at); give one, e.g. a "
                              "quarter of particles.n per axis, or use method 'enrich'")

@@ -342,3 +342,12 @@ def test_pruning_needs_a_pilot():
                                                      "stochastic.adaptive.method": "prune"})
     with pytest.raises(SceneError, match="allowed: enrich, prune"):
         ssph_core.load_scene("advection-random-ic", {"stochastic.adaptive.method": "trim"})
+
+
+def test_pruning_is_refused_with_particles_from_a_file(tmp_path):
+    cloud = tmp_path / "cloud.csv"
+    x = (np.arange(64) + 0.5) / 64
+    np.savetxt(cloud, np.c_[x, np.full(64, 1 / 64)], delimiter=",", header="x,volume", comments="")
+    with pytest.raises(SceneError, match="needs a pilot lattice, and the particles come from particles.file"):
+        ssph_core.load_scene("advection-random-ic", {"particles.file": str(cloud), "stochastic.index_set": "adaptive",
+                                                     "stochastic.adaptive.method": "prune"})

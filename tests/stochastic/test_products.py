@@ -129,6 +129,26 @@ def test_two_output_kernel_equals_the_load_add_store_form():
                     np.testing.assert_allclose(outs[f], expected[f], rtol=1e-12, atol=1e-12)
 
 
+def test_two_output_kernel_is_bit_identical_to_one_output_at_a_time():
+    """``_accumulate_two`` adds the same terms in the same order as ``_accumulate``: equal to the last bit."""
+    from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
+    from ssph_core.stochastic.products import galerkin_product
+    basis = PolynomialBasis([normal(f"g{d}") for d in range(3)], multi_indices(3, 3))
+    tp = TripleProduct(*basis.triple_tensor(), basis.size)
+    rng = np.random.default_rng(9)
+    n = 2 * BLOCKS_PER_TASK * LANES + 13
+    xs = tuple(rng.standard_normal((n, basis.size)) for _ in range(2))
+    ys = tuple(rng.standard_normal((n, basis.size)) for _ in range(4))
+    scales = rng.standard_normal(4)
+    for parallel in (False, True):
+        both = tuple(np.empty_like(xs[0]) for _ in range(2))
+        galerkin_product(xs, ys, scales, tp, both, parallel)
+        for f in range(2):
+            one = np.empty_like(xs[0])
+            galerkin_product(xs, ys[2 * f:2 * f + 2], scales[2 * f:2 * f + 2], tp, (one,), parallel)
+            np.testing.assert_array_equal(both[f], one)
+
+
 def test_generic_kernel_writes_in_place_and_copes_with_no_non_zeros():
     """``out`` may be an operand (a block is read before it is written); an empty tensor gives zeros."""
     basis = PolynomialBasis([normal("g0")], multi_indices(1, 3))
