@@ -166,6 +166,10 @@ def test_pruned_sets_prints_every_set_against_the_reference():
                       r"([\d.e+-]+) +([\d.e+-]+) +[\d.]+$", out, re.M)
     assert [r[0] for r in rows] == ["total q = 3", "enriched 1e-3, q ≤ 3", "pruned 0.001, q ≤ 3"], out
     assert float(rows[0][2]) == 0.0 and int(rows[2][1]) <= 56                   # total 3 is the reference itself
+    out = run(SCRIPTS / "pruned_sets.py", "--n", "6", "--pilot", "3", "--order", "3", "--tolerances", "1e-3",
+              "--scenes", "burgers2d-fourier-ic", "--paired", "1")
+    assert re.fullmatch(r"burgers2d-fourier-ic at 6²: total q = 3 solve [\d.]+ s; pruned 0.001 \(P = \d+\) solve "
+                        r"[\d.]+ s \(pilot [\d.]+ s \+ run [\d.]+ s\): [\d.]+ of total 3\n", out), out
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 """Pruned index sets (``stochastic.adaptive.method = "prune"``) on the 2-D scenes against total degree.
 
     python docs/validation/pruned_sets.py [--n 128] [--reference 4] [--order 4] [--pilot 16]
-                                          [--tolerances 1e-4 3e-5 3e-6 1e-6] [--scenes ...]
+                                          [--tolerances 1e-4 3e-5 3e-6 1e-6] [--scenes ...] [--paired K]
 
 For each scene at n², in one process: the reference (S-SPH, total degree ``--reference``), total
 degree 3, the enriched adaptive set (tolerance 1e-3, up to degree 3, passes on the pilot lattice),
@@ -13,12 +13,30 @@ adaptive run's: its pilot passes and its final run).  A pruned set of degree ``-
 against a reference of the same total degree is a subset of it: take ``--reference`` above
 ``--order`` for an unbiased error (at 32² or 64²).  The defaults (reference 4 at 128²) are the
 biased reading, chosen for cost: total degree 5 at 128² is P = 252.
+
+``--paired K`` prints timings only: total degree 3, then each pruned set, K times over in one
+process, each pruned run's cost (pilot and run) as a fraction of the total-degree run just before it.
 """
 import argparse
 
 import numpy as np
 
 import ssph_core
+
+
+def paired(name, base, pilot, args):
+    """``--paired``: total degree 3, then each pruned set, ``args.paired`` times; the cost ratios."""
+    for _ in range(args.paired):
+        total = ssph_core.solve(ssph_core.load_scene(name, base), order=3)
+        line = f"{name} at {args.n}²: total q = 3 solve {total.timings['solve_s']:.1f} s"
+        for tol in args.tolerances:
+            over = dict(pilot, **{"stochastic.adaptive.method": "prune", "stochastic.adaptive.tolerance": tol})
+            run = ssph_core.solve(ssph_core.load_scene(name, dict(base, **over)), order=args.order)
+            final = run.meta["index_set"]["final"]
+            line += (f"; pruned {tol:g} (P = {run.coeffs.shape[-1]}) solve {run.timings['solve_s']:.1f} s (pilot "
+                     f"{final['pilot_passes_s']:.1f} s + run {final['solve_s']:.1f} s): "
+                     f"{run.timings['solve_s'] / total.timings['solve_s']:.2f} of total 3")
+        print(line, flush=True)
 
 
 def main():
@@ -29,14 +47,18 @@ def main():
     ap.add_argument("--pilot", type=int, default=16)
     ap.add_argument("--tolerances", nargs="+", type=float, default=[1e-4, 3e-5, 3e-6, 1e-6])
     ap.add_argument("--scenes", nargs="+", default=["burgers2d-random-viscosity", "burgers2d-fourier-ic"])
+    ap.add_argument("--paired", type=int, default=0, help="timings only: K rounds of total 3 then each pruned set")
     args = ap.parse_args()
     for name in args.scenes:
         base = {"particles.n": [args.n, args.n]}
+        pilot = {"stochastic.index_set": "adaptive", "stochastic.adaptive.pilot": [args.pilot, args.pilot]}
+        if args.paired:
+            paired(name, base, pilot, args)
+            continue
         ref = ssph_core.solve(ssph_core.load_scene(name, base), order=args.reference)
         print(f"\n{name} at {args.n}², t = {ref.t[-1]:g}; reference total degree {args.reference} "
               f"(P = {ref.coeffs.shape[-1]}, solve {ref.timings['solve_s']:.1f} s); pilot {args.pilot}²", flush=True)
         print(f"{'index set':<32}{'P':>5}  {'by degree':<22}{'mean err':>11}{'std err':>11}{'solve s':>9}")
-        pilot = {"stochastic.index_set": "adaptive", "stochastic.adaptive.pilot": [args.pilot, args.pilot]}
         runs = [("total q = 3", 3, {}), ("enriched 1e-3, q ≤ 3", 3, pilot)]
         runs += [(f"pruned {tol:g}, q ≤ {args.order}", args.order,
                   dict(pilot, **{"stochastic.adaptive.method": "prune", "stochastic.adaptive.tolerance": tol}))
