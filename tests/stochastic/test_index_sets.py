@@ -274,10 +274,16 @@ def test_a_pilot_chooses_the_set_on_coarse_particles_and_the_set_runs_once_at_th
     assert full.meta["index_set"]["result_solve_s"] == pytest.approx(full.meta["index_set"]["passes"][-1]["solve_s"])
 
 
-def test_a_pilot_is_refused_with_particles_from_a_file(tmp_path):
+def _cloud(tmp_path):
+    """A particle file of 64 points on [0, 1]."""
     cloud = tmp_path / "cloud.csv"
     x = (np.arange(64) + 0.5) / 64
     np.savetxt(cloud, np.c_[x, np.full(64, 1 / 64)], delimiter=",", header="x,volume", comments="")
+    return cloud
+
+
+def test_a_pilot_is_refused_with_particles_from_a_file(tmp_path):
+    cloud = _cloud(tmp_path)
     with pytest.raises(SceneError, match="particles come from particles.file"):
         ssph_core.load_scene("advection-random-ic", {"particles.file": str(cloud), "stochastic.index_set": "adaptive",
                                                      "stochastic.adaptive.pilot": [32]})
@@ -345,9 +351,7 @@ def test_pruning_needs_a_pilot():
 
 
 def test_pruning_is_refused_with_particles_from_a_file(tmp_path):
-    cloud = tmp_path / "cloud.csv"
-    x = (np.arange(64) + 0.5) / 64
-    np.savetxt(cloud, np.c_[x, np.full(64, 1 / 64)], delimiter=",", header="x,volume", comments="")
+    cloud = _cloud(tmp_path)
     with pytest.raises(SceneError, match="needs a pilot lattice, and the particles come from particles.file"):
         ssph_core.load_scene("advection-random-ic", {"particles.file": str(cloud), "stochastic.index_set": "adaptive",
                                                      "stochastic.adaptive.method": "prune"})
