@@ -18,6 +18,16 @@ default (``NUMBA_SLP_VECTORIZE``); :func:`ssph_core.stochastic.slp.compiled_vect
 switches it on whenever these kernels compile.  The terms of an output are added
 in the tensor's order as before, so the results equal the first form's to rounding.
 
+Two outputs sharing their left operands (2-D Burgers: ``u ∂x u + v ∂y u`` and
+``u ∂x v + v ∂y v``) have their own kernels, suffix ``_two``
+(:func:`_accumulate_two`: ``v · x_i`` formed once per non-zero and pair for both
+outputs; bit-identical to one output at a time, ~12 % faster on the call);
+:func:`ssph_core.stochastic.products.galerkin_product` picks them by the number of
+outputs, so a signature compiles only the form it runs (one kernel holding both
+forms behind a run-time branch compiled 3x slower: 64.5 against 20.5 s for the
+eight signatures of two products into one or two outputs, serial and parallel;
+separate, 28.2 s).
+
 The KL field coupling (:class:`~ssph_core.stochastic.products.FieldCoupling`,
 ``(a u)_i = ā u_i + Σ_m c_m Σ_j E[ξ_m Φ_i Φ_j] u_j``) has the same shape, one
 non-zero ``v · c_m · u_j`` per term, and is written the same way (its
@@ -98,15 +108,6 @@ def _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob):
 {store2}
 
 
-@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
-def _accumulate_any(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
-    \"\"\":func:`_accumulate_two` for two outputs, :func:`_accumulate` otherwise.\"\"\"
-    if n_out == 2:
-        _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob)
-    else:
-        _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob)
-
-
 @numba.njit(cache=True, inline="always")
 def _store(outs, ob, n0, nb):
     \"\"\"``outs[f][n0 + b] = ob[f, :, b]``.\"\"\"
@@ -116,54 +117,6 @@ def _store(outs, ob, n0, nb):
         for b in range(nb):
             for p in range(size):
                 out[n0 + b, p] = ob[f, p, b]
-
-
-@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
-def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
-    \"\"\"``outs[f][n0:n0+{lanes}] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller.\"\"\"
-    n_particles, size = outs[0].shape
-    nb = min({lanes}, n_particles - n0)
-    _load_left(xs, n0, nb, xb)
-    for q in range(len(ys)):
-        y = ys[q]
-        s = scales[q]
-        for b in range(nb):
-            for p in range(size):
-                yb[q, p, b] = s * y[n0 + b, p]
-    _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
-    _store(outs, ob, n0, nb)
-
-
-@compiled_vectorised
-@numba.njit(cache=True)
-def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
-    \"\"\":func:`_block` over all blocks of particles, one thread.\"\"\"
-    size = outs[0].shape[1]
-    xb = np.zeros((len(xs), size, {lanes}))
-    yb = np.zeros((len(ys), size, {lanes}))
-    ob = np.zeros((len(outs), size, {lanes}))
-    for n0 in range(0, outs[0].shape[0], {lanes}):
-        _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
-    return outs
-
-
-#: Blocks per task of :func:`product_parallel` (each task allocates its scratch once).
-BLOCKS_PER_TASK = 8
-
-
-@compiled_vectorised
-@numba.njit(cache=True, parallel=True)
-def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
-    \"\"\":func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads.\"\"\"
-    size = outs[0].shape[1]
-    n_blocks = (outs[0].shape[0] + {lanes} - 1) // {lanes}
-    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((len(xs), size, {lanes}))
-        yb = np.zeros((len(ys), size, {lanes}))
-        ob = np.zeros((len(outs), size, {lanes}))
-        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
-            _block(xs, ys, scales, ti, tj, kptr, tv, outs, blk * {lanes}, xb, yb, ob)
-    return outs
 
 
 @numba.njit(cache=True, inline="always", fastmath={{"contract"}})
@@ -215,9 +168,61 @@ def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, 
                         derivs[d, n, p] = acc[t, p]
 
 
+#: Blocks per task of :func:`product_parallel` (each task allocates its scratch once).
+BLOCKS_PER_TASK = 8
+'''
+
+#: The kernels over blocks, once with :func:`_accumulate` and once (suffix ``_two``) with :func:`_accumulate_two`,
+#: so that a signature compiles only the form it calls.
+_KERNELS = '''
+
+@numba.njit(cache=True, inline="always", fastmath={{"contract"}})
+def _block{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
+    \"\"\"``outs[f][n0:n0+{lanes}] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller.\"\"\"
+    n_particles, size = outs[0].shape
+    nb = min({lanes}, n_particles - n0)
+    _load_left(xs, n0, nb, xb)
+    for q in range(len(ys)):
+        y = ys[q]
+        s = scales[q]
+        for b in range(nb):
+            for p in range(size):
+                yb[q, p, b] = s * y[n0 + b, p]
+    {accumulate}
+    _store(outs, ob, n0, nb)
+
+
+@compiled_vectorised
+@numba.njit(cache=True)
+def product_serial{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs):
+    \"\"\":func:`_block` over all blocks of particles, one thread.\"\"\"
+    size = outs[0].shape[1]
+    xb = np.zeros((len(xs), size, {lanes}))
+    yb = np.zeros((len(ys), size, {lanes}))
+    ob = np.zeros((len(outs), size, {lanes}))
+    for n0 in range(0, outs[0].shape[0], {lanes}):
+        _block{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
+    return outs
+
+
 @compiled_vectorised
 @numba.njit(cache=True, parallel=True)
-def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
+def product_parallel{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs):
+    \"\"\":func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads.\"\"\"
+    size = outs[0].shape[1]
+    n_blocks = (outs[0].shape[0] + {lanes} - 1) // {lanes}
+    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
+        xb = np.zeros((len(xs), size, {lanes}))
+        yb = np.zeros((len(ys), size, {lanes}))
+        ob = np.zeros((len(outs), size, {lanes}))
+        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
+            _block{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs, blk * {lanes}, xb, yb, ob)
+    return outs
+
+
+@compiled_vectorised
+@numba.njit(cache=True, parallel=True)
+def derivative_product_parallel{suffix}(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
                                 ti, tj, kptr, tv, outs, derivs):
     \"\"\"``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ D[slot[fQ+q]])`` with the derivatives ``D[d] = A_dop[d] @
     (its field)`` computed block by block, never stored whole (unless ``derivs``, (D, N, P), is not
@@ -243,7 +248,7 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, f
                 for p in range(size):
                     for b in range(nb):
                         yb[r, p, b] = s * db[d, p, b]
-            _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+            {accumulate}
             _store(outs, ob, n0, nb)
     return outs
 '''
@@ -304,8 +309,13 @@ def source(lanes: int = LANES) -> str:
     update2 = "\n".join(f"                t{b} = v * xb[q, i, {b}]\n                a{b} += t{b} * yb[q, j, {b}]\n"
                          f"                c{b} += t{b} * yb[r, j, {b}]" for b in range(lanes))
     store2 = "\n".join(f"        ob[0, k, {b}] = a{b}\n        ob[1, k, {b}] = c{b}" for b in range(lanes))
-    return (_HEADER.format(lanes=lanes) + _BLOCK.format(lanes=lanes, zero=zero, update=update, store=store, zero2=zero2b, update2=update2,
-                                                                                store2=store2, zero2a=zero2)
+    one = "_accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)"
+    two = "_accumulate_two(len(xs), ti, tj, kptr, tv, xb, yb, ob)"
+    return (_HEADER.format(lanes=lanes)
+            + _BLOCK.format(lanes=lanes, zero=zero, update=update, store=store, zero2=zero2b, update2=update2,
+                            store2=store2, zero2a=zero2)
+            + _KERNELS.format(lanes=lanes, suffix="", accumulate=one)
+            + _KERNELS.format(lanes=lanes, suffix="_two", accumulate=two)
             + _COUPLING.format(lanes=lanes, start=start, couple=couple, cstore=cstore))
 
 

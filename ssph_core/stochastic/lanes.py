@@ -373,15 +373,6 @@ def _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob):
         ob[1, k, 31] = c31
 
 
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _accumulate_any(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob):
-    """:func:`_accumulate_two` for two outputs, :func:`_accumulate` otherwise."""
-    if n_out == 2:
-        _accumulate_two(n_pairs, ti, tj, kptr, tv, xb, yb, ob)
-    else:
-        _accumulate(n_out, n_pairs, ti, tj, kptr, tv, xb, yb, ob)
-
-
 @numba.njit(cache=True, inline="always")
 def _store(outs, ob, n0, nb):
     """``outs[f][n0 + b] = ob[f, :, b]``."""
@@ -391,54 +382,6 @@ def _store(outs, ob, n0, nb):
         for b in range(nb):
             for p in range(size):
                 out[n0 + b, p] = ob[f, p, b]
-
-
-@numba.njit(cache=True, inline="always", fastmath={"contract"})
-def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
-    """``outs[f][n0:n0+32] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller."""
-    n_particles, size = outs[0].shape
-    nb = min(32, n_particles - n0)
-    _load_left(xs, n0, nb, xb)
-    for q in range(len(ys)):
-        y = ys[q]
-        s = scales[q]
-        for b in range(nb):
-            for p in range(size):
-                yb[q, p, b] = s * y[n0 + b, p]
-    _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
-    _store(outs, ob, n0, nb)
-
-
-@compiled_vectorised
-@numba.njit(cache=True)
-def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
-    """:func:`_block` over all blocks of particles, one thread."""
-    size = outs[0].shape[1]
-    xb = np.zeros((len(xs), size, 32))
-    yb = np.zeros((len(ys), size, 32))
-    ob = np.zeros((len(outs), size, 32))
-    for n0 in range(0, outs[0].shape[0], 32):
-        _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
-    return outs
-
-
-#: Blocks per task of :func:`product_parallel` (each task allocates its scratch once).
-BLOCKS_PER_TASK = 8
-
-
-@compiled_vectorised
-@numba.njit(cache=True, parallel=True)
-def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
-    """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
-    size = outs[0].shape[1]
-    n_blocks = (outs[0].shape[0] + 32 - 1) // 32
-    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((len(xs), size, 32))
-        yb = np.zeros((len(ys), size, 32))
-        ob = np.zeros((len(outs), size, 32))
-        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
-            _block(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
-    return outs
 
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
@@ -490,6 +433,54 @@ def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, 
                         derivs[d, n, p] = acc[t, p]
 
 
+#: Blocks per task of :func:`product_parallel` (each task allocates its scratch once).
+BLOCKS_PER_TASK = 8
+
+
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
+    """``outs[f][n0:n0+32] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller."""
+    n_particles, size = outs[0].shape
+    nb = min(32, n_particles - n0)
+    _load_left(xs, n0, nb, xb)
+    for q in range(len(ys)):
+        y = ys[q]
+        s = scales[q]
+        for b in range(nb):
+            for p in range(size):
+                yb[q, p, b] = s * y[n0 + b, p]
+    _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+    _store(outs, ob, n0, nb)
+
+
+@compiled_vectorised
+@numba.njit(cache=True)
+def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
+    """:func:`_block` over all blocks of particles, one thread."""
+    size = outs[0].shape[1]
+    xb = np.zeros((len(xs), size, 32))
+    yb = np.zeros((len(ys), size, 32))
+    ob = np.zeros((len(outs), size, 32))
+    for n0 in range(0, outs[0].shape[0], 32):
+        _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
+    return outs
+
+
+@compiled_vectorised
+@numba.njit(cache=True, parallel=True)
+def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
+    """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
+    size = outs[0].shape[1]
+    n_blocks = (outs[0].shape[0] + 32 - 1) // 32
+    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
+        xb = np.zeros((len(xs), size, 32))
+        yb = np.zeros((len(ys), size, 32))
+        ob = np.zeros((len(outs), size, 32))
+        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
+            _block(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
+    return outs
+
+
 @compiled_vectorised
 @numba.njit(cache=True, parallel=True)
 def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
@@ -518,7 +509,84 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, f
                 for p in range(size):
                     for b in range(nb):
                         yb[r, p, b] = s * db[d, p, b]
-            _accumulate_any(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+            _accumulate(len(outs), len(xs), ti, tj, kptr, tv, xb, yb, ob)
+            _store(outs, ob, n0, nb)
+    return outs
+
+
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
+    """``outs[f][n0:n0+32] = Σ_q scales[fQ+q] · (xs[q] ⊛ ys[fQ+q])``; ``xb, yb, ob`` scratch of the caller."""
+    n_particles, size = outs[0].shape
+    nb = min(32, n_particles - n0)
+    _load_left(xs, n0, nb, xb)
+    for q in range(len(ys)):
+        y = ys[q]
+        s = scales[q]
+        for b in range(nb):
+            for p in range(size):
+                yb[q, p, b] = s * y[n0 + b, p]
+    _accumulate_two(len(xs), ti, tj, kptr, tv, xb, yb, ob)
+    _store(outs, ob, n0, nb)
+
+
+@compiled_vectorised
+@numba.njit(cache=True)
+def product_serial_two(xs, ys, scales, ti, tj, kptr, tv, outs):
+    """:func:`_block` over all blocks of particles, one thread."""
+    size = outs[0].shape[1]
+    xb = np.zeros((len(xs), size, 32))
+    yb = np.zeros((len(ys), size, 32))
+    ob = np.zeros((len(outs), size, 32))
+    for n0 in range(0, outs[0].shape[0], 32):
+        _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
+    return outs
+
+
+@compiled_vectorised
+@numba.njit(cache=True, parallel=True)
+def product_parallel_two(xs, ys, scales, ti, tj, kptr, tv, outs):
+    """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
+    size = outs[0].shape[1]
+    n_blocks = (outs[0].shape[0] + 32 - 1) // 32
+    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
+        xb = np.zeros((len(xs), size, 32))
+        yb = np.zeros((len(ys), size, 32))
+        ob = np.zeros((len(outs), size, 32))
+        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
+            _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
+    return outs
+
+
+@compiled_vectorised
+@numba.njit(cache=True, parallel=True)
+def derivative_product_parallel_two(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
+                                ti, tj, kptr, tv, outs, derivs):
+    """``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ D[slot[fQ+q]])`` with the derivatives ``D[d] = A_dop[d] @
+    (its field)`` computed block by block, never stored whole (unless ``derivs``, (D, N, P), is not
+    empty: then written there as well).  ``fptr, forder``: the derivatives grouped by field.  Tasks of
+    :data:`BLOCKS_PER_TASK` blocks over the threads; the values equal the separate kernels'."""
+    n_particles, size = outs[0].shape
+    n_blocks = (n_particles + 32 - 1) // 32
+    n_derivs = dop.size
+    for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
+        xb = np.zeros((len(xs), size, 32))
+        yb = np.zeros((slot.size, size, 32))
+        ob = np.zeros((len(outs), size, 32))
+        db = np.zeros((n_derivs, size, 32))
+        acc = np.zeros((n_derivs, size))
+        for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
+            n0 = blk * 32
+            nb = min(32, n_particles - n0)
+            _load_left(xs, n0, nb, xb)
+            _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, acc, db, derivs)
+            for r in range(slot.size):
+                s = scales[r]
+                d = slot[r]
+                for p in range(size):
+                    for b in range(nb):
+                        yb[r, p, b] = s * db[d, p, b]
+            _accumulate_two(len(xs), ti, tj, kptr, tv, xb, yb, ob)
             _store(outs, ob, n0, nb)
     return outs
 

@@ -34,7 +34,10 @@ def galerkin_product(xs, ys, scales, tensor: "TripleProduct", outs, parallel: bo
 
     ``parallel``: blocks of particles over the threads.
     """
-    kernel = lanes.product_parallel if parallel else lanes.product_serial
+    if len(outs) == 2:                   # two outputs sharing their left operands: one pass for both
+        kernel = lanes.product_parallel_two if parallel else lanes.product_serial_two
+    else:
+        kernel = lanes.product_parallel if parallel else lanes.product_serial
     return kernel(xs, ys, scales, tensor.lane_i, tensor.lane_j, tensor.lane_ptr, tensor.lane_v, outs)
 
 
@@ -311,8 +314,9 @@ class TripleProduct:
         fptr = np.zeros(len(fields) + 1, np.int64)
         fptr[1:] = np.cumsum(np.bincount(dfield, minlength=len(fields)))
         kept = np.empty((len(derivatives), n, self.size)) if keep else np.zeros((0, 0, 0))
-        lanes.derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, order, slot, flat_s,
-                                          self.lane_i, self.lane_j, self.lane_ptr, self.lane_v, outs, kept)
+        kernel = lanes.derivative_product_parallel_two if len(outs) == 2 else lanes.derivative_product_parallel
+        kernel(xs, fields, indptr, indices, datas, dop, fptr, order, slot, flat_s,
+               self.lane_i, self.lane_j, self.lane_ptr, self.lane_v, outs, kept)
         return [kept[d] for d in range(len(derivatives))] if keep else None
 
     def compile(self, terms: int = 1, outputs: int = 1) -> None:
