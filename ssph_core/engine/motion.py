@@ -555,9 +555,8 @@ class DiffusionSubsteps:
             self.history.append((float(t), None, k, bound))
             return k
         last = next((i for i in range(len(self.history) - 1, -1, -1) if self.history[i][1] is not None), None)
-        every = self.problem.scene.data["particles"]["remesh"]
-        remeshed = every and round(t / (2.0 * self.half_step)) % every == 0       # a new arrangement: estimate
-        if last is not None and len(self.history) - last < self.RECALIBRATE and not remeshed:
+        remeshed = remesh_number(t, 2.0 * self.half_step, self.problem.scene.data["particles"]["remesh"]) > 0
+        if last is not None and len(self.history) - last < self.RECALIBRATE and not remeshed:   # (remeshed: estimate)
             _, rho_e, _, bound_e = self.history[last]
             if self._substeps(self.CALIBRATION_MARGIN * rho_e * bound / bound_e) <= self._estimated:
                 self.history.append((float(t), None, self._estimated, bound))
@@ -699,12 +698,19 @@ def _mirrored_axes(moved: Problem, ghosts) -> np.ndarray:
     return walls & ((np.abs(ghosts.x - xm) > 0) | on_face)
 
 
+def remesh_number(t: float, dt: float, every: int) -> int:
+    """Which remesh of ``particles.remesh = every`` ends at time ``t`` (the steps of ``dt`` counted from t = 0):
+    1, 2, … after every ``every``-th step, 0 at any other time (and always for ``every = 0``)."""
+    n = int(round(t / dt))
+    return n // every if every and n > 0 and n % every == 0 else 0
+
+
 def remeshing(step, remesher: Remesher, every: int, dt: float):
     """``step`` followed, after every ``every``-th step (counted from t = 0 by the step's time), by ``remesher``."""
     def stepped(rhs, t, u, h):
         out = step(rhs, t, u, h)
-        n = int(round((t + h) / dt))
-        if n % every == 0:
-            out = remesher(t + h, out, n // every)
+        count = remesh_number(t + h, dt, every)
+        if count:
+            out = remesher(t + h, out, count)
         return out
     return stepped
