@@ -384,46 +384,108 @@ def _store(outs, ob, n0, nb):
                 out[n0 + b, p] = ob[f, p, b]
 
 
+#: Unsigned steps for the non-zero counters (a literal 1 … 4 would make them int64, and numba would then test
+#: every index for wrap-around; as in :mod:`ssph_core.particles.spmm`).
+_U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+
+
+@numba.njit(cache=True, inline="always")
+def _aligned_zeros(n):
+    """``n`` zeros starting on a 64-byte boundary, so that the 32-lane rows of a block's scratch fill whole cache
+    lines (numba aligns arrays to 32 bytes: every 512-bit load then straddles two lines; 1.1–1.4x on the kernels)."""
+    raw = np.zeros(n + 8)
+    off = ((64 - raw.ctypes.data % 64) % 64) // 8
+    return raw[off:off + n]
+
+
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _single_row(indices, d0, x, o0, start, stop):
+    """``o0 = Σ_e d0[e] · x[indices[e]]`` over e = start … stop − 1 (unsigned), four non-zeros at a time in
+    storage order, as :func:`~ssph_core.particles.spmm._row_product` sums them."""
+    p = x.shape[1]
+    for c in range(p):
+        o0[c] = 0.0
+    e = start
+    while e + _U3 < stop:
+        a0 = d0[e]
+        a1 = d0[e + _U1]
+        a2 = d0[e + _U2]
+        a3 = d0[e + _U3]
+        x0 = x[indices[e]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
+        for c in range(p):
+            o0[c] = (((o0[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]
+        e += _U4
+    while e < stop:
+        a0 = d0[e]
+        x0 = x[indices[e]]
+        for c in range(p):
+            o0[c] += a0 * x0[c]
+        e += _U1
+
+
+@numba.njit(cache=True, inline="always", fastmath={"contract"})
+def _pair_row(indices, d0, d1, x, o0, o1, start, stop):
+    """:func:`_single_row` for two operators on the same pattern and field (∂x and ∂y of one field) in one loop:
+    each neighbour's row is loaded once for both, and each sum keeps :func:`_single_row`'s order."""
+    p = x.shape[1]
+    for c in range(p):
+        o0[c] = 0.0
+        o1[c] = 0.0
+    e = start
+    while e + _U3 < stop:
+        a0 = d0[e]
+        a1 = d0[e + _U1]
+        a2 = d0[e + _U2]
+        a3 = d0[e + _U3]
+        b0 = d1[e]
+        b1 = d1[e + _U1]
+        b2 = d1[e + _U2]
+        b3 = d1[e + _U3]
+        x0 = x[indices[e]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
+        for c in range(p):
+            o0[c] = (((o0[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]
+            o1[c] = (((o1[c] + b0 * x0[c]) + b1 * x1[c]) + b2 * x2[c]) + b3 * x3[c]
+        e += _U4
+    while e < stop:
+        a0 = d0[e]
+        b0 = d1[e]
+        x0 = x[indices[e]]
+        for c in range(p):
+            o0[c] += a0 * x0[c]
+            o1[c] += b0 * x0[c]
+        e += _U1
+
+
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
 def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, acc, db, derivs):
     """``db[d, :, b] = (A_dop[d] @ its field)[n0 + b]`` for every derivative d (all operators on one CSR
-    pattern), the derivatives of field g being ``forder[fptr[g]:fptr[g + 1]]``; those of one field in one pass
-    over each row's neighbours (their rows fetched once), each summed in storage order four non-zeros at a time
-    as :func:`~ssph_core.particles.spmm._row_product` sums them, so the values equal that kernel's.  Written to ``derivs[d]`` too unless ``derivs`` is empty."""
+    pattern), the derivatives of field g being ``forder[fptr[g]:fptr[g + 1]]``: two at a time in one pass over
+    each row's neighbours (:func:`_pair_row`; the first form took each derivative's sum over the row in turn, and
+    this one is 1.27x faster on a 2-D Burgers right-hand side), an odd last one alone; each summed as
+    :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that kernel's.  Written to
+    ``derivs[d]`` too unless ``derivs`` is empty."""
     size = db.shape[1]
     for b in range(nb):
         n = n0 + b
-        start = np.int64(indptr[n])           # (uint64 row pointers: int64 arithmetic below)
-        stop = np.int64(indptr[n + 1])
+        start = indptr[n]
+        stop = indptr[n + 1]
         for g in range(len(fields)):
             x = fields[g]
             lo = fptr[g]
             hi = fptr[g + 1]
-            for t in range(lo, hi):
-                for p in range(size):
-                    acc[t, p] = 0.0
-            e = start
-            while e + 3 < stop:
-                x0 = x[indices[e]]
-                x1 = x[indices[e + 1]]
-                x2 = x[indices[e + 2]]
-                x3 = x[indices[e + 3]]
-                for t in range(lo, hi):
-                    data = datas[dop[forder[t]]]
-                    a0 = data[e]
-                    a1 = data[e + 1]
-                    a2 = data[e + 2]
-                    a3 = data[e + 3]
-                    for p in range(size):
-                        acc[t, p] = (((acc[t, p] + a0 * x0[p]) + a1 * x1[p]) + a2 * x2[p]) + a3 * x3[p]
-                e += 4
-            while e < stop:
-                x0 = x[indices[e]]
-                for t in range(lo, hi):
-                    a0 = datas[dop[forder[t]]][e]
-                    for p in range(size):
-                        acc[t, p] += a0 * x0[p]
-                e += 1
+            t = lo
+            while t + 1 < hi:
+                _pair_row(indices, datas[dop[forder[t]]], datas[dop[forder[t + 1]]], x, acc[t], acc[t + 1],
+                          start, stop)
+                t += 2
+            if t < hi:
+                _single_row(indices, datas[dop[forder[t]]], x, acc[t], start, stop)
             for t in range(lo, hi):
                 d = forder[t]
                 for p in range(size):
@@ -454,35 +516,35 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
 
 
 @compiled_vectorised
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"contract"})
 def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, one thread."""
     size = outs[0].shape[1]
-    xb = np.zeros((len(xs), size, 32))
-    yb = np.zeros((len(ys), size, 32))
-    ob = np.zeros((len(outs), size, 32))
+    xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
+    yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
+    ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
     for n0 in range(0, outs[0].shape[0], 32):
         _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
     return outs
 
 
 @compiled_vectorised
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})
 def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
     size = outs[0].shape[1]
     n_blocks = (outs[0].shape[0] + 32 - 1) // 32
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((len(xs), size, 32))
-        yb = np.zeros((len(ys), size, 32))
-        ob = np.zeros((len(outs), size, 32))
+        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
+        yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
+        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _block(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
     return outs
 
 
 @compiled_vectorised
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})
 def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
                                 ti, tj, kptr, tv, outs, derivs):
     """``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ D[slot[fQ+q]])`` with the derivatives ``D[d] = A_dop[d] @
@@ -493,10 +555,10 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, f
     n_blocks = (n_particles + 32 - 1) // 32
     n_derivs = dop.size
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((len(xs), size, 32))
-        yb = np.zeros((slot.size, size, 32))
-        ob = np.zeros((len(outs), size, 32))
-        db = np.zeros((n_derivs, size, 32))
+        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
+        yb = _aligned_zeros(slot.size * size * 32).reshape((slot.size, size, 32))
+        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
+        db = _aligned_zeros(n_derivs * size * 32).reshape((n_derivs, size, 32))
         acc = np.zeros((n_derivs, size))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             n0 = blk * 32
@@ -531,35 +593,35 @@ def _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
 
 
 @compiled_vectorised
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"contract"})
 def product_serial_two(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, one thread."""
     size = outs[0].shape[1]
-    xb = np.zeros((len(xs), size, 32))
-    yb = np.zeros((len(ys), size, 32))
-    ob = np.zeros((len(outs), size, 32))
+    xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
+    yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
+    ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
     for n0 in range(0, outs[0].shape[0], 32):
         _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
     return outs
 
 
 @compiled_vectorised
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})
 def product_parallel_two(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
     size = outs[0].shape[1]
     n_blocks = (outs[0].shape[0] + 32 - 1) // 32
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((len(xs), size, 32))
-        yb = np.zeros((len(ys), size, 32))
-        ob = np.zeros((len(outs), size, 32))
+        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
+        yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
+        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
     return outs
 
 
 @compiled_vectorised
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})
 def derivative_product_parallel_two(xs, fields, indptr, indices, datas, dop, fptr, forder, slot, scales,
                                 ti, tj, kptr, tv, outs, derivs):
     """``outs[f] = Σ_q scales[fQ+q] · (xs[q] ⊛ D[slot[fQ+q]])`` with the derivatives ``D[d] = A_dop[d] @
@@ -570,10 +632,10 @@ def derivative_product_parallel_two(xs, fields, indptr, indices, datas, dop, fpt
     n_blocks = (n_particles + 32 - 1) // 32
     n_derivs = dop.size
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((len(xs), size, 32))
-        yb = np.zeros((slot.size, size, 32))
-        ob = np.zeros((len(outs), size, 32))
-        db = np.zeros((n_derivs, size, 32))
+        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
+        yb = _aligned_zeros(slot.size * size * 32).reshape((slot.size, size, 32))
+        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
+        db = _aligned_zeros(n_derivs * size * 32).reshape((n_derivs, size, 32))
         acc = np.zeros((n_derivs, size))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             n0 = blk * 32
@@ -709,16 +771,16 @@ def _coupling_block(x, mean, modes, kptr, cj, cv, cm, out, n0, xb, mb, ab, ob):
 
 
 @compiled_vectorised
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})
 def coupling_parallel(x, mean, modes, kptr, cj, cv, cm, out):
     """:func:`_coupling_block` over all blocks of particles, tasks of :data:`BLOCKS_PER_TASK` blocks over the threads."""
     size = out.shape[1]
     n_blocks = (out.shape[0] + 32 - 1) // 32
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = np.zeros((size, 32))
+        xb = _aligned_zeros(size * 32).reshape((size, 32))
         mb = np.zeros((modes.shape[1], 32))
         ab = np.zeros(32)
-        ob = np.zeros((size, 32))
+        ob = _aligned_zeros(size * 32).reshape((size, 32))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _coupling_block(x, mean, modes, kptr, cj, cv, cm, out, blk * 32, xb, mb, ab, ob)
     return out

@@ -99,8 +99,12 @@ class TripleProduct:
         if not (self.i.size == self.j.size == self.k.size == self.v.size):
             raise ValueError("TripleProduct: i, j, k and v must have one entry per non-zero")
         self.generated = None      # kernels unrolled for this tensor (:meth:`specialise`)
-        order, self.lane_ptr = _grouped(self.k, size)          # the generic kernel's order (:mod:`.lanes`)
-        self.lane_i, self.lane_j, self.lane_v = self.i[order], self.j[order], self.v[order]
+        # the generic kernel's order (:mod:`.lanes`); unsigned indices, so that numba tests none for wrap-around
+        # (10 % on the kernel, P = 56)
+        order, ptr = _grouped(self.k, size)
+        self.lane_ptr = ptr.astype(np.uint64)
+        self.lane_i, self.lane_j = self.i[order].astype(np.uint64), self.j[order].astype(np.uint64)
+        self.lane_v = self.v[order]
 
     def specialise(self) -> bool:
         """Use kernels generated for this tensor (:mod:`ssph_core.stochastic.generated`) for serial-sized calls.
@@ -315,6 +319,8 @@ class TripleProduct:
         fptr[1:] = np.cumsum(np.bincount(dfield, minlength=len(fields)))
         kept = np.empty((len(derivatives), n, self.size)) if keep else np.zeros((0, 0, 0))
         kernel = lanes.derivative_product_parallel_two if len(outs) == 2 else lanes.derivative_product_parallel
+        indptr = np.ascontiguousarray(indptr, np.uint64)       # (unsigned counters in the kernel: no wrap-around tests)
+        indices = np.ascontiguousarray(indices, np.uint32)
         kernel(xs, fields, indptr, indices, datas, dop, fptr, order, slot, flat_s,
                self.lane_i, self.lane_j, self.lane_ptr, self.lane_v, outs, kept)
         return [kept[d] for d in range(len(derivatives))] if keep else None
