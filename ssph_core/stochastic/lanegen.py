@@ -41,7 +41,8 @@ Three things the first forms of these kernels lost, found from their assembly (s
 The derivatives of the fused kernel (:func:`_derivative_rows`) are taken two at a time (∂x and ∂y of one
 field, :func:`_pair_row`), each neighbour's row loaded once for both.  Measured on one 2-D Burgers
 right-hand side (128², P = 56, the non-diffusion part, one process, the old kernels against the new
-interleaved): 22.0 against 17.3 ms, with bit-identical values.
+interleaved): 22.0 against 17.3 ms, the right-hand sides equal to the last bit there (in general to
+rounding: where LLVM fuses a multiply-add may differ between the two forms).
 
 The KL field coupling (:class:`~ssph_core.stochastic.products.FieldCoupling`,
 ``(a u)_i = ā u_i + Σ_m c_m Σ_j E[ξ_m Φ_i Φ_j] u_j``) has the same shape, one
@@ -218,7 +219,7 @@ def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, 
     pattern), the derivatives of field g being ``forder[fptr[g]:fptr[g + 1]]``: two at a time in one pass over
     each row's neighbours (:func:`_pair_row`; the first form took each derivative's sum over the row in turn, and
     this one is 1.27x faster on a 2-D Burgers right-hand side), an odd last one alone; each summed as
-    :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that kernel's.  Written to
+    :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that kernel's to rounding.  Written to
     ``derivs[d]`` too unless ``derivs`` is empty."""
     size = db.shape[1]
     for b in range(nb):

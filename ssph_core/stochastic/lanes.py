@@ -468,7 +468,7 @@ def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, 
     pattern), the derivatives of field g being ``forder[fptr[g]:fptr[g + 1]]``: two at a time in one pass over
     each row's neighbours (:func:`_pair_row`; the first form took each derivative's sum over the row in turn, and
     this one is 1.27x faster on a 2-D Burgers right-hand side), an odd last one alone; each summed as
-    :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that kernel's.  Written to
+    :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that kernel's to rounding.  Written to
     ``derivs[d]`` too unless ``derivs`` is empty."""
     size = db.shape[1]
     for b in range(nb):
