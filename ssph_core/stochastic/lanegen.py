@@ -33,16 +33,19 @@ Three things the first forms of these kernels lost, found from their assembly (s
 * ``fastmath={"contract"}`` on the ``inline="always"`` helpers alone did nothing: numba inlines them into
   the caller's IR, and the caller's flags apply, so no multiply-add was fused; the kernels over blocks
   now carry the flag too.
-* numba aligns arrays to 32 bytes, so every 512-bit load of a block's 32-lane scratch rows straddled two
-  cache lines; the scratch now starts on a 64-byte boundary (:func:`_aligned_zeros`).
+* numba aligns arrays to 32 bytes, so a block's scratch began 32 bytes past a cache line in about half the
+  allocations, and then every 512-bit load of its 32-lane rows straddled two lines; the scratch now starts
+  on a 64-byte boundary (:func:`_aligned_zeros`).
 * The tensor's index arrays were int64, and numba tested every index for wrap-around; they are uint64
   now (:class:`~ssph_core.stochastic.products.TripleProduct`), as the SPH operators' are.
 
 The derivatives of the fused kernel (:func:`_derivative_rows`) are taken two at a time (∂x and ∂y of one
 field, :func:`_pair_row`), each neighbour's row loaded once for both.  Measured on one 2-D Burgers
 right-hand side (128², P = 56, the non-diffusion part, one process, the old kernels against the new
-interleaved): 22.0 against 17.3 ms, the right-hand sides equal to the last bit there (in general to
-rounding: where LLVM fuses a multiply-add may differ between the two forms).
+interleaved): 22.0 against 17.3 ms, equal to rounding.  Each change alone, on the two-output product call
+(P = 56, N = 16384, interleaved, minima; one thread / two): the aligned scratch 22.90 → 16.83 / 12.54 → 11.13
+ms, the unsigned indices 22.52 → 20.24 / 12.29 → 11.57 ms; the contract flag alone changed nothing
+(22.62 → 22.52 ms on one thread).
 
 The KL field coupling (:class:`~ssph_core.stochastic.products.FieldCoupling`,
 ``(a u)_i = ā u_i + Σ_m c_m Σ_j E[ξ_m Φ_i Φ_j] u_j``) has the same shape, one
@@ -143,7 +146,8 @@ _U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
 @numba.njit(cache=True, inline="always")
 def _aligned_zeros(n):
     """``n`` zeros starting on a 64-byte boundary, so that the 32-lane rows of a block's scratch fill whole cache
-    lines (numba aligns arrays to 32 bytes: every 512-bit load then straddles two lines; 1.1–1.4x on the kernels)."""
+    lines (numba aligns arrays to 32 bytes, so in about half the allocations every 512-bit load straddled two
+    lines; with this, the two-output product call took 16.83 against 22.90 ms on one thread)."""
     raw = np.zeros(n + 8)
     off = ((64 - raw.ctypes.data % 64) % 64) // 8
     return raw[off:off + n]
@@ -152,7 +156,8 @@ def _aligned_zeros(n):
 @numba.njit(cache=True, inline="always", fastmath={{"contract"}})
 def _single_row(indices, d0, x, o0, start, stop):
     """``o0 = Σ_e d0[e] · x[indices[e]]`` over e = start … stop − 1 (unsigned), four non-zeros at a time in
-    storage order, as :func:`~ssph_core.particles.spmm._row_product` sums them."""
+    storage order, as :func:`~ssph_core.particles.spmm._row_product` sums them (written out again here:
+    the stochastic layer does not import the particles layer)."""
     p = x.shape[1]
     for c in range(p):
         o0[c] = 0.0
@@ -179,8 +184,9 @@ def _single_row(indices, d0, x, o0, start, stop):
 
 @numba.njit(cache=True, inline="always", fastmath={{"contract"}})
 def _pair_row(indices, d0, d1, x, o0, o1, start, stop):
-    """:func:`_single_row` for two operators on the same pattern and field (∂x and ∂y of one field) in one loop:
-    each neighbour's row is loaded once for both, and each sum keeps :func:`_single_row`'s order."""
+    """:func:`_single_row` for two operators on the same pattern and field (∂x
+    and ∂y of one field) in one loop: each neighbour's row is loaded once for both, and each sum keeps that
+    function's order."""
     p = x.shape[1]
     for c in range(p):
         o0[c] = 0.0
@@ -217,10 +223,10 @@ def _pair_row(indices, d0, d1, x, o0, o1, start, stop):
 def _derivative_rows(fields, indptr, indices, datas, dop, fptr, forder, n0, nb, acc, db, derivs):
     """``db[d, :, b] = (A_dop[d] @ its field)[n0 + b]`` for every derivative d (all operators on one CSR
     pattern), the derivatives of field g being ``forder[fptr[g]:fptr[g + 1]]``: two at a time in one pass over
-    each row's neighbours (:func:`_pair_row`; the first form took each derivative's sum over the row in turn, and
-    this one is 1.27x faster on a 2-D Burgers right-hand side), an odd last one alone; each summed as
-    :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that kernel's to rounding.  Written to
-    ``derivs[d]`` too unless ``derivs`` is empty."""
+    each row's neighbours (:func:`_pair_row`; the first form took each derivative's sum over the row in turn,
+    and this one is 1.27x faster on the non-diffusion part of a 2-D Burgers right-hand side), an odd last one
+    alone; each summed as :func:`~ssph_core.particles.spmm._row_product` sums it, so the values equal that
+    kernel's to rounding.  Written to ``derivs[d]`` too unless ``derivs`` is empty."""
     size = db.shape[1]
     for b in range(nb):
         n = n0 + b

@@ -100,7 +100,7 @@ class TripleProduct:
             raise ValueError("TripleProduct: i, j, k and v must have one entry per non-zero")
         self.generated = None      # kernels unrolled for this tensor (:meth:`specialise`)
         # the generic kernel's order (:mod:`.lanes`); unsigned indices, so that numba tests none for wrap-around
-        # (10 % on the kernel, P = 56)
+        # (the two-output call, P = 56, one thread: 20.24 against 22.52 ms)
         order, ptr = _grouped(self.k, size)
         self.lane_ptr = ptr.astype(np.uint64)
         self.lane_i, self.lane_j = self.i[order].astype(np.uint64), self.j[order].astype(np.uint64)
@@ -320,7 +320,9 @@ class TripleProduct:
         kept = np.empty((len(derivatives), n, self.size)) if keep else np.zeros((0, 0, 0))
         kernel = lanes.derivative_product_parallel_two if len(outs) == 2 else lanes.derivative_product_parallel
         indptr = np.ascontiguousarray(indptr, np.uint64)       # (unsigned counters in the kernel: no wrap-around tests)
-        indices = np.ascontiguousarray(indices, np.uint32)
+        if indices.dtype.kind != "u":                          # unsigned columns, as wide as they need
+            indices = np.ascontiguousarray(indices, np.uint32 if indices.size == 0 or indices.max() < 2**32
+                                           else np.uint64)
         kernel(xs, fields, indptr, indices, datas, dop, fptr, order, slot, flat_s,
                self.lane_i, self.lane_j, self.lane_ptr, self.lane_v, outs, kept)
         return [kept[d] for d in range(len(derivatives))] if keep else None

@@ -264,32 +264,46 @@ def test_derivative_sums_equal_the_derivatives_then_the_products():
                 np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
 
 
-def test_derivative_sums_with_odd_derivative_counts_equal_the_sparse_operators():
+def test_derivative_sums_with_any_derivative_count_equal_the_sparse_operators():
     """The fused kernel takes a field's derivatives two at a time (one pass over a row's neighbours) and an
-    odd last one alone: with three derivatives of u and one of v, into one output and into two, the kept
-    derivatives equal the sparse operators' own products and the products :meth:`TripleProduct.sums`, to
-    rounding (the same order of summation; where LLVM fuses a multiply-add may differ)."""
-    from ssph_core.particles.spmm import FusedOperator
+    odd last one alone: with 1, 3 and 4 derivatives of a field, into one output and into two, and rows of 0, 1
+    and 3 non-zeros (shorter than the kernel's step of four), the kept derivatives equal the sparse operators'
+    own products and the products :meth:`TripleProduct.sums`, to rounding (the same order of summation;
+    where LLVM fuses a multiply-add may differ)."""
+    import scipy.sparse as sp
+    from ssph_core.particles.spmm import FusedOperator, SparseOperator
     from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
     basis = PolynomialBasis([normal(f"g{d}") for d in range(2)], multi_indices(2, 3))
     tp = TripleProduct(*basis.triple_tensor(), basis.size)
     rng = np.random.default_rng(11)
     n = BLOCKS_PER_TASK * LANES + 5
-    u, v = rng.standard_normal((n, basis.size)), rng.standard_normal((n, basis.size))
-    ops = _random_pattern_operators(rng, n, n, 9, 3, True)
+    base = sp.random(n, n, density=9 / n, random_state=rng, format="lil")
+    for row, keep in ((0, 0), (1, 1), (2, 3)):                 # rows shorter than four non-zeros
+        cols = list(base.rows[row])[:keep] or [row][:keep]
+        base.rows[row], base.data[row] = cols, [1.0] * len(cols)
+    base = base.tocsr()
+    assert np.diff(base.indptr)[:3].tolist() == [0, 1, 3]
+    ops = []
+    for _ in range(4):
+        mat = base.copy()
+        mat.data = rng.standard_normal(mat.nnz)
+        ops.append(SparseOperator(mat))
     fused = FusedOperator(ops)
     indptr, indices = fused.pattern
-    derivs = [(u, 0), (u, 1), (u, 2), (v, 1)]
-    values = [ops[m].apply(f) for f, m in derivs]
-    for slots, scales in (([[0, 3]], [[-1.0, 0.5]]), ([[0, 1], [2, 3]], [[-1.0, -0.5], [2.0, -1.0]])):
-        expected = [np.empty_like(u) for _ in slots]
-        tp.sums([u, v], [[values[d] for d in row] for row in slots], scales, expected)
-        outs = [np.full_like(u, np.nan) for _ in slots]
-        kept = tp.derivative_sums([u, v], derivs, indptr, indices, fused.datas, slots, scales, outs, True)
-        for got, ref in zip(kept, values):
-            np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
-        for got, ref in zip(outs, expected):
-            np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+    u, v = rng.standard_normal((n, basis.size)), rng.standard_normal((n, basis.size))
+    for derivs in ([(u, 0), (u, 1), (u, 2), (v, 1)], [(u, 0), (u, 1), (u, 2), (u, 3), (v, 0), (v, 2), (v, 3)]):
+        values = [ops[m].apply(f) for f, m in derivs]
+        last = len(derivs) - 1
+        for slots, scales in (([[0, last]], [[-1.0, 0.5]]), ([[0, 1], [2, last]], [[-1.0, -0.5], [2.0, -1.0]])):
+            expected = [np.empty_like(u) for _ in slots]
+            tp.sums([u, v], [[values[d] for d in row] for row in slots], scales, expected)
+            outs = [np.full_like(u, np.nan) for _ in slots]
+            kept = tp.derivative_sums([u, v], derivs, indptr, indices, fused.datas, slots, scales, outs, True)
+            for got, ref in zip(kept, values):
+                np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
+            for got, ref in zip(outs, expected):
+                np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+
 
 def test_derivative_sums_refuse_what_does_not_fit():
     import pytest
