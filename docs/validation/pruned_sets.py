@@ -24,14 +24,18 @@ import numpy as np
 import ssph_core
 
 
+def pruned(pilot, tol):
+    """The overrides of a pruned run at tolerance ``tol`` on the pilot lattice of ``pilot``."""
+    return dict(pilot, **{"stochastic.adaptive.method": "prune", "stochastic.adaptive.tolerance": tol})
+
+
 def paired(name, base, pilot, args):
     """``--paired``: total degree 3, then each pruned set, ``args.paired`` times; the cost ratios."""
     for _ in range(args.paired):
         total = ssph_core.solve(ssph_core.load_scene(name, base), order=3)
         line = f"{name} at {args.n}²: total q = 3 solve {total.timings['solve_s']:.1f} s"
         for tol in args.tolerances:
-            over = dict(pilot, **{"stochastic.adaptive.method": "prune", "stochastic.adaptive.tolerance": tol})
-            run = ssph_core.solve(ssph_core.load_scene(name, dict(base, **over)), order=args.order)
+            run = ssph_core.solve(ssph_core.load_scene(name, dict(base, **pruned(pilot, tol))), order=args.order)
             final = run.meta["index_set"]["final"]
             line += (f"; pruned {tol:g} (P = {run.coeffs.shape[-1]}) solve {run.timings['solve_s']:.1f} s (pilot "
                      f"{final['pilot_passes_s']:.1f} s + run {final['solve_s']:.1f} s): "
@@ -60,9 +64,7 @@ def main():
               f"(P = {ref.coeffs.shape[-1]}, solve {ref.timings['solve_s']:.1f} s); pilot {args.pilot}²", flush=True)
         print(f"{'index set':<32}{'P':>5}  {'by degree':<22}{'mean err':>11}{'std err':>11}{'solve s':>9}")
         runs = [("total q = 3", 3, {}), ("enriched 1e-3, q ≤ 3", 3, pilot)]
-        runs += [(f"pruned {tol:g}, q ≤ {args.order}", args.order,
-                  dict(pilot, **{"stochastic.adaptive.method": "prune", "stochastic.adaptive.tolerance": tol}))
-                 for tol in args.tolerances]
+        runs += [(f"pruned {tol:g}, q ≤ {args.order}", args.order, pruned(pilot, tol)) for tol in args.tolerances]
         for label, q, over in runs:
             sol = ssph_core.solve(ssph_core.load_scene(name, dict(base, **over)), order=q)
             e = ssph_core.errors(sol, ref)

@@ -153,6 +153,12 @@ def _aligned_zeros(n):
     return raw[off:off + n]
 
 
+@numba.njit(cache=True, inline="always")
+def _scratch(rows, size):
+    """A block's scratch, (rows, size, {lanes}) zeros on a cache line (:func:`_aligned_zeros`)."""
+    return _aligned_zeros(rows * size * {lanes}).reshape((rows, size, {lanes}))
+
+
 @numba.njit(cache=True, inline="always", fastmath={{"contract"}})
 def _single_row(indices, d0, x, o0, start, stop):
     """``o0 = Σ_e d0[e] · x[indices[e]]`` over e = start … stop − 1 (unsigned), four non-zeros at a time in
@@ -281,9 +287,9 @@ def _block{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
 def product_serial{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs):
     \"\"\":func:`_block` over all blocks of particles, one thread.\"\"\"
     size = outs[0].shape[1]
-    xb = _aligned_zeros(len(xs) * size * {lanes}).reshape((len(xs), size, {lanes}))
-    yb = _aligned_zeros(len(ys) * size * {lanes}).reshape((len(ys), size, {lanes}))
-    ob = _aligned_zeros(len(outs) * size * {lanes}).reshape((len(outs), size, {lanes}))
+    xb = _scratch(len(xs), size)
+    yb = _scratch(len(ys), size)
+    ob = _scratch(len(outs), size)
     for n0 in range(0, outs[0].shape[0], {lanes}):
         _block{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
     return outs
@@ -296,9 +302,9 @@ def product_parallel{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs):
     size = outs[0].shape[1]
     n_blocks = (outs[0].shape[0] + {lanes} - 1) // {lanes}
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = _aligned_zeros(len(xs) * size * {lanes}).reshape((len(xs), size, {lanes}))
-        yb = _aligned_zeros(len(ys) * size * {lanes}).reshape((len(ys), size, {lanes}))
-        ob = _aligned_zeros(len(outs) * size * {lanes}).reshape((len(outs), size, {lanes}))
+        xb = _scratch(len(xs), size)
+        yb = _scratch(len(ys), size)
+        ob = _scratch(len(outs), size)
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _block{suffix}(xs, ys, scales, ti, tj, kptr, tv, outs, blk * {lanes}, xb, yb, ob)
     return outs
@@ -316,10 +322,10 @@ def derivative_product_parallel{suffix}(xs, fields, indptr, indices, datas, dop,
     n_blocks = (n_particles + {lanes} - 1) // {lanes}
     n_derivs = dop.size
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = _aligned_zeros(len(xs) * size * {lanes}).reshape((len(xs), size, {lanes}))
-        yb = _aligned_zeros(slot.size * size * {lanes}).reshape((slot.size, size, {lanes}))
-        ob = _aligned_zeros(len(outs) * size * {lanes}).reshape((len(outs), size, {lanes}))
-        db = _aligned_zeros(n_derivs * size * {lanes}).reshape((n_derivs, size, {lanes}))
+        xb = _scratch(len(xs), size)
+        yb = _scratch(slot.size, size)
+        ob = _scratch(len(outs), size)
+        db = _scratch(n_derivs, size)
         acc = np.zeros((n_derivs, size))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             n0 = blk * {lanes}

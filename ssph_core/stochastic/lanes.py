@@ -399,6 +399,12 @@ def _aligned_zeros(n):
     return raw[off:off + n]
 
 
+@numba.njit(cache=True, inline="always")
+def _scratch(rows, size):
+    """A block's scratch, (rows, size, 32) zeros on a cache line (:func:`_aligned_zeros`)."""
+    return _aligned_zeros(rows * size * 32).reshape((rows, size, 32))
+
+
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
 def _single_row(indices, d0, x, o0, start, stop):
     """``o0 = Σ_e d0[e] · x[indices[e]]`` over e = start … stop − 1 (unsigned), four non-zeros at a time in
@@ -523,9 +529,9 @@ def _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
 def product_serial(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, one thread."""
     size = outs[0].shape[1]
-    xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
-    yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
-    ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
+    xb = _scratch(len(xs), size)
+    yb = _scratch(len(ys), size)
+    ob = _scratch(len(outs), size)
     for n0 in range(0, outs[0].shape[0], 32):
         _block(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
     return outs
@@ -538,9 +544,9 @@ def product_parallel(xs, ys, scales, ti, tj, kptr, tv, outs):
     size = outs[0].shape[1]
     n_blocks = (outs[0].shape[0] + 32 - 1) // 32
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
-        yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
-        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
+        xb = _scratch(len(xs), size)
+        yb = _scratch(len(ys), size)
+        ob = _scratch(len(outs), size)
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _block(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
     return outs
@@ -558,10 +564,10 @@ def derivative_product_parallel(xs, fields, indptr, indices, datas, dop, fptr, f
     n_blocks = (n_particles + 32 - 1) // 32
     n_derivs = dop.size
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
-        yb = _aligned_zeros(slot.size * size * 32).reshape((slot.size, size, 32))
-        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
-        db = _aligned_zeros(n_derivs * size * 32).reshape((n_derivs, size, 32))
+        xb = _scratch(len(xs), size)
+        yb = _scratch(slot.size, size)
+        ob = _scratch(len(outs), size)
+        db = _scratch(n_derivs, size)
         acc = np.zeros((n_derivs, size))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             n0 = blk * 32
@@ -600,9 +606,9 @@ def _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob):
 def product_serial_two(xs, ys, scales, ti, tj, kptr, tv, outs):
     """:func:`_block` over all blocks of particles, one thread."""
     size = outs[0].shape[1]
-    xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
-    yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
-    ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
+    xb = _scratch(len(xs), size)
+    yb = _scratch(len(ys), size)
+    ob = _scratch(len(outs), size)
     for n0 in range(0, outs[0].shape[0], 32):
         _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, n0, xb, yb, ob)
     return outs
@@ -615,9 +621,9 @@ def product_parallel_two(xs, ys, scales, ti, tj, kptr, tv, outs):
     size = outs[0].shape[1]
     n_blocks = (outs[0].shape[0] + 32 - 1) // 32
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
-        yb = _aligned_zeros(len(ys) * size * 32).reshape((len(ys), size, 32))
-        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
+        xb = _scratch(len(xs), size)
+        yb = _scratch(len(ys), size)
+        ob = _scratch(len(outs), size)
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             _block_two(xs, ys, scales, ti, tj, kptr, tv, outs, blk * 32, xb, yb, ob)
     return outs
@@ -635,10 +641,10 @@ def derivative_product_parallel_two(xs, fields, indptr, indices, datas, dop, fpt
     n_blocks = (n_particles + 32 - 1) // 32
     n_derivs = dop.size
     for task in numba.prange((n_blocks + BLOCKS_PER_TASK - 1) // BLOCKS_PER_TASK):
-        xb = _aligned_zeros(len(xs) * size * 32).reshape((len(xs), size, 32))
-        yb = _aligned_zeros(slot.size * size * 32).reshape((slot.size, size, 32))
-        ob = _aligned_zeros(len(outs) * size * 32).reshape((len(outs), size, 32))
-        db = _aligned_zeros(n_derivs * size * 32).reshape((n_derivs, size, 32))
+        xb = _scratch(len(xs), size)
+        yb = _scratch(slot.size, size)
+        ob = _scratch(len(outs), size)
+        db = _scratch(n_derivs, size)
         acc = np.zeros((n_derivs, size))
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             n0 = blk * 32
