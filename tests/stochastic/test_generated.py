@@ -58,11 +58,29 @@ def test_generated_product_and_square_equal_the_generic_kernel(pairs, which, n, 
         assert np.allclose(out, ref, rtol=1e-13, atol=1e-13)
 
 
+#: (outputs, products per output) whose generic kernels other default tests compile too; each other
+#: count is a kernel specialisation of its own (~10 s of compiling), left to the slow run.
+SHARED_COUNTS = [(1, 1), (1, 2), (2, 2)]
+
+
 @settings(max_examples=10, deadline=None)
-@given(n=st.sampled_from([7, 130]), fields=st.integers(1, 2), terms=st.integers(1, 3), seed=st.integers(0, 1000))
-def test_sums_through_generated_kernels_equal_the_generic_sums(pairs, n, fields, terms, seed):
+@given(n=st.sampled_from([7, 130]), counts=st.sampled_from(SHARED_COUNTS), seed=st.integers(0, 1000))
+def test_sums_through_generated_kernels_equal_the_generic_sums(pairs, n, counts, seed):
     """Several outputs sharing their left operands; a right operand that is a second view of
     its left one (``U[0]`` taken twice) goes through the symmetric kernel."""
+    check_generated_sums(pairs, n, *counts, seed)
+
+
+@pytest.mark.slow
+@settings(max_examples=10, deadline=None)
+@given(n=st.sampled_from([7, 130]), fields=st.integers(1, 2), terms=st.integers(1, 3), seed=st.integers(0, 1000))
+def test_sums_through_generated_kernels_equal_the_generic_sums_at_any_count(pairs, n, fields, terms, seed):
+    """As above, with one or two outputs of one to three products each."""
+    check_generated_sums(pairs, n, fields, terms, seed)
+
+
+def check_generated_sums(pairs, n, fields, terms, seed):
+    """The generated kernels' sums of ``fields`` outputs of ``terms`` products equal the generic kernel's."""
     generic, special = pairs[0]
     rng = np.random.default_rng(seed)
     state = rng.normal(size=(terms, n, generic.size))

@@ -2,6 +2,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from ssph_core.stochastic.basis import PolynomialBasis, askey_germ, make_distribution, multi_indices
@@ -107,26 +108,28 @@ def test_generic_kernel_equals_the_load_add_store_form():
             np.testing.assert_allclose(out, expected, rtol=1e-13, atol=1e-13)
 
 
-def test_two_output_kernel_equals_the_load_add_store_form():
+@pytest.mark.parametrize("pairs", [pytest.param(1, marks=pytest.mark.slow), 2, pytest.param(3, marks=pytest.mark.slow)])
+def test_two_output_kernel_equals_the_load_add_store_form(pairs):
     """Two outputs sharing their left operands (the 2-D Burgers shape, :func:`lanes._accumulate_two`) equal the
-    first form per output to rounding, serial and parallel, with a tail block and several tasks."""
+    first form per output to rounding, serial and parallel, with a tail block and several tasks.  One, two and
+    three products per output are three kernel specialisations (~10 s of compiling each, serial and parallel):
+    the default run takes two, the 2-D Burgers count, and the slow run the others."""
     from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
     from ssph_core.stochastic.products import galerkin_product
     basis = PolynomialBasis([normal(f"g{d}") for d in range(3)], multi_indices(3, 3))
     tp = TripleProduct(*basis.triple_tensor(), basis.size)
     rng = np.random.default_rng(8)
     for n in (5, 2 * BLOCKS_PER_TASK * LANES + 11):
-        for pairs in (1, 2, 3):
-            xs = tuple(rng.standard_normal((n, basis.size)) for _ in range(pairs))
-            ys = tuple(rng.standard_normal((n, basis.size)) for _ in range(2 * pairs))
-            scales = rng.standard_normal(2 * pairs)
-            expected = [sum(scales[f * pairs + q] * _load_add_store(tp, xs[q], ys[f * pairs + q])
-                            for q in range(pairs)) for f in range(2)]
-            for parallel in (False, True):
-                outs = tuple(np.full_like(xs[0], np.nan) for _ in range(2))
-                galerkin_product(xs, ys, scales, tp, outs, parallel)
-                for f in range(2):
-                    np.testing.assert_allclose(outs[f], expected[f], rtol=1e-12, atol=1e-12)
+        xs = tuple(rng.standard_normal((n, basis.size)) for _ in range(pairs))
+        ys = tuple(rng.standard_normal((n, basis.size)) for _ in range(2 * pairs))
+        scales = rng.standard_normal(2 * pairs)
+        expected = [sum(scales[f * pairs + q] * _load_add_store(tp, xs[q], ys[f * pairs + q])
+                        for q in range(pairs)) for f in range(2)]
+        for parallel in (False, True):
+            outs = tuple(np.full_like(xs[0], np.nan) for _ in range(2))
+            galerkin_product(xs, ys, scales, tp, outs, parallel)
+            for f in range(2):
+                np.testing.assert_allclose(outs[f], expected[f], rtol=1e-12, atol=1e-12)
 
 
 def test_two_output_kernel_is_bit_identical_to_one_output_at_a_time():
@@ -264,12 +267,15 @@ def test_derivative_sums_equal_the_derivatives_then_the_products():
                 np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
 
 
-def test_derivative_sums_with_any_derivative_count_equal_the_sparse_operators():
+@pytest.mark.parametrize("outputs", [2, pytest.param(1, marks=pytest.mark.slow)])
+def test_derivative_sums_with_any_derivative_count_equal_the_sparse_operators(outputs):
     """The fused kernel takes a field's derivatives two at a time (one pass over a row's neighbours) and an
-    odd last one alone: with 1, 3 and 4 derivatives of a field, into one output and into two, and rows of 0, 1
-    and 3 non-zeros (shorter than the kernel's step of four), the kept derivatives equal the sparse operators'
-    own products and the products :meth:`TripleProduct.sums`, to rounding (the same order of summation;
-    where LLVM fuses a multiply-add may differ)."""
+    odd last one alone: with 1, 3 and 4 derivatives of a field and rows of 0, 1 and 3 non-zeros (shorter than
+    the kernel's step of four), the kept derivatives equal the sparse operators' own products and the products
+    :meth:`TripleProduct.sums`, to rounding (the same order of summation; where LLVM fuses a multiply-add may
+    differ).  Two matrices and two fields, as in 2-D Burgers, so the two-output case runs the kernel a 2-D
+    solve compiles (a field's third and fourth derivatives repeat a matrix); the one-output kernel, which no
+    built-in scene calls, is compiled in the slow run only (~30 s)."""
     import scipy.sparse as sp
     from ssph_core.particles.spmm import FusedOperator, SparseOperator
     from ssph_core.stochastic.lanes import BLOCKS_PER_TASK, LANES
@@ -284,25 +290,27 @@ def test_derivative_sums_with_any_derivative_count_equal_the_sparse_operators():
     base = base.tocsr()
     assert np.diff(base.indptr)[:3].tolist() == [0, 1, 3]
     ops = []
-    for _ in range(4):
+    for _ in range(2):
         mat = base.copy()
         mat.data = rng.standard_normal(mat.nnz)
         ops.append(SparseOperator(mat))
     fused = FusedOperator(ops)
     indptr, indices = fused.pattern
     u, v = rng.standard_normal((n, basis.size)), rng.standard_normal((n, basis.size))
-    for derivs in ([(u, 0), (u, 1), (u, 2), (v, 1)], [(u, 0), (u, 1), (u, 2), (u, 3), (v, 0), (v, 2), (v, 3)]):
+    for derivs in ([(u, 0), (u, 1), (u, 0), (v, 1)], [(u, 0), (u, 1), (u, 1), (u, 0), (v, 0), (v, 1), (v, 1)]):
+        assert sorted(sum(1 for f, _ in derivs if f is g) for g in (u, v)) in ([1, 3], [3, 4])
         values = [ops[m].apply(f) for f, m in derivs]
         last = len(derivs) - 1
-        for slots, scales in (([[0, last]], [[-1.0, 0.5]]), ([[0, 1], [2, last]], [[-1.0, -0.5], [2.0, -1.0]])):
-            expected = [np.empty_like(u) for _ in slots]
-            tp.sums([u, v], [[values[d] for d in row] for row in slots], scales, expected)
-            outs = [np.full_like(u, np.nan) for _ in slots]
-            kept = tp.derivative_sums([u, v], derivs, indptr, indices, fused.datas, slots, scales, outs, True)
-            for got, ref in zip(kept, values):
-                np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
-            for got, ref in zip(outs, expected):
-                np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+        slots, scales = (([[0, 1], [2, last]], [[-1.0, -0.5], [2.0, -1.0]]) if outputs == 2 else
+                         ([[0, last]], [[-1.0, 0.5]]))
+        expected = [np.empty_like(u) for _ in slots]
+        tp.sums([u, v], [[values[d] for d in row] for row in slots], scales, expected)
+        outs = [np.full_like(u, np.nan) for _ in slots]
+        kept = tp.derivative_sums([u, v], derivs, indptr, indices, fused.datas, slots, scales, outs, True)
+        for got, ref in zip(kept, values):
+            np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
+        for got, ref in zip(outs, expected):
+            np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
 
 
 def test_derivative_sums_refuse_what_does_not_fit():
