@@ -24,6 +24,16 @@
   is ``Σ max(bytes / bandwidth, multiply-adds / dgemm rate)`` over the
   calls, measured in the same process.  numpy's element-wise passes between
   the kernels (sums, scalings) are not counted, so the bound is a lower one.
+  The bandwidth is a copy over both threads between arrays of the state's
+  size (:func:`stream_bandwidth`), much of it from the last-level cache; the
+  memory's rate (256 MiB) is printed beside it.  Until session 20 the bound
+  took ``numpy.copyto`` of 256 MiB on one thread, a slower rate, and so was
+  not a lower bound for state-sized calls;
+* one time step of the same scene against its bound (:func:`step_bound`):
+  a short real solve (splitting, substeps, integrator), its kernel calls
+  counted as above plus Heun's update passes over the state, per step, and
+  scaled to the scene's ``t_end / dt`` steps: the least the whole run can
+  take on this machine with this time step.
 """
 from __future__ import annotations
 
@@ -142,6 +152,37 @@ def copy_bandwidth(size_mib: int = 256, repeat: int = 3) -> float:
     return 2 * a.nbytes / _best(lambda: np.copyto(b, a), repeat, min_time=0.1)
 
 
+@numba.njit(cache=True, parallel=True)
+def _stream_copy(a, b):
+    """``b[:] = a`` (flat arrays), spread over the threads."""
+    for n in numba.prange(a.size):
+        b[n] = a[n]
+
+
+def stream_bandwidth(nbytes: int, repeat: int = 5) -> float:
+    """Bytes per second (read + written) a copy over every thread moves between two arrays of ``nbytes`` each.
+
+    At 256 MiB this is the memory's rate; at the size of a 2-D state (a few MiB to tens of MiB)
+    much of it comes from the last-level cache, at a higher rate.  A bound that counts a
+    state-sized call's bytes at the memory's rate is not a lower one (:func:`rhs_bound`).
+
+    Parameters
+    ----------
+    nbytes : int
+        The size of each array.
+    repeat : int
+        Timings taken; the best counts.
+
+    Returns
+    -------
+    float
+        ``2 · nbytes`` divided by the best time of one copy.
+    """
+    n = max(1, int(nbytes) // 8)
+    a, b = np.ones(n), np.empty(n)
+    return 2 * a.nbytes / _best(lambda: _stream_copy(a, b), repeat, min_time=0.05)
+
+
 @numba.njit(cache=True, fastmath={"contract"})
 def update_loop(o, x, y, reps):
     """The triple-product kernel's innermost loop alone: ``o[b] += v · x[b] · y[b]`` over 64 lanes, ``reps`` times."""
@@ -217,6 +258,23 @@ class KernelCounter:
         self._saved.append((cls, name, original))
         setattr(cls, name, wrapped)
 
+    def _wrap_function(self, module, name, count):
+        """As :meth:`_wrap`, for a module's function (``count(args, result)``)."""
+        original = getattr(module, name)
+        counter = self
+
+        def wrapped(*args, **kwargs):
+            counter._depth += 1
+            try:
+                result = original(*args, **kwargs)
+            finally:
+                counter._depth -= 1
+            if counter._depth == 0:
+                counter.calls.append(count(args, result))
+            return result
+        self._saved.append((module, name, original))
+        setattr(module, name, wrapped)
+
     def __enter__(self):
         from ..particles.spmm import SparseOperator
 
@@ -255,6 +313,15 @@ class KernelCounter:
             return ("derivatives and triple product, fused", tp.nnz * n * k + indices.size * size * len(derivatives),
                     8 * n * size * (len(xs) + fields + len(slots) + kept) + indices.size * (4 + 8 * len(datas)))
 
+        def update(arrays):
+            def count(args, result):
+                u = np.asarray(args[0])
+                return "state update", u.size, arrays * u.nbytes
+            return count
+
+        from ..engine import integrate           # Heun's two passes per step over the whole state
+        self._wrap_function(integrate, "_euler_predictor", update(3))
+        self._wrap_function(integrate, "_trapezoidal_corrector", update(4))
         self._wrap(SparseOperator, "apply", spmm)
         self._wrap(TripleProduct, "derivative_sums", derivative_sums)
         self._wrap(SparseOperator, "apply_right", spmm_right)
@@ -285,7 +352,8 @@ def rhs_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3,
     repeat : int
         Evaluations timed; the best counts.
     gemm, bandwidth : float, optional
-        Measured rates (default: measured here).
+        Measured rates (default: measured here; the bandwidth :func:`stream_bandwidth` at the state's
+        size, where the memory's rate would count cache-resident bytes too slowly for a lower bound).
 
     Returns
     -------
@@ -298,11 +366,11 @@ def rhs_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3,
     from ..engine.problem import Problem
     from ..engine.rhs import build_rhs, splits, warm_up
     gemm = dgemm_rate() if gemm is None else gemm
-    bandwidth = copy_bandwidth() if bandwidth is None else bandwidth
     problem = Problem(ssph_core.load_scene(scene, {"particles.n": [n, n]}))
     algebra = GalerkinAlgebra(problem, problem.basis(order))
     warm_up(problem, algebra)
     U = np.stack([algebra.initial(f) for f in problem.fields])
+    bandwidth = stream_bandwidth(U.nbytes) if bandwidth is None else bandwidth
     parts = [build_rhs(problem, algebra, part) for part in (("diffusion", "rest") if splits(problem) else ("all",))]
 
     def evaluate():
@@ -319,6 +387,76 @@ def rhs_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3,
         kinds[kind] = kinds.get(kind, 0) + 1
     return {"scene": scene, "particles": n * n, "P": algebra.basis.size, "seconds": seconds, "multiply_adds": fma,
             "bytes": moved, "bound_s": bound, "calls": kinds, "gemm": gemm, "bandwidth": bandwidth}
+
+
+def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3, steps: int = 20,
+               gemm: float | None = None, bandwidth: float | None = None) -> dict:
+    """A short solve of ``scene`` (``steps`` steps of its dt), timed, against the bound of its counted kernels.
+
+    The solve is a real one (the scene's splitting, substeps and integrator), so the count holds every
+    kernel a step calls: the sparse-operator and triple-product calls of each right-hand side
+    evaluation, as in :func:`rhs_bound`, and Heun's two update passes over the whole state
+    (``ũ = u + Δt R``: 3 arrays; ``u⁺ = u + Δt/2 (R + R̃)``: 4).  numpy's passes and the couplings of
+    random coefficients are not counted, so the bound is a lower one.  Scaled to the scene's
+    ``t_end / dt`` steps it is the least the whole run can take on this machine with this step.
+
+    Parameters
+    ----------
+    scene : str
+        A built-in scene with a numeric ``time.dt``.
+    n : int
+        Particles per axis.
+    order : int
+        Total degree.
+    steps : int
+        Steps of the counted solve; a solve of 2 steps before it compiles and warms the caches, and its
+        calls are taken off the longer one's, so set-up calls (warm-up evaluations, stability checks)
+        cancel and the rest is per step.
+    gemm, bandwidth : float, optional
+        Measured rates (default: measured here, as in :func:`rhs_bound`).
+
+    Returns
+    -------
+    dict
+        ``seconds`` (the short solve's integration, per step), ``multiply_adds``, ``bytes`` and
+        ``bound_s`` per step, ``calls`` (count per step by kind), ``run_steps`` (the scene's steps),
+        ``P``, ``particles`` and the rates used.
+
+    Raises
+    ------
+    ValueError
+        If the scene's ``time.dt`` is not a number.
+    """
+    import ssph_core
+    base = ssph_core.load_scene(scene, {"particles.n": [n, n]})
+    tim = base.data["time"]
+    if not isinstance(tim["dt"], (int, float)) or isinstance(tim["dt"], bool):
+        raise ValueError(f"step_bound: scene {scene!r} has time.dt = {tim['dt']!r}; it needs a number")
+    dt = float(tim["dt"])
+
+    def short(k):
+        return base.with_overrides({"time.t_end": k * dt, "time.snapshots": 2})
+    counts = []
+    for k in (2, steps):             # the calls of the longer solve less the shorter one's: set-up calls cancel
+        with KernelCounter() as counter:
+            sol = ssph_core.solve(short(k), order=order)
+        counts.append(counter.calls)
+    gemm = dgemm_rate() if gemm is None else gemm
+    size = len(sol.fields) * sol.coeffs.shape[1] * sol.coeffs.shape[-1] * 8
+    bandwidth = stream_bandwidth(size) if bandwidth is None else bandwidth
+    per_step: dict[str, list] = {}
+    for sign, calls in ((-1, counts[0]), (1, counts[1])):
+        for kind, f, b in calls:
+            row = per_step.setdefault(kind, [0.0, 0.0, 0.0, 0.0])
+            row[0] += sign / (steps - 2)
+            row[1] += sign * f / (steps - 2)
+            row[2] += sign * b / (steps - 2)
+            row[3] += sign * max(b / bandwidth, f / gemm) / (steps - 2)
+    return {"scene": scene, "particles": n * n, "P": sol.coeffs.shape[-1], "seconds": sol.timings["solve_s"] / steps,
+            "multiply_adds": sum(r[1] for r in per_step.values()), "bytes": sum(r[2] for r in per_step.values()),
+            "bound_s": sum(r[3] for r in per_step.values()),
+            "calls": {kind: round(r[0], 6) for kind, r in per_step.items()},
+            "run_steps": int(round(float(tim["t_end"]) / dt)), "gemm": gemm, "bandwidth": bandwidth}
 
 
 #: Printed names of :func:`product_rates`' kernels other than ``<name> kernel``.
@@ -351,10 +489,20 @@ def main() -> int:
     print(f"ceiling of the generic kernel's first form (load-add-store per non-zero): its update loop alone, "
           f"rows in L1, one thread: {loop / 1e9:.2f} G multiply-adds/s against one thread's dgemm "
           f"{gemm_1 / 1e9:.2f} G ({100 * loop / gemm_1:.1f} %; docs/validation/product_ceiling.py)")
-    r = rhs_bound(gemm=gemm, bandwidth=bandwidth)
+    r = rhs_bound(gemm=gemm)
+    state = stream_bandwidth(2 * r["particles"] * r["P"] * 8)
+    memory = stream_bandwidth(256 * 2**20)
+    print(f"two-thread copy: {memory / 1e9:.1f} GB/s at 256 MiB, {state / 1e9:.1f} GB/s at the 2-D state's size "
+          f"({2 * r['particles'] * r['P'] * 8 / 2**20:.1f} MiB; the bounds below use it)")
     calls = ", ".join(f"{v} {k}" for k, v in r["calls"].items())
     print(f"one right-hand side, {r['scene']}, {r['particles']} particles, P = {r['P']}: {r['seconds'] * 1e3:.1f} ms; "
           f"counted kernels ({calls}): {r['multiply_adds'] / 1e6:.0f} M multiply-adds, {r['bytes'] / 1e6:.0f} MB "
           f"moved; bound {r['bound_s'] * 1e3:.1f} ms (each call at the slower of the two rates): "
           f"{r['seconds'] / r['bound_s']:.1f}x the bound")
+    s = step_bound(gemm=gemm, bandwidth=state)
+    calls = ", ".join(f"{v:g} {k}" for k, v in s["calls"].items())
+    print(f"one time step, {s['scene']} (a 20-step solve): {s['seconds'] * 1e3:.1f} ms; counted kernels per step "
+          f"({calls}): {s['multiply_adds'] / 1e6:.0f} M multiply-adds, {s['bytes'] / 1e6:.0f} MB moved; bound "
+          f"{s['bound_s'] * 1e3:.1f} ms: {s['seconds'] / s['bound_s']:.1f}x the bound; the run's {s['run_steps']} "
+          f"steps: {s['run_steps'] * s['seconds']:.1f} s at this rate, bound {s['run_steps'] * s['bound_s']:.1f} s")
     return 0

@@ -53,3 +53,40 @@ def test_product_rates_time_the_2d_burgers_call_beside_the_single_product(monkey
     two = rows[1]["generic_two_outputs"]
     assert two["fma_per_s"] == pytest.approx(4 * rows[1]["nnz"] * 70 / two["seconds"])
     assert rows[1]["generic"]["seconds"] > 0
+
+
+def test_stream_bandwidth_is_a_rate_and_copies():
+    assert bench.stream_bandwidth(1 << 20, repeat=1) > 1e8
+    a, b = np.arange(10.0), np.zeros(10)
+    bench._stream_copy(a, b)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_the_counter_counts_heuns_two_passes_over_the_state():
+    from ssph_core.engine import integrate
+    u = np.ones((2, 300, 256))            # above integrate.PARALLEL_MIN_SIZE: the parallel passes
+    assert u.size >= integrate.PARALLEL_MIN_SIZE
+    original = integrate._euler_predictor
+    with bench.KernelCounter() as counter:
+        integrate.heun(lambda t, x: -x, 0.0, u, 0.1)
+    assert integrate._euler_predictor is original
+    assert counter.calls == [("state update", u.size, 3 * u.nbytes), ("state update", u.size, 4 * u.nbytes)]
+
+
+def test_step_bound_counts_one_strang_heun_step_of_the_2d_scene():
+    """Strang splitting with one diffusion substep per half: per step 4 diffusion evaluations (2 Laplacians
+    each), 2 of the rest (one fused call each), and 3 Heun steps of 2 passes; set-up calls cancel."""
+    r = bench.step_bound(n=64, order=2, steps=5, gemm=2e10, bandwidth=2e10)
+    assert r["particles"] == 4096 and r["P"] == 21 and r["run_steps"] == 500
+    assert r["calls"] == {"sparse operator": 8, "derivatives and triple product, fused": 2, "state update": 6}
+    assert r["bound_s"] == pytest.approx(max(r["bytes"], r["multiply_adds"]) / 2e10, rel=1.0)
+    assert r["seconds"] > r["bound_s"] > 0
+
+
+def test_step_bound_refuses_an_automatic_step(monkeypatch):
+    import ssph_core
+    original = ssph_core.load_scene
+    monkeypatch.setattr(ssph_core, "load_scene",
+                        lambda name, overrides=None: original(name, dict(overrides or {}, **{"time.dt": "auto"})))
+    with pytest.raises(ValueError, match="time.dt = 'auto'"):
+        bench.step_bound(n=16, order=1, steps=3)
