@@ -234,11 +234,13 @@ class KernelCounter:
 
     A context manager that wraps :class:`~ssph_core.particles.spmm.SparseOperator` ``apply`` /
     ``apply_right`` and :class:`~ssph_core.stochastic.products.TripleProduct` calls; ``calls`` lists
-    ``(kind, multiply_adds, bytes)`` per call (nested calls counted once, at the outermost).
+    ``(kind, multiply_adds, bytes)`` per call (nested calls counted once, at the outermost), and
+    ``seconds`` each one's wall time.
     """
 
     def __init__(self):
         self.calls: list[tuple[str, float, float]] = []
+        self.seconds: list[float] = []           # each counted call's wall time
         self._depth = 0
         self._saved = []
 
@@ -248,11 +250,13 @@ class KernelCounter:
 
         def wrapped(obj, *args, **kwargs):
             counter._depth += 1
+            start = time.perf_counter()
             try:
                 result = original(obj, *args, **kwargs)
             finally:
                 counter._depth -= 1
             if counter._depth == 0:
+                counter.seconds.append(time.perf_counter() - start)
                 counter.calls.append(count(obj, args, result))
             return result
         self._saved.append((cls, name, original))
@@ -265,11 +269,13 @@ class KernelCounter:
 
         def wrapped(*args, **kwargs):
             counter._depth += 1
+            start = time.perf_counter()
             try:
                 result = original(*args, **kwargs)
             finally:
                 counter._depth -= 1
             if counter._depth == 0:
+                counter.seconds.append(time.perf_counter() - start)
                 counter.calls.append(count(args, result))
             return result
         self._saved.append((module, name, original))
@@ -419,7 +425,8 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
     -------
     dict
         ``seconds`` (the short solve's integration, per step), ``multiply_adds``, ``bytes`` and
-        ``bound_s`` per step, ``calls`` (count per step by kind), ``run_steps`` (the scene's steps),
+        ``bound_s`` per step, ``calls`` (count per step by kind), ``kinds`` (per kind its
+        ``bound_s`` and measured ``seconds`` per step), ``run_steps`` (the scene's steps),
         ``P``, ``particles`` and the rates used.
 
     Raises
@@ -440,22 +447,23 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
     for k in (2, steps):             # the calls of the longer solve less the shorter one's: set-up calls cancel
         with KernelCounter() as counter:
             sol = ssph_core.solve(short(k), order=order)
-        counts.append(counter.calls)
+        counts.append([c + (t,) for c, t in zip(counter.calls, counter.seconds)])
     gemm = dgemm_rate() if gemm is None else gemm
     size = len(sol.fields) * sol.coeffs.shape[1] * sol.coeffs.shape[-1] * 8
     bandwidth = stream_bandwidth(size) if bandwidth is None else bandwidth
     per_step: dict[str, list] = {}
     for sign, calls in ((-1, counts[0]), (1, counts[1])):
-        for kind, f, b in calls:
-            row = per_step.setdefault(kind, [0.0, 0.0, 0.0, 0.0])
-            row[0] += sign / (steps - 2)
-            row[1] += sign * f / (steps - 2)
-            row[2] += sign * b / (steps - 2)
-            row[3] += sign * max(b / bandwidth, f / gemm) / (steps - 2)
+        for kind, f, b, t in calls:
+            row = per_step.setdefault(kind, [0.0, 0.0, 0.0, 0.0, 0.0])
+            for i, v in enumerate((1.0, f, b, max(b / bandwidth, f / gemm))):
+                row[i] += sign * v / (steps - 2)
+            if sign > 0:
+                row[4] += t / steps                  # the counted solve's calls, all in its integration
     return {"scene": scene, "particles": n * n, "P": sol.coeffs.shape[-1], "seconds": sol.timings["solve_s"] / steps,
             "multiply_adds": sum(r[1] for r in per_step.values()), "bytes": sum(r[2] for r in per_step.values()),
             "bound_s": sum(r[3] for r in per_step.values()),
             "calls": {kind: round(r[0], 6) for kind, r in per_step.items()},
+            "kinds": {kind: {"bound_s": r[3], "seconds": r[4]} for kind, r in per_step.items()},
             "run_steps": int(round(float(tim["t_end"]) / dt)), "gemm": gemm, "bandwidth": bandwidth}
 
 
@@ -505,4 +513,8 @@ def main() -> int:
           f"({calls}): {s['multiply_adds'] / 1e6:.0f} M multiply-adds, {s['bytes'] / 1e6:.0f} MB moved; bound "
           f"{s['bound_s'] * 1e3:.1f} ms: {s['seconds'] / s['bound_s']:.1f}x the bound; the run's {s['run_steps']} "
           f"steps: {s['run_steps'] * s['seconds']:.1f} s at this rate, bound {s['run_steps'] * s['bound_s']:.1f} s")
+    counted = sum(k["seconds"] for k in s["kinds"].values())
+    print("  per step: " + "; ".join(f"{kind} {k['seconds'] * 1e3:.1f} ms (bound {k['bound_s'] * 1e3:.1f})"
+                                     for kind, k in s["kinds"].items())
+          + f"; the rest (numpy passes, Python) {(s['seconds'] - counted) * 1e3:.1f} ms")
     return 0

@@ -81,6 +81,8 @@ def test_step_bound_counts_one_strang_heun_step_of_the_2d_scene():
     assert r["calls"] == {"sparse operator": 8, "derivatives and triple product, fused": 2, "state update": 6}
     assert r["bound_s"] == pytest.approx(max(r["bytes"], r["multiply_adds"]) / 2e10, rel=1.0)
     assert r["seconds"] > r["bound_s"] > 0
+    assert sum(k["bound_s"] for k in r["kinds"].values()) == pytest.approx(r["bound_s"])
+    assert 0 < sum(k["seconds"] for k in r["kinds"].values()) < r["seconds"] * 1.05    # the calls, within the step
 
 
 def test_step_bound_refuses_an_automatic_step(monkeypatch):
