@@ -127,20 +127,23 @@ FUSE_MAX_OVERHEAD = 0.10
 # ---------------------------------------------------------------------------
 #
 # The index arrays are unsigned (indptr uint64, indices uint32) and the
-# non-zero counter ``e`` stays unsigned (steps ``_U1`` … ``_U4``, not the
+# non-zero counter ``e`` stays unsigned (steps ``_U1`` … ``_U8``, not the
 # literals 1 … 4, which would turn it into int64): numba then omits the
 # negative-index wrap-around test on every ``data[e]`` and ``x[indices[e]]``.
 # Measured: 15–20 % faster for P = 56 and 112, and 2x for the vector kernel.
 
 _U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+_U5, _U6, _U7, _U8 = np.uint64(5), np.uint64(6), np.uint64(7), np.uint64(8)
 
 
 @numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
 def _row_product(indptr, indices, data, x, out, i):
     """``out[i, :] = Σ_e data[e] · x[indices[e], :]`` over the non-zeros e of row i.
 
-    Non-zeros are taken four at a time so that the output row is loaded and
-    stored once per four of them; the sum runs in storage order (scipy's).
+    Non-zeros are taken eight at a time, then four, so that the output row is
+    loaded and stored once per eight of them (four until session 20: the
+    eight-step is 1.15-1.25x faster on the 128² Laplacian, P = 56, with the
+    same sums); the sum runs in storage order (scipy's).
     """
     p = x.shape[1]
     o = out[i]
@@ -148,6 +151,27 @@ def _row_product(indptr, indices, data, x, out, i):
         o[c] = 0.0
     e = indptr[i]
     stop = indptr[i + 1]
+    while e + _U7 < stop:
+        a0 = data[e]
+        a1 = data[e + _U1]
+        a2 = data[e + _U2]
+        a3 = data[e + _U3]
+        a4 = data[e + _U4]
+        a5 = data[e + _U5]
+        a6 = data[e + _U6]
+        a7 = data[e + _U7]
+        x0 = x[indices[e]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
+        x4 = x[indices[e + _U4]]
+        x5 = x[indices[e + _U5]]
+        x6 = x[indices[e + _U6]]
+        x7 = x[indices[e + _U7]]
+        for c in range(p):
+            o[c] = (((((((o[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]) + a4 * x4[c])
+                     + a5 * x5[c]) + a6 * x6[c]) + a7 * x7[c]
+        e += _U8
     while e + _U3 < stop:
         a0 = data[e]
         a1 = data[e + _U1]

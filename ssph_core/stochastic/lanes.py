@@ -387,6 +387,7 @@ def _store(outs, ob, n0, nb):
 #: Unsigned steps for the non-zero counters (a literal 1 … 4 would make them int64, and numba would then test
 #: every index for wrap-around; as in :mod:`ssph_core.particles.spmm`).
 _U1, _U2, _U3, _U4 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+_U5, _U6, _U7, _U8 = np.uint64(5), np.uint64(6), np.uint64(7), np.uint64(8)
 
 
 @numba.njit(cache=True, inline="always")
@@ -407,13 +408,34 @@ def _scratch(rows, size):
 
 @numba.njit(cache=True, inline="always", fastmath={"contract"})
 def _single_row(indices, d0, x, o0, start, stop):
-    """``o0 = Σ_e d0[e] · x[indices[e]]`` over e = start … stop − 1 (unsigned), four non-zeros at a time in
-    storage order, as :func:`~ssph_core.particles.spmm._row_product` sums them (written out again here:
-    the stochastic layer does not import the particles layer)."""
+    """``o0 = Σ_e d0[e] · x[indices[e]]`` over e = start … stop − 1 (unsigned), eight non-zeros at a time,
+    then four, in storage order, as :func:`~ssph_core.particles.spmm._row_product` sums them (written out
+    again here: the stochastic layer does not import the particles layer)."""
     p = x.shape[1]
     for c in range(p):
         o0[c] = 0.0
     e = start
+    while e + _U7 < stop:
+        a0 = d0[e]
+        a1 = d0[e + _U1]
+        a2 = d0[e + _U2]
+        a3 = d0[e + _U3]
+        a4 = d0[e + _U4]
+        a5 = d0[e + _U5]
+        a6 = d0[e + _U6]
+        a7 = d0[e + _U7]
+        x0 = x[indices[e]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
+        x4 = x[indices[e + _U4]]
+        x5 = x[indices[e + _U5]]
+        x6 = x[indices[e + _U6]]
+        x7 = x[indices[e + _U7]]
+        for c in range(p):
+            o0[c] = (((((((o0[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]) + a4 * x4[c])
+                      + a5 * x5[c]) + a6 * x6[c]) + a7 * x7[c]
+        e += _U8
     while e + _U3 < stop:
         a0 = d0[e]
         a1 = d0[e + _U1]
@@ -444,6 +466,37 @@ def _pair_row(indices, d0, d1, x, o0, o1, start, stop):
         o0[c] = 0.0
         o1[c] = 0.0
     e = start
+    while e + _U7 < stop:
+        a0 = d0[e]
+        a1 = d0[e + _U1]
+        a2 = d0[e + _U2]
+        a3 = d0[e + _U3]
+        a4 = d0[e + _U4]
+        a5 = d0[e + _U5]
+        a6 = d0[e + _U6]
+        a7 = d0[e + _U7]
+        b0 = d1[e]
+        b1 = d1[e + _U1]
+        b2 = d1[e + _U2]
+        b3 = d1[e + _U3]
+        b4 = d1[e + _U4]
+        b5 = d1[e + _U5]
+        b6 = d1[e + _U6]
+        b7 = d1[e + _U7]
+        x0 = x[indices[e]]
+        x1 = x[indices[e + _U1]]
+        x2 = x[indices[e + _U2]]
+        x3 = x[indices[e + _U3]]
+        x4 = x[indices[e + _U4]]
+        x5 = x[indices[e + _U5]]
+        x6 = x[indices[e + _U6]]
+        x7 = x[indices[e + _U7]]
+        for c in range(p):
+            o0[c] = (((((((o0[c] + a0 * x0[c]) + a1 * x1[c]) + a2 * x2[c]) + a3 * x3[c]) + a4 * x4[c])
+                      + a5 * x5[c]) + a6 * x6[c]) + a7 * x7[c]
+            o1[c] = (((((((o1[c] + b0 * x0[c]) + b1 * x1[c]) + b2 * x2[c]) + b3 * x3[c]) + b4 * x4[c])
+                      + b5 * x5[c]) + b6 * x6[c]) + b7 * x7[c]
+        e += _U8
     while e + _U3 < stop:
         a0 = d0[e]
         a1 = d0[e + _U1]
