@@ -27,8 +27,9 @@
   The bandwidth is a copy over both threads between arrays of the state's
   size (:func:`stream_bandwidth`), much of it from the last-level cache; the
   memory's rate (256 MiB) is printed beside it.  Until session 20 the bound
-  took ``numpy.copyto`` of 256 MiB on one thread, a slower rate, and so was
-  not a lower bound for state-sized calls;
+  took ``numpy.copyto`` of 256 MiB on one thread (30.0 GB/s in the run where
+  two threads moved 39.6 GB/s at 256 MiB and 106.8 GB/s at the state's size),
+  and so was not a lower bound for state-sized calls;
 * one time step of the same scene against its bound (:func:`step_bound`):
   a short real solve (splitting, substeps, integrator), its kernel calls
   counted as above plus Heun's update passes over the state, per step, and
