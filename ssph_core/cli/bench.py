@@ -24,7 +24,7 @@
   is ``Σ max(bytes / bandwidth, multiply-adds / dgemm rate)`` over the
   calls, measured in the same process.  numpy's element-wise passes between
   the kernels (sums, scalings) are not counted, so the bound is a lower one.
-  The bandwidth is a copy over both threads between arrays of the state's
+  The bandwidth is a copy over all threads between arrays of the state's
   size (:func:`stream_bandwidth`), much of it from the last-level cache; the
   memory's rate (256 MiB) is printed beside it.  Until session 20 the bound
   took ``numpy.copyto`` of 256 MiB on one thread (30.0 GB/s in the run where
@@ -161,7 +161,7 @@ def _stream_copy(a, b):
 
 
 def stream_bandwidth(nbytes: int, repeat: int = 5) -> float:
-    """Bytes per second (read + written) a copy over every thread moves between two arrays of ``nbytes`` each.
+    """Bytes per second (read + written) a copy over numba's threads moves between two arrays of ``nbytes`` each.
 
     At 256 MiB this is the memory's rate; at the size of a 2-D state (a few MiB to tens of MiB)
     much of it comes from the last-level cache, at a higher rate.  A bound that counts a
@@ -234,7 +234,8 @@ class KernelCounter:
     """Counts the multiply-adds and bytes of the sparse-operator and triple-product calls made inside it.
 
     A context manager that wraps :class:`~ssph_core.particles.spmm.SparseOperator` ``apply`` /
-    ``apply_right`` and :class:`~ssph_core.stochastic.products.TripleProduct` calls; ``calls`` lists
+    ``apply_right``, :class:`~ssph_core.stochastic.products.TripleProduct` calls and Heun's threaded
+    update passes (:mod:`ssph_core.engine.integrate`); ``calls`` lists
     ``(kind, multiply_adds, bytes)`` per call (nested calls counted once, at the outermost), and
     ``seconds`` each one's wall time.
     """
@@ -393,7 +394,8 @@ def rhs_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3,
     for kind, _, _ in counter.calls:
         kinds[kind] = kinds.get(kind, 0) + 1
     return {"scene": scene, "particles": n * n, "P": algebra.basis.size, "seconds": seconds, "multiply_adds": fma,
-            "bytes": moved, "bound_s": bound, "calls": kinds, "gemm": gemm, "bandwidth": bandwidth}
+            "bytes": moved, "bound_s": bound, "calls": kinds, "gemm": gemm, "bandwidth": bandwidth,
+            "state_bytes": U.nbytes}
 
 
 def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3, steps: int = 20,
@@ -403,7 +405,8 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
     The solve is a real one (the scene's splitting, substeps and integrator), so the count holds every
     kernel a step calls: the sparse-operator and triple-product calls of each right-hand side
     evaluation, as in :func:`rhs_bound`, and Heun's two update passes over the whole state
-    (``ũ = u + Δt R``: 3 arrays; ``u⁺ = u + Δt/2 (R + R̃)``: 4).  numpy's passes and the couplings of
+    (``ũ = u + Δt R``: 3 arrays; ``u⁺ = u + Δt/2 (R + R̃)``: 4; counted where Heun takes its threaded
+    passes, states of ``integrate.PARALLEL_MIN_SIZE`` entries and more).  numpy's passes and the couplings of
     random coefficients are not counted, so the bound is a lower one.  Scaled to the scene's
     ``t_end / dt`` steps it is the least the whole run can take on this machine with this step.
 
@@ -416,16 +419,17 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
     order : int
         Total degree.
     steps : int
-        Steps of the counted solve; a solve of 2 steps before it compiles and warms the caches, and its
-        calls are taken off the longer one's, so set-up calls (warm-up evaluations, stability checks)
-        cancel and the rest is per step.
+        Steps of the longer counted solve (more than 2).  A first solve of 2 steps compiles the
+        kernels and warms the caches; a second one of 2 steps is counted and timed, and its calls and
+        seconds are taken off the longer solve's, so set-up calls (warm-up evaluations, stability
+        checks) cancel and the rest is per step.
     gemm, bandwidth : float, optional
         Measured rates (default: measured here, as in :func:`rhs_bound`).
 
     Returns
     -------
     dict
-        ``seconds`` (the short solve's integration, per step), ``multiply_adds``, ``bytes`` and
+        ``seconds`` (per step: the two solves' integration seconds differenced), ``multiply_adds``, ``bytes`` and
         ``bound_s`` per step, ``calls`` (count per step by kind), ``kinds`` (per kind its
         ``bound_s`` and measured ``seconds`` per step), ``run_steps`` (the scene's steps),
         ``P``, ``particles`` and the rates used.
@@ -433,7 +437,7 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
     Raises
     ------
     ValueError
-        If the scene's ``time.dt`` is not a number.
+        If the scene's ``time.dt`` is not a number, or ``steps`` ≤ 2.
     """
     import ssph_core
     base = ssph_core.load_scene(scene, {"particles.n": [n, n]})
@@ -444,11 +448,15 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
 
     def short(k):
         return base.with_overrides({"time.t_end": k * dt, "time.snapshots": 2})
-    counts = []
+    if steps <= 2:
+        raise ValueError(f"step_bound: steps = {steps}; it needs more than the 2 steps whose calls it takes off")
+    ssph_core.solve(short(2), order=order)            # compiles the kernels (or loads them) and warms the caches
+    counts, solved = [], []
     for k in (2, steps):             # the calls of the longer solve less the shorter one's: set-up calls cancel
         with KernelCounter() as counter:
             sol = ssph_core.solve(short(k), order=order)
         counts.append([c + (t,) for c, t in zip(counter.calls, counter.seconds)])
+        solved.append(sol.timings["solve_s"])
     gemm = dgemm_rate() if gemm is None else gemm
     size = len(sol.fields) * sol.coeffs.shape[1] * sol.coeffs.shape[-1] * 8
     bandwidth = stream_bandwidth(size) if bandwidth is None else bandwidth
@@ -456,11 +464,10 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
     for sign, calls in ((-1, counts[0]), (1, counts[1])):
         for kind, f, b, t in calls:
             row = per_step.setdefault(kind, [0.0, 0.0, 0.0, 0.0, 0.0])
-            for i, v in enumerate((1.0, f, b, max(b / bandwidth, f / gemm))):
+            for i, v in enumerate((1.0, f, b, max(b / bandwidth, f / gemm), t)):
                 row[i] += sign * v / (steps - 2)
-            if sign > 0:
-                row[4] += t / steps                  # the counted solve's calls, all in its integration
-    return {"scene": scene, "particles": n * n, "P": sol.coeffs.shape[-1], "seconds": sol.timings["solve_s"] / steps,
+    seconds = (solved[1] - solved[0]) / (steps - 2)       # the integration's seconds, differenced alike
+    return {"scene": scene, "particles": n * n, "P": sol.coeffs.shape[-1], "seconds": seconds,
             "multiply_adds": sum(r[1] for r in per_step.values()), "bytes": sum(r[2] for r in per_step.values()),
             "bound_s": sum(r[3] for r in per_step.values()),
             "calls": {kind: round(r[0], 6) for kind, r in per_step.items()},
@@ -498,11 +505,10 @@ def main() -> int:
     print(f"ceiling of the generic kernel's first form (load-add-store per non-zero): its update loop alone, "
           f"rows in L1, one thread: {loop / 1e9:.2f} G multiply-adds/s against one thread's dgemm "
           f"{gemm_1 / 1e9:.2f} G ({100 * loop / gemm_1:.1f} %; docs/validation/product_ceiling.py)")
-    r = rhs_bound(gemm=gemm)
-    state = stream_bandwidth(2 * r["particles"] * r["P"] * 8)
-    memory = stream_bandwidth(256 * 2**20)
-    print(f"two-thread copy: {memory / 1e9:.1f} GB/s at 256 MiB, {state / 1e9:.1f} GB/s at the 2-D state's size "
-          f"({2 * r['particles'] * r['P'] * 8 / 2**20:.1f} MiB; the bounds below use it)")
+    r = rhs_bound(gemm=gemm)                       # its bandwidth: a copy at its state's size
+    state, memory = r["bandwidth"], stream_bandwidth(256 * 2**20)
+    print(f"{numba.get_num_threads()}-thread copy: {memory / 1e9:.1f} GB/s at 256 MiB, {state / 1e9:.1f} GB/s at "
+          f"the 2-D state's size ({r['state_bytes'] / 2**20:.1f} MiB; the bounds below use it)")
     calls = ", ".join(f"{v} {k}" for k, v in r["calls"].items())
     print(f"one right-hand side, {r['scene']}, {r['particles']} particles, P = {r['P']}: {r['seconds'] * 1e3:.1f} ms; "
           f"counted kernels ({calls}): {r['multiply_adds'] / 1e6:.0f} M multiply-adds, {r['bytes'] / 1e6:.0f} MB "

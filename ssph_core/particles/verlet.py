@@ -782,7 +782,10 @@ class StencilBuild:
 
     def __init__(self, particles: ParticleSet, ghosts, pairs_ptr, pairs: Pairs, ratio, vol_all, correction: bool):
         self.particles, self.ghosts, self.pairs = particles, ghosts, pairs
-        self._ptr, self._ratio, self._vol, self._correction = pairs_ptr, ratio, vol_all, correction
+        # contiguous volumes: a Monte Carlo sample's are a strided view, which would compile the value
+        # kernels a second time (~40 s) for the 'A' layout
+        self._ptr, self._ratio, self._correction = pairs_ptr, ratio, correction
+        self._vol = np.ascontiguousarray(vol_all, np.float64)
         n = particles.n
         self._indptr, self._indices, self._diagpos = _full_pattern(pairs_ptr, pairs.j)
         self._values: dict = {}

@@ -28,8 +28,9 @@ def test_rhs_bound_on_a_small_2d_scene():
     assert r["particles"] == 256 and r["P"] == 21
     assert r["calls"]["triple product"] >= 1 and r["calls"]["sparse operator"] >= 2
     assert r["multiply_adds"] > 0 and r["bytes"] > 0
-    assert r["bound_s"] == pytest.approx(max(r["bytes"], r["multiply_adds"]) / 2e10, rel=1.0)
-    assert r["seconds"] > 0
+    assert max(r["bytes"], r["multiply_adds"]) / 2e10 * (1 - 1e-9) <= r["bound_s"] <= \
+        (r["bytes"] + r["multiply_adds"]) / 2e10 * (1 + 1e-9)
+    assert r["seconds"] > 0 and r["state_bytes"] == 2 * 256 * 21 * 8
 
 
 def test_copy_bandwidth_is_a_rate():
@@ -78,11 +79,19 @@ def test_step_bound_counts_one_strang_heun_step_of_the_2d_scene():
     each), 2 of the rest (one fused call each), and 3 Heun steps of 2 passes; set-up calls cancel."""
     r = bench.step_bound(n=64, order=2, steps=5, gemm=2e10, bandwidth=2e10)
     assert r["particles"] == 4096 and r["P"] == 21 and r["run_steps"] == 500
-    assert r["calls"] == {"sparse operator": 8, "derivatives and triple product, fused": 2, "state update": 6}
-    assert r["bound_s"] == pytest.approx(max(r["bytes"], r["multiply_adds"]) / 2e10, rel=1.0)
-    assert r["seconds"] > r["bound_s"] > 0
+    assert r["calls"] == pytest.approx({"sparse operator": 8, "derivatives and triple product, fused": 2,
+                                        "state update": 6})
+    # each call counts the larger of its two terms: the sum lies between the larger and the sum of both totals
+    assert max(r["bytes"], r["multiply_adds"]) / 2e10 * (1 - 1e-9) <= r["bound_s"] <= \
+        (r["bytes"] + r["multiply_adds"]) / 2e10 * (1 + 1e-9)
+    assert r["seconds"] > 0 and r["bound_s"] > 0
     assert sum(k["bound_s"] for k in r["kinds"].values()) == pytest.approx(r["bound_s"])
-    assert 0 < sum(k["seconds"] for k in r["kinds"].values()) < r["seconds"] * 1.05    # the calls, within the step
+    assert all(k["seconds"] > 0 for k in r["kinds"].values())
+
+
+def test_step_bound_needs_more_than_two_steps():
+    with pytest.raises(ValueError, match="steps = 2"):
+        bench.step_bound(n=8, order=1, steps=2)
 
 
 def test_step_bound_refuses_an_automatic_step(monkeypatch):

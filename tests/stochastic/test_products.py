@@ -38,11 +38,29 @@ def test_numba_kernel_is_cached_on_disk():
     assert int(runs[1].stdout.strip()) >= 1
 
 
+#: (outputs, products per output) whose kernels other default tests and the built-in scenes compile too;
+#: each other count is a specialisation of its own (~10 s of compiling), left to the slow run.
+SHARED_COUNTS = [(1, 1), (1, 2), (2, 2)]
+
+
+@settings(max_examples=10, deadline=None)
+@given(n=st.sampled_from([5, 64, 130, 4500]), counts=st.sampled_from(SHARED_COUNTS), seed=st.integers(0, 1000))
+def test_fused_sums_of_several_fields_equal_one_sum_per_field(n, counts, seed):
+    """``sums`` (left operands shared by the outputs) = one ``sum`` per output, in both kernels."""
+    check_fused_sums(n, *counts, seed)
+
+
+@pytest.mark.slow
 @settings(max_examples=10, deadline=None)
 @given(n=st.sampled_from([5, 64, 130, 4500]), fields=st.integers(1, 3), pairs=st.integers(1, 3),
        seed=st.integers(0, 1000))
-def test_fused_sums_of_several_fields_equal_one_sum_per_field(n, fields, pairs, seed):
-    """``sums`` (left operands shared by the outputs) = one ``sum`` per output, in both kernels."""
+def test_fused_sums_of_several_fields_at_any_count_equal_one_sum_per_field(n, fields, pairs, seed):
+    """As above, with one to three outputs of one to three products each."""
+    check_fused_sums(n, fields, pairs, seed)
+
+
+def check_fused_sums(n, fields, pairs, seed):
+    """``tp.sums`` of ``fields`` outputs of ``pairs`` products each equals one ``tp(x, y)`` per product."""
     b = PolynomialBasis([normal(f"g{i}") for i in range(2)], multi_indices(2, 3))
     tp = TripleProduct(*b.triple_tensor(), b.size)
     rng = np.random.default_rng(seed)
@@ -271,8 +289,8 @@ def test_derivative_sums_equal_the_derivatives_then_the_products():
 def test_derivative_sums_with_any_derivative_count_equal_the_sparse_operators(outputs):
     """The fused kernel takes a field's derivatives two at a time (one pass over a row's neighbours) and an
     odd last one alone: with 1, 3 and 4 derivatives of a field and rows of 0, 1 and 3 non-zeros (shorter than
-    the kernel's step of four), the kept derivatives equal the sparse operators' own products and the products
-    :meth:`TripleProduct.sums`, to rounding (the same order of summation; where LLVM fuses a multiply-add may
+    the kernel's steps of eight and four; the other rows have 4 to 19), the kept derivatives equal the sparse
+    operators' own products and the products :meth:`TripleProduct.sums`, to rounding (the same order of summation; where LLVM fuses a multiply-add may
     differ).  Two matrices and two fields, as in 2-D Burgers, so the two-output case runs the kernel a 2-D
     solve compiles (a field's third and fourth derivatives repeat a matrix); the one-output kernel, which no
     built-in scene calls, is compiled in the slow run only (~30 s)."""
@@ -284,7 +302,7 @@ def test_derivative_sums_with_any_derivative_count_equal_the_sparse_operators(ou
     rng = np.random.default_rng(11)
     n = BLOCKS_PER_TASK * LANES + 5
     base = sp.random(n, n, density=9 / n, random_state=rng, format="lil")
-    for row, keep in ((0, 0), (1, 1), (2, 3)):                 # rows shorter than four non-zeros
+    for row, keep in ((0, 0), (1, 1), (2, 3)):                 # rows shorter than the steps of four and eight
         cols = list(base.rows[row])[:keep] or [row][:keep]
         base.rows[row], base.data[row] = cols, [1.0] * len(cols)
     base = base.tocsr()
