@@ -128,7 +128,7 @@ FUSE_MAX_OVERHEAD = 0.10
 #
 # The index arrays are unsigned (indptr uint64, indices uint32) and the
 # non-zero counter ``e`` stays unsigned (steps ``_U1`` … ``_U8``, not the
-# literals 1 … 4, which would turn it into int64): numba then omits the
+# literals 1 … 8, which would turn it into int64): numba then omits the
 # negative-index wrap-around test on every ``data[e]`` and ``x[indices[e]]``.
 # Measured: 15–20 % faster for P = 56 and 112, and 2x for the vector kernel.
 
@@ -142,7 +142,7 @@ def _row_product(indptr, indices, data, x, out, i):
 
     Non-zeros are taken eight at a time, then four, so that the output row is
     loaded and stored once per eight of them (four until session 20: the
-    eight-step is 1.15-1.25x faster on the 128² Laplacian, P = 56, with the
+    eight-step is 1.16-1.27x faster on the 128² Laplacian, P = 56, with the
     same sums); the sum runs in storage order (scipy's).
     """
     p = x.shape[1]
