@@ -247,26 +247,14 @@ class KernelCounter:
         self._saved = []
 
     def _wrap(self, cls, name, count):
-        original = getattr(cls, name)
-        counter = self
+        """Count a class's method: ``count(obj, args, result)`` (:meth:`_wrap_function`, whose first
+        argument is then the instance)."""
+        self._wrap_function(cls, name, lambda args, result: count(args[0], args[1:], result))
 
-        def wrapped(obj, *args, **kwargs):
-            counter._depth += 1
-            start = time.perf_counter()
-            try:
-                result = original(obj, *args, **kwargs)
-            finally:
-                counter._depth -= 1
-            if counter._depth == 0:
-                counter.seconds.append(time.perf_counter() - start)
-                counter.calls.append(count(obj, args, result))
-            return result
-        self._saved.append((cls, name, original))
-        setattr(cls, name, wrapped)
-
-    def _wrap_function(self, module, name, count):
-        """As :meth:`_wrap`, for a module's function (``count(args, result)``)."""
-        original = getattr(module, name)
+    def _wrap_function(self, owner, name, count):
+        """Replace ``owner.name`` (a module's function, or a class's method) by one that times and counts
+        each outermost call, ``count(args, result) -> (kind, multiply_adds, bytes)``; restored on exit."""
+        original = getattr(owner, name)
         counter = self
 
         def wrapped(*args, **kwargs):
@@ -280,8 +268,8 @@ class KernelCounter:
                 counter.seconds.append(time.perf_counter() - start)
                 counter.calls.append(count(args, result))
             return result
-        self._saved.append((module, name, original))
-        setattr(module, name, wrapped)
+        self._saved.append((owner, name, original))
+        setattr(owner, name, wrapped)
 
     def __enter__(self):
         from ..particles.spmm import SparseOperator
@@ -328,14 +316,18 @@ class KernelCounter:
             return count
 
         from ..engine import integrate           # Heun's two passes per step over the whole state
-        self._wrap_function(integrate, "_euler_predictor", update(3))
-        self._wrap_function(integrate, "_trapezoidal_corrector", update(4))
-        self._wrap(SparseOperator, "apply", spmm)
-        self._wrap(TripleProduct, "derivative_sums", derivative_sums)
-        self._wrap(SparseOperator, "apply_right", spmm_right)
-        self._wrap(TripleProduct, "__call__", triple_call)
-        self._wrap(TripleProduct, "sum", triple_sum)
-        self._wrap(TripleProduct, "sums", triple_sums)
+        try:
+            self._wrap_function(integrate, "_euler_predictor", update(3))
+            self._wrap_function(integrate, "_trapezoidal_corrector", update(4))
+            self._wrap(SparseOperator, "apply", spmm)
+            self._wrap(TripleProduct, "derivative_sums", derivative_sums)
+            self._wrap(SparseOperator, "apply_right", spmm_right)
+            self._wrap(TripleProduct, "__call__", triple_call)
+            self._wrap(TripleProduct, "sum", triple_sum)
+            self._wrap(TripleProduct, "sums", triple_sums)
+        except BaseException:                     # nothing stays patched when entering fails
+            self.__exit__()
+            raise
         return self
 
     def __exit__(self, *exc):
