@@ -138,7 +138,8 @@ def test_no_private_name_is_imported_from_another_module():
     for name in MODULES:
         tree = ast.parse(MODULES[name].read_text())
         aliases = {}
-        for target, names, line in imports(name):
+        found = list(imports(name))          # parsed once per module, not once per imported name
+        for target, names, line in found:
             if target in MODULES and target != name:
                 bad += [f"{name}:{line} imports {n} from {target}" for n in names
                         if n.startswith("_") and not n.startswith("__")]
@@ -147,7 +148,7 @@ def test_no_private_name_is_imported_from_another_module():
                 aliases.update({(a.asname or a.name): a.name for a in node.names if a.name in MODULES})
             elif isinstance(node, ast.ImportFrom) and node.module:
                 for a in node.names:
-                    for target, _, _ in imports(name):
+                    for target, _, _ in found:
                         if target.endswith(f".{a.name}") and target in MODULES:
                             aliases[a.asname or a.name] = target
         for node in ast.walk(tree):
