@@ -432,6 +432,8 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
         If the scene's ``time.dt`` is not a number, or ``steps`` ≤ 2.
     """
     import ssph_core
+    if steps <= 2:
+        raise ValueError(f"step_bound: steps = {steps}; it needs more than the 2 steps whose calls it takes off")
     base = ssph_core.load_scene(scene, {"particles.n": [n, n]})
     tim = base.data["time"]
     if not isinstance(tim["dt"], (int, float)) or isinstance(tim["dt"], bool):
@@ -440,8 +442,6 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
 
     def short(k):
         return base.with_overrides({"time.t_end": k * dt, "time.snapshots": 2})
-    if steps <= 2:
-        raise ValueError(f"step_bound: steps = {steps}; it needs more than the 2 steps whose calls it takes off")
     ssph_core.solve(short(2), order=order)            # compiles the kernels (or loads them) and warms the caches
     counts, solved = [], []
     for k in (2, steps):             # the calls of the longer solve less the shorter one's: set-up calls cancel
@@ -450,8 +450,7 @@ def step_bound(scene: str = "burgers2d-fourier-ic", n: int = 128, order: int = 3
         counts.append([c + (t,) for c, t in zip(counter.calls, counter.seconds)])
         solved.append(sol.timings["solve_s"])
     gemm = dgemm_rate() if gemm is None else gemm
-    size = len(sol.fields) * sol.coeffs.shape[1] * sol.coeffs.shape[-1] * 8
-    bandwidth = stream_bandwidth(size) if bandwidth is None else bandwidth
+    bandwidth = stream_bandwidth(sol.coeffs[0].nbytes) if bandwidth is None else bandwidth   # one state's size
     per_step: dict[str, list] = {}
     for sign, calls in ((-1, counts[0]), (1, counts[1])):
         for kind, f, b, t in calls:
