@@ -1,5 +1,6 @@
 """Memory guards every layer may use: the memory available to the process, and a refusal that names the
-estimate, the limit and the knob to turn (:func:`check_memory`).
+estimate, the limit and the knob to turn (:func:`check_memory`); and arrays that start on a cache line
+(:func:`aligned_empty`).
 
 The estimates themselves live with what they estimate (:mod:`ssph_core.engine.resources` for runs,
 :mod:`ssph_core.output.chaos` for surrogate samples).
@@ -8,9 +9,43 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from .errors import SSPHError
 
 GiB = 2**30
+
+#: Bytes of a cache line (x86-64, and the 512-bit vector registers' width).
+CACHE_LINE = 64
+
+
+def aligned_empty(shape) -> np.ndarray:
+    """An uninitialised C-contiguous float64 array of ``shape`` whose data starts on a cache line.
+
+    numpy's large arrays start 16 bytes past a page (glibc's mmap header), so a row of a state
+    (P = 56 columns, 448 bytes: seven cache lines) spans eight lines and every 512-bit load of it
+    straddles two.  The kernels that gather whole rows (the sparse operators, the fused derivatives)
+    and the state updates run on these arrays; started on a line, a state's rows fill whole lines
+    whenever P is a multiple of 8 (measured on the 128² Laplacian, P = 56: see docs/results.md,
+    "Session 21").  The values are those of ``numpy.empty``: nothing else changes.
+
+    Parameters
+    ----------
+    shape : int or tuple of int
+        The array's shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        A view into a slightly larger buffer (its ``base``), writeable, C-contiguous.
+    """
+    shape = (int(shape),) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)
+    size = 1
+    for s in shape:
+        size *= s
+    raw = np.empty(size + CACHE_LINE // 8)
+    start = (-raw.ctypes.data % CACHE_LINE) // 8
+    return raw[start:start + size].reshape(shape)
 
 
 def available_memory() -> int:

@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 from ..errors import Interrupted, StabilityError
+from ..memory import aligned_empty
 from .blas import one_blas_thread
 
 
@@ -70,7 +71,7 @@ def heun(rhs, t, u, dt):
     r0 = rhs(t, u)
     if u.size >= PARALLEL_MIN_SIZE and u.dtype == r0.dtype == np.float64 and u.flags.c_contiguous \
             and r0.flags.c_contiguous:
-        predictor = _euler_predictor(u.reshape(-1), r0.reshape(-1), float(dt), np.empty(u.size)).reshape(u.shape)
+        predictor = _euler_predictor(u.reshape(-1), r0.reshape(-1), float(dt), aligned_empty(u.size)).reshape(u.shape)
         r1 = np.ascontiguousarray(rhs(t + dt, predictor), np.float64)
         _trapezoidal_corrector(u.reshape(-1), r0.reshape(-1), r1.reshape(-1), 0.5 * dt)
         return r0

@@ -24,6 +24,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from ..contract.terms import Derivative, Term
+from ..memory import aligned_empty
 from ..particles import spmm
 from ..particles.spmm import SparseOperator, narrow_right_kernel
 from ..particles.walls import WallOperator
@@ -102,7 +103,7 @@ def _applier(single: SingleTerm):
 def _single_term_rhs(appliers):
     def rhs_lean(t, U, out=None, derivatives=None):
         if out is None:
-            out = np.empty(U.shape)           # C-contiguous float64, whatever U's layout
+            out = aligned_empty(U.shape)      # C-contiguous float64, whatever U's layout
         checked = U.dtype == np.float64 and U.flags.c_contiguous
         for k, apply in enumerate(appliers):
             apply(U, out[k], checked)
@@ -247,7 +248,7 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
             return True
 
         if out is None:
-            out = np.empty_like(U)
+            out = aligned_empty(U.shape) if U.dtype == np.float64 else np.empty_like(U)
         if joint and not ("joint" in fused and fused_products([plan.fields[k].products for k in joint],
                                                               [out[k] for k in joint])):
             sums = [[right_sum(g.rights) for g in plan.fields[k].products] for k in joint]

@@ -99,6 +99,8 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
+from ..memory import aligned_empty
+
 _FASTMATH = {"contract"}
 
 #: Below this many multiply-adds (nnz × P) per call the serial kernel is used.
@@ -387,7 +389,7 @@ def _as_columns(X, n_rows: int):
 def _check_out(out, shape):
     """``out`` if it is a C-contiguous float64 array of ``shape`` (ValueError otherwise), a new one if None."""
     if out is None:
-        return np.empty(shape)
+        return aligned_empty(shape)
     if out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
         raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
     return out

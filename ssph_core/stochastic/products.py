@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..memory import aligned_empty
 from . import generated, lanes
 
 PARALLEL_MIN_PARTICLES = 4096
@@ -172,7 +173,7 @@ class TripleProduct:
         xs = [x for x, _ in pairs]
         n = np.shape(xs[0])[0]
         if out is None:
-            out = np.empty((n, self.size))
+            out = aligned_empty((n, self.size))
         self.sums(xs, [[y for _, y in pairs]], [scales], [out])
         return out
 
@@ -187,7 +188,7 @@ class TripleProduct:
             if a.dtype != np.float64 or not a.flags.c_contiguous:
                 return None
         if out is None:
-            out = np.empty((n, self.size))
+            out = aligned_empty((n, self.size))
         elif out.dtype != np.float64 or not out.flags.c_contiguous or overlaps((out,), arrays):
             return None
         _generated_pairs(self.generated, pairs, scales, out)
@@ -414,7 +415,7 @@ class FieldCoupling:
         """
         x = np.ascontiguousarray(x, np.float64)
         if out is None:
-            out = np.empty_like(x)
+            out = aligned_empty(x.shape)
         elif out.shape != x.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {x.shape}")
         cptr = self.cptr if len(self.cptr) > 1 else np.zeros(x.shape[1] + 1, np.int64)   # (no modes: a = ā)
