@@ -78,7 +78,7 @@ def main(argv=None) -> int:
                 print(f"round {r + 1}, {label}: " + ", ".join(f"{k} = {v:.4g}" for k, v in figures.items()),
                       flush=True)
     print(f"\nmedians of {args.rounds} interleaved rounds (s, or ms/call for the bench kernels):")
-    print(f"| figure | old | new | new / old |\n|---|---|---|---|")
+    print("| figure | old | new | new / old |\n|---|---|---|---|")
     for key, runs in samples.items():
         old, new = statistics.median(runs["old"]), statistics.median(runs["new"])
         print(f"| {key} | {old:.4g} | {new:.4g} | {new / old:.3f} |")

@@ -42,7 +42,7 @@ from pathlib import Path
 from ..errors import SSPHError
 from ..files import atomic_write
 from .reference import errors_against, exact
-from ..scene.loading import load_scene
+from ..scene.loading import Scene, load_scene
 from .solvers import collocation, monte_carlo, regression, solve
 
 FULL = {"orders": (1, 2, 3, 4, 5), "samples": (10, 50, 200, 1000, 5000), "seeds": (0, 1, 2),
@@ -95,7 +95,7 @@ def _row(scene, method, setting, sol, ref, particles=None) -> Row:
                t["solve_s"], t["total_s"], extra)
 
 
-def at_resolution(name, overrides: dict | None, n: int) -> "Scene":
+def at_resolution(name, overrides: dict | None, n: int) -> Scene:
     """The scene ``name`` with ``n`` particles along each lattice axis and ``time.dt`` scaled by the spacing.
 
     Parameters
