@@ -7,6 +7,7 @@ The estimates themselves live with what they estimate (:mod:`ssph_core.engine.re
 """
 from __future__ import annotations
 
+import operator
 import os
 
 import numpy as np
@@ -22,24 +23,35 @@ CACHE_LINE = 64
 def aligned_empty(shape) -> np.ndarray:
     """An uninitialised C-contiguous float64 array of ``shape`` whose data starts on a cache line.
 
-    numpy's large arrays start 16 bytes past a page (glibc's mmap header), so a row of a state
-    (P = 56 columns, 448 bytes: seven cache lines) spans eight lines and every 512-bit load of it
-    straddles two.  The kernels that gather whole rows (the sparse operators, the fused derivatives)
+    numpy's arrays are only 16-byte aligned (a freshly mapped block starts 16 bytes past a page,
+    glibc's header; a reused heap block anywhere on 16 bytes), so a row of a state (P = 56 columns,
+    448 bytes: seven cache lines) usually spans eight lines and every 512-bit load of it straddles
+    two.  The kernels that gather whole rows (the sparse operators, the fused derivatives)
     and the state updates run on these arrays; started on a line, a state's rows fill whole lines
     whenever P is a multiple of 8 (measured on the 128² Laplacian, P = 56: see docs/results.md,
-    "Session 21").  The values are those of ``numpy.empty``: nothing else changes.
+    "Session 21").  Only where the data starts differs from ``numpy.empty(shape)``: the array is
+    a view (its ``base`` the buffer).
 
     Parameters
     ----------
-    shape : int or tuple of int
+    shape : int or sequence of int
         The array's shape.
 
     Returns
     -------
     numpy.ndarray
         A view into a slightly larger buffer (its ``base``), writeable, C-contiguous.
+
+    Raises
+    ------
+    TypeError
+        If a dimension is not an integer (as ``numpy.empty``).
+    ValueError
+        If a dimension is negative (as ``numpy.empty``).
     """
-    shape = (int(shape),) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)
+    shape = (operator.index(shape),) if np.ndim(shape) == 0 else tuple(operator.index(s) for s in shape)
+    if any(s < 0 for s in shape):
+        raise ValueError(f"aligned_empty: negative dimensions are not allowed (shape {shape})")
     size = 1
     for s in shape:
         size *= s

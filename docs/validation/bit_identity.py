@@ -29,7 +29,7 @@ try:                                   # the layout after the redesign, and befo
 except ImportError:
     from ssph_core.plugins import registry
 
-SMALL = {1: {"particles.n": [48]}, 2: {"particles.n": [10, 10]}}
+SMALL = {1: {"particles.n": [48]}, 2: {"particles.n": [10, 10]}, 3: {"particles.n": [6, 6, 6]}}
 STEPS = 12
 
 
@@ -40,7 +40,8 @@ def cases():
         scene = ssph_core.load_scene(name)
         dt = scene.data["time"]["dt"]
         dt = 1e-3 if dt == "auto" else float(dt)
-        base = dict(SMALL[scene.dim], **{"time.t_end": STEPS * dt, "time.dt": dt, "time.snapshots": 3})
+        small = {} if scene.data["domain"].get("shapes") else SMALL[scene.dim]   # curved walls: the scene's own
+        base = dict(small, **{"time.t_end": STEPS * dt, "time.dt": dt, "time.snapshots": 3})   # particles
         full = name.endswith("-full")    # 81 germs and a per-sample normalisation: a Monte Carlo scene
         base["stochastic.order"] = 1 if full else 2
         out.append((name, name, base, ("mc",) if full else ("s-sph", "mc", "collocation"), {}))

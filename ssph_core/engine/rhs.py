@@ -248,7 +248,8 @@ def _general_rhs(plan: RhsPlan, problem: Problem, algebra):
             return True
 
         if out is None:
-            out = aligned_empty(U.shape) if U.dtype == np.float64 else np.empty_like(U)
+            out = (aligned_empty(U.shape) if type(U) is np.ndarray and U.dtype == np.float64 and U.flags.c_contiguous
+                   else np.empty_like(U))
         if joint and not ("joint" in fused and fused_products([plan.fields[k].products for k in joint],
                                                               [out[k] for k in joint])):
             sums = [[right_sum(g.rights) for g in plan.fields[k].products] for k in joint]

@@ -379,7 +379,7 @@ def derivative_product_parallel{suffix}(xs, fields, indptr, indices, datas, dop,
         yb = _scratch(slot.size, size)
         ob = _scratch(len(outs), size)
         db = _scratch(n_derivs, size)
-        acc = _aligned_zeros(n_derivs * size).reshape((n_derivs, size))   # rows on cache lines (see _aligned_zeros)
+        acc = _aligned_zeros(n_derivs * size).reshape((n_derivs, size))   # on a cache line (rows too where size % 8 == 0)
         for blk in range(task * BLOCKS_PER_TASK, min(n_blocks, (task + 1) * BLOCKS_PER_TASK)):
             n0 = blk * {lanes}
             nb = min({lanes}, n_particles - n0)
