@@ -46,6 +46,7 @@ def test_the_kernel_form_ceiling_is_measured_on_one_thread():
     assert np.allclose(o, 6e-12 * (0 + 1 + 2 + 3)) and o.ctypes.data % 32 == 0
 
 
+@pytest.mark.slow      # compiles the bench-only two-output product kernels: ~20 s on a clean machine
 def test_product_rates_time_the_2d_burgers_call_beside_the_single_product(monkeypatch):
     """The 2-D shape also times the call a 2-D Burgers right-hand side makes, counted at 4 x nnz x N."""
     monkeypatch.setattr(bench, "CASES", [("1-D", 2, 2, 40), ("2-D", 5, 1, 70)])

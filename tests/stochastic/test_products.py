@@ -215,6 +215,7 @@ def test_field_coupling_in_several_tasks_in_place_and_refusing_a_wrong_shape():
         FieldCoupling(np.ones(4), np.ones((4, 2)), couplings)
 
 
+@pytest.mark.slow      # compiles the kernels afresh (no cache) to read their assembly: ~11 s on a clean machine
 def test_generic_kernel_compiles_to_packed_vector_multiply_adds(tmp_path):
     """On x86-64 the compiled kernel's arithmetic is packed on vector registers (``vmulpd``/``vaddpd``/``vfmadd…pd``
     on ymm or zmm; scalar code has ``vmulsd``/``vaddsd`` on xmm): the SLP vectoriser was on when it compiled (:func:`ssph_core.stochastic.slp.compiled_vectorised`).  Compiled afresh in
