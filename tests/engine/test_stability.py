@@ -125,6 +125,7 @@ def test_automatic_substeps_keep_a_stiff_diffusion_stable_and_say_so():
     np.testing.assert_allclose(sol.mean[-1], fine.mean[-1], rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow      # the case runs to its blow-up and its spectrum is estimated: ~20 s
 def test_extreme_runner_reports_growing_modes_instead_of_bisecting_towards_zero():
     """Near-inviscid 2-D Burgers at a shock-forming amplitude: the linearised operator has Re λ > 0."""
     from ssph_core import ExtremeCase as Case

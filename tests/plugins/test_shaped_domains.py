@@ -35,6 +35,7 @@ def test_the_3d_ball_runs_and_converges():
     assert e2["mean"] < 0.75 * e1["mean"] and e2["std"] < 0.75 * e1["std"]      # (10/14)² ≈ 0.51 at order 2
 
 
+@pytest.mark.slow      # an S-SPH run and a Monte Carlo run of the obstacle scene: ~18 s
 def test_the_obstacle_scene_agrees_with_monte_carlo_and_holds_its_walls():
     # at 60 × 30 the sharpest samples (ν = 0.02, A = 1.2) under-resolve the shock in front of the obstacle and
     # blow up; from ν = 0.03 every sample is stable there (the scene's 80 × 40 resolves ν = 0.02)
