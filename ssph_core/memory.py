@@ -7,6 +7,7 @@ The estimates themselves live with what they estimate (:mod:`ssph_core.engine.re
 """
 from __future__ import annotations
 
+import math
 import operator
 import os
 
@@ -52,9 +53,7 @@ def aligned_empty(shape) -> np.ndarray:
     shape = (operator.index(shape),) if np.ndim(shape) == 0 else tuple(operator.index(s) for s in shape)
     if any(s < 0 for s in shape):
         raise ValueError(f"aligned_empty: negative dimensions are not allowed (shape {shape})")
-    size = 1
-    for s in shape:
-        size *= s
+    size = math.prod(shape)
     raw = np.empty(size + CACHE_LINE // 8)
     start = (-raw.ctypes.data % CACHE_LINE) // 8
     return raw[start:start + size].reshape(shape)

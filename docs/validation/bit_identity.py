@@ -40,8 +40,9 @@ def cases():
         scene = ssph_core.load_scene(name)
         dt = scene.data["time"]["dt"]
         dt = 1e-3 if dt == "auto" else float(dt)
-        small = {} if scene.data["domain"].get("shapes") else SMALL[scene.dim]   # curved walls: the scene's own
-        base = dict(small, **{"time.t_end": STEPS * dt, "time.dt": dt, "time.snapshots": 3})   # particles
+        # curved walls need the scene's own particles (a coarser lattice's support reaches past their curvature)
+        small = {} if scene.data["domain"].get("shapes") else SMALL[scene.dim]
+        base = dict(small, **{"time.t_end": STEPS * dt, "time.dt": dt, "time.snapshots": 3})
         full = name.endswith("-full")    # 81 germs and a per-sample normalisation: a Monte Carlo scene
         base["stochastic.order"] = 1 if full else 2
         out.append((name, name, base, ("mc",) if full else ("s-sph", "mc", "collocation"), {}))
